@@ -1,0 +1,30 @@
+"""ptcoupling: powertrain-chassis dynamic coupling by the coupling-matrix method.
+
+A rigid powertrain on elastic mounts and a flexible chassis known through its modal basis,
+solved exactly (eq. 25 of the paper) or through the coupling matrix D: its spectral radius,
+the Neumann series, the second-order and diagonal approximations. SI units throughout;
+frequencies in Hz.
+"""
+
+from ._native import InputError, InternalError, SingularSystemError
+from .basis import ModalBasis
+from .model import ConvergenceWarning, CoupledModel
+from .mount import Mount
+from .powertrain import Powertrain
+from .response import CouplingMatrix, Response
+from .table import Table
+
+__all__ = [
+    "ConvergenceWarning",
+    "CoupledModel",
+    "CouplingMatrix",
+    "InputError",
+    "InternalError",
+    "ModalBasis",
+    "Mount",
+    "Powertrain",
+    "Response",
+    "SingularSystemError",
+    "Table",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,129 @@
+"""Input checks at the Python edge: every failure is an :class:`InputError` naming the argument."""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ._native import InputError
+
+Shape = Tuple[Optional[int], ...]
+
+
+def _shape_text(shape: Shape) -> str:
+    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def real_array(value: Any, name: str, shape: Optional[Shape] = None, *, nonnegative: bool = False,
+               unit: str = "") -> np.ndarray:
+    """``value`` as a finite float64 array (no copy when it already is one) of ``shape``."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise InputError(f"{name}: expected a real array{_unit(unit)}, got {type(value).__name__}")
+    if np.iscomplexobj(value):
+        raise InputError(f"{name}: expected real values{_unit(unit)}, got a complex array")
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InputError(f"{name}: expected a real array{_unit(unit)} ({exc})") from None
+    if shape is not None:
+        _check_shape(arr, name, shape)
+    if not np.isfinite(arr).all():
+        raise InputError(f"{name}: contains NaN or infinite values")
+    if nonnegative and (arr < 0).any():
+        raise InputError(f"{name}: expected values >= 0{_unit(unit)}, got a minimum of {arr.min():g}")
+    return arr
+
+
+def complex_array(value: Any, name: str, shape: Optional[Shape] = None, unit: str = "") -> np.ndarray:
+    """``value`` as a finite complex128 array of ``shape``."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise InputError(f"{name}: expected a numeric array{_unit(unit)}, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value, dtype=np.complex128)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InputError(f"{name}: expected a numeric array{_unit(unit)} ({exc})") from None
+    if shape is not None:
+        _check_shape(arr, name, shape)
+    if not np.isfinite(arr).all():
+        raise InputError(f"{name}: contains NaN or infinite values")
+    return arr
+
+
+def real_scalar(value: Any, name: str, *, positive: bool = False, nonnegative: bool = False,
+                unit: str = "") -> float:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray)):
+        raise InputError(f"{name}: expected a real number{_unit(unit)}, got {type(value).__name__}")
+    arr = real_array(value, name, (), unit=unit)
+    v = float(arr)
+    if positive and not v > 0:
+        raise InputError(f"{name}: expected a value > 0{_unit(unit)}, got {v:g}")
+    if nonnegative and v < 0:
+        raise InputError(f"{name}: expected a value >= 0{_unit(unit)}, got {v:g}")
+    return v
+
+
+def integer(value: Any, name: str) -> int:
+    """An integer id (bool and non-integral floats refused)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)):
+        raise InputError(f"{name}: expected an integer, got {value!r}")
+    v = int(value)
+    if not -(2**63) <= v < 2**63:
+        raise InputError(f"{name}: {v} does not fit in 64 bits")
+    return v
+
+
+def integer_array(value: Any, name: str, shape: Optional[Shape] = None) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or value is None:
+        raise InputError(f"{name}: expected an integer array, got {type(value).__name__}")
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected an integer array ({exc})") from None
+    if raw.dtype == bool or not (np.issubdtype(raw.dtype, np.integer) or raw.size == 0):
+        if np.issubdtype(raw.dtype, np.floating) and np.isfinite(raw).all() and (raw == np.round(raw)).all():
+            raw = raw.astype(np.int64)
+        else:
+            raise InputError(f"{name}: expected integers, got dtype {raw.dtype}")
+    try:
+        arr = raw.astype(np.int64, casting="safe" if raw.dtype != np.uint64 else "unsafe")
+    except TypeError:
+        raise InputError(f"{name}: expected integers, got dtype {raw.dtype}") from None
+    if raw.dtype == np.uint64 and (raw > np.iinfo(np.int64).max).any():
+        raise InputError(f"{name}: ids must fit in a signed 64-bit integer")
+    if shape is not None:
+        _check_shape(arr, name, shape)
+    return arr
+
+
+def frequencies(value: Any, name: str = "frequencies") -> np.ndarray:
+    """A 1-D array of frequencies in Hz, finite and >= 0 (a scalar becomes one frequency)."""
+    arr = real_array(value, name, unit=" Hz", nonnegative=True)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise InputError(f"{name}: expected a 1-D array of frequencies in Hz, got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def dof_label(value: Any, name: str) -> Tuple[int, int]:
+    """A (node id, component 1..6) pair."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) and not isinstance(value, np.ndarray):
+        raise InputError(f"{name}: expected a (node, component) pair, got {value!r}")
+    if len(value) != 2:
+        raise InputError(f"{name}: expected a (node, component) pair, got {value!r}")
+    node = integer(value[0], f"{name} node")
+    comp = integer(value[1], f"{name} component")
+    if not 1 <= comp <= 6:
+        raise InputError(f"{name}: component must be 1..6 (T1 T2 T3 R1 R2 R3), got {comp}")
+    return node, comp
+
+
+def _check_shape(arr: np.ndarray, name: str, shape: Shape) -> None:
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        raise InputError(f"{name}: expected shape {_shape_text(shape)}, got {arr.shape}")
+
+
+def _unit(unit: str) -> str:
+    return f" in {unit.strip()}" if unit else ""

@@ -1,0 +1,166 @@
+"""The chassis modal basis."""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Iterable, List, Optional, Tuple
+
+import numpy as np
+
+from ._native import InputError
+from ._validate import dof_label, integer_array, real_array
+
+
+class ModalBasis:
+    """Mass-normalised mode shapes of the chassis (with its suspension, without the mounts).
+
+    Parameters
+    ----------
+    shapes : array_like, shape (N, n)
+        Real mode shapes Φ, mass-normalised (``Φᵀ M Φ = I``), translations in m and rotations in
+        rad per unit modal coordinate, global axes. Kept as given (no copy for a float64 array,
+        C or Fortran order).
+    frequencies : array_like, shape (n,)
+        Natural frequencies in Hz, >= 0 (rigid-body modes at 0).
+    damping : float or array_like of shape (n,), default 0
+        Modal damping ratio ζ_k, >= 0: ``β = diag(2 ζ_k ω_k)``.
+    damping_matrix : array_like, shape (n, n), optional
+        The full modal damping matrix ``β = Φᵀ C Φ`` in rad/s (symmetric), for non-proportional
+        damping such as discrete dampers. Excludes a nonzero ``damping``.
+    nodes : array_like of int, shape (N/6,), optional
+        Node ids, rows node-major ``T1 T2 T3 R1 R2 R3`` per node.
+    dofs : array_like of int, shape (N, 2), optional
+        ``(node id, component 1..6)`` of each row, for other layouts (solids have 3 DOF per node).
+        Give ``nodes`` or ``dofs``, not both; with neither, ``nodes = 1 .. N/6``.
+    coordinates : array_like, shape (N_nodes, 3), optional
+        Node coordinates (m), in the order of :attr:`node_ids`.
+
+    Examples
+    --------
+    >>> import numpy as np, ptcoupling as ptc
+    >>> basis = ptc.ModalBasis(np.eye(12)[:, :2], [5.0, 8.0], damping=0.02, nodes=[10, 20])
+    >>> basis.row(20, 3), basis.n_modes
+    (8, 2)
+    """
+
+    def __init__(self, shapes: Any, frequencies: Any, damping: Any = 0.0, damping_matrix: Any = None,
+                 nodes: Any = None, dofs: Any = None, coordinates: Any = None) -> None:
+        phi = real_array(shapes, "shapes", (None, None))
+        n_dof, n = phi.shape
+        if n == 0 or n_dof == 0:
+            raise InputError(f"shapes: expected at least one mode and one DOF, got shape {phi.shape}")
+        self.shapes = phi
+        self.frequencies = real_array(frequencies, "frequencies", (n,), nonnegative=True, unit="Hz")
+        zeta = real_array(damping, "damping", nonnegative=True)
+        if zeta.ndim == 0:
+            zeta = np.full(n, float(zeta))
+        elif zeta.shape != (n,):
+            raise InputError(f"damping: expected a scalar or shape ({n},) modal damping ratios, got {zeta.shape}")
+        if damping_matrix is not None:
+            if (zeta != 0).any():
+                raise InputError("damping: give either modal damping ratios or damping_matrix, not both")
+            beta = real_array(damping_matrix, "damping_matrix", (n, n), unit="rad/s")
+            scale = max(np.abs(beta).max(), 1e-300)
+            if np.abs(beta - beta.T).max() > 1e-9 * scale:
+                raise InputError("damping_matrix: expected a symmetric matrix (β = Φᵀ C Φ)")
+            if (np.diag(beta) < 0).any():
+                raise InputError("damping_matrix: expected diagonal entries >= 0 (negative damping)")
+            self._beta_full: Optional[np.ndarray] = beta
+            self._beta_diag: Optional[np.ndarray] = None
+        else:
+            self._beta_full = None
+            self._beta_diag = 2.0 * zeta * self.omega
+        self.damping_ratio = zeta if damping_matrix is None else None
+        self._labels(nodes, dofs, n_dof)
+        if coordinates is None:
+            self.coordinates = None
+        else:
+            self.coordinates = real_array(coordinates, "coordinates", (len(self.node_ids), 3), unit="m")
+
+    def _labels(self, nodes: Any, dofs: Any, n_dof: int) -> None:
+        if nodes is not None and dofs is not None:
+            raise InputError("nodes: give either nodes or dofs, not both")
+        if dofs is None:
+            if n_dof % 6:
+                raise InputError(f"nodes: shapes has {n_dof} rows, not 6 per node; give dofs=(N, 2) labels instead")
+            ids = (np.arange(1, n_dof // 6 + 1, dtype=np.int64) if nodes is None
+                   else integer_array(nodes, "nodes", (n_dof // 6,)))
+            uniq, counts = np.unique(ids, return_counts=True)
+            if (counts > 1).any():
+                raise InputError(f"nodes: duplicate node ids {uniq[counts > 1][:5].tolist()}")
+            self.node_ids = ids
+            self._node_index: Optional[Dict[int, int]] = {int(v): i for i, v in enumerate(ids)}
+            self._dof_row: Optional[Dict[Tuple[int, int], int]] = None
+            self.dofs = np.column_stack([np.repeat(ids, 6), np.tile(np.arange(1, 7), ids.size)])
+        else:
+            lab = integer_array(dofs, "dofs", (n_dof, 2))
+            if ((lab[:, 1] < 1) | (lab[:, 1] > 6)).any():
+                raise InputError("dofs: components must be 1..6 (T1 T2 T3 R1 R2 R3)")
+            uniq, counts = np.unique(lab, axis=0, return_counts=True)
+            if (counts > 1).any():
+                raise InputError(f"dofs: duplicate (node, component) labels {uniq[counts > 1][:5].tolist()}")
+            self.dofs = lab
+            _, first = np.unique(lab[:, 0], return_index=True)
+            self.node_ids = lab[np.sort(first), 0]
+            self._node_index = None
+            self._dof_row = {(int(a), int(b)): i for i, (a, b) in enumerate(lab)}
+
+    @property
+    def n_modes(self) -> int:
+        return self.shapes.shape[1]
+
+    @property
+    def n_dofs(self) -> int:
+        return self.shapes.shape[0]
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Natural angular frequencies ω_k (rad/s), shape (n,)."""
+        return 2.0 * np.pi * self.frequencies
+
+    @property
+    def is_diagonal_damping(self) -> bool:
+        return self._beta_full is None
+
+    @property
+    def damping_matrix(self) -> np.ndarray:
+        """β (n, n) in rad/s: ``diag(2 ζ_k ω_k)`` or the full matrix given."""
+        return np.diag(self._beta_diag) if self._beta_full is None else self._beta_full
+
+    def has_row(self, node: int, component: int) -> bool:
+        if self._node_index is not None:
+            return int(node) in self._node_index
+        return (int(node), int(component)) in self._dof_row
+
+    def row(self, node: int, component: int, name: str = "node") -> int:
+        """Row of Φ holding (node, component 1..6); :class:`InputError` if absent."""
+        node, component = int(node), int(component)
+        if self._node_index is not None:
+            index = self._node_index.get(node)
+            if index is None:
+                raise InputError(f"{name}: node {node} is not in the chassis basis")
+            return 6 * index + component - 1
+        row = self._dof_row.get((node, component))
+        if row is None:
+            if not any(k[0] == node for k in self._dof_row):
+                raise InputError(f"{name}: node {node} is not in the chassis basis")
+            raise InputError(f"{name}: node {node} has no component {component} in the chassis basis")
+        return row
+
+    def rows(self, labels: Iterable[Any], name: str = "outputs") -> np.ndarray:
+        """Rows of Φ for a sequence of (node, component) labels, shape (k,) int64."""
+        out: List[int] = []
+        for i, label in enumerate(labels):
+            node, comp = dof_label(label, f"{name}[{i}]")
+            out.append(self.row(node, comp, f"{name}[{i}]"))
+        return np.asarray(out, dtype=np.int64)
+
+    def _native_damping(self) -> np.ndarray:
+        """β for the core: (1, n) diagonal or (n, n) full."""
+        if self._beta_full is None:
+            return np.ascontiguousarray(self._beta_diag.reshape(1, -1))
+        return np.ascontiguousarray(self._beta_full)
+
+    def __repr__(self) -> str:
+        f = self.frequencies
+        return (f"ModalBasis({self.n_dofs} DOF, {self.n_modes} modes, {f.min():.4g}-{f.max():.4g} Hz, "
+                f"{'diagonal' if self.is_diagonal_damping else 'full'} damping)")

@@ -1,0 +1,228 @@
+"""The coupled powertrain-chassis model and its frequency sweeps."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import _native
+from ._native import InputError
+from ._validate import complex_array, dof_label, frequencies as _frequencies, integer
+from .basis import ModalBasis
+from .mount import Mount
+from .powertrain import Powertrain
+from .response import CouplingMatrix, Response
+
+METHODS = ("exact", "neumann", "second_order", "diagonal")
+#: Default stopping rule of the Neumann series: increment below this, relative to the sum.
+NEUMANN_TOLERANCE = 1e-12
+#: At most this many terms of the Neumann series.
+NEUMANN_MAX_TERMS = 200
+
+
+class ConvergenceWarning(UserWarning):
+    """The Neumann series did not converge at some frequencies (ρ(D) >= 1 there)."""
+
+
+class CoupledModel:
+    """A rigid powertrain on elastic mounts coupled to a flexible chassis (the paper's eq. 25).
+
+    Parameters
+    ----------
+    powertrain : Powertrain
+    mounts : sequence of Mount
+        At least one; each with the ``node`` of the chassis it holds (that node must carry
+        translations T1, T2, T3 in the basis). Two mounts may hold the same node.
+    chassis : ModalBasis
+
+    Examples
+    --------
+    A 2-mode chassis on a 1 t powertrain with three mounts:
+
+    >>> import numpy as np, ptcoupling as ptc
+    >>> rng = np.random.default_rng(0)
+    >>> basis = ptc.ModalBasis(0.03 * rng.standard_normal((18, 2)), [12.0, 30.0], damping=0.02)
+    >>> pt = ptc.Powertrain(1000.0, [0, 0, 0], np.diag([40.0, 60.0, 70.0]))
+    >>> mounts = [ptc.Mount(p, 1e6, 1e3, node=i + 1) for i, p in enumerate(
+    ...     [[0.5, 0.3, 0.0], [-0.5, 0.3, 0.0], [0.0, -0.4, 0.0]])]
+    >>> model = ptc.CoupledModel(pt, mounts, basis)
+    >>> r = model.frequency_response(np.linspace(1, 50, 5), powertrain_load=[0, 0, 0, 220, 0, 0],
+    ...                              outputs=[(2, 3)])
+    >>> r.outputs.shape, r.mount_forces.shape
+    ((5, 1), (5, 3, 3))
+    """
+
+    def __init__(self, powertrain: Powertrain, mounts: Sequence[Mount], chassis: ModalBasis) -> None:
+        if not isinstance(powertrain, Powertrain):
+            raise InputError(f"powertrain: expected a ptcoupling.Powertrain, got {type(powertrain).__name__}")
+        if not isinstance(chassis, ModalBasis):
+            raise InputError(f"chassis: expected a ptcoupling.ModalBasis, got {type(chassis).__name__}")
+        if isinstance(mounts, Mount):
+            mounts = [mounts]
+        try:
+            mounts = list(mounts)
+        except TypeError:
+            raise InputError(f"mounts: expected a sequence of ptcoupling.Mount, got {type(mounts).__name__}") from None
+        if not mounts:
+            raise InputError("mounts: at least one mount is needed")
+        rows: List[int] = []
+        for i, m in enumerate(mounts):
+            if not isinstance(m, Mount):
+                raise InputError(f"mounts[{i}]: expected a ptcoupling.Mount, got {type(m).__name__}")
+            if m.node is None:
+                raise InputError(f"mounts[{i}].node: the chassis node the mount holds is not set")
+            rows.extend(chassis.row(m.node, c, f"mounts[{i}].node") for c in (1, 2, 3))
+        self.powertrain = powertrain
+        self.mounts = mounts
+        self.chassis = chassis
+        self._attach_rows = np.asarray(rows, dtype=np.int64)
+        self._offsets = np.ascontiguousarray([m.position - powertrain.cg for m in mounts], dtype=np.float64)
+        self._axes = np.ascontiguousarray([m.axes for m in mounts], dtype=np.float64)
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _mount_arrays(self, f: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        props = [m.local_properties(f) for m in self.mounts]
+        stiffness = np.ascontiguousarray(np.stack([p[0] for p in props], axis=1), dtype=np.float64)
+        damping = np.ascontiguousarray(np.stack([p[1] for p in props], axis=1), dtype=np.float64)
+        loss = np.ascontiguousarray(np.stack([p[2] for p in props], axis=1), dtype=np.float64)
+        return stiffness, damping, loss
+
+    def _common(self) -> Tuple[Any, ...]:
+        c = self.chassis
+        return (c.shapes, self._attach_rows, np.ascontiguousarray(c.omega), c._native_damping(),
+                self.powertrain.mass_matrix, self._offsets, self._axes)
+
+    def _powertrain_load(self, value: Any, f: int) -> np.ndarray:
+        if value is None:
+            return np.zeros((f, 6), dtype=complex)
+        load = complex_array(value, "powertrain_load", unit="N and N m")
+        if load.shape == (6,):
+            return np.ascontiguousarray(np.broadcast_to(load, (f, 6)))
+        if load.shape != (f, 6):
+            raise InputError(f"powertrain_load: expected shape (6,) or ({f}, 6) (Fx, Fy, Fz, Mx, My, Mz at the CG), "
+                             f"got {load.shape}")
+        return np.ascontiguousarray(load)
+
+    def _chassis_load(self, value: Any, f: int) -> Tuple[np.ndarray, np.ndarray]:
+        if value is None:
+            return np.zeros(0, dtype=np.int64), np.zeros((f, 0), dtype=complex)
+        if not isinstance(value, Mapping):
+            raise InputError("chassis_load: expected a mapping {(node, component): amplitude}")
+        rows, amps = [], []
+        for key, amp in value.items():
+            node, comp = dof_label(key, f"chassis_load key {key!r}")
+            rows.append(self.chassis.row(node, comp, f"chassis_load key {key!r}"))
+            a = complex_array(amp, f"chassis_load[{key!r}]", unit="N or N m")
+            if a.ndim == 0:
+                a = np.full(f, complex(a))
+            elif a.shape != (f,):
+                raise InputError(f"chassis_load[{key!r}]: expected a scalar or shape ({f},), got {a.shape}")
+            amps.append(a)
+        if not rows:
+            return np.zeros(0, dtype=np.int64), np.zeros((f, 0), dtype=complex)
+        return np.asarray(rows, dtype=np.int64), np.ascontiguousarray(np.stack(amps, axis=1))
+
+    def _output_rows(self, outputs: Any) -> Tuple[np.ndarray, List[Tuple[int, int]]]:
+        if outputs is None:
+            outputs = ()
+        if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (Sequence, np.ndarray)):
+            raise InputError("outputs: expected a sequence of (node, component) pairs")
+        labels = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs)]
+        return self.chassis.rows(labels, "outputs"), labels
+
+    # -- public API --------------------------------------------------------------------------
+    def frequency_response(self, frequencies: Any, powertrain_load: Any = None,
+                           chassis_load: Optional[Mapping[Tuple[int, int], Any]] = None,
+                           outputs: Sequence[Tuple[int, int]] = (), method: str = "exact",
+                           order: Optional[int] = None) -> Response:
+        """The coupled response over a sweep.
+
+        Parameters
+        ----------
+        frequencies : array_like, shape (F,)
+            Hz, >= 0.
+        powertrain_load : array_like, shape (6,) or (F, 6), complex, optional
+            ``(Fx, Fy, Fz, Mx, My, Mz)`` at the CG in global axes (N, N m).
+        chassis_load : mapping, optional
+            ``{(node, component): amplitude}``, amplitude a scalar or shape (F,), complex
+            (N for components 1-3, N m for 4-6), global axes.
+        outputs : sequence of (node, component)
+            Chassis DOFs whose displacement, velocity and acceleration are returned.
+        method : {"exact", "neumann", "second_order", "diagonal"}
+            ``"exact"``: eq. 25, by interface elimination when β is diagonal (O(n (3Nm)²) per
+            frequency), by dense factorisation when β is full. ``"neumann"``: ``Σ_{k=0}^{K} D^k x0``
+            (eq. 33). ``"second_order"``: ``(I + D + D²) x0`` (eqs. 36-38). ``"diagonal"``: the
+            second order with Z^c reduced to its diagonal (eq. 40; needs a diagonal β).
+        order : int, optional
+            ``"neumann"`` only: the highest power K of D (order 2 is ``"second_order"``). By
+            default the series runs until the increment is below 1e-12 of the sum, at most 200
+            terms, and a :class:`ConvergenceWarning` names the frequencies where it did not.
+
+        Returns
+        -------
+        Response
+
+        Raises
+        ------
+        InputError
+            Bad arguments (the message names the argument).
+        SingularSystemError
+            The system is singular at some frequency (the message names it).
+        """
+        f = _frequencies(frequencies)
+        if not isinstance(method, str) or method not in METHODS:
+            raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+        if order is not None:
+            if method != "neumann":
+                raise InputError(f"order: only used by method='neumann', not {method!r}")
+            order = integer(order, "order")
+            if order < 0:
+                raise InputError(f"order: expected an integer >= 0, got {order}")
+        if method == "diagonal" and not self.chassis.is_diagonal_damping:
+            raise InputError("method: 'diagonal' (eq. 40) needs a diagonal modal damping; the basis has a full damping_matrix")
+        fp = self._powertrain_load(powertrain_load, f.size)
+        load_rows, load_amps = self._chassis_load(chassis_load, f.size)
+        out_rows, labels = self._output_rows(outputs)
+        stiffness, damping, loss = self._mount_arrays(f)
+        shapes, attach_rows, *chassis_and_mounts = self._common()
+        pt, modal, out, forces, converged, terms = _native.frequency_response(
+            shapes, attach_rows, out_rows, load_rows, *chassis_and_mounts,
+            f, stiffness, damping, loss, fp, load_amps, method, order, NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS)
+        nf, n = f.size, self.chassis.n_modes
+        series = method == "neumann"
+        if series and order is None and not converged.all():
+            bad = f[~converged]
+            warnings.warn(ConvergenceWarning(
+                f"the Neumann series did not converge at {bad.size} of {nf} frequencies "
+                f"({bad.min():g}-{bad.max():g} Hz); check response.spectral_radius (>= 1 there?)"), stacklevel=2)
+        return Response(
+            frequencies=f, powertrain=pt.reshape(nf, 6), modal=modal.reshape(nf, n),
+            outputs=out.reshape(nf, len(labels)), output_labels=labels,
+            mount_forces=forces.reshape(nf, len(self.mounts), 3), mount_axes=self._axes, method=method,
+            converged=converged if series else None, terms=terms.astype(np.int64) if series else None,
+            spectral_radius=lambda: self.spectral_radius(f))
+
+    def spectral_radius(self, frequencies: Any) -> np.ndarray:
+        """``ρ(D)`` at each frequency (Hz), shape (F,), from the 6×6 product AB.
+
+        ρ < 1 is weak coupling: the Neumann series converges there.
+        """
+        f = _frequencies(frequencies)
+        stiffness, damping, loss = self._mount_arrays(f)
+        return _native.spectral_radius(*self._common(), f, stiffness, damping, loss)
+
+    def coupling_matrix(self, frequency: float) -> CouplingMatrix:
+        """Z^p, Z^c, A, B, D and ρ(D) at one frequency (Hz), dense (Z^c is n × n)."""
+        f = _frequencies(frequency, "frequency")
+        if f.size != 1:
+            raise InputError(f"frequency: expected one frequency in Hz, got {f.size}")
+        stiffness, damping, loss = self._mount_arrays(f)
+        zp, zc, a, b, rho = _native.coupling_matrix(*self._common(), float(f[0]), stiffness, damping, loss)
+        n = self.chassis.n_modes
+        return CouplingMatrix(float(f[0]), zp.reshape(6, 6), zc.reshape(n, n), a.reshape(6, n),
+                              b.reshape(n, 6), float(rho))
+
+    def __repr__(self) -> str:
+        return f"CoupledModel({self.powertrain!r}, {len(self.mounts)} mounts, {self.chassis!r})"

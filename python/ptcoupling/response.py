@@ -1,0 +1,123 @@
+"""Results of a frequency sweep and of the coupling analysis at one frequency."""
+
+from __future__ import annotations
+
+from typing import Callable, List, Optional, Tuple
+
+import numpy as np
+
+
+class Response:
+    """The coupled response over a frequency sweep (SI units, complex amplitudes).
+
+    Attributes
+    ----------
+    frequencies : ndarray, shape (F,)
+        Hz.
+    powertrain : ndarray, shape (F, 6), complex
+        ``Q^p``: CG translations (m) and rotations (rad) in global axes.
+    modal : ndarray, shape (F, n), complex
+        ``q^c``, the chassis modal coordinates. The physical chassis motion at any rows of Φ is
+        ``modal @ basis.shapes[rows].T``.
+    outputs : ndarray, shape (F, k), complex
+        Displacements at the requested output DOFs (m or rad), in the order requested.
+    output_labels : list of (node, component)
+    mount_forces : ndarray, shape (F, Nm, 3), complex
+        Force of each mount on the chassis in global axes (N), ``k_i (T_i Q^p − Φ_a,i q^c)``;
+        the powertrain receives the opposite. See :meth:`mount_forces_local`.
+    converged, terms : ndarray, shape (F,), or None
+        For ``method="neumann"``: whether the last increment fell below the tolerance, and how
+        many terms ``D^0 x0 .. D^K x0`` were summed (K + 1). None for the other methods.
+    method : str
+    """
+
+    def __init__(self, frequencies: np.ndarray, powertrain: np.ndarray, modal: np.ndarray,
+                 outputs: np.ndarray, output_labels: List[Tuple[int, int]], mount_forces: np.ndarray,
+                 mount_axes: np.ndarray, method: str, converged: Optional[np.ndarray],
+                 terms: Optional[np.ndarray], spectral_radius: Callable[[], np.ndarray]) -> None:
+        self.frequencies = frequencies
+        self.powertrain = powertrain
+        self.modal = modal
+        self.outputs = outputs
+        self.output_labels = output_labels
+        self.mount_forces = mount_forces
+        self.method = method
+        self.converged = converged
+        self.terms = terms
+        self._mount_axes = mount_axes
+        self._spectral_radius_fn = spectral_radius
+        self._spectral_radius: Optional[np.ndarray] = None
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Angular frequencies (rad/s), shape (F,)."""
+        return 2.0 * np.pi * self.frequencies
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """``jω`` times :attr:`outputs` (m/s or rad/s), shape (F, k)."""
+        return 1j * self.omega[:, None] * self.outputs
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """``−ω²`` times :attr:`outputs` (m/s² or rad/s²), shape (F, k)."""
+        return -(self.omega ** 2)[:, None] * self.outputs
+
+    @property
+    def spectral_radius(self) -> np.ndarray:
+        """ρ(D) at each frequency, shape (F,) (computed on first access)."""
+        if self._spectral_radius is None:
+            self._spectral_radius = self._spectral_radius_fn()
+        return self._spectral_radius
+
+    def mount_forces_local(self) -> np.ndarray:
+        """Force of each mount on the chassis in the mount's local u, v, w axes (N), (F, Nm, 3)."""
+        return np.einsum("mdk,fmd->fmk", self._mount_axes, self.mount_forces)
+
+    def __repr__(self) -> str:
+        f = self.frequencies
+        span = f"{f.min():g}-{f.max():g} Hz" if f.size else "no frequencies"
+        return (f"Response(method={self.method!r}, {f.size} frequencies {span}, "
+                f"{self.modal.shape[1]} modes, {self.outputs.shape[1]} outputs)")
+
+
+class CouplingMatrix:
+    """The coupling-matrix method at one frequency (dense; for inspection and small models).
+
+    Attributes
+    ----------
+    frequency : float
+        Hz.
+    Zp : ndarray (6, 6)
+        ``(K^p − ω² M^p)^{-1}``, the powertrain on its mounts with the chassis blocked (m/N).
+    Zc : ndarray (n, n)
+        ``(Λ + jωβ + Φᵀ K^cc Φ − ω² I)^{-1}``, the chassis with the mounts grounded.
+    A : ndarray (6, n)
+        ``Z^p K^pc Φ``.
+    B : ndarray (n, 6)
+        ``Z^c Φᵀ K^cp``.
+    D : ndarray (6 + n, 6 + n)
+        ``[[0, A], [B, 0]]`` (eq. 29).
+    spectral_radius : float
+        ``ρ(D) = sqrt(ρ(AB))``; < 1 means weak coupling (the Neumann series converges).
+    """
+
+    def __init__(self, frequency: float, Zp: np.ndarray, Zc: np.ndarray, A: np.ndarray, B: np.ndarray,
+                 spectral_radius: float) -> None:
+        self.frequency = frequency
+        self.Zp = Zp
+        self.Zc = Zc
+        self.A = A
+        self.B = B
+        self.spectral_radius = spectral_radius
+
+    @property
+    def D(self) -> np.ndarray:
+        n = self.A.shape[1]
+        d = np.zeros((6 + n, 6 + n), dtype=complex)
+        d[:6, 6:] = self.A
+        d[6:, :6] = self.B
+        return d
+
+    def __repr__(self) -> str:
+        return f"CouplingMatrix({self.frequency:g} Hz, n={self.A.shape[1]}, rho={self.spectral_radius:.4g})"

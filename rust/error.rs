@@ -1,0 +1,27 @@
+//! One error type for the whole core.
+
+use thiserror::Error as ThisError;
+
+/// Everything the kernels can refuse or fail at.
+///
+/// The bindings map [`Error::InvalidInput`] to `ptcoupling.InputError` and the others to
+/// `ptcoupling.SingularSystemError`; both derive from `ValueError`.
+#[derive(Debug, ThisError, Clone, PartialEq)]
+pub enum Error {
+    /// Shapes or values the Python layer should have caught (kept as a safety net: the
+    /// kernels check shapes before calling faer, which panics on bad shapes).
+    #[error("{0}")]
+    InvalidInput(String),
+    /// A linear system that has no unique solution at one frequency.
+    #[error("{what} is singular at {frequency_hz:?} Hz")]
+    Singular { what: &'static str, frequency_hz: f64 },
+    /// A result that overflowed to inf or NaN at one frequency.
+    #[error("{what} is not finite at {frequency_hz:?} Hz (the system is singular or overflows there)")]
+    NonFinite { what: &'static str, frequency_hz: f64 },
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+pub(crate) fn invalid(msg: impl Into<String>) -> Error {
+    Error::InvalidInput(msg.into())
+}

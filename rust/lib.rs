@@ -1,0 +1,27 @@
+//! Numerical core of `ptcoupling`: the coupling-matrix method for a rigid powertrain on
+//! elastic mounts coupled to a flexible chassis known through its modal basis.
+//!
+//! Equation numbers refer to the source paper; `METHOD.md` in the project's shared folder is
+//! the binding statement of the conventions. The kernels know nothing of Python: the PyO3
+//! bindings live in [`python`] behind the `python` cargo feature, so `cargo test` runs natively.
+//!
+//! Data flow: [`problem::Problem`] holds the frequency-independent inputs (powertrain, mounts,
+//! the attachment/output/load rows of the modal basis, modal frequencies and damping);
+//! [`sweep`] runs the frequency loop in parallel chunks and calls one of the [`solve`] kernels.
+
+pub mod coupling;
+pub mod error;
+pub mod linalg;
+pub mod mount;
+pub mod powertrain;
+pub mod problem;
+pub mod solve;
+pub mod sweep;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{Error, Result};
+
+/// Complex double, the same type as faer's `c64` and nalgebra's `Complex<f64>`.
+pub type C64 = num_complex::Complex<f64>;

@@ -1,0 +1,171 @@
+//! The frequency-independent inputs of a coupled powertrain–chassis problem.
+
+use faer::Mat;
+use nalgebra::Matrix6;
+
+use crate::error::{invalid, Result};
+use crate::mount::{MountGeometry, MountProperties};
+use crate::C64;
+
+/// Modal damping matrix `β = Φᵀ C Φ` (rad/s).
+#[derive(Debug, Clone)]
+pub enum ModalDamping {
+    /// `β_kk` only (proportional damping): the fast interface elimination applies.
+    Diagonal(Vec<f64>),
+    /// Full n × n β (e.g. discrete dampers): dense factorisation per frequency.
+    Full(Mat<f64>),
+}
+
+/// Powertrain, mounts and the rows of the chassis basis the computation needs.
+///
+/// Only the attachment rows `Φ_a` (3 per mount, components T1..T3 of its node, mount order),
+/// the output rows and the loaded rows of Φ enter the computation: an N × N matrix is never
+/// formed, and Φ itself is never copied whole.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    pub mass_matrix: Matrix6<f64>,
+    pub mounts: Vec<MountGeometry>,
+    /// `Φ_a`, 3·Nm × n.
+    pub phi_attach: Mat<f64>,
+    /// Rows of Φ at the output DOFs, k × n.
+    pub phi_output: Mat<f64>,
+    /// Rows of Φ at the loaded chassis DOFs, L × n.
+    pub phi_load: Mat<f64>,
+    /// Natural angular frequencies ω_k (rad/s).
+    pub omega_modes: Vec<f64>,
+    pub damping: ModalDamping,
+    /// Products Φ_a[a,k]·Φ_a[b,k] for a ≤ b (pairs × n): `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` is then one
+    /// real-by-complex product, for all frequencies of a chunk at once.
+    pub(crate) pair_products: Mat<f64>,
+    /// Σ_a Φ_a[a,k]², the attachment weight of each mode (near-resonance detection).
+    pub(crate) attach_weight: Vec<f64>,
+}
+
+/// The frequency-dependent inputs of a sweep (row-major, frequency first).
+#[derive(Debug, Clone, Copy)]
+pub struct SweepInput<'a> {
+    pub frequencies_hz: &'a [f64],
+    /// F × Nm mount properties.
+    pub mount_properties: &'a [MountProperties],
+    /// F × 6 load at the CG (N, N·m).
+    pub powertrain_load: &'a [C64],
+    /// F × L amplitudes at the loaded chassis DOFs (N, N·m).
+    pub chassis_load: &'a [C64],
+}
+
+impl Problem {
+    pub fn new(
+        mass_matrix: Matrix6<f64>,
+        mounts: Vec<MountGeometry>,
+        phi_attach: Mat<f64>,
+        phi_output: Mat<f64>,
+        phi_load: Mat<f64>,
+        omega_modes: Vec<f64>,
+        damping: ModalDamping,
+    ) -> Result<Self> {
+        let n = omega_modes.len();
+        let m = 3 * mounts.len();
+        if mounts.is_empty() {
+            return Err(invalid("mounts: at least one mount is needed"));
+        }
+        if phi_attach.nrows() != m || phi_attach.ncols() != n {
+            return Err(invalid(format!(
+                "attachment rows: expected {m} × {n}, got {} × {}",
+                phi_attach.nrows(),
+                phi_attach.ncols()
+            )));
+        }
+        if phi_output.ncols() != n || phi_load.ncols() != n {
+            return Err(invalid("output and load rows must have one column per mode"));
+        }
+        match &damping {
+            ModalDamping::Diagonal(b) if b.len() != n => {
+                return Err(invalid(format!("damping: expected {n} modal values, got {}", b.len())))
+            }
+            ModalDamping::Full(b) if b.nrows() != n || b.ncols() != n => {
+                return Err(invalid(format!("damping_matrix: expected {n} × {n}")))
+            }
+            _ => {}
+        }
+        let pairs = m * (m + 1) / 2;
+        let mut pair_products = Mat::<f64>::zeros(pairs, n);
+        let mut attach_weight = vec![0.0; n];
+        for k in 0..n {
+            let mut p = 0;
+            for a in 0..m {
+                let pa = phi_attach[(a, k)];
+                attach_weight[k] += pa * pa;
+                for b in a..m {
+                    pair_products[(p, k)] = pa * phi_attach[(b, k)];
+                    p += 1;
+                }
+            }
+        }
+        Ok(Self { mass_matrix, mounts, phi_attach, phi_output, phi_load, omega_modes, damping, pair_products, attach_weight })
+    }
+
+    pub fn n_modes(&self) -> usize {
+        self.omega_modes.len()
+    }
+
+    pub fn n_mounts(&self) -> usize {
+        self.mounts.len()
+    }
+
+    /// 3·Nm, the number of interface DOFs.
+    pub fn n_interface(&self) -> usize {
+        3 * self.mounts.len()
+    }
+
+    pub fn n_outputs(&self) -> usize {
+        self.phi_output.nrows()
+    }
+
+    pub fn n_loads(&self) -> usize {
+        self.phi_load.nrows()
+    }
+
+    /// Checks a sweep's array lengths against the problem (the kernels index without checks).
+    pub fn check_input(&self, input: &SweepInput<'_>) -> Result<()> {
+        let f = input.frequencies_hz.len();
+        if input.mount_properties.len() != f * self.n_mounts() {
+            return Err(invalid("mount properties: expected one set per frequency and mount"));
+        }
+        if input.powertrain_load.len() != f * 6 {
+            return Err(invalid("powertrain_load: expected (F, 6)"));
+        }
+        if input.chassis_load.len() != f * self.n_loads() {
+            return Err(invalid("chassis_load: expected one amplitude per frequency and loaded DOF"));
+        }
+        if input.frequencies_hz.iter().any(|v| !v.is_finite() || *v < 0.0) {
+            return Err(invalid("frequencies: expected finite values >= 0 Hz"));
+        }
+        Ok(())
+    }
+}
+
+impl<'a> SweepInput<'a> {
+    pub fn len(&self) -> usize {
+        self.frequencies_hz.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frequencies_hz.is_empty()
+    }
+
+    pub fn omega(&self, j: usize) -> f64 {
+        2.0 * std::f64::consts::PI * self.frequencies_hz[j]
+    }
+
+    pub fn mount_properties_at(&self, j: usize, n_mounts: usize) -> &'a [MountProperties] {
+        &self.mount_properties[j * n_mounts..(j + 1) * n_mounts]
+    }
+
+    pub fn powertrain_load_at(&self, j: usize) -> &'a [C64] {
+        &self.powertrain_load[j * 6..(j + 1) * 6]
+    }
+
+    pub fn chassis_load_at(&self, j: usize, n_loads: usize) -> &'a [C64] {
+        &self.chassis_load[j * n_loads..(j + 1) * n_loads]
+    }
+}

@@ -1,0 +1,163 @@
+//! The chassis with its mounts grounded, `Z^c = (Λ + jωβ + Φ_aᵀ K̂^cc Φ_a − ω² I)⁻¹` (eq. 27),
+//! applied without forming it when β is diagonal.
+
+use faer::linalg::solvers::{PartialPivLu, Solve};
+use faer::Mat;
+
+use crate::coupling::{chassis_dynamic_stiffness, interface_displacement, project_interface, MountBlocks};
+use crate::error::{Error, Result};
+use crate::linalg::{max_norm1, norm1, SmallLu};
+use crate::problem::{ModalDamping, Problem};
+use crate::C64;
+
+const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
+
+/// A modal impedance this small against the mount terms it meets makes the low-rank update
+/// lose digits to cancellation; such frequencies are treated densely (see `interface`).
+pub(crate) const NEAR_RESONANCE: f64 = 0.1;
+
+/// `Δ_k = ω_k² − ω² + jωβ_kk`.
+#[inline(always)]
+pub fn modal_impedance(omega_k: f64, beta_kk: f64, omega: f64) -> C64 {
+    C64::new(omega_k * omega_k - omega * omega, omega * beta_kk)
+}
+
+/// Is mode k so close to resonance that it must be kept out of the low-rank elimination?
+#[inline(always)]
+pub fn near_resonance(delta: C64, mount_scale: f64, attach_weight: f64) -> bool {
+    let d = norm1(delta);
+    d == 0.0 || d <= NEAR_RESONANCE * mount_scale * attach_weight
+}
+
+/// `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` (m × m, row-major, symmetric) from the pair products.
+pub fn interface_receptance(problem: &Problem, inv_delta: &[C64], out: &mut [C64]) {
+    let m = problem.n_interface();
+    let pairs = &problem.pair_products;
+    let mut packed = vec![ZERO; pairs.nrows()];
+    for (k, &d) in inv_delta.iter().enumerate() {
+        let col = pairs.col_as_slice(k);
+        for (p, &v) in col.iter().enumerate() {
+            packed[p] += d * v;
+        }
+    }
+    let mut p = 0;
+    for a in 0..m {
+        for b in a..m {
+            out[a * m + b] = packed[p];
+            out[b * m + a] = packed[p];
+            p += 1;
+        }
+    }
+}
+
+/// How Z^c is applied at one frequency.
+pub enum ChassisImpedance {
+    /// β diagonal, no mode near resonance: `Z^c = Δ⁻¹ − Δ⁻¹ Φ_aᵀ K̂^cc (I + H K̂^cc)⁻¹ Φ_a Δ⁻¹`.
+    LowRank { inv_delta: Vec<C64>, lu: SmallLu, blocks: MountBlocks },
+    /// Dense LU of the chassis block.
+    Dense { lu: PartialPivLu<C64> },
+    /// The diagonal approximation (eq. 40): `1 / (Δ_k + ŵ_k²)`.
+    Diagonal { inv: Vec<C64> },
+}
+
+impl ChassisImpedance {
+    /// The exact Z^c at ω: low-rank when β is diagonal and no mode is near resonance.
+    pub fn exact(problem: &Problem, blocks: &MountBlocks, omega: f64, frequency_hz: f64) -> Result<Self> {
+        let singular = Error::Singular { what: "the grounded chassis impedance Z^c", frequency_hz };
+        if let ModalDamping::Diagonal(beta) = &problem.damping {
+            let n = problem.n_modes();
+            let mut inv_delta = vec![ZERO; n];
+            let mut dense = false;
+            for k in 0..n {
+                let delta = modal_impedance(problem.omega_modes[k], beta[k], omega);
+                if near_resonance(delta, blocks.scale, problem.attach_weight[k]) {
+                    dense = true;
+                    break;
+                }
+                inv_delta[k] = delta.inv();
+            }
+            if !dense {
+                let m = problem.n_interface();
+                let mut h = vec![ZERO; m * m];
+                interface_receptance(problem, &inv_delta, &mut h);
+                let mut lu = SmallLu::default();
+                lu.reset(m);
+                // I + H K̂^cc
+                for a in 0..m {
+                    for (i, k) in blocks.k.iter().enumerate() {
+                        for c in 0..3 {
+                            let mut s = ZERO;
+                            for d in 0..3 {
+                                s += h[a * m + 3 * i + d] * k[(d, c)];
+                            }
+                            lu.set(a, 3 * i + c, s);
+                        }
+                    }
+                    lu.add(a, a, C64::new(1.0, 0.0));
+                }
+                lu.factor().map_err(|_| singular.clone())?;
+                return Ok(Self::LowRank { inv_delta, lu, blocks: blocks.clone() });
+            }
+        }
+        let c = chassis_dynamic_stiffness(problem, blocks, omega);
+        let scale = max_norm1(c.as_ref());
+        let lu = c.partial_piv_lu();
+        let u = lu.U();
+        if !(scale > 0.0) || (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > 1e-15 * scale)) {
+            return Err(singular);
+        }
+        Ok(Self::Dense { lu })
+    }
+
+    /// The diagonal approximation of eq. 40 (β must be diagonal).
+    pub fn diagonal(problem: &Problem, blocks: &MountBlocks, omega: f64, frequency_hz: f64) -> Result<Self> {
+        let ModalDamping::Diagonal(beta) = &problem.damping else {
+            return Err(crate::error::invalid("method 'diagonal' needs a diagonal modal damping matrix"));
+        };
+        let phi = &problem.phi_attach;
+        let mut inv = Vec::with_capacity(problem.n_modes());
+        for k in 0..problem.n_modes() {
+            // ŵ_k² = Σ_i φ_ikᵀ k_i φ_ik, the diagonal of Φ_aᵀ K̂^cc Φ_a.
+            let mut w2 = ZERO;
+            for (i, km) in blocks.k.iter().enumerate() {
+                for r in 0..3 {
+                    for c in 0..3 {
+                        w2 += km[(r, c)] * (phi[(3 * i + r, k)] * phi[(3 * i + c, k)]);
+                    }
+                }
+            }
+            let d = modal_impedance(problem.omega_modes[k], beta[k], omega) + w2;
+            if d == ZERO {
+                return Err(Error::Singular { what: "the diagonal chassis impedance (eq. 40)", frequency_hz });
+            }
+            inv.push(d.inv());
+        }
+        Ok(Self::Diagonal { inv })
+    }
+
+    /// `x ← Z^c x` (n).
+    pub fn apply(&self, problem: &Problem, x: &mut [C64]) {
+        match self {
+            Self::Diagonal { inv } => x.iter_mut().zip(inv).for_each(|(v, d)| *v *= d),
+            Self::Dense { lu } => {
+                let mut rhs = Mat::<C64>::from_fn(x.len(), 1, |i, _| x[i]);
+                lu.solve_in_place(rhs.as_mut());
+                x.copy_from_slice(rhs.col_as_slice(0));
+            }
+            Self::LowRank { inv_delta, lu, blocks } => {
+                let m = problem.n_interface();
+                x.iter_mut().zip(inv_delta).for_each(|(v, d)| *v *= d);
+                let mut t = vec![ZERO; m];
+                interface_displacement(problem, x, &mut t);
+                lu.solve(&mut t);
+                let mut r = vec![ZERO; m];
+                blocks.kcc_times(&t, &mut r);
+                let mut back = vec![ZERO; x.len()];
+                project_interface(problem, &r, &mut back);
+                for ((v, b), d) in x.iter_mut().zip(&back).zip(inv_delta) {
+                    *v -= b * d;
+                }
+            }
+        }
+    }
+}

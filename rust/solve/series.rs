@@ -1,0 +1,150 @@
+//! The coupling-matrix approximations at one frequency (eqs. 30-40) and ρ(D).
+//!
+//! D is never formed: `A x = Z^p K̂^pc (Φ_a x)` and `B y = Z^c Φ_aᵀ (K̂^cp y)` cost O(n·Nm)
+//! each, with Z^c applied through [`ChassisImpedance`].
+
+use nalgebra::{Matrix6, Vector6};
+
+use crate::coupling::{interface_displacement, modal_load, powertrain_impedance, project_interface, spectral_radius_of_product, MountBlocks};
+use crate::error::{Error, Result};
+use crate::problem::{Problem, SweepInput};
+use crate::solve::chassis::ChassisImpedance;
+use crate::solve::{check_finite, recover_outputs_and_forces, FrequencyOut, Method};
+use crate::C64;
+
+const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
+/// A partial sum whose increments grew this far past x0 has diverged (and would soon overflow).
+const DIVERGED: f64 = 1e100;
+
+/// The operators A and B of D = [[0, A], [B, 0]] at one frequency.
+struct CouplingOperators<'a> {
+    problem: &'a Problem,
+    blocks: &'a MountBlocks,
+    zp: Matrix6<C64>,
+    zc: ChassisImpedance,
+}
+
+impl CouplingOperators<'_> {
+    /// `A x = Z^p K̂^pc Φ_a x` (x: n).
+    fn a_times(&self, x: &[C64]) -> Vector6<C64> {
+        let mut u = vec![ZERO; self.problem.n_interface()];
+        interface_displacement(self.problem, x, &mut u);
+        self.zp * self.blocks.kpc_times(&u)
+    }
+
+    /// `B y = Z^c Φ_aᵀ K̂^cp y` (y: 6) into `out` (n).
+    fn b_times(&self, y: &Vector6<C64>, out: &mut [C64]) {
+        let mut f = vec![ZERO; self.problem.n_interface()];
+        self.blocks.kcp_times(y, &mut f);
+        project_interface(self.problem, &f, out);
+        self.zc.apply(self.problem, out);
+    }
+}
+
+fn norm2(q: &Vector6<C64>, modal: &[C64]) -> f64 {
+    (q.norm_squared() + modal.iter().map(|z| z.norm_sqr()).sum::<f64>()).sqrt()
+}
+
+fn operators<'a>(problem: &'a Problem, blocks: &'a MountBlocks, omega: f64, frequency_hz: f64, diagonal: bool) -> Result<CouplingOperators<'a>> {
+    let zp = powertrain_impedance(blocks, problem, omega, frequency_hz)?;
+    let zc = if diagonal {
+        ChassisImpedance::diagonal(problem, blocks, omega, frequency_hz)?
+    } else {
+        ChassisImpedance::exact(problem, blocks, omega, frequency_hz)?
+    };
+    Ok(CouplingOperators { problem, blocks, zp, zc })
+}
+
+/// Solves frequency `j` of the sweep by one of the series methods.
+pub fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: Method, out: &mut FrequencyOut<'_>) -> Result<()> {
+    let n = problem.n_modes();
+    let omega = input.omega(j);
+    let frequency_hz = input.frequencies_hz[j];
+    let mut blocks = MountBlocks::new(problem.n_mounts());
+    blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
+    let ops = operators(problem, &blocks, omega, frequency_hz, method == Method::Diagonal)?;
+
+    // Blocked responses x0 = (Q0, q0) = (Z^p F^p, Z^c Φᵀ F^c).
+    let fp = Vector6::from_column_slice(input.powertrain_load_at(j));
+    let q0_p = ops.zp * fp;
+    let mut q0_c = vec![ZERO; n];
+    modal_load(problem, input.chassis_load_at(j, problem.n_loads()), &mut q0_c);
+    ops.zc.apply(problem, &mut q0_c);
+
+    let mut q_p = q0_p;
+    out.modal.copy_from_slice(&q0_c);
+    match method {
+        Method::Exact => unreachable!("the exact method has its own kernels"),
+        Method::SecondOrder | Method::Diagonal => {
+            // Q = (I + AB) Q0 + A q0 ; q = q0 + B Q0 + BA q0  (eqs. 36-38).
+            let mut b_q0 = vec![ZERO; n];
+            ops.b_times(&q0_p, &mut b_q0);
+            let a_q0 = ops.a_times(&q0_c);
+            q_p += a_q0 + ops.a_times(&b_q0);
+            let mut ba_q0 = vec![ZERO; n];
+            ops.b_times(&a_q0, &mut ba_q0);
+            for k in 0..n {
+                out.modal[k] += b_q0[k] + ba_q0[k];
+            }
+        }
+        Method::Neumann { order, tolerance, max_terms } => {
+            let limit = order.map_or(max_terms, |k| k + 1);
+            let start = norm2(&q0_p, &q0_c);
+            let mut term_p = q0_p;
+            let mut term_c = q0_c;
+            let mut next_c = vec![ZERO; n];
+            let mut terms = 1_u32;
+            let mut converged = norm2(&term_p, &term_c) <= tolerance * norm2(&q_p, out.modal);
+            while (terms as usize) < limit && (order.is_some() || !converged) {
+                // D [Qk; qk] = [A qk; B Qk].
+                let next_p = ops.a_times(&term_c);
+                ops.b_times(&term_p, &mut next_c);
+                term_p = next_p;
+                std::mem::swap(&mut term_c, &mut next_c);
+                q_p += term_p;
+                for k in 0..n {
+                    out.modal[k] += term_c[k];
+                }
+                terms += 1;
+                let increment = norm2(&term_p, &term_c);
+                converged = increment <= tolerance * norm2(&q_p, out.modal);
+                if order.is_none() && increment > DIVERGED * start.max(f64::MIN_POSITIVE) {
+                    break;
+                }
+            }
+            if let Some(c) = out.converged.as_deref_mut() {
+                *c = converged;
+            }
+            if let Some(t) = out.terms.as_deref_mut() {
+                *t = terms;
+            }
+        }
+    }
+    recover_outputs_and_forces(problem, &blocks, &q_p, out);
+    check_finite(out, frequency_hz)
+}
+
+/// `ρ(D)` at one frequency from the 6×6 product `AB = Z^p K̂^pc (Φ_a Z^c Φ_aᵀ) K̂^cp`.
+pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>, j: usize) -> Result<f64> {
+    let n = problem.n_modes();
+    let omega = input.omega(j);
+    let frequency_hz = input.frequencies_hz[j];
+    let mut blocks = MountBlocks::new(problem.n_mounts());
+    blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
+    let ops = operators(problem, &blocks, omega, frequency_hz, false)?;
+    // Columns of AB: A (B e_c) for the six unit vectors.
+    let mut ab = Matrix6::<C64>::zeros();
+    let mut b_col = vec![ZERO; n];
+    for c in 0..6 {
+        let mut e = Vector6::<C64>::zeros();
+        e[c] = C64::new(1.0, 0.0);
+        ops.b_times(&e, &mut b_col);
+        ab.set_column(c, &ops.a_times(&b_col));
+    }
+    let rho = spectral_radius_of_product(&ab, frequency_hz)?;
+    if rho.is_finite() {
+        Ok(rho)
+    } else {
+        Err(Error::NonFinite { what: "the spectral radius", frequency_hz })
+    }
+}

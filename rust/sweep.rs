@@ -1,0 +1,159 @@
+//! The frequency loop: chunks of consecutive frequencies across rayon's threads, each chunk
+//! solved sequentially (one level of parallelism only), results written in place.
+
+use rayon::prelude::*;
+
+use crate::error::{invalid, Result};
+use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::solve::{dense, interface, series, ChunkOut, Method};
+use crate::C64;
+
+/// Frequencies per chunk of the interface elimination: enough columns for the GEMMs to run
+/// at speed, small enough that a sweep of a few hundred frequencies still spreads over cores.
+const INTERFACE_CHUNK: usize = 32;
+
+/// The response over a sweep, row-major with the frequency first.
+#[derive(Debug, Clone, Default)]
+pub struct SweepOutput {
+    /// F × 6, Q^p.
+    pub powertrain: Vec<C64>,
+    /// F × n, q^c.
+    pub modal: Vec<C64>,
+    /// F × k, Φ_o q^c.
+    pub outputs: Vec<C64>,
+    /// F × Nm × 3, force of each mount on the chassis (global axes).
+    pub mount_forces: Vec<C64>,
+    /// F, Neumann series only (empty otherwise).
+    pub converged: Vec<bool>,
+    pub terms: Vec<u32>,
+}
+
+/// Splits `v` into consecutive pieces of `per_item * len` for the given chunk lengths.
+fn split_chunks<'a, T>(mut v: &'a mut [T], lengths: &[usize], per_item: usize) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(lengths.len());
+    for &len in lengths {
+        let (head, tail) = std::mem::take(&mut v).split_at_mut(len * per_item);
+        out.push(head);
+        v = tail;
+    }
+    out
+}
+
+fn chunk_lengths(total: usize, chunk: usize) -> Vec<usize> {
+    (0..total.div_ceil(chunk)).map(|c| chunk.min(total - c * chunk)).collect()
+}
+
+/// The coupled response at every frequency of `input` by `method`.
+pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Method) -> Result<SweepOutput> {
+    problem.check_input(input)?;
+    let full_damping = matches!(problem.damping, ModalDamping::Full(_));
+    if method == Method::Diagonal && full_damping {
+        return Err(invalid("method: 'diagonal' needs a diagonal modal damping (a full damping_matrix was given)"));
+    }
+    let f = input.len();
+    let (n, k, m) = (problem.n_modes(), problem.n_outputs(), problem.n_interface());
+    let series_method = matches!(method, Method::Neumann { .. });
+    let mut result = SweepOutput {
+        powertrain: vec![C64::default(); f * 6],
+        modal: vec![C64::default(); f * n],
+        outputs: vec![C64::default(); f * k],
+        mount_forces: vec![C64::default(); f * m],
+        converged: vec![false; if series_method { f } else { 0 }],
+        terms: vec![0; if series_method { f } else { 0 }],
+    };
+    if f == 0 {
+        return Ok(result);
+    }
+    let interface_path = method == Method::Exact && !full_damping;
+    let lengths = chunk_lengths(f, if interface_path { INTERFACE_CHUNK } else { 1 });
+    let per_series = usize::from(series_method);
+    let chunks: Vec<ChunkOut<'_>> = split_chunks(&mut result.powertrain, &lengths, 6)
+        .into_iter()
+        .zip(split_chunks(&mut result.modal, &lengths, n))
+        .zip(split_chunks(&mut result.outputs, &lengths, k))
+        .zip(split_chunks(&mut result.mount_forces, &lengths, m))
+        .zip(split_chunks(&mut result.converged, &lengths, per_series))
+        .zip(split_chunks(&mut result.terms, &lengths, per_series))
+        .zip(&lengths)
+        .scan(0, |start, ((((((powertrain, modal), outputs), forces), converged), terms), &len)| {
+            let chunk = ChunkOut { start: *start, len, powertrain, modal, outputs, forces, converged, terms };
+            *start += len;
+            Some(chunk)
+        })
+        .collect();
+    let outcomes: Vec<Result<()>> = chunks
+        .into_par_iter()
+        .map(|mut chunk| {
+            if interface_path {
+                return interface::solve_chunk(problem, input, &mut chunk);
+            }
+            for i in 0..chunk.len {
+                let j = chunk.start + i;
+                let mut out = chunk.at(i);
+                match method {
+                    Method::Exact => dense::solve_frequency(problem, input, j, &mut out)?,
+                    _ => series::solve_frequency(problem, input, j, method, &mut out)?,
+                }
+            }
+            Ok(())
+        })
+        .collect();
+    // The error of the lowest frequency that failed, whatever the thread order.
+    outcomes.into_iter().collect::<Result<Vec<()>>>()?;
+    Ok(result)
+}
+
+/// ρ(D) at every frequency of `input` (loads are not used).
+pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<f64>> {
+    problem.check_input(input)?;
+    (0..input.len()).into_par_iter().map(|j| series::spectral_radius(problem, input, j)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::ModalDamping;
+    use crate::solve::test_support::random_problem;
+
+    fn sweep_input<'a>(freqs: &'a [f64], props: &'a [crate::mount::MountProperties], fp: &'a [C64], fc: &'a [C64]) -> SweepInput<'a> {
+        SweepInput { frequencies_hz: freqs, mount_properties: props, powertrain_load: fp, chassis_load: fc }
+    }
+
+    fn rel_err(a: &[C64], b: &[C64]) -> f64 {
+        let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_sqr()).sum();
+        let den: f64 = b.iter().map(|y| y.norm_sqr()).sum();
+        (num / den).sqrt()
+    }
+
+    /// The interface elimination equals the dense factorisation of eq. 25, near resonance too.
+    #[test]
+    fn interface_elimination_matches_dense_solution() {
+        for zeta in [0.02, 1e-4, 0.0] {
+            let (problem, props1) = random_problem(11, 12, 3, false, zeta);
+            let mut freqs: Vec<f64> = (0..40).map(|i| 0.5 + 2.0 * i as f64).collect();
+            freqs.push(problem.omega_modes[4] / (2.0 * std::f64::consts::PI));
+            freqs.push(problem.omega_modes[7] / (2.0 * std::f64::consts::PI) * (1.0 + 1e-9));
+            let f = freqs.len();
+            let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+            let fp: Vec<C64> = (0..f).flat_map(|_| [10.0, 0.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.0))).collect();
+            let fc = vec![C64::new(100.0, 0.0); f];
+            let input = sweep_input(&freqs, &props, &fp, &fc);
+            let fast = frequency_response(&problem, &input, Method::Exact).unwrap();
+            let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
+            let full = Problem {
+                damping: ModalDamping::Full(faer::Mat::from_fn(12, 12, |i, j| if i == j { beta[i] } else { 0.0 })),
+                ..problem.clone()
+            };
+            let dense = frequency_response(&full, &input, Method::Exact).unwrap();
+            for (name, a, b) in [
+                ("powertrain", &fast.powertrain, &dense.powertrain),
+                ("modal", &fast.modal, &dense.modal),
+                ("outputs", &fast.outputs, &dense.outputs),
+                ("forces", &fast.mount_forces, &dense.mount_forces),
+            ] {
+                let e = rel_err(a, b);
+                assert!(e < 1e-11, "zeta {zeta}: {name} differs by {e:e}");
+            }
+        }
+    }
+}
