@@ -331,20 +331,32 @@ def default_dense_freqs(n, nf):
     return min(nf, 48)
 
 
+def balanced_chunk(k, cmax, threads):
+    """The chunk length <= cmax whose number of chunks over k items is a multiple of threads."""
+    nchunks = -(-k // max(1, cmax))
+    nchunks = -(-nchunks // threads) * threads
+    return max(1, -(-k // nchunks))
+
+
+def default_iface_chunk(n, nf, threads):
+    return balanced_chunk(nf, max(32, min(256, 131072 // n)), threads)
+
+
 def default_dense_chunk(n, k, threads):
     """Systems per np.linalg.solve call: at most ~128 MB of matrices per chunk and at most 100,
     with a number of chunks that is a multiple of the thread count (balanced)."""
-    cmax = int(max(1, min(100, (128 * MB) // (16 * (6 + n) ** 2))))
-    nchunks = -(-k // cmax)
-    nchunks = -(-nchunks // threads) * threads
-    return -(-k // nchunks)
+    return balanced_chunk(k, int(max(1, min(100, (128 * MB) // (16 * (6 + n) ** 2)))), threads)
 
 
 def worker(args):
     n, nf = args.n[0], args.freqs
+    # One BLAS thread in every worker: the numpy variants run their own Python threads, and
+    # ptcoupling does not use numpy's BLAS, whose idle threads would otherwise spin on the cores
+    # that rayon needs after the small matmuls of the input set-up.
+    blas_note = limit_blas_threads()
     inp = build_inputs(n, nf)
     mm = model_matrices(inp)
-    info = dict(variant=args.worker, n=n, F=nf, inputs_mb=inp["phi"].nbytes / MB)
+    info = dict(variant=args.worker, n=n, F=nf, inputs_mb=inp["phi"].nbytes / MB, blas=blas_note)
     freqs = inp["freqs"]
     sel = np.arange(nf)
     if args.worker == "ptc":
@@ -362,16 +374,15 @@ def worker(args):
         rss0 = rss_kib()
         dm = setup_dense(mm)
         fs = freqs[sel]
-        info["blas"] = limit_blas_threads()
         pool = ChunkPool(args.threads)
         fn = lambda: run_dense(mm, dm, fs, chunk, pool)
     elif args.worker == "iface":
         rss0 = rss_kib()
         im = setup_iface(mm)
-        info["iface_chunk"] = args.chunk
-        info["blas"] = limit_blas_threads()
+        chunk = args.chunk or default_iface_chunk(n, nf, args.threads)
+        info["iface_chunk"] = chunk
         pool = ChunkPool(args.threads)
-        fn = lambda: run_iface(mm, im, freqs, args.chunk, pool)
+        fn = lambda: run_iface(mm, im, freqs, chunk, pool)
     else:
         raise SystemExit("unknown variant " + args.worker)
     info["setup_mb"] = info.get("setup_mb", (rss_kib() - rss0) / KIB)
@@ -444,6 +455,13 @@ def machine_header():
     return lines
 
 
+def fmt_rate(r):
+    """3 significant figures, thousands separated: 116,000 / 4,590 / 14.5."""
+    if r >= 1000:
+        return "{:,.0f}".format(float("%.3g" % r))
+    return "%.3g" % r
+
+
 def rel_diff(a, b):
     """max over frequencies of ||a - b|| / ||b|| (rows = frequencies)."""
     a = a.reshape(a.shape[0], -1)
@@ -454,13 +472,14 @@ def rel_diff(a, b):
 def run_variant(variant, n, args, tmpdir):
     out = os.path.join(tmpdir, "%s_%d.npz" % (variant, n))
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", variant, "--n", str(n),
-           "--freqs", str(args.freqs), "--repeat", str(args.repeat), "--chunk", str(args.chunk),
-           "--threads", str(args.threads),
+           "--freqs", str(args.freqs), "--repeat", str(args.repeat), "--threads", str(args.threads),
            "--out", out]
     if args.dense_freqs:
         cmd += ["--dense-freqs", str(args.dense_freqs)]
     if args.dense_chunk:
         cmd += ["--dense-chunk", str(args.dense_chunk)]
+    if args.chunk:
+        cmd += ["--chunk", str(args.chunk)]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0 or not os.path.exists(out):
         msg = (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]
@@ -484,6 +503,9 @@ def driver(args):
         print(line)
     print("Model: N = %d chassis DOF, 3 mounts, F = %d frequencies %.1f-%.1f Hz, 1 output DOF, "
           "best of %d; powertrain load 220 N m about x" % (N_DOF, args.freqs, F_MIN, F_MAX, args.repeat))
+    print("Threads: numpy variants split the frequencies over %d Python threads, BLAS limited to 1 thread in "
+          "every worker; ptcoupling uses its own thread pool (RAYON_NUM_THREADS=%s)"
+          % (args.threads, os.environ.get("RAYON_NUM_THREADS", "unset")))
     sys.stdout.flush()
     rows, notes, checks = [], [], []
     with tempfile.TemporaryDirectory(prefix="ptc_sweep_") as tmp:
@@ -513,7 +535,7 @@ def driver(args):
                     diff, ratio = "(reference)", "1.0x"
                 else:
                     diff, ratio = "n/a", "n/a"
-                rows.append([str(n), label, "%.4g" % info["rate"], ratio,
+                rows.append([str(n), label, fmt_rate(info["rate"]), ratio,
                              "%.1f" % info["peak_extra_mb"], "%.0f" % info["peak_total_mb"], diff])
                 if v == "ptc":
                     notes.append("n = %d: building the ptcoupling model (not timed, not in peak extra) added "
@@ -568,7 +590,9 @@ def main(argv=None):
     ap.add_argument("--dense-freqs", type=int, default=None,
                     help="frequencies for the dense baseline (default: all for n <= 150, 400 for n <= 400, else 48)")
     ap.add_argument("--dense-chunk", type=int, default=None, help="systems per np.linalg.solve call (dense)")
-    ap.add_argument("--chunk", type=int, default=256, help="frequencies per chunk (numpy interface)")
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="frequencies per chunk for the numpy interface variant (default: about 131072/n, "
+                         "at most 256, so that a chunk's (n x chunk) complex arrays stay in L2)")
     ap.add_argument("--threads", type=int, default=None,
                     help="Python threads for the numpy variants (default: usable cores)")
     ap.add_argument("--verbose", action="store_true")

@@ -73,11 +73,10 @@ impl MountBlocks {
     /// Force of each mount on the chassis, `k_i (T_i Q − u_i)`, from the CG motion and the
     /// interface displacements u = Φ_a q (both global).
     pub fn mount_forces(&self, q: &Vector6<C64>, interface: &[C64], out: &mut [C64]) {
-        let mut ku = vec![ZERO; interface.len()];
-        self.kcc_times(interface, &mut ku);
-        self.kcp_times(q, out);
-        for (o, v) in out.iter_mut().zip(&ku) {
-            *o -= v;
+        for (i, (kpc, k)) in self.kpc.iter().zip(&self.k).enumerate() {
+            let u = nalgebra::Vector3::new(interface[3 * i], interface[3 * i + 1], interface[3 * i + 2]);
+            let f = kpc.transpose() * q - k * u;
+            out[3 * i..3 * i + 3].copy_from_slice(f.as_slice());
         }
     }
 

@@ -11,6 +11,7 @@
 
 pub mod coupling;
 pub mod error;
+pub mod kernels;
 pub mod linalg;
 pub mod mount;
 pub mod powertrain;

@@ -65,6 +65,7 @@ impl SmallLu {
 
     /// Factors in place with scaled partial pivoting (rows have mixed units: N/m, N·m/rad and
     /// dimensionless interface rows, so pivots are compared relative to their row).
+    #[inline(always)]
     pub fn factor(&mut self) -> Result<(), SingularMatrix> {
         let n = self.size;
         for i in 0..n {
@@ -73,13 +74,14 @@ impl SmallLu {
             if !(scale > 0.0) || !scale.is_finite() {
                 return Err(SingularMatrix);
             }
-            self.row_scale[i] = scale;
+            // Kept as the inverse: the pivot search multiplies instead of dividing.
+            self.row_scale[i] = 1.0 / scale;
         }
         for k in 0..n {
             let mut best = k;
             let mut best_ratio = -1.0;
             for i in k..n {
-                let ratio = norm1(self.a[i * n + k]) / self.row_scale[i];
+                let ratio = norm1(self.a[i * n + k]) * self.row_scale[i];
                 if ratio > best_ratio {
                     best_ratio = ratio;
                     best = i;
@@ -90,21 +92,19 @@ impl SmallLu {
             }
             self.pivots[k] = best;
             if best != k {
-                for j in 0..n {
-                    self.a.swap(k * n + j, best * n + j);
-                }
+                let (head, tail) = self.a.split_at_mut(best * n);
+                head[k * n..(k + 1) * n].swap_with_slice(&mut tail[..n]);
                 self.row_scale.swap(k, best);
             }
-            let inv_pivot = C64::new(1.0, 0.0) / self.a[k * n + k];
+            let inv_pivot = self.a[k * n + k].inv();
             let (upper, lower) = self.a.split_at_mut((k + 1) * n);
-            let pivot_row = &upper[k * n..(k + 1) * n];
-            for i in 0..(n - k - 1) {
-                let row = &mut lower[i * n..(i + 1) * n];
+            let pivot_tail = &upper[k * n + k + 1..(k + 1) * n];
+            for row in lower.chunks_exact_mut(n) {
                 let factor = row[k] * inv_pivot;
                 row[k] = factor;
                 if factor != C64::new(0.0, 0.0) {
-                    for j in (k + 1)..n {
-                        row[j] -= factor * pivot_row[j];
+                    for (r, &p) in row[k + 1..].iter_mut().zip(pivot_tail) {
+                        *r -= factor * p;
                     }
                 }
             }
@@ -113,6 +113,7 @@ impl SmallLu {
     }
 
     /// Solves `A x = b` in place after [`SmallLu::factor`].
+    #[inline(always)]
     pub fn solve(&self, b: &mut [C64]) {
         let n = self.size;
         debug_assert_eq!(b.len(), n);

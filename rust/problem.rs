@@ -34,9 +34,14 @@ pub struct Problem {
     /// Natural angular frequencies ω_k (rad/s).
     pub omega_modes: Vec<f64>,
     pub damping: ModalDamping,
-    /// Products Φ_a[a,k]·Φ_a[b,k] for a ≤ b (pairs × n): `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` is then one
-    /// real-by-complex product, for all frequencies of a chunk at once.
-    pub(crate) pair_products: Mat<f64>,
+    /// Products Φ_a[a,k]·Φ_a[b,k] for a ≤ b, mode-major (n × pairs): `H_aa = Φ_a Δ⁻¹ Φ_aᵀ`
+    /// is then n contiguous real-by-complex AXPYs of length `pairs`.
+    pub(crate) pair_products: Vec<f64>,
+    pub(crate) n_pairs: usize,
+    /// Φ_a row-major (3·Nm × n), for AXPYs over the modes.
+    pub(crate) phi_attach_rows: Vec<f64>,
+    /// Φ_o row-major (k × n).
+    pub(crate) phi_output_rows: Vec<f64>,
     /// Σ_a Φ_a[a,k]², the attachment weight of each mode (near-resonance detection).
     pub(crate) attach_weight: Vec<f64>,
 }
@@ -88,7 +93,7 @@ impl Problem {
             _ => {}
         }
         let pairs = m * (m + 1) / 2;
-        let mut pair_products = Mat::<f64>::zeros(pairs, n);
+        let mut pair_products = vec![0.0; n * pairs];
         let mut attach_weight = vec![0.0; n];
         for k in 0..n {
             let mut p = 0;
@@ -96,12 +101,28 @@ impl Problem {
                 let pa = phi_attach[(a, k)];
                 attach_weight[k] += pa * pa;
                 for b in a..m {
-                    pair_products[(p, k)] = pa * phi_attach[(b, k)];
+                    pair_products[k * pairs + p] = pa * phi_attach[(b, k)];
                     p += 1;
                 }
             }
         }
-        Ok(Self { mass_matrix, mounts, phi_attach, phi_output, phi_load, omega_modes, damping, pair_products, attach_weight })
+        let row_major = |a: &Mat<f64>| (0..a.nrows()).flat_map(|r| (0..a.ncols()).map(move |c| (r, c))).map(|(r, c)| a[(r, c)]).collect();
+        let phi_attach_rows = row_major(&phi_attach);
+        let phi_output_rows = row_major(&phi_output);
+        Ok(Self {
+            mass_matrix,
+            mounts,
+            phi_attach,
+            phi_output,
+            phi_load,
+            omega_modes,
+            damping,
+            pair_products,
+            n_pairs: pairs,
+            phi_attach_rows,
+            phi_output_rows,
+            attach_weight,
+        })
     }
 
     pub fn n_modes(&self) -> usize {

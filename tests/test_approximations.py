@@ -106,6 +106,26 @@ def test_coupling_matrix_fields(ptc, name, f):
     assert abs(float(cm.spectral_radius) - rho) <= 1e-9 * rho
 
 
+@pytest.mark.parametrize("delta", [0.0, 1e-12, -1e-9, 1e-6, -1e-3, 1e-1])
+def test_coupling_matrix_near_undamped_resonance(ptc, delta):
+    """Z^c (mounts grounded) is regular at an undamped chassis natural frequency."""
+    model = ref.random_model(209, n_modes=8, zeta=0.0, freq_range=(5.0, 60.0))
+    pm = ref.to_package(model, ptc)
+    freqs = model.frequencies * (1 + delta)
+    for f in freqs:
+        cm = pm.coupling_matrix(f)
+        want = ref.coupling(model, f)
+        for key in ("Zp", "Zc", "A", "B", "D"):
+            assert mat_rel(getattr(cm, key), want[key]) <= RTOL, (f, key, mat_rel(getattr(cm, key), want[key]))
+    want_rho = np.array([ref.spectral_radius_full(model, f) for f in freqs])
+    np.testing.assert_allclose(pm.spectral_radius(freqs), want_rho, rtol=1e-9, atol=0)
+    Fp, cl = ref.random_loads(210, model, len(freqs))
+    for method, fn in (("second_order", ref.second_order), ("diagonal", ref.diagonal)):
+        r = pm.frequency_response(freqs, Fp, cl, method=method)
+        Q, q = fn(model, freqs, Fp, cl)
+        ref.assert_close(ref.stack(r.powertrain, r.modal), ref.stack(Q, q), RTOL, method)
+
+
 # =============================================================================================
 # Neumann series
 # =============================================================================================

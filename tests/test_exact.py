@@ -29,6 +29,9 @@ CASES = {
     "many_modes": dict(seed=20, n_nodes=10, n_modes=40),
     "axis_aligned_no_loss": dict(seed=21, rotated=False, eta_range=(0.0, 0.0)),
     "loss_only": dict(seed=22, c_range=(0.0, 0.0), eta_range=(0.1, 0.3)),
+    "interface_exceeds_modes": dict(seed=23, n_nodes=6, n_modes=4, n_mounts=6),
+    "interface_exceeds_modes_full_beta": dict(seed=24, n_nodes=6, n_modes=4, n_mounts=6, full_beta=True),
+    "large_basis": dict(seed=25, n_nodes=40, n_modes=200, freq_range=(1.0, 120.0)),
 }
 
 
@@ -133,6 +136,18 @@ def test_exact_near_chassis_resonance(ptc, zeta, full_beta, tables):
     check_against_dense(ptc, model, freqs, Fp, cl, outputs_for(model), method="exact")
 
 
+@pytest.mark.parametrize("tables", [False, True])
+def test_exact_approaching_undamped_resonance(ptc, tables):
+    """zeta = 0, frequencies from 1e-9 to 1e-1 relative away from each natural frequency: covers
+    both sides of any switch between a low-rank and a dense treatment of the chassis."""
+    model = ref.random_model(55, n_modes=10, zeta=0.0, tables=tables)
+    rel = np.logspace(-9, -1, 17)
+    fk = [f for f in model.frequencies if 0.5 <= f <= 80.0]
+    freqs = np.sort(np.array([f * (1 + s * d) for f in fk for d in rel for s in (-1.0, 1.0)]))
+    Fp, cl = ref.random_loads(56, model, len(freqs))
+    check_against_dense(ptc, model, freqs, Fp, cl, outputs_for(model), method="exact")
+
+
 def test_exact_near_resonance_many_modes(ptc):
     model = ref.random_model(53, n_nodes=8, n_modes=30, zeta=0.0, freq_range=(1.0, 79.0))
     freqs = near_resonance_freqs(model.frequencies)
@@ -209,10 +224,11 @@ def test_powertrain_mass_matrix(ptc):
 def test_modal_basis_damping(ptc, full_beta):
     model = ref.random_model(83, full_beta=full_beta, zero_frequency_mode=True)
     basis = ref.to_package_basis(model, ptc)
-    np.testing.assert_allclose(basis.modal_damping_matrix(), model.beta(), rtol=1e-14, atol=0)
     assert bool(basis.is_diagonal_damping) is (not full_beta)
     assert basis.n_modes == model.n_modes and basis.n_dofs == model.shapes.shape[0]
     np.testing.assert_allclose(basis.omega, model.omega_k, rtol=1e-15)
     for n in model.nodes:
         for c in range(1, 7):
             assert basis.row(int(n), c) == model.row(n, c)
+    # API: .modal_damping_matrix() -> (n, n) real always
+    np.testing.assert_allclose(basis.modal_damping_matrix(), model.beta(), rtol=1e-14, atol=0)

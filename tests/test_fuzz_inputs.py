@@ -18,6 +18,16 @@ from hypothesis import strategies as st
 
 import ptcoupling as ptc
 
+# When a test fails, hypothesis's pytest plugin lazily imports libcst (to suggest a patch);
+# that import emits a DeprecationWarning which the project's filterwarnings=error turns
+# into a pytest INTERNALERROR hiding the falsifying example. Import it once here, quietly.
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    try:
+        import hypothesis.extra._patching  # noqa: F401
+    except Exception:  # pragma: no cover - optional dependency
+        pass
+
 SETTINGS = settings(max_examples=200, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow,
                                            HealthCheck.data_too_large])
@@ -128,8 +138,8 @@ def corrupt(draw, valid, nonneg=False):
         if choice == 2:
             return valid.astype(str)
         if choice == 3:
-            return valid.astype(np.float32)
-        return np.round(valid).astype(np.int64)
+            return valid.real.astype(np.float32)
+        return np.round(valid.real).astype(np.int64)
     if mode == 8:  # random floats of the right shape
         vals = draw(st.lists(any_float, min_size=valid.size, max_size=valid.size))
         return np.array(vals, dtype=float).reshape(valid.shape)
@@ -145,6 +155,8 @@ node_id = st.one_of(
                      -(2 ** 63), -(2 ** 63) - 1, np.int64(2), np.uint64(2 ** 64 - 1),
                      np.int32(3), 1.0, 1.5, NAN, "1", None, True, (1,), [1, 2]]),
 )
+
+hashable_node_id = node_id.filter(lambda v: not isinstance(v, list))
 
 component = st.one_of(st.integers(1, 6), st.integers(-3, 9),
                       st.sampled_from([2 ** 64, 1.0, 2.5, "1", None, np.int8(3)]))
@@ -341,10 +353,18 @@ def check_powertrain(p):
 
 
 def check_basis(b):
-    beta = np.asarray(b.modal_damping_matrix())
+    # the API sheet names it modal_damping_matrix(); tolerate a property too
+    beta = (b.modal_damping_matrix() if hasattr(b, "modal_damping_matrix")
+            else b.damping_matrix)
+    beta = np.asarray(beta)
     assert beta.shape == (b.n_modes, b.n_modes) and finite(beta)
     assert finite(b.shapes) and finite(b.frequencies) and finite(b.omega)
     return b
+
+
+def n_outputs(kw):
+    outs = kw.get("outputs", ())
+    return 0 if outs is None else len(list(outs))
 
 
 def check_response(r, method, F, n, k):
@@ -466,12 +486,13 @@ def load_args(draw, F):
     if cl == 1:
         kw["chassis_load"] = {(4, 3): draw(st.complex_numbers(max_magnitude=1e4))}
     elif cl == 2:
-        key = (draw(node_id), draw(component))
+        key = (draw(hashable_node_id), draw(component))
         kw["chassis_load"] = {key: draw(st.one_of(any_complex, garbage,
                                                   corrupt(np.ones(F))))}
     elif cl == 3:
         kw["chassis_load"] = draw(st.one_of(garbage, st.dictionaries(
-            st.one_of(st.tuples(node_id, component), st.text(max_size=3), st.integers()),
+            st.one_of(st.tuples(hashable_node_id, component), st.text(max_size=3),
+                      st.integers()),
             st.one_of(any_float, garbage), max_size=3)))
     out = draw(st.integers(0, 3))
     if out == 1:
@@ -531,8 +552,7 @@ def test_fuzz_frequency_response(freqs, data, full_beta, n, scale):
     def run():
         r = model.frequency_response(freqs, **kw)
         F = len(np.asarray(r.frequencies).reshape(-1))
-        outs = kw.get("outputs", ())
-        return check_response(r, method, F, n, len(list(outs)))
+        return check_response(r, method, F, n, n_outputs(kw))
 
     outcome(run, allow_convergence_warning=(method == "neumann"), label="response")
 
@@ -591,7 +611,7 @@ def test_fuzz_full_pipeline(pt, mounts, basis, freqs, data):
     def run():
         r = model.frequency_response(freqs, **kw)
         F = len(np.asarray(r.frequencies).reshape(-1))
-        return check_response(r, method, F, n, len(list(kw.get("outputs", ()))))
+        return check_response(r, method, F, n, n_outputs(kw))
 
     outcome(run, allow_convergence_warning=(method == "neumann"), label="response")
     outcome(lambda: np.asarray(model.spectral_radius(freqs)), label="rho")

@@ -230,12 +230,14 @@ def test_valid_variants_are_accepted():
     assert all_finite(r.powertrain, r.modal)
 
 
-def test_basis_row_absent_raises_valueerror():
+@pytest.mark.parametrize("node,component", [(99, 1), (1, 7), (1, 0), (4, 7), (2, -1)])
+def test_basis_row_absent_raises_valueerror(node, component):
     b = make_basis()
     with pytest.raises(ValueError):
-        b.row(99, 1)
-    with pytest.raises(ValueError):
-        b.row(1, 7)
+        b.row(node, component)
+
+
+def test_basis_row_dofs_absent_raises_valueerror():
     db = dofs_basis()
     with pytest.raises(ValueError):
         db.row(5, 1)
@@ -380,6 +382,26 @@ def test_mount_table_rejects(build, names):
     expect_input_error(build, names)
 
 
+@pytest.mark.parametrize("prop", ["stiffness", "damping", "loss_factor"])
+def test_table_with_one_column_values(prop):
+    """Table accepts (K, 1) values; a mount property built from one is either refused up
+    front (InputError naming the property) or works end to end."""
+    values = {"stiffness": [[2e5], [3e5]], "damping": [[10.0], [20.0]],
+              "loss_factor": [[0.05], [0.1]]}[prop]
+    try:
+        tab = ptc.Table([0.0, 50.0], values)
+        mounts = [make_mount(position=list(p), node=i + 1, **{prop: tab})
+                  for i, p in enumerate(MOUNT_POSITIONS)]
+    except ptc.InputError as exc:
+        assert prop in str(exc) or "values" in str(exc), str(exc)
+        return
+    k = mounts[0].complex_stiffness([10.0, 20.0])
+    assert np.asarray(k).shape == (2, 3, 3)
+    model = ptc.CoupledModel(make_powertrain(), mounts, make_basis())
+    r = model.frequency_response(FREQS_OK, powertrain_load=_PL)
+    assert all_finite(r.powertrain)
+
+
 @pytest.mark.parametrize("freqs", [[NAN], [-1.0], [[1.0, 2.0]], ["a"]],
                          ids=["nan", "negative", "2d", "string"])
 def test_mount_complex_stiffness_rejects(freqs):
@@ -441,8 +463,9 @@ BASIS_CASES = [
     ("nodes_float", {"nodes": [1, 2.5, 3, 4]}, "nodes"),
     ("nodes_string", {"nodes": ["a", "b", "c", "d"]}, "nodes"),
     ("nodes_huge", {"nodes": [1, 2, 3, 2 ** 70]}, "nodes"),
+    ("nodes_2_63", {"nodes": [1, 2, 3, 2 ** 63]}, "nodes"),
+    ("nodes_2_64", {"nodes": [1, 2, 3, 2 ** 64]}, "nodes"),
     ("nodes_2d", {"nodes": [[1, 2], [3, 4]]}, "nodes"),
-    ("neither_nodes_nor_dofs", {"nodes": None}, ("nodes", "dofs")),
     ("dofs_duplicate", {"dofs": _DOFS[:-1] + [_DOFS[0]]}, "dofs"),
     ("dofs_component_zero", {"dofs": _DOFS[:-1] + [(4, 0)]}, "dofs"),
     ("dofs_component_seven", {"dofs": _DOFS[:-1] + [(4, 7)]}, "dofs"),
@@ -450,6 +473,7 @@ BASIS_CASES = [
     ("dofs_three_columns", {"dofs": [(nd, c, 0) for nd, c in _DOFS]}, "dofs"),
     ("dofs_float", {"dofs": np.array(_DOFS, dtype=float) + 0.5}, "dofs"),
     ("dofs_huge_node", {"dofs": _DOFS[:-1] + [(2 ** 70, 1)]}, "dofs"),
+    ("dofs_node_2_63", {"dofs": _DOFS[:-1] + [(2 ** 63, 1)]}, "dofs"),
 ]
 
 

@@ -21,11 +21,13 @@ def real_array(value: Any, name: str, shape: Optional[Shape] = None, *, nonnegat
     """``value`` as a finite float64 array (no copy when it already is one) of ``shape``."""
     if isinstance(value, (str, bytes)) or value is None:
         raise InputError(f"{name}: expected a real array{_unit(unit)}, got {type(value).__name__}")
-    if np.iscomplexobj(value):
-        raise InputError(f"{name}: expected real values{_unit(unit)}, got a complex array")
     try:
+        if np.iscomplexobj(value):
+            raise InputError(f"{name}: expected real values{_unit(unit)}, got a complex array")
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, InputError):
+            raise
         raise InputError(f"{name}: expected a real array{_unit(unit)} ({exc})") from None
     if shape is not None:
         _check_shape(arr, name, shape)
@@ -82,16 +84,17 @@ def integer_array(value: Any, name: str, shape: Optional[Shape] = None) -> np.nd
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name}: expected an integer array ({exc})") from None
     if raw.dtype == bool or not (np.issubdtype(raw.dtype, np.integer) or raw.size == 0):
-        if np.issubdtype(raw.dtype, np.floating) and np.isfinite(raw).all() and (raw == np.round(raw)).all():
+        if (np.issubdtype(raw.dtype, np.floating) and np.isfinite(raw).all() and (raw == np.round(raw)).all()
+                and (np.abs(raw) < 2.0**63).all()):
             raw = raw.astype(np.int64)
         else:
             raise InputError(f"{name}: expected integers, got dtype {raw.dtype}")
+    if raw.dtype == np.uint64 and (raw > np.iinfo(np.int64).max).any():
+        raise InputError(f"{name}: ids must fit in a signed 64-bit integer")
     try:
         arr = raw.astype(np.int64, casting="safe" if raw.dtype != np.uint64 else "unsafe")
     except TypeError:
         raise InputError(f"{name}: expected integers, got dtype {raw.dtype}") from None
-    if raw.dtype == np.uint64 and (raw > np.iinfo(np.int64).max).any():
-        raise InputError(f"{name}: ids must fit in a signed 64-bit integer")
     if shape is not None:
         _check_shape(arr, name, shape)
     return arr

@@ -64,12 +64,16 @@ class ModalBasis:
                 raise InputError("damping_matrix: expected a symmetric matrix (β = Φᵀ C Φ)")
             if (np.diag(beta) < 0).any():
                 raise InputError("damping_matrix: expected diagonal entries >= 0 (negative damping)")
-            self._beta_full: Optional[np.ndarray] = beta
-            self._beta_diag: Optional[np.ndarray] = None
+            if np.count_nonzero(beta - np.diag(np.diag(beta))) == 0:
+                # A diagonal β given as a matrix takes the fast diagonal path.
+                self._beta_full: Optional[np.ndarray] = None
+                self._beta_diag: Optional[np.ndarray] = np.diag(beta).copy()
+            else:
+                self._beta_full = beta
+                self._beta_diag = None
         else:
             self._beta_full = None
             self._beta_diag = 2.0 * zeta * self.omega
-        self.damping_ratio = zeta if damping_matrix is None else None
         self._labels(nodes, dofs, n_dof)
         if coordinates is None:
             self.coordinates = None
@@ -119,21 +123,18 @@ class ModalBasis:
 
     @property
     def is_diagonal_damping(self) -> bool:
+        """True when β is diagonal (ratios given, or a damping_matrix with no off-diagonal entry)."""
         return self._beta_full is None
 
-    @property
-    def damping_matrix(self) -> np.ndarray:
+    def modal_damping_matrix(self) -> np.ndarray:
         """β (n, n) in rad/s: ``diag(2 ζ_k ω_k)`` or the full matrix given."""
-        return np.diag(self._beta_diag) if self._beta_full is None else self._beta_full
-
-    def has_row(self, node: int, component: int) -> bool:
-        if self._node_index is not None:
-            return int(node) in self._node_index
-        return (int(node), int(component)) in self._dof_row
+        return np.diag(self._beta_diag) if self._beta_full is None else self._beta_full.copy()
 
     def row(self, node: int, component: int, name: str = "node") -> int:
         """Row of Φ holding (node, component 1..6); :class:`InputError` if absent."""
         node, component = int(node), int(component)
+        if not 1 <= component <= 6:
+            raise InputError(f"{name}: component must be 1..6 (T1 T2 T3 R1 R2 R3), got {component}")
         if self._node_index is not None:
             index = self._node_index.get(node)
             if index is None:

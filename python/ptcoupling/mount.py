@@ -7,7 +7,7 @@ from typing import Any, Optional, Tuple, Union
 import numpy as np
 
 from ._native import InputError
-from ._validate import integer, real_array, real_scalar
+from ._validate import frequencies as _frequencies, integer, real_array, real_scalar
 from .table import Table
 
 Property = Union[float, Any, Table]
@@ -91,14 +91,14 @@ class Mount:
 
     def local_properties(self, frequencies: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Stiffness (F, 3) N/m, damping (F, 3) N s/m and loss factor (F,) at ``frequencies`` (Hz)."""
-        f = np.asarray(frequencies, dtype=np.float64).reshape(-1)
+        f = _frequencies(frequencies)
         return (_per_axis(self.stiffness, f), _per_axis(self.damping, f),
                 self.loss_factor(f) if isinstance(self.loss_factor, Table)
                 else np.full(f.size, self.loss_factor))
 
     def complex_stiffness(self, frequencies: Any) -> np.ndarray:
         """Global complex stiffness ``R diag(k(1 + j eta) + j omega c) R^T``, shape (F, 3, 3)."""
-        f = np.asarray(frequencies, dtype=np.float64).reshape(-1)
+        f = _frequencies(frequencies)
         k, c, eta = self.local_properties(f)
         local = k * (1 + 1j * eta[:, None]) + 1j * (2 * np.pi * f)[:, None] * c
         return np.einsum("ad,fd,bd->fab", self.axes, local, self.axes)

@@ -27,7 +27,7 @@ class Powertrain:
     --------
     >>> import numpy as np, ptcoupling as ptc
     >>> p = ptc.Powertrain(1147.0, [4.61, -0.67, -0.53], np.diag([57.55, 328.14, 335.31]))
-    >>> p.mass_matrix[0, 0], p.mass_matrix[5, 5]
+    >>> float(p.mass_matrix[0, 0]), float(p.mass_matrix[5, 5])
     (1147.0, 335.31)
     """
 

@@ -38,6 +38,8 @@ class Table:
         v = real_array(values, "values")
         if v.ndim not in (1, 2) or v.shape[0] != f.size or (v.ndim == 2 and v.shape[1] not in (1, 3)):
             raise InputError(f"values: expected shape ({f.size},) or ({f.size}, 3), got {v.shape}")
+        if v.ndim == 2 and v.shape[1] == 1:
+            v = v[:, 0]
         self.frequencies_hz = f
         self.values = v
 

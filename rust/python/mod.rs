@@ -290,6 +290,12 @@ fn coupling_matrix<'py>(
     ))
 }
 
+/// The instruction set the vector kernels run with on this CPU ("avx512", "avx2+fma", "baseline").
+#[pyfunction]
+fn simd_level() -> &'static str {
+    crate::kernels::simd_level()
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InputError", m.py().get_type::<InputError>())?;
@@ -298,5 +304,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(frequency_response, m)?)?;
     m.add_function(wrap_pyfunction!(spectral_radius, m)?)?;
     m.add_function(wrap_pyfunction!(coupling_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     Ok(())
 }

@@ -32,10 +32,10 @@ pub fn near_resonance(delta: C64, mount_scale: f64, attach_weight: f64) -> bool 
 /// `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` (m × m, row-major, symmetric) from the pair products.
 pub fn interface_receptance(problem: &Problem, inv_delta: &[C64], out: &mut [C64]) {
     let m = problem.n_interface();
-    let pairs = &problem.pair_products;
-    let mut packed = vec![ZERO; pairs.nrows()];
+    let np = problem.n_pairs;
+    let mut packed = vec![ZERO; np];
     for (k, &d) in inv_delta.iter().enumerate() {
-        let col = pairs.col_as_slice(k);
+        let col = &problem.pair_products[k * np..(k + 1) * np];
         for (p, &v) in col.iter().enumerate() {
             packed[p] += d * v;
         }

@@ -10,211 +10,242 @@
 //! −φ_kᵀ K̂^cp Q + φ_kᵀ K̂^cc u + Δ_k q_k  = g_k        (k ∈ S)
 //! q_k = (g_k − φ_kᵀ f) / Δ_k                          (k ∉ S)
 //! ```
-//! a (6 + 3Nm + |S|) dense system per frequency. S holds the modes so near resonance that
-//! dividing by Δ_k would lose digits to cancellation (none, in a damped sweep; at an undamped
-//! natural frequency hit exactly, the one mode): they stay unknowns of the small system.
+//! a (6 + 3Nm + |S|) dense system per frequency, O(n·(3Nm)²) work in all. S holds the modes so
+//! near resonance that dividing by Δ_k would lose digits to cancellation (none in a damped
+//! sweep; the one mode at an undamped natural frequency hit exactly): they stay unknowns of the
+//! small system, so the answer is exact there too.
 //!
-//! The O(n) work of a chunk of frequencies is three real products with the frequencies as
-//! columns (real and imaginary parts side by side), so it runs at GEMM speed in faer:
-//! `H = P · Re/Im(Δ⁻¹)` with P the pair products of Φ_a, `Φ_aᵀ · Re/Im(f)`, `Φ_o · Re/Im(q)`.
-
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, Par};
+//! The O(n) loops are AXPYs and dots over the modes in separate real and imaginary arrays
+//! (Φ stays real), compiled for AVX-512 / AVX2 by [`crate::kernels::dispatch`].
 
 use crate::coupling::{modal_load, MountBlocks};
 use crate::error::{Error, Result};
+use crate::kernels::{axpy_complex, dispatch, dot_complex};
 use crate::linalg::{all_finite, SmallLu};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::chassis::{modal_impedance, near_resonance};
-use crate::solve::ChunkOut;
+use crate::solve::{ChunkOut, FrequencyOut};
 use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
+/// Buffers reused across the frequencies of a chunk (no allocation per frequency).
+struct Workspace {
+    blocks: MountBlocks,
+    inv_re: Vec<f64>,
+    inv_im: Vec<f64>,
+    h_re: Vec<f64>,
+    h_im: Vec<f64>,
+    h: Vec<C64>,
+    g: Vec<C64>,
+    g_re: Vec<f64>,
+    g_im: Vec<f64>,
+    t_re: Vec<f64>,
+    t_im: Vec<f64>,
+    q_re: Vec<f64>,
+    q_im: Vec<f64>,
+    resonant: Vec<(usize, C64)>,
+    lu: SmallLu,
+    rhs: Vec<C64>,
+}
+
+impl Workspace {
+    fn new(problem: &Problem) -> Self {
+        let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
+        let z = |len| vec![0.0; len];
+        Self {
+            blocks: MountBlocks::new(problem.n_mounts()),
+            inv_re: z(n),
+            inv_im: z(n),
+            h_re: z(np),
+            h_im: z(np),
+            h: vec![ZERO; m * m],
+            g: vec![ZERO; n],
+            g_re: z(n),
+            g_im: z(n),
+            t_re: z(n),
+            t_im: z(n),
+            q_re: z(n),
+            q_im: z(n),
+            resonant: Vec::new(),
+            lu: SmallLu::default(),
+            rhs: Vec::new(),
+        }
+    }
+}
+
+dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
+
 /// Solves every frequency of `chunk` (β must be diagonal).
-pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
+#[inline(always)]
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
     let ModalDamping::Diagonal(beta) = &problem.damping else {
         return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
     };
-    let n = problem.n_modes();
-    let m = problem.n_interface();
-    let n_out = problem.n_outputs();
-    let n_loads = problem.n_loads();
-    let nm = problem.n_mounts();
-    let c = chunk.len;
-    let phi = &problem.phi_attach;
-
-    // Mount blocks and Δ⁻¹ (real parts in columns 0..c, imaginary parts in c..2c).
-    let mut blocks: Vec<MountBlocks> = (0..c).map(|_| MountBlocks::new(nm)).collect();
-    let mut inv_delta = Mat::<f64>::zeros(n, 2 * c);
-    let mut resonant: Vec<Vec<(usize, C64)>> = vec![Vec::new(); c];
-    for i in 0..c {
+    let mut ws = Workspace::new(problem);
+    for i in 0..chunk.len {
         let j = chunk.start + i;
-        let omega = input.omega(j);
-        blocks[i].evaluate(problem, input.mount_properties_at(j, nm), omega);
-        for k in 0..n {
-            let delta = modal_impedance(problem.omega_modes[k], beta[k], omega);
-            if near_resonance(delta, blocks[i].scale, problem.attach_weight[k]) {
-                resonant[i].push((k, delta));
-            } else {
-                let inv = delta.inv();
-                inv_delta[(k, i)] = inv.re;
-                inv_delta[(k, c + i)] = inv.im;
-            }
-        }
-    }
-    let mut h_packed = Mat::<f64>::zeros(problem.pair_products.nrows(), 2 * c);
-    matmul(h_packed.as_mut(), Accum::Replace, problem.pair_products.as_ref(), inv_delta.as_ref(), 1.0, Par::Seq);
-
-    let mut g = vec![ZERO; if n_loads > 0 { n * c } else { 0 }];
-    if n_loads > 0 {
-        for i in 0..c {
-            modal_load(problem, input.chassis_load_at(chunk.start + i, n_loads), &mut g[i * n..(i + 1) * n]);
-        }
-    }
-
-    let mut forces_split = Mat::<f64>::zeros(m, 2 * c);
-    let mut lu = SmallLu::default();
-    let mut h = vec![ZERO; m * m];
-    let mut rhs = Vec::new();
-    let mut resonant_q: Vec<Vec<C64>> = vec![Vec::new(); c];
-    for i in 0..c {
-        let j = chunk.start + i;
-        let frequency_hz = input.frequencies_hz[j];
-        let omega = input.omega(j);
-        let b = &blocks[i];
-        let mut p = 0;
-        for a in 0..m {
-            for bb in a..m {
-                let v = C64::new(h_packed[(p, i)], h_packed[(p, c + i)]);
-                h[a * m + bb] = v;
-                h[bb * m + a] = v;
-                p += 1;
-            }
-        }
-        let res = &resonant[i];
-        let size = 6 + m + res.len();
-        lu.reset(size);
-        // Powertrain rows: [K^p − ω² M^p | −K̂^pc | 0].
-        let pt = b.powertrain_dynamic_stiffness(problem, omega);
-        for r in 0..6 {
-            for col in 0..6 {
-                lu.set(r, col, pt[(r, col)]);
-            }
-            for (mi, kpc) in b.kpc.iter().enumerate() {
-                for d in 0..3 {
-                    lu.set(r, 6 + 3 * mi + d, -kpc[(r, d)]);
-                }
-            }
-        }
-        // Interface rows: [−H K̂^cp | I + H K̂^cc | −Φ_aS].
-        for a in 0..m {
-            let row = 6 + a;
-            let hrow = &h[a * m..(a + 1) * m];
-            for (mi, (kpc, km)) in b.kpc.iter().zip(&b.k).enumerate() {
-                let hb = [hrow[3 * mi], hrow[3 * mi + 1], hrow[3 * mi + 2]];
-                for col in 0..6 {
-                    // (K̂^cp)_{3mi+d, col} = (T_iᵀ k_i)_{col, d}
-                    let s = hb[0] * kpc[(col, 0)] + hb[1] * kpc[(col, 1)] + hb[2] * kpc[(col, 2)];
-                    lu.add(row, col, -s);
-                }
-                for d in 0..3 {
-                    let s = hb[0] * km[(0, d)] + hb[1] * km[(1, d)] + hb[2] * km[(2, d)];
-                    lu.add(row, 6 + 3 * mi + d, s);
-                }
-            }
-            lu.add(row, 6 + a, C64::new(1.0, 0.0));
-            for (s_idx, &(k, _)) in res.iter().enumerate() {
-                lu.set(row, 6 + m + s_idx, C64::new(-phi[(a, k)], 0.0));
-            }
-        }
-        // Rows of the near-resonant modes: [−φ_kᵀ K̂^cp | φ_kᵀ K̂^cc | Δ_k].
-        for (s_idx, &(k, delta)) in res.iter().enumerate() {
-            let row = 6 + m + s_idx;
-            for (mi, (kpc, km)) in b.kpc.iter().zip(&b.k).enumerate() {
-                let f = [phi[(3 * mi, k)], phi[(3 * mi + 1, k)], phi[(3 * mi + 2, k)]];
-                for col in 0..6 {
-                    let s = kpc[(col, 0)] * f[0] + kpc[(col, 1)] * f[1] + kpc[(col, 2)] * f[2];
-                    lu.add(row, col, -s);
-                }
-                for d in 0..3 {
-                    let s = km[(0, d)] * f[0] + km[(1, d)] * f[1] + km[(2, d)] * f[2];
-                    lu.add(row, 6 + 3 * mi + d, s);
-                }
-            }
-            lu.set(row, row, delta);
-        }
-        rhs.clear();
-        rhs.extend_from_slice(input.powertrain_load_at(j));
-        rhs.resize(size, ZERO);
-        if n_loads > 0 {
-            let gi = &g[i * n..(i + 1) * n];
-            // u0 = Φ_a Δ_R⁻¹ g (the resonant modes enter through their own rows).
-            for k in 0..n {
-                let y = C64::new(inv_delta[(k, i)], inv_delta[(k, c + i)]) * gi[k];
-                if y != ZERO {
-                    for a in 0..m {
-                        rhs[6 + a] += y * phi[(a, k)];
-                    }
-                }
-            }
-            for (s_idx, &(k, _)) in res.iter().enumerate() {
-                rhs[6 + m + s_idx] = gi[k];
-            }
-        }
-        lu.factor().map_err(|_| Error::Singular { what: "the coupled system (eq. 25)", frequency_hz })?;
-        lu.solve(&mut rhs);
-
-        let q_p = nalgebra::Vector6::from_column_slice(&rhs[..6]);
-        let u = &rhs[6..6 + m];
-        let out = chunk.at(i);
-        out.powertrain.copy_from_slice(&rhs[..6]);
-        // Force on the chassis K̂^cp Q − K̂^cc u = −f.
-        b.mount_forces(&q_p, u, out.forces);
-        for a in 0..m {
-            forces_split[(a, i)] = -out.forces[a].re;
-            forces_split[(a, c + i)] = -out.forces[a].im;
-        }
-        resonant_q[i] = rhs[6 + m..].to_vec();
-    }
-
-    // q_k = Δ_k⁻¹ (g_k − φ_kᵀ f) for all frequencies of the chunk.
-    let mut back = Mat::<f64>::zeros(n, 2 * c);
-    matmul(back.as_mut(), Accum::Replace, phi.as_ref().transpose(), forces_split.as_ref(), 1.0, Par::Seq);
-    let mut q_split = Mat::<f64>::zeros(if n_out > 0 { n } else { 0 }, 2 * c);
-    for i in 0..c {
-        let out = chunk.at(i);
-        for k in 0..n {
-            let load = if n_loads > 0 { g[i * n + k] } else { ZERO };
-            let num = load - C64::new(back[(k, i)], back[(k, c + i)]);
-            out.modal[k] = C64::new(inv_delta[(k, i)], inv_delta[(k, c + i)]) * num;
-        }
-        for (&(k, _), &v) in resonant[i].iter().zip(&resonant_q[i]) {
-            out.modal[k] = v;
-        }
-        if n_out > 0 {
-            for k in 0..n {
-                q_split[(k, i)] = out.modal[k].re;
-                q_split[(k, c + i)] = out.modal[k].im;
-            }
-        }
-    }
-    if n_out > 0 {
-        let mut y = Mat::<f64>::zeros(n_out, 2 * c);
-        matmul(y.as_mut(), Accum::Replace, problem.phi_output.as_ref(), q_split.as_ref(), 1.0, Par::Seq);
-        for i in 0..c {
-            let out = chunk.at(i);
-            for r in 0..n_out {
-                out.outputs[r] = C64::new(y[(r, i)], y[(r, c + i)]);
-            }
-        }
-    }
-    for i in 0..c {
-        let frequency_hz = input.frequencies_hz[chunk.start + i];
-        let out = chunk.at(i);
-        if !(all_finite(out.powertrain) && all_finite(out.modal) && all_finite(out.outputs) && all_finite(out.forces)) {
-            return Err(Error::NonFinite { what: "the coupled response", frequency_hz });
-        }
+        solve_frequency(problem, beta, input, j, &mut ws, chunk.at(i))?;
     }
     Ok(())
+}
+
+#[inline(always)]
+fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, ws: &mut Workspace, out: FrequencyOut<'_>) -> Result<()> {
+    let n = problem.n_modes();
+    let m = problem.n_interface();
+    let np = problem.n_pairs;
+    let n_loads = problem.n_loads();
+    let frequency_hz = input.frequencies_hz[j];
+    let omega = input.omega(j);
+    ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
+    let b = &ws.blocks;
+
+    // Δ⁻¹, with the near-resonant modes set aside.
+    ws.resonant.clear();
+    for k in 0..n {
+        let delta = modal_impedance(problem.omega_modes[k], beta[k], omega);
+        if near_resonance(delta, b.scale, problem.attach_weight[k]) {
+            ws.resonant.push((k, delta));
+            ws.inv_re[k] = 0.0;
+            ws.inv_im[k] = 0.0;
+        } else {
+            let inv = delta.inv();
+            ws.inv_re[k] = inv.re;
+            ws.inv_im[k] = inv.im;
+        }
+    }
+
+    // H = Φ_a Δ_R⁻¹ Φ_aᵀ through the pair products.
+    ws.h_re.fill(0.0);
+    ws.h_im.fill(0.0);
+    for k in 0..n {
+        axpy_complex(&problem.pair_products[k * np..(k + 1) * np], ws.inv_re[k], ws.inv_im[k], &mut ws.h_re, &mut ws.h_im);
+    }
+    let mut p = 0;
+    for a in 0..m {
+        for bb in a..m {
+            let v = C64::new(ws.h_re[p], ws.h_im[p]);
+            ws.h[a * m + bb] = v;
+            ws.h[bb * m + a] = v;
+            p += 1;
+        }
+    }
+
+    let phi_row = |a: usize| &problem.phi_attach_rows[a * n..(a + 1) * n];
+    let res = &ws.resonant;
+    let size = 6 + m + res.len();
+    let lu = &mut ws.lu;
+    lu.reset(size);
+    // Powertrain rows: [K^p − ω² M^p | −K̂^pc | 0].
+    let pt = b.powertrain_dynamic_stiffness(problem, omega);
+    for r in 0..6 {
+        for col in 0..6 {
+            lu.set(r, col, pt[(r, col)]);
+        }
+        for (mi, kpc) in b.kpc.iter().enumerate() {
+            for d in 0..3 {
+                lu.set(r, 6 + 3 * mi + d, -kpc[(r, d)]);
+            }
+        }
+    }
+    // Interface rows: [−H K̂^cp | I + H K̂^cc | −Φ_aS].
+    for a in 0..m {
+        let row = 6 + a;
+        let hrow = &ws.h[a * m..(a + 1) * m];
+        for (mi, (kpc, km)) in b.kpc.iter().zip(&b.k).enumerate() {
+            let hb = [hrow[3 * mi], hrow[3 * mi + 1], hrow[3 * mi + 2]];
+            for col in 0..6 {
+                // (K̂^cp)_{3mi+d, col} = (T_iᵀ k_i)_{col, d}
+                let s = hb[0] * kpc[(col, 0)] + hb[1] * kpc[(col, 1)] + hb[2] * kpc[(col, 2)];
+                lu.add(row, col, -s);
+            }
+            for d in 0..3 {
+                let s = hb[0] * km[(0, d)] + hb[1] * km[(1, d)] + hb[2] * km[(2, d)];
+                lu.add(row, 6 + 3 * mi + d, s);
+            }
+        }
+        lu.add(row, 6 + a, C64::new(1.0, 0.0));
+        for (s_idx, &(k, _)) in res.iter().enumerate() {
+            lu.set(row, 6 + m + s_idx, C64::new(-phi_row(a)[k], 0.0));
+        }
+    }
+    // Rows of the near-resonant modes: [−φ_kᵀ K̂^cp | φ_kᵀ K̂^cc | Δ_k].
+    for (s_idx, &(k, delta)) in res.iter().enumerate() {
+        let row = 6 + m + s_idx;
+        for (mi, (kpc, km)) in b.kpc.iter().zip(&b.k).enumerate() {
+            let f = [phi_row(3 * mi)[k], phi_row(3 * mi + 1)[k], phi_row(3 * mi + 2)[k]];
+            for col in 0..6 {
+                let s = kpc[(col, 0)] * f[0] + kpc[(col, 1)] * f[1] + kpc[(col, 2)] * f[2];
+                lu.add(row, col, -s);
+            }
+            for d in 0..3 {
+                let s = km[(0, d)] * f[0] + km[(1, d)] * f[1] + km[(2, d)] * f[2];
+                lu.add(row, 6 + 3 * mi + d, s);
+            }
+        }
+        lu.set(row, row, delta);
+    }
+
+    let rhs = &mut ws.rhs;
+    rhs.clear();
+    rhs.extend_from_slice(input.powertrain_load_at(j));
+    rhs.resize(size, ZERO);
+    if n_loads > 0 {
+        modal_load(problem, input.chassis_load_at(j, n_loads), &mut ws.g);
+        for k in 0..n {
+            let (gr, gi) = (ws.g[k].re, ws.g[k].im);
+            ws.g_re[k] = gr;
+            ws.g_im[k] = gi;
+            // t = Δ_R⁻¹ g
+            ws.t_re[k] = ws.inv_re[k] * gr - ws.inv_im[k] * gi;
+            ws.t_im[k] = ws.inv_re[k] * gi + ws.inv_im[k] * gr;
+        }
+        for a in 0..m {
+            let (re, im) = dot_complex(phi_row(a), &ws.t_re, &ws.t_im);
+            rhs[6 + a] = C64::new(re, im);
+        }
+        for (s_idx, &(k, _)) in res.iter().enumerate() {
+            rhs[6 + m + s_idx] = ws.g[k];
+        }
+    } else {
+        ws.g_re.fill(0.0);
+        ws.g_im.fill(0.0);
+    }
+    lu.factor().map_err(|_| Error::Singular { what: "the coupled system (eq. 25)", frequency_hz })?;
+    lu.solve(rhs);
+
+    let q_p = nalgebra::Vector6::from_column_slice(&rhs[..6]);
+    out.powertrain.copy_from_slice(&rhs[..6]);
+    // Force on the chassis −f = K̂^cp Q − K̂^cc u.
+    b.mount_forces(&q_p, &rhs[6..6 + m], out.forces);
+
+    // q_k = Δ_k⁻¹ (g_k − φ_kᵀ f) = Δ_k⁻¹ (g_k + Φ_aᵀ(−f))_k.
+    ws.t_re.copy_from_slice(&ws.g_re);
+    ws.t_im.copy_from_slice(&ws.g_im);
+    for a in 0..m {
+        axpy_complex(phi_row(a), out.forces[a].re, out.forces[a].im, &mut ws.t_re, &mut ws.t_im);
+    }
+    for k in 0..n {
+        let (ir, ii, nr, ni) = (ws.inv_re[k], ws.inv_im[k], ws.t_re[k], ws.t_im[k]);
+        ws.q_re[k] = ir * nr - ii * ni;
+        ws.q_im[k] = ir * ni + ii * nr;
+    }
+    for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
+        let v = ws.rhs[6 + m + s_idx];
+        ws.q_re[k] = v.re;
+        ws.q_im[k] = v.im;
+    }
+    for k in 0..n {
+        out.modal[k] = C64::new(ws.q_re[k], ws.q_im[k]);
+    }
+    for (r, o) in out.outputs.iter_mut().enumerate() {
+        let (re, im) = dot_complex(&problem.phi_output_rows[r * n..(r + 1) * n], &ws.q_re, &ws.q_im);
+        *o = C64::new(re, im);
+    }
+    if all_finite(out.powertrain) && all_finite(out.modal) && all_finite(out.outputs) && all_finite(out.forces) {
+        Ok(())
+    } else {
+        Err(Error::NonFinite { what: "the coupled response", frequency_hz })
+    }
 }

@@ -1,0 +1,30 @@
+"""Type stubs of the compiled core (``rust/python/mod.rs``); use the public API instead."""
+
+from typing import Optional, Tuple
+
+import numpy as np
+import numpy.typing as npt
+
+class InputError(ValueError): ...
+class SingularSystemError(ValueError): ...
+class InternalError(RuntimeError): ...
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+C128 = npt.NDArray[np.complex128]
+
+def frequency_response(
+    shapes: F64, attach_rows: I64, output_rows: I64, load_rows: I64, omega_modes: F64, damping: F64,
+    mass_matrix: F64, offsets: F64, axes: F64, frequencies: F64, stiffness: F64, mount_damping: F64,
+    loss_factor: F64, powertrain_load: C128, chassis_load: C128, method: str, order: Optional[int],
+    tolerance: float, max_terms: int,
+) -> Tuple[C128, C128, C128, C128, npt.NDArray[np.bool_], npt.NDArray[np.uint32]]: ...
+def spectral_radius(
+    shapes: F64, attach_rows: I64, omega_modes: F64, damping: F64, mass_matrix: F64, offsets: F64,
+    axes: F64, frequencies: F64, stiffness: F64, mount_damping: F64, loss_factor: F64,
+) -> F64: ...
+def coupling_matrix(
+    shapes: F64, attach_rows: I64, omega_modes: F64, damping: F64, mass_matrix: F64, offsets: F64,
+    axes: F64, frequency: float, stiffness: F64, mount_damping: F64, loss_factor: F64,
+) -> Tuple[C128, C128, C128, C128, float]: ...
+def simd_level() -> str: ...
