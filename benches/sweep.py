@@ -565,7 +565,7 @@ def driver(args):
           "(peak counter reset via /proc/self/clear_refs); numpy dense memory is per chunk of "
           "systems, not for all F at once.")
     if hasattr(os, "getloadavg"):
-        print("- load average at end: %s (other processes running skew the timings)"
+        print("- load average at end: %s (other processes skew the timings)"
               % " ".join("%.2f" % x for x in os.getloadavg()))
     ok = True
     for n, v, ratio, diff in checks:
@@ -583,7 +583,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[105, 270, 1000], help="numbers of modes")
     ap.add_argument("--freqs", type=int, default=None, help="number of frequencies F (default 2000)")
-    ap.add_argument("--repeat", type=int, default=None, help="timed repeats, best taken (default 3)")
+    ap.add_argument("--repeat", type=int, default=None, help="timed repeats, best taken (default 5)")
     ap.add_argument("--quick", action="store_true", help="smoke run: F = 200, 2 repeats")
     ap.add_argument("--variants", nargs="+", default=["ptc", "dense", "iface"],
                     choices=["ptc", "dense", "iface"])
@@ -602,7 +602,7 @@ def main(argv=None):
     if args.freqs is None:
         args.freqs = 200 if args.quick else 2000
     if args.repeat is None:
-        args.repeat = 2 if args.quick else 3
+        args.repeat = 2 if args.quick else 5
     if args.threads is None:
         args.threads = usable_cores()
     if args.worker:
