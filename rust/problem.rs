@@ -38,6 +38,9 @@ pub struct Problem {
     /// is then n contiguous real-by-complex AXPYs of length `pairs`.
     pub(crate) pair_products: Vec<f64>,
     pub(crate) n_pairs: usize,
+    /// Row length of `pair_products`: `n_pairs` padded with zeros to a multiple of 8, so the
+    /// batched kernel runs whole register blocks.
+    pub(crate) pair_stride: usize,
     /// Φ_a row-major (3·Nm × n), for AXPYs over the modes.
     pub(crate) phi_attach_rows: Vec<f64>,
     /// Φ_o row-major (k × n).
@@ -93,7 +96,8 @@ impl Problem {
             _ => {}
         }
         let pairs = m * (m + 1) / 2;
-        let mut pair_products = vec![0.0; n * pairs];
+        let pair_stride = pairs.div_ceil(8) * 8;
+        let mut pair_products = vec![0.0; n * pair_stride];
         let mut attach_weight = vec![0.0; n];
         for k in 0..n {
             let mut p = 0;
@@ -101,7 +105,7 @@ impl Problem {
                 let pa = phi_attach[(a, k)];
                 attach_weight[k] += pa * pa;
                 for b in a..m {
-                    pair_products[k * pairs + p] = pa * phi_attach[(b, k)];
+                    pair_products[k * pair_stride + p] = pa * phi_attach[(b, k)];
                     p += 1;
                 }
             }
@@ -119,6 +123,7 @@ impl Problem {
             damping,
             pair_products,
             n_pairs: pairs,
+            pair_stride,
             phi_attach_rows,
             phi_output_rows,
             attach_weight,

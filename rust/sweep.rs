@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use crate::error::{invalid, Result};
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::{dense, interface, series, ChunkOut, Method};
+use crate::solve::{batched, dense, series, ChunkOut, Method};
 use crate::C64;
 
 /// Frequencies per chunk of the interface elimination: enough columns for the GEMMs to run
@@ -85,7 +85,7 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
         .into_par_iter()
         .map(|mut chunk| {
             if interface_path {
-                return interface::solve_chunk(problem, input, &mut chunk);
+                return batched::solve_chunk(problem, input, &mut chunk);
             }
             for i in 0..chunk.len {
                 let j = chunk.start + i;

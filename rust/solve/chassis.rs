@@ -14,7 +14,7 @@ const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
 /// A modal impedance this small against the mount terms it meets makes the low-rank update
 /// lose digits to cancellation; such frequencies are treated densely (see `interface`).
-pub(crate) const NEAR_RESONANCE: f64 = 0.1;
+pub(crate) const NEAR_RESONANCE: f64 = 1e-3;
 
 /// `Δ_k = ω_k² − ω² + jωβ_kk`.
 #[inline(always)]
@@ -35,7 +35,7 @@ pub fn interface_receptance(problem: &Problem, inv_delta: &[C64], out: &mut [C64
     let np = problem.n_pairs;
     let mut packed = vec![ZERO; np];
     for (k, &d) in inv_delta.iter().enumerate() {
-        let col = &problem.pair_products[k * np..(k + 1) * np];
+        let col = &problem.pair_products[k * problem.pair_stride..k * problem.pair_stride + np];
         for (p, &v) in col.iter().enumerate() {
             packed[p] += d * v;
         }

@@ -120,7 +120,7 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
     ws.h_re.fill(0.0);
     ws.h_im.fill(0.0);
     for k in 0..n {
-        axpy_complex(&problem.pair_products[k * np..(k + 1) * np], ws.inv_re[k], ws.inv_im[k], &mut ws.h_re, &mut ws.h_im);
+        axpy_complex(&problem.pair_products[k * problem.pair_stride..k * problem.pair_stride + np], ws.inv_re[k], ws.inv_im[k], &mut ws.h_re, &mut ws.h_im);
     }
     let mut p = 0;
     for a in 0..m {

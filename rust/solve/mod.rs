@@ -8,6 +8,7 @@
 
 pub mod chassis;
 pub mod dense;
+pub mod batched;
 pub mod interface;
 pub mod series;
 

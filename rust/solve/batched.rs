@@ -1,0 +1,542 @@
+//! The interface elimination of [`super::interface`] for `LANES` frequencies at once.
+//!
+//! Each SIMD lane holds one frequency: complex numbers are stored as separate real and
+//! imaginary lane arrays, so every step — Δ⁻¹, `H = Φ_a Δ⁻¹ Φ_aᵀ`, the (6 + 3Nm) interface
+//! system and its LU with per-lane partial pivoting, the recovery of q and of the outputs — is
+//! a sequence of lane-wise multiply-adds that LLVM turns into AVX-512 (or AVX2) instructions.
+//! A batch with a mode near resonance in any lane, or a lane whose pivot vanishes, is handed to
+//! the scalar kernel, which treats those cases exactly and names the frequency on error.
+
+use crate::coupling::modal_load;
+use crate::error::Result;
+use crate::kernels::dispatch;
+use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::solve::chassis::near_resonance;
+use crate::solve::{interface, ChunkOut};
+use crate::C64;
+
+/// Frequencies per batch: one AVX-512 register of f64 (two AVX2 registers).
+pub const LANES: usize = 8;
+type V = [f64; LANES];
+
+/// A complex number per lane.
+#[derive(Clone, Copy, Default)]
+struct Cv {
+    re: V,
+    im: V,
+}
+
+const Z: Cv = Cv { re: [0.0; LANES], im: [0.0; LANES] };
+
+#[inline(always)]
+fn lanes(f: impl Fn(usize) -> f64) -> V {
+    let mut v = [0.0; LANES];
+    for (l, x) in v.iter_mut().enumerate() {
+        *x = f(l);
+    }
+    v
+}
+
+impl Cv {
+    #[inline(always)]
+    fn from_fn(f: impl Fn(usize) -> C64) -> Cv {
+        let mut c = Z;
+        for l in 0..LANES {
+            let z = f(l);
+            c.re[l] = z.re;
+            c.im[l] = z.im;
+        }
+        c
+    }
+
+    #[inline(always)]
+    fn lane(&self, l: usize) -> C64 {
+        C64::new(self.re[l], self.im[l])
+    }
+
+    #[inline(always)]
+    fn mul(self, b: Cv) -> Cv {
+        Cv {
+            re: lanes(|l| self.re[l] * b.re[l] - self.im[l] * b.im[l]),
+            im: lanes(|l| self.re[l] * b.im[l] + self.im[l] * b.re[l]),
+        }
+    }
+
+    /// `self += a·b`
+    #[inline(always)]
+    fn fma(&mut self, a: Cv, b: Cv) {
+        for l in 0..LANES {
+            self.re[l] += a.re[l] * b.re[l] - a.im[l] * b.im[l];
+            self.im[l] += a.re[l] * b.im[l] + a.im[l] * b.re[l];
+        }
+    }
+
+    /// `self −= a·b`
+    #[inline(always)]
+    fn fms(&mut self, a: Cv, b: Cv) {
+        for l in 0..LANES {
+            self.re[l] -= a.re[l] * b.re[l] - a.im[l] * b.im[l];
+            self.im[l] -= a.re[l] * b.im[l] + a.im[l] * b.re[l];
+        }
+    }
+
+    /// `self += a·x` for a real scalar x.
+    #[inline(always)]
+    fn axpy(&mut self, a: Cv, x: f64) {
+        for l in 0..LANES {
+            self.re[l] += a.re[l] * x;
+            self.im[l] += a.im[l] * x;
+        }
+    }
+
+    #[inline(always)]
+    fn inv(self) -> Cv {
+        let d = lanes(|l| 1.0 / (self.re[l] * self.re[l] + self.im[l] * self.im[l]));
+        Cv { re: lanes(|l| self.re[l] * d[l]), im: lanes(|l| -self.im[l] * d[l]) }
+    }
+
+    #[inline(always)]
+    fn neg(self) -> Cv {
+        Cv { re: lanes(|l| -self.re[l]), im: lanes(|l| -self.im[l]) }
+    }
+
+    #[inline(always)]
+    fn norm1(&self) -> V {
+        lanes(|l| self.re[l].abs() + self.im[l].abs())
+    }
+
+    /// Lane-wise `if mask { a } else { b }`.
+    #[inline(always)]
+    fn select(mask: &[bool; LANES], a: Cv, b: Cv) -> Cv {
+        Cv {
+            re: lanes(|l| if mask[l] { a.re[l] } else { b.re[l] }),
+            im: lanes(|l| if mask[l] { a.im[l] } else { b.im[l] }),
+        }
+    }
+}
+
+/// `h[p] = Σ_k P[k, p] Δ_k⁻¹` for every pair p, all lanes: a real (n × pairs)ᵀ by complex
+/// (n × LANES) product. LLVM vectorises this loop nest the wrong way round (gathers over k), so
+/// the AVX-512 build gets it written with intrinsics, blocks of 8 pairs held in registers.
+#[inline(always)]
+fn pair_sums(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F; slices are sized by the problem (checked below).
+            unsafe { pair_sums_avx512(problem, inv, h) };
+            return;
+        }
+    }
+    let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
+    h[..np].iter_mut().for_each(|v| *v = Z);
+    for k in 0..n {
+        let row = &problem.pair_products[k * stride..k * stride + np];
+        for (acc, &x) in h.iter_mut().zip(row) {
+            acc.axpy(inv[k], x);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn pair_sums_avx512(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
+    use core::arch::x86_64::*;
+    let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
+    assert!(inv.len() >= n && h.len() >= np && problem.pair_products.len() >= n * stride && LANES == 8);
+    let pp = problem.pair_products.as_ptr();
+    for p0 in (0..stride).step_by(8) {
+        let mut acc_re = [_mm512_setzero_pd(); 8];
+        let mut acc_im = [_mm512_setzero_pd(); 8];
+        for k in 0..n {
+            let d_re = _mm512_loadu_pd(inv[k].re.as_ptr());
+            let d_im = _mm512_loadu_pd(inv[k].im.as_ptr());
+            let row = pp.add(k * stride + p0);
+            for c in 0..8 {
+                let x = _mm512_set1_pd(*row.add(c));
+                acc_re[c] = _mm512_fmadd_pd(d_re, x, acc_re[c]);
+                acc_im[c] = _mm512_fmadd_pd(d_im, x, acc_im[c]);
+            }
+        }
+        for c in 0..8.min(np.saturating_sub(p0)) {
+            _mm512_storeu_pd(h[p0 + c].re.as_mut_ptr(), acc_re[c]);
+            _mm512_storeu_pd(h[p0 + c].im.as_mut_ptr(), acc_im[c]);
+        }
+    }
+}
+
+/// Same threshold as the scalar LU: below it the lane goes to the scalar path.
+const RELATIVE_PIVOT_TOLERANCE: f64 = 1e-13;
+
+/// Solves the lane systems `A x = b` in place (`a` row-major `size × size`), partial pivoting
+/// per lane scaled by the row magnitude. `false` if any lane has a negligible pivot.
+#[inline(always)]
+fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, inv_scale: &mut [V]) -> bool {
+    for i in 0..size {
+        let mut s: V = [0.0; LANES];
+        for j in 0..size {
+            let m = a[i * size + j].norm1();
+            for l in 0..LANES {
+                // Not f64::max: its NaN handling defeats vectorisation; NaN is caught below.
+                s[l] = if m[l] > s[l] { m[l] } else { s[l] };
+            }
+        }
+        if s.iter().any(|&v| !(v > 0.0 && v.is_finite())) || a[i * size..(i + 1) * size].iter().any(|z| z.norm1().iter().any(|v| v.is_nan())) {
+            return false;
+        }
+        inv_scale[i] = lanes(|l| 1.0 / s[l]);
+    }
+    for k in 0..size {
+        let mut best = lanes(|l| a[k * size + k].norm1()[l] * inv_scale[k][l]);
+        let mut best_row = [k; LANES];
+        for i in k + 1..size {
+            let r = a[i * size + k].norm1();
+            for l in 0..LANES {
+                let ratio = r[l] * inv_scale[i][l];
+                if ratio > best[l] {
+                    best[l] = ratio;
+                    best_row[l] = i;
+                }
+            }
+        }
+        if best.iter().any(|&v| !(v > RELATIVE_PIVOT_TOLERANCE)) {
+            return false;
+        }
+        // Per-lane row swaps, only for the rows some lane picked.
+        for i in k + 1..size {
+            let mask = best_row.map(|r| r == i);
+            if !mask.iter().any(|&m| m) {
+                continue;
+            }
+            for j in k..size {
+                let (x, y) = (a[k * size + j], a[i * size + j]);
+                a[k * size + j] = Cv::select(&mask, y, x);
+                a[i * size + j] = Cv::select(&mask, x, y);
+            }
+            let (x, y) = (b[k], b[i]);
+            b[k] = Cv::select(&mask, y, x);
+            b[i] = Cv::select(&mask, x, y);
+            let (x, y) = (inv_scale[k], inv_scale[i]);
+            inv_scale[k] = lanes(|l| if mask[l] { y[l] } else { x[l] });
+            inv_scale[i] = lanes(|l| if mask[l] { x[l] } else { y[l] });
+        }
+        let inv_pivot = a[k * size + k].inv();
+        let bk = b[k];
+        for i in k + 1..size {
+            let f = a[i * size + k].mul(inv_pivot);
+            for j in k + 1..size {
+                let akj = a[k * size + j];
+                a[i * size + j].fms(f, akj);
+            }
+            b[i].fms(f, bk);
+        }
+    }
+    for i in (0..size).rev() {
+        let mut s = b[i];
+        for j in i + 1..size {
+            s.fms(a[i * size + j], b[j]);
+        }
+        b[i] = s.mul(a[i * size + i].inv());
+    }
+    true
+}
+
+/// Buffers reused across the batches of a chunk.
+struct Workspace {
+    /// Per mount: k_i (3×3) and T_iᵀ k_i (6×3); K^p; all lane vectors.
+    kk: Vec<[[Cv; 3]; 3]>,
+    kpc: Vec<[[Cv; 3]; 6]>,
+    kp: [[Cv; 6]; 6],
+    inv: Vec<Cv>,
+    h: Vec<Cv>,
+    g: Vec<Cv>,
+    t: Vec<Cv>,
+    a: Vec<Cv>,
+    b: Vec<Cv>,
+    inv_scale: Vec<V>,
+    load: Vec<C64>,
+    forces: Vec<Cv>,
+    outputs: Vec<Cv>,
+}
+
+dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
+
+#[inline(always)]
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
+    let ModalDamping::Diagonal(beta) = &problem.damping else {
+        return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
+    };
+    let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
+    let size = 6 + m;
+    let mut ws = Workspace {
+        kk: vec![[[Z; 3]; 3]; problem.n_mounts()],
+        kpc: vec![[[Z; 3]; 6]; problem.n_mounts()],
+        kp: [[Z; 6]; 6],
+        inv: vec![Z; n],
+        h: vec![Z; np],
+        g: vec![Z; n],
+        t: vec![Z; n],
+        a: vec![Z; size * size],
+        b: vec![Z; size],
+        inv_scale: vec![[0.0; LANES]; size],
+        load: vec![C64::default(); n],
+        forces: vec![Z; m],
+        outputs: vec![Z; problem.n_outputs()],
+    };
+    let mut first = 0;
+    while first < chunk.len {
+        let count = LANES.min(chunk.len - first);
+        if !solve_batch(problem, beta, input, chunk, first, count, &mut ws) {
+            // A mode near resonance or a vanishing pivot: the scalar kernel handles (or names) it.
+            let mut sub = ChunkOut {
+                start: chunk.start + first,
+                len: count,
+                powertrain: &mut chunk.powertrain[6 * first..6 * (first + count)],
+                modal: &mut chunk.modal[n * first..n * (first + count)],
+                outputs: &mut chunk.outputs[problem.n_outputs() * first..problem.n_outputs() * (first + count)],
+                forces: &mut chunk.forces[m * first..m * (first + count)],
+                converged: &mut [],
+                terms: &mut [],
+            };
+            interface::solve_chunk(problem, input, &mut sub)?;
+        }
+        first += count;
+    }
+    Ok(())
+}
+
+/// The mount blocks of eqs. 8, 10, 17 for every lane, into `ws.kk`, `ws.kpc`, `ws.kp`
+/// (`T_i = [I | −S_i]` with `S_i θ = r_i × θ`, so `T_iᵀ k = [k; S k]` and
+/// `K^p = Σ [[k, −k S], [S k, −S k S]]`); returns the largest ‖k_i‖ per lane.
+#[inline(always)]
+fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &impl Fn(usize) -> usize, omega: &V, ws: &mut Workspace) -> V {
+    let nm = problem.n_mounts();
+    let mut scale: V = [0.0; LANES];
+    ws.kp = [[Z; 6]; 6];
+    for (i, geo) in problem.mounts.iter().enumerate() {
+        let props: [_; LANES] = std::array::from_fn(|l| input.mount_properties_at(index(l), nm)[i]);
+        let mut k = [[Z; 3]; 3];
+        for d in 0..3 {
+            // k(1 + jη) + jωc along local axis d, times a_d a_dᵀ.
+            let local = Cv {
+                re: lanes(|l| props[l].stiffness[d]),
+                im: lanes(|l| props[l].stiffness[d] * props[l].loss_factor + omega[l] * props[l].damping[d]),
+            };
+            let axis = geo.axes.column(d);
+            for r in 0..3 {
+                for c in 0..3 {
+                    k[r][c].axpy(local, axis[r] * axis[c]);
+                }
+            }
+        }
+        let o = geo.offset;
+        let skew = [[0.0, -o.z, o.y], [o.z, 0.0, -o.x], [-o.y, o.x, 0.0]];
+        // S k and k S.
+        let mut sk = [[Z; 3]; 3];
+        let mut ks = [[Z; 3]; 3];
+        for r in 0..3 {
+            for c in 0..3 {
+                for e in 0..3 {
+                    if skew[r][e] != 0.0 {
+                        sk[r][c].axpy(k[e][c], skew[r][e]);
+                    }
+                    if skew[e][c] != 0.0 {
+                        ks[r][c].axpy(k[r][e], skew[e][c]);
+                    }
+                }
+            }
+        }
+        for r in 0..3 {
+            for c in 0..3 {
+                ws.kpc[i][r][c] = k[r][c];
+                ws.kpc[i][3 + r][c] = sk[r][c];
+                ws.kp[r][c].axpy(k[r][c], 1.0);
+                ws.kp[r][3 + c].axpy(ks[r][c], -1.0);
+                ws.kp[3 + r][c].axpy(sk[r][c], 1.0);
+                for e in 0..3 {
+                    if skew[e][c] != 0.0 {
+                        ws.kp[3 + r][3 + c].axpy(sk[r][e], -skew[e][c]);
+                    }
+                }
+            }
+        }
+        let mut norm2: V = [0.0; LANES];
+        for row in &k {
+            for z in row {
+                for l in 0..LANES {
+                    norm2[l] += z.re[l] * z.re[l] + z.im[l] * z.im[l];
+                }
+            }
+        }
+        for l in 0..LANES {
+            scale[l] = scale[l].max(norm2[l].sqrt());
+        }
+        ws.kk[i] = k;
+    }
+    scale
+}
+
+/// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
+/// repeat the last frequency). `false`, with nothing written, when the batch needs the scalar path.
+#[inline(always)]
+fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut Workspace) -> bool {
+    let (n, m) = (problem.n_modes(), problem.n_interface());
+    let (n_loads, nm) = (problem.n_loads(), problem.n_mounts());
+    let size = 6 + m;
+    let index = |l: usize| chunk.start + first + l.min(count - 1);
+    let omega = lanes(|l| input.omega(index(l)));
+    let scale = mount_blocks(problem, input, &index, &omega, ws);
+
+    // Δ⁻¹ per mode and lane; any near-resonant mode sends the batch to the scalar path.
+    for k in 0..n {
+        let (wk, bk) = (problem.omega_modes[k], beta[k]);
+        let delta = Cv { re: lanes(|l| wk * wk - omega[l] * omega[l]), im: lanes(|l| omega[l] * bk) };
+        for l in 0..LANES {
+            if near_resonance(delta.lane(l), scale[l], problem.attach_weight[k]) {
+                return false;
+            }
+        }
+        ws.inv[k] = delta.inv();
+    }
+
+    // H = Φ_a Δ⁻¹ Φ_aᵀ (packed pairs): the O(n (3Nm)²) heart of the method.
+    pair_sums(problem, &ws.inv, &mut ws.h);
+
+    // Mount blocks as lane vectors.
+    let mass = &problem.mass_matrix;
+    let a = &mut ws.a;
+    a.iter_mut().for_each(|v| *v = Z);
+    let w2 = lanes(|l| omega[l] * omega[l]);
+    for r in 0..6 {
+        for c in 0..6 {
+            let mut v = ws.kp[r][c];
+            let mrc = mass[(r, c)];
+            if mrc != 0.0 {
+                for l in 0..LANES {
+                    v.re[l] -= w2[l] * mrc;
+                }
+            }
+            a[r * size + c] = v;
+        }
+    }
+    let (kk, kpc) = (&ws.kk, &ws.kpc);
+    for i in 0..nm {
+        for r in 0..6 {
+            for d in 0..3 {
+                a[r * size + 6 + 3 * i + d] = kpc[i][r][d].neg();
+            }
+        }
+    }
+    // Interface rows: [−H K̂^cp | I + H K̂^cc]; H symmetric from the packed pairs.
+    let pair = |x: usize, y: usize| {
+        let (lo, hi) = if x <= y { (x, y) } else { (y, x) };
+        lo * m - lo * (lo + 1) / 2 + hi
+    };
+    for row_a in 0..m {
+        let row = 6 + row_a;
+        for i in 0..nm {
+            let hb = [ws.h[pair(row_a, 3 * i)], ws.h[pair(row_a, 3 * i + 1)], ws.h[pair(row_a, 3 * i + 2)]];
+            for col in 0..6 {
+                // (K̂^cp)_{3i+d, col} = (T_iᵀ k_i)_{col, d}
+                let cell = &mut a[row * size + col];
+                for d in 0..3 {
+                    cell.fms(hb[d], kpc[i][col][d]);
+                }
+            }
+            for d in 0..3 {
+                let cell = &mut a[row * size + 6 + 3 * i + d];
+                for e in 0..3 {
+                    cell.fma(hb[e], kk[i][e][d]);
+                }
+            }
+        }
+        for l in 0..LANES {
+            a[row * size + 6 + row_a].re[l] += 1.0;
+        }
+    }
+
+    // Right-hand side [F^p; Φ_a Δ⁻¹ g] and the modal load g.
+    let b = &mut ws.b;
+    for r in 0..6 {
+        b[r] = Cv::from_fn(|l| input.powertrain_load_at(index(l))[r]);
+    }
+    for r in 6..size {
+        b[r] = Z;
+    }
+    if n_loads > 0 {
+        for l in 0..LANES {
+            modal_load(problem, input.chassis_load_at(index(l), n_loads), &mut ws.load);
+            for k in 0..n {
+                ws.g[k].re[l] = ws.load[k].re;
+                ws.g[k].im[l] = ws.load[k].im;
+            }
+        }
+        for k in 0..n {
+            let y = ws.inv[k].mul(ws.g[k]);
+            for row_a in 0..m {
+                b[6 + row_a].axpy(y, problem.phi_attach_rows[row_a * n + k]);
+            }
+        }
+    }
+    if !lu_solve(a, b, size, &mut ws.inv_scale) {
+        return false;
+    }
+
+    // Forces on the chassis −f = K̂^cp Q − K̂^cc u, per mount and lane.
+    let forces = &mut ws.forces;
+    for i in 0..nm {
+        for d in 0..3 {
+            let mut f = Z;
+            for c in 0..6 {
+                f.fma(kpc[i][c][d], b[c]);
+            }
+            for e in 0..3 {
+                f.fms(kk[i][d][e], b[6 + 3 * i + e]);
+            }
+            forces[3 * i + d] = f;
+        }
+    }
+    // q = Δ⁻¹ (g + Φ_aᵀ(−f)).
+    for k in 0..n {
+        let mut t = if n_loads > 0 { ws.g[k] } else { Z };
+        for (row_a, f) in forces.iter().enumerate() {
+            t.axpy(*f, problem.phi_attach_rows[row_a * n + k]);
+        }
+        ws.t[k] = ws.inv[k].mul(t);
+    }
+    let q = &ws.t;
+    let outputs = &mut ws.outputs;
+    for (r, y) in outputs.iter_mut().enumerate() {
+        *y = Z;
+        let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+        for k in 0..n {
+            y.axpy(q[k], phi[k]);
+        }
+    }
+    // Overflow or NaN anywhere in a lane shows in the lane's sum of everything it returns.
+    let mut total = Z;
+    for v in b[..6].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()) {
+        for l in 0..LANES {
+            total.re[l] += v.re[l] + v.im[l];
+        }
+    }
+    if total.re[..count].iter().any(|v| !v.is_finite()) {
+        return false;
+    }
+    for l in 0..count {
+        let out = chunk.at(first + l);
+        for r in 0..6 {
+            out.powertrain[r] = b[r].lane(l);
+        }
+        for (o, v) in out.modal.iter_mut().zip(q.iter()) {
+            *o = v.lane(l);
+        }
+        for (o, y) in out.outputs.iter_mut().zip(outputs.iter()) {
+            *o = y.lane(l);
+        }
+        for (o, f) in out.forces.iter_mut().zip(forces.iter()) {
+            *o = f.lane(l);
+        }
+    }
+    true
+}
