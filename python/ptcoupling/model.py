@@ -14,6 +14,7 @@ from .basis import ModalBasis
 from .mount import Mount
 from .powertrain import Powertrain
 from .response import CouplingMatrix, Response
+from .table import Table
 
 METHODS = ("exact", "neumann", "second_order", "diagonal")
 #: Default stopping rule of the Neumann series: increment below this, relative to the sum.
@@ -80,9 +81,23 @@ class CoupledModel:
         self._attach_rows = np.asarray(rows, dtype=np.int64)
         self._offsets = np.ascontiguousarray([m.position - powertrain.cg for m in mounts], dtype=np.float64)
         self._axes = np.ascontiguousarray([m.axes for m in mounts], dtype=np.float64)
+        # The model snapshots its inputs here: the per-call work is only what depends on the call.
+        self._chassis_arrays = (np.ascontiguousarray(chassis.omega), chassis._native_damping())
+        self._mass_matrix = powertrain.mass_matrix
+        self._constant_mounts = not any(isinstance(p, Table) for m in mounts
+                                        for p in (m.stiffness, m.damping, m.loss_factor))
 
     # -- helpers -----------------------------------------------------------------------------
     def _mount_arrays(self, f: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Stiffness, damping (F, Nm, 3) and loss factor (F, Nm) of every mount at ``f``."""
+        if self._constant_mounts:
+            nm = len(self.mounts)
+            k = np.array([m.stiffness for m in self.mounts], dtype=np.float64)
+            c = np.array([m.damping for m in self.mounts], dtype=np.float64)
+            eta = np.array([m.loss_factor for m in self.mounts], dtype=np.float64)
+            return (np.ascontiguousarray(np.broadcast_to(k, (f.size, nm, 3))),
+                    np.ascontiguousarray(np.broadcast_to(c, (f.size, nm, 3))),
+                    np.ascontiguousarray(np.broadcast_to(eta, (f.size, nm))))
         props = [m.local_properties(f) for m in self.mounts]
         stiffness = np.ascontiguousarray(np.stack([p[0] for p in props], axis=1), dtype=np.float64)
         damping = np.ascontiguousarray(np.stack([p[1] for p in props], axis=1), dtype=np.float64)
@@ -90,9 +105,8 @@ class CoupledModel:
         return stiffness, damping, loss
 
     def _common(self) -> Tuple[Any, ...]:
-        c = self.chassis
-        return (c.shapes, self._attach_rows, np.ascontiguousarray(c.omega), c._native_damping(),
-                self.powertrain.mass_matrix, self._offsets, self._axes)
+        return (self.chassis.shapes, self._attach_rows, *self._chassis_arrays, self._mass_matrix,
+                self._offsets, self._axes)
 
     def _powertrain_load(self, value: Any, f: int) -> np.ndarray:
         if value is None:
