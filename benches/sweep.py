@@ -438,7 +438,8 @@ def machine_header():
             blas = "unknown (see numpy.show_config())"
     try:
         import ptcoupling
-        ptcv = getattr(ptcoupling, "__version__", "installed")
+        from ptcoupling import _native
+        ptcv = "%s (vector kernels: %s)" % (getattr(ptcoupling, "__version__", "installed"), _native.simd_level())
     except Exception as exc:  # noqa: BLE001
         ptcv = "not importable (%s)" % type(exc).__name__
     env = ", ".join("%s=%s" % (k, os.environ.get(k, "unset")) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"))

@@ -219,21 +219,6 @@ pub struct CouplingMatrices {
     pub spectral_radius: f64,
 }
 
-impl CouplingMatrices {
-    /// `D = [[0, A], [B, 0]]`, (6 + n) × (6 + n).
-    pub fn d(&self) -> Mat<C64> {
-        let n = self.a.ncols();
-        let mut d = Mat::<C64>::zeros(6 + n, 6 + n);
-        for i in 0..6 {
-            for k in 0..n {
-                d[(i, 6 + k)] = self.a[(i, k)];
-                d[(6 + k, i)] = self.b[(k, i)];
-            }
-        }
-        d
-    }
-}
-
 /// Z^p, Z^c, A, B and ρ(D) at one frequency, by dense factorisation (for inspection; the
 /// sweeps never form Z^c).
 pub fn coupling_matrices(problem: &Problem, props: &[MountProperties], frequency_hz: f64) -> Result<CouplingMatrices> {

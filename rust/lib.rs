@@ -9,6 +9,9 @@
 //! the attachment/output/load rows of the modal basis, modal frequencies and damping);
 //! [`sweep`] runs the frequency loop in parallel chunks and calls one of the [`solve`] kernels.
 
+// `!(x > tol)` is meant: it is true for NaN too. Index loops mirror the equations' subscripts.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop, clippy::too_many_arguments)]
+
 pub mod coupling;
 pub mod error;
 pub mod kernels;

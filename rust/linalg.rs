@@ -4,7 +4,7 @@
 //! small for faer's blocked LU to pay off and variable in size, so it gets a plain LU with
 //! scaled partial pivoting on a reusable buffer (no allocation per frequency).
 
-use faer::linalg::solvers::Solve;
+use faer::linalg::solvers::{PartialPivLu, Solve};
 use faer::{Mat, MatRef};
 
 use crate::C64;
@@ -139,22 +139,25 @@ impl SmallLu {
     }
 }
 
-/// Solves `A X = B` in place with faer's partial-pivoting LU; `Err` when a pivot of U is
-/// negligible against the largest entry of A (mixed units make this a coarse test, so the
-/// callers also check the results for finiteness).
-pub fn dense_solve_in_place(a: MatRef<'_, C64>, rhs: &mut Mat<C64>) -> Result<(), SingularMatrix> {
+/// faer's partial-pivoting LU of A, or `Err` when a pivot of U is negligible against the
+/// largest entry of A (mixed units make this a coarse test, so the callers also check their
+/// results for finiteness).
+pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatrix> {
     let scale = max_norm1(a);
     if !(scale > 0.0) || !scale.is_finite() {
         return Err(SingularMatrix);
     }
     let lu = a.partial_piv_lu();
     let u = lu.U();
-    for i in 0..u.nrows() {
-        if !(norm1(u[(i, i)]) > 1e-15 * scale) {
-            return Err(SingularMatrix);
-        }
+    if (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > 1e-15 * scale)) {
+        return Err(SingularMatrix);
     }
-    lu.solve_in_place(rhs.as_mut());
+    Ok(lu)
+}
+
+/// Solves `A X = B` in place (see [`checked_lu`]).
+pub fn dense_solve_in_place(a: MatRef<'_, C64>, rhs: &mut Mat<C64>) -> Result<(), SingularMatrix> {
+    checked_lu(a)?.solve_in_place(rhs.as_mut());
     Ok(())
 }
 

@@ -130,6 +130,16 @@ impl Problem {
         })
     }
 
+    /// The same problem with other output and load rows (the rest is shared work already done).
+    pub fn with_rows(&self, phi_output: Mat<f64>, phi_load: Mat<f64>) -> Result<Self> {
+        let n = self.n_modes();
+        if phi_output.ncols() != n || phi_load.ncols() != n {
+            return Err(invalid("output and load rows must have one column per mode"));
+        }
+        let phi_output_rows = (0..phi_output.nrows()).flat_map(|r| (0..n).map(move |c| (r, c))).map(|(r, c)| phi_output[(r, c)]).collect();
+        Ok(Self { phi_output, phi_load, phi_output_rows, ..self.clone() })
+    }
+
     pub fn n_modes(&self) -> usize {
         self.omega_modes.len()
     }

@@ -13,18 +13,18 @@ F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 C128 = npt.NDArray[np.complex128]
 
-def frequency_response(
-    shapes: F64, attach_rows: I64, output_rows: I64, load_rows: I64, omega_modes: F64, damping: F64,
-    mass_matrix: F64, offsets: F64, axes: F64, frequencies: F64, stiffness: F64, mount_damping: F64,
-    loss_factor: F64, powertrain_load: C128, chassis_load: C128, method: str, order: Optional[int],
-    tolerance: float, max_terms: int,
-) -> Tuple[C128, C128, C128, C128, npt.NDArray[np.bool_], npt.NDArray[np.uint32]]: ...
-def spectral_radius(
-    shapes: F64, attach_rows: I64, omega_modes: F64, damping: F64, mass_matrix: F64, offsets: F64,
-    axes: F64, frequencies: F64, stiffness: F64, mount_damping: F64, loss_factor: F64,
-) -> F64: ...
-def coupling_matrix(
-    shapes: F64, attach_rows: I64, omega_modes: F64, damping: F64, mass_matrix: F64, offsets: F64,
-    axes: F64, frequency: float, stiffness: F64, mount_damping: F64, loss_factor: F64,
-) -> Tuple[C128, C128, C128, C128, float]: ...
+class CoupledCore:
+    """The frequency-independent part of a model (rows of Φ at the mounts, β, M^p, mounts)."""
+
+    def __init__(self, shapes: F64, attach_rows: I64, omega_modes: F64, damping: F64, mass_matrix: F64,
+                 offsets: F64, axes: F64) -> None: ...
+    def frequency_response(
+        self, shapes: F64, output_rows: I64, load_rows: I64, frequencies: F64, stiffness: F64,
+        mount_damping: F64, loss_factor: F64, powertrain_load: C128, chassis_load: C128, method: str,
+        order: Optional[int], tolerance: float, max_terms: int,
+    ) -> Tuple[C128, C128, C128, C128, npt.NDArray[np.bool_], npt.NDArray[np.uint32]]: ...
+    def spectral_radius(self, frequencies: F64, stiffness: F64, mount_damping: F64, loss_factor: F64) -> F64: ...
+    def coupling_matrix(self, frequency: float, stiffness: F64, mount_damping: F64,
+                        loss_factor: F64) -> Tuple[C128, C128, C128, C128, float]: ...
+
 def simd_level() -> str: ...

@@ -82,8 +82,9 @@ class CoupledModel:
         self._offsets = np.ascontiguousarray([m.position - powertrain.cg for m in mounts], dtype=np.float64)
         self._axes = np.ascontiguousarray([m.axes for m in mounts], dtype=np.float64)
         # The model snapshots its inputs here: the per-call work is only what depends on the call.
-        self._chassis_arrays = (np.ascontiguousarray(chassis.omega), chassis._native_damping())
-        self._mass_matrix = powertrain.mass_matrix
+        self._core = _native.CoupledCore(chassis.shapes, self._attach_rows, np.ascontiguousarray(chassis.omega),
+                                         chassis._native_damping(), powertrain.mass_matrix, self._offsets,
+                                         self._axes)
         self._constant_mounts = not any(isinstance(p, Table) for m in mounts
                                         for p in (m.stiffness, m.damping, m.loss_factor))
 
@@ -103,10 +104,6 @@ class CoupledModel:
         damping = np.ascontiguousarray(np.stack([p[1] for p in props], axis=1), dtype=np.float64)
         loss = np.ascontiguousarray(np.stack([p[2] for p in props], axis=1), dtype=np.float64)
         return stiffness, damping, loss
-
-    def _common(self) -> Tuple[Any, ...]:
-        return (self.chassis.shapes, self._attach_rows, *self._chassis_arrays, self._mass_matrix,
-                self._offsets, self._axes)
 
     def _powertrain_load(self, value: Any, f: int) -> np.ndarray:
         if value is None:
@@ -200,10 +197,9 @@ class CoupledModel:
         load_rows, load_amps = self._chassis_load(chassis_load, f.size)
         out_rows, labels = self._output_rows(outputs)
         stiffness, damping, loss = self._mount_arrays(f)
-        shapes, attach_rows, *chassis_and_mounts = self._common()
-        pt, modal, out, forces, converged, terms = _native.frequency_response(
-            shapes, attach_rows, out_rows, load_rows, *chassis_and_mounts,
-            f, stiffness, damping, loss, fp, load_amps, method, order, NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS)
+        pt, modal, out, forces, converged, terms = self._core.frequency_response(
+            self.chassis.shapes, out_rows, load_rows, f, stiffness, damping, loss, fp, load_amps, method, order,
+            NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS)
         nf, n = f.size, self.chassis.n_modes
         series = method == "neumann"
         if series and order is None and not converged.all():
@@ -225,7 +221,7 @@ class CoupledModel:
         """
         f = _frequencies(frequencies)
         stiffness, damping, loss = self._mount_arrays(f)
-        return _native.spectral_radius(*self._common(), f, stiffness, damping, loss)
+        return self._core.spectral_radius(f, stiffness, damping, loss)
 
     def coupling_matrix(self, frequency: float) -> CouplingMatrix:
         """Z^p, Z^c, A, B, D and ρ(D) at one frequency (Hz), dense (Z^c is n × n)."""
@@ -233,7 +229,7 @@ class CoupledModel:
         if f.size != 1:
             raise InputError(f"frequency: expected one frequency in Hz, got {f.size}")
         stiffness, damping, loss = self._mount_arrays(f)
-        zp, zc, a, b, rho = _native.coupling_matrix(*self._common(), float(f[0]), stiffness, damping, loss)
+        zp, zc, a, b, rho = self._core.coupling_matrix(float(f[0]), stiffness, damping, loss)
         n = self.chassis.n_modes
         return CouplingMatrix(float(f[0]), zp.reshape(6, 6), zc.reshape(n, n), a.reshape(6, n),
                               b.reshape(n, 6), float(rho))

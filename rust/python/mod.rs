@@ -7,7 +7,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use faer::Mat;
 use nalgebra::{Matrix3, Matrix6, Vector3};
 use numpy::ndarray::ArrayView2;
-use numpy::{Complex64, PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{Complex64, PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -61,57 +61,164 @@ fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, name: &str) -> P
     a.as_slice().map_err(|_| input_err(format!("{name}: expected a contiguous array")))
 }
 
-/// The frequency-independent part, built from the Python layer's validated arrays.
-#[allow(clippy::too_many_arguments)]
-fn build_problem(
-    shapes: &PyReadonlyArray2<'_, f64>,
-    attach_rows: &PyReadonlyArray1<'_, i64>,
-    output_rows: &PyReadonlyArray1<'_, i64>,
-    load_rows: &PyReadonlyArray1<'_, i64>,
-    omega_modes: &PyReadonlyArray1<'_, f64>,
-    damping: &PyReadonlyArray2<'_, f64>,
-    mass_matrix: &PyReadonlyArray2<'_, f64>,
-    offsets: &PyReadonlyArray2<'_, f64>,
-    axes: &PyReadonlyArray3<'_, f64>,
-) -> PyResult<Problem> {
-    let view = shapes.as_array();
-    let n = view.dim().1;
-    let omega = slice(omega_modes, "frequencies")?.to_vec();
-    if omega.len() != n {
-        return Err(input_err(format!("frequencies: expected {n} modal frequencies, got {}", omega.len())));
-    }
+fn damping_from(damping: &PyReadonlyArray2<'_, f64>, n: usize) -> PyResult<ModalDamping> {
     let damping = damping.as_array();
-    let damping = match damping.dim() {
-        (1, len) if len == n => ModalDamping::Diagonal(damping.row(0).to_vec()),
-        (r, c) if r == n && c == n => ModalDamping::Full(Mat::from_fn(n, n, |i, j| damping[[i, j]])),
-        _ => return Err(input_err("damping: expected (1, n) diagonal or (n, n) full modal damping")),
-    };
-    let mm = mass_matrix.as_array();
-    if mm.dim() != (6, 6) {
-        return Err(input_err("mass matrix: expected (6, 6)"));
+    match damping.dim() {
+        (1, len) if len == n => Ok(ModalDamping::Diagonal(damping.row(0).to_vec())),
+        (r, c) if r == n && c == n => Ok(ModalDamping::Full(Mat::from_fn(n, n, |i, j| damping[[i, j]]))),
+        _ => Err(input_err("damping: expected (1, n) diagonal or (n, n) full modal damping")),
     }
-    let offsets = offsets.as_array();
-    let axes = axes.as_array();
+}
+
+fn mounts_from(offsets: &PyReadonlyArray2<'_, f64>, axes: &PyReadonlyArray3<'_, f64>) -> PyResult<Vec<MountGeometry>> {
+    let (offsets, axes) = (offsets.as_array(), axes.as_array());
     let nm = offsets.dim().0;
     if offsets.dim().1 != 3 || axes.dim() != (nm, 3, 3) {
         return Err(input_err("mounts: expected (Nm, 3) offsets and (Nm, 3, 3) axes"));
     }
-    let mounts = (0..nm)
+    Ok((0..nm)
         .map(|i| MountGeometry {
             offset: Vector3::new(offsets[[i, 0]], offsets[[i, 1]], offsets[[i, 2]]),
             axes: Matrix3::from_fn(|r, c| axes[[i, r, c]]),
         })
-        .collect();
-    Problem::new(
-        Matrix6::from_fn(|r, c| mm[[r, c]]),
-        mounts,
-        gather_rows(&view, slice(attach_rows, "mounts")?, "mount nodes")?,
-        gather_rows(&view, slice(output_rows, "outputs")?, "outputs")?,
-        gather_rows(&view, slice(load_rows, "chassis_load")?, "chassis_load")?,
-        omega,
-        damping,
-    )
-    .map_err(to_py_err)
+        .collect())
+}
+
+/// The frequency-independent part of a coupled model (powertrain, mounts, the attachment rows
+/// of Φ, modal frequencies and damping), built once per `CoupledModel`; Φ itself is borrowed
+/// per call, never copied.
+#[pyclass(frozen, module = "ptcoupling._native")]
+struct CoupledCore {
+    problem: Problem,
+}
+
+#[pymethods]
+impl CoupledCore {
+    #[new]
+    #[pyo3(signature = (shapes, attach_rows, omega_modes, damping, mass_matrix, offsets, axes))]
+    fn new(
+        shapes: PyReadonlyArray2<'_, f64>,
+        attach_rows: PyReadonlyArray1<'_, i64>,
+        omega_modes: PyReadonlyArray1<'_, f64>,
+        damping: PyReadonlyArray2<'_, f64>,
+        mass_matrix: PyReadonlyArray2<'_, f64>,
+        offsets: PyReadonlyArray2<'_, f64>,
+        axes: PyReadonlyArray3<'_, f64>,
+    ) -> PyResult<Self> {
+        let view = shapes.as_array();
+        let n = view.dim().1;
+        let omega = slice(&omega_modes, "frequencies")?.to_vec();
+        if omega.len() != n {
+            return Err(input_err(format!("frequencies: expected {n} modal frequencies, got {}", omega.len())));
+        }
+        let mm = mass_matrix.as_array();
+        if mm.dim() != (6, 6) {
+            return Err(input_err("mass matrix: expected (6, 6)"));
+        }
+        let problem = Problem::new(
+            Matrix6::from_fn(|r, c| mm[[r, c]]),
+            mounts_from(&offsets, &axes)?,
+            gather_rows(&view, slice(&attach_rows, "mounts")?, "mount nodes")?,
+            Mat::zeros(0, n),
+            Mat::zeros(0, n),
+            omega,
+            damping_from(&damping, n)?,
+        )
+        .map_err(to_py_err)?;
+        Ok(Self { problem })
+    }
+
+    /// Frequency response; flat arrays (the Python layer reshapes them).
+    #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, stiffness, mount_damping, loss_factor,
+                        powertrain_load, chassis_load, method, order, tolerance, max_terms))]
+    #[allow(clippy::too_many_arguments)]
+    fn frequency_response<'py>(
+        &self,
+        py: Python<'py>,
+        shapes: PyReadonlyArray2<'py, f64>,
+        output_rows: PyReadonlyArray1<'py, i64>,
+        load_rows: PyReadonlyArray1<'py, i64>,
+        frequencies: PyReadonlyArray1<'py, f64>,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+        powertrain_load: PyReadonlyArray2<'py, Complex64>,
+        chassis_load: PyReadonlyArray2<'py, Complex64>,
+        method: &str,
+        order: Option<usize>,
+        tolerance: f64,
+        max_terms: usize,
+    ) -> PyResult<SweepArrays<'py>> {
+        let view = shapes.as_array();
+        if view.dim().1 != self.problem.n_modes() {
+            return Err(input_err("shapes: the basis has changed since the model was built"));
+        }
+        let problem = self
+            .problem
+            .with_rows(
+                gather_rows(&view, slice(&output_rows, "outputs")?, "outputs")?,
+                gather_rows(&view, slice(&load_rows, "chassis_load")?, "chassis_load")?,
+            )
+            .map_err(to_py_err)?;
+        let freqs = slice(&frequencies, "frequencies")?;
+        let f = freqs.len();
+        let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, problem.n_mounts())?;
+        let fp = complex_rows(&powertrain_load, f, 6, "powertrain_load")?;
+        let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
+        let method = parse_method(method, order, tolerance, max_terms)?;
+        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc };
+        let out = run_detached(py, || sweep::frequency_response(&problem, &input, method))?;
+        Ok((
+            PyArray1::from_vec(py, out.powertrain),
+            PyArray1::from_vec(py, out.modal),
+            PyArray1::from_vec(py, out.outputs),
+            PyArray1::from_vec(py, out.mount_forces),
+            PyArray1::from_vec(py, out.converged),
+            PyArray1::from_vec(py, out.terms),
+        ))
+    }
+
+    /// ρ(D) at each frequency.
+    fn spectral_radius<'py>(
+        &self,
+        py: Python<'py>,
+        frequencies: PyReadonlyArray1<'py, f64>,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let freqs = slice(&frequencies, "frequencies")?;
+        let f = freqs.len();
+        let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, self.problem.n_mounts())?;
+        let fp = vec![Complex64::new(0.0, 0.0); 6 * f];
+        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[] };
+        let rho = run_detached(py, || sweep::spectral_radius(&self.problem, &input))?;
+        Ok(PyArray1::from_vec(py, rho))
+    }
+
+    /// Z^p (6×6), Z^c (n×n), A (6×n), B (n×6) as flat row-major arrays, and ρ(D), at one frequency.
+    fn coupling_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        frequency: f64,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<CouplingArrays<'py>> {
+        if !frequency.is_finite() || frequency < 0.0 {
+            return Err(input_err("frequency: expected a finite value >= 0 Hz"));
+        }
+        let props = mount_properties(&stiffness, &mount_damping, &loss_factor, 1, self.problem.n_mounts())?;
+        let cm = run_detached(py, || coupling_matrices(&self.problem, &props, frequency))?;
+        let zp: Vec<Complex64> = (0..6).flat_map(|i| (0..6).map(move |j| (i, j))).map(|(i, j)| cm.zp[(i, j)]).collect();
+        Ok((
+            PyArray1::from_vec(py, zp),
+            PyArray1::from_vec(py, row_major(&cm.zc)),
+            PyArray1::from_vec(py, row_major(&cm.a)),
+            PyArray1::from_vec(py, row_major(&cm.b)),
+            cm.spectral_radius,
+        ))
+    }
 }
 
 fn mount_properties(
@@ -165,83 +272,6 @@ type SweepArrays<'py> = (
     Bound<'py, PyArray1<u32>>,
 );
 
-/// Frequency response of the coupled problem; flat arrays (the Python layer reshapes them).
-#[pyfunction]
-#[pyo3(signature = (shapes, attach_rows, output_rows, load_rows, omega_modes, damping, mass_matrix, offsets, axes,
-                    frequencies, stiffness, mount_damping, loss_factor, powertrain_load, chassis_load,
-                    method, order, tolerance, max_terms))]
-#[allow(clippy::too_many_arguments)]
-fn frequency_response<'py>(
-    py: Python<'py>,
-    shapes: PyReadonlyArray2<'py, f64>,
-    attach_rows: PyReadonlyArray1<'py, i64>,
-    output_rows: PyReadonlyArray1<'py, i64>,
-    load_rows: PyReadonlyArray1<'py, i64>,
-    omega_modes: PyReadonlyArray1<'py, f64>,
-    damping: PyReadonlyArray2<'py, f64>,
-    mass_matrix: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray2<'py, f64>,
-    axes: PyReadonlyArray3<'py, f64>,
-    frequencies: PyReadonlyArray1<'py, f64>,
-    stiffness: PyReadonlyArray3<'py, f64>,
-    mount_damping: PyReadonlyArray3<'py, f64>,
-    loss_factor: PyReadonlyArray2<'py, f64>,
-    powertrain_load: PyReadonlyArray2<'py, Complex64>,
-    chassis_load: PyReadonlyArray2<'py, Complex64>,
-    method: &str,
-    order: Option<usize>,
-    tolerance: f64,
-    max_terms: usize,
-) -> PyResult<SweepArrays<'py>> {
-    let problem = build_problem(&shapes, &attach_rows, &output_rows, &load_rows, &omega_modes, &damping, &mass_matrix, &offsets, &axes)?;
-    let freqs = slice(&frequencies, "frequencies")?;
-    let f = freqs.len();
-    let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, problem.n_mounts())?;
-    let fp = complex_rows(&powertrain_load, f, 6, "powertrain_load")?;
-    let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
-    let method = parse_method(method, order, tolerance, max_terms)?;
-    let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc };
-    let out = run_detached(py, || sweep::frequency_response(&problem, &input, method))?;
-    Ok((
-        PyArray1::from_vec(py, out.powertrain),
-        PyArray1::from_vec(py, out.modal),
-        PyArray1::from_vec(py, out.outputs),
-        PyArray1::from_vec(py, out.mount_forces),
-        PyArray1::from_vec(py, out.converged),
-        PyArray1::from_vec(py, out.terms),
-    ))
-}
-
-/// ρ(D) at each frequency.
-#[pyfunction]
-#[pyo3(signature = (shapes, attach_rows, omega_modes, damping, mass_matrix, offsets, axes,
-                    frequencies, stiffness, mount_damping, loss_factor))]
-#[allow(clippy::too_many_arguments)]
-fn spectral_radius<'py>(
-    py: Python<'py>,
-    shapes: PyReadonlyArray2<'py, f64>,
-    attach_rows: PyReadonlyArray1<'py, i64>,
-    omega_modes: PyReadonlyArray1<'py, f64>,
-    damping: PyReadonlyArray2<'py, f64>,
-    mass_matrix: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray2<'py, f64>,
-    axes: PyReadonlyArray3<'py, f64>,
-    frequencies: PyReadonlyArray1<'py, f64>,
-    stiffness: PyReadonlyArray3<'py, f64>,
-    mount_damping: PyReadonlyArray3<'py, f64>,
-    loss_factor: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let none = numpy::PyArray1::<i64>::zeros(py, 0, false).readonly();
-    let problem = build_problem(&shapes, &attach_rows, &none, &none, &omega_modes, &damping, &mass_matrix, &offsets, &axes)?;
-    let freqs = slice(&frequencies, "frequencies")?;
-    let f = freqs.len();
-    let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, problem.n_mounts())?;
-    let fp = vec![Complex64::new(0.0, 0.0); 6 * f];
-    let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[] };
-    let rho = run_detached(py, || sweep::spectral_radius(&problem, &input))?;
-    Ok(PyArray1::from_vec(py, rho))
-}
-
 type CouplingArrays<'py> = (
     Bound<'py, PyArray1<Complex64>>,
     Bound<'py, PyArray1<Complex64>>,
@@ -252,42 +282,6 @@ type CouplingArrays<'py> = (
 
 fn row_major(m: &Mat<Complex64>) -> Vec<Complex64> {
     (0..m.nrows()).flat_map(|i| (0..m.ncols()).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect()
-}
-
-/// Z^p (6×6), Z^c (n×n), A (6×n), B (n×6) as flat row-major arrays, and ρ(D), at one frequency.
-#[pyfunction]
-#[pyo3(signature = (shapes, attach_rows, omega_modes, damping, mass_matrix, offsets, axes,
-                    frequency, stiffness, mount_damping, loss_factor))]
-#[allow(clippy::too_many_arguments)]
-fn coupling_matrix<'py>(
-    py: Python<'py>,
-    shapes: PyReadonlyArray2<'py, f64>,
-    attach_rows: PyReadonlyArray1<'py, i64>,
-    omega_modes: PyReadonlyArray1<'py, f64>,
-    damping: PyReadonlyArray2<'py, f64>,
-    mass_matrix: PyReadonlyArray2<'py, f64>,
-    offsets: PyReadonlyArray2<'py, f64>,
-    axes: PyReadonlyArray3<'py, f64>,
-    frequency: f64,
-    stiffness: PyReadonlyArray3<'py, f64>,
-    mount_damping: PyReadonlyArray3<'py, f64>,
-    loss_factor: PyReadonlyArray2<'py, f64>,
-) -> PyResult<CouplingArrays<'py>> {
-    let none = numpy::PyArray1::<i64>::zeros(py, 0, false).readonly();
-    let problem = build_problem(&shapes, &attach_rows, &none, &none, &omega_modes, &damping, &mass_matrix, &offsets, &axes)?;
-    if !frequency.is_finite() || frequency < 0.0 {
-        return Err(input_err("frequency: expected a finite value >= 0 Hz"));
-    }
-    let props = mount_properties(&stiffness, &mount_damping, &loss_factor, 1, problem.n_mounts())?;
-    let cm = run_detached(py, || coupling_matrices(&problem, &props, frequency))?;
-    let zp: Vec<Complex64> = (0..6).flat_map(|i| (0..6).map(move |j| (i, j))).map(|(i, j)| cm.zp[(i, j)]).collect();
-    Ok((
-        PyArray1::from_vec(py, zp),
-        PyArray1::from_vec(py, row_major(&cm.zc)),
-        PyArray1::from_vec(py, row_major(&cm.a)),
-        PyArray1::from_vec(py, row_major(&cm.b)),
-        cm.spectral_radius,
-    ))
 }
 
 /// The instruction set the vector kernels run with on this CPU ("avx512", "avx2+fma", "baseline").
@@ -301,9 +295,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InputError", m.py().get_type::<InputError>())?;
     m.add("SingularSystemError", m.py().get_type::<SingularSystemError>())?;
     m.add("InternalError", m.py().get_type::<InternalError>())?;
-    m.add_function(wrap_pyfunction!(frequency_response, m)?)?;
-    m.add_function(wrap_pyfunction!(spectral_radius, m)?)?;
-    m.add_function(wrap_pyfunction!(coupling_matrix, m)?)?;
+    m.add_class::<CoupledCore>()?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     Ok(())
 }

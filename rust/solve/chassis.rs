@@ -6,7 +6,7 @@ use faer::Mat;
 
 use crate::coupling::{chassis_dynamic_stiffness, interface_displacement, project_interface, MountBlocks};
 use crate::error::{Error, Result};
-use crate::linalg::{max_norm1, norm1, SmallLu};
+use crate::linalg::{checked_lu, norm1, SmallLu};
 use crate::problem::{ModalDamping, Problem};
 use crate::C64;
 
@@ -100,12 +100,7 @@ impl ChassisImpedance {
             }
         }
         let c = chassis_dynamic_stiffness(problem, blocks, omega);
-        let scale = max_norm1(c.as_ref());
-        let lu = c.partial_piv_lu();
-        let u = lu.U();
-        if !(scale > 0.0) || (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > 1e-15 * scale)) {
-            return Err(singular);
-        }
+        let lu = checked_lu(c.as_ref()).map_err(|_| singular)?;
         Ok(Self::Dense { lu })
     }
 

@@ -114,7 +114,6 @@ pub(crate) mod test_support {
     use crate::mount::{MountGeometry, MountProperties};
     use crate::powertrain::mass_matrix;
     use crate::problem::{ModalDamping, Problem};
-    use crate::C64;
 
     pub struct Lcg(pub u64);
     impl Lcg {
@@ -157,7 +156,6 @@ pub(crate) mod test_support {
             .collect();
         let inertia = Matrix3::new(20.0, 1.0, 0.0, 1.0, 30.0, 2.0, 0.0, 2.0, 40.0);
         let problem = Problem::new(mass_matrix(300.0, &inertia), mounts, phi_attach, phi_output, phi_load, omega_modes, damping).unwrap();
-        let _ = C64::new(0.0, 0.0);
         (problem, props)
     }
 }
