@@ -168,18 +168,19 @@ mod timing {
     #[test]
     #[ignore]
     fn interface_elimination_cost() {
-        let (problem, props1) = random_problem(5, 105, 3, false, 0.02);
+        let (with_load, props1) = random_problem(5, 105, 3, false, 0.02);
+        // As in benches/sweep.py: one output, no chassis load.
+        let problem = with_load.with_rows(with_load.phi_output.subrows(0, 1).to_owned(), faer::Mat::zeros(0, 105)).unwrap();
         let f = 20000;
         let freqs: Vec<f64> = (0..f).map(|i| 0.5 + 60.0 * i as f64 / f as f64).collect();
         let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
         let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 0.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
-        let fc = vec![C64::new(0.0, 0.0); f];
-        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc };
+        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[] };
         for _ in 0..3 {
             let t = std::time::Instant::now();
             let out = frequency_response(&problem, &input, Method::Exact).unwrap();
             let dt = t.elapsed().as_secs_f64();
-            println!("{:.3} us per frequency ({} threads), {:.0} frequencies/s, check {:e}", dt / f as f64 * 1e6, rayon::current_num_threads(), f as f64 / dt, out.outputs[7].norm());
+            println!("{:.3} us per frequency ({} threads), {:.0} frequencies/s, check {:e}", dt / f as f64 * 1e6, rayon::current_num_threads(), f as f64 / dt, out.outputs[3].norm());
         }
     }
 }

@@ -11,7 +11,7 @@ use crate::coupling::modal_load;
 use crate::error::Result;
 use crate::kernels::dispatch;
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::chassis::near_resonance;
+use crate::solve::chassis::NEAR_RESONANCE;
 use crate::solve::{interface, ChunkOut};
 use crate::C64;
 
@@ -383,20 +383,27 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     let (n, m) = (problem.n_modes(), problem.n_interface());
     let (n_loads, nm) = (problem.n_loads(), problem.n_mounts());
     let size = 6 + m;
-    let index = |l: usize| chunk.start + first + l.min(count - 1);
-    let omega = lanes(|l| input.omega(index(l)));
+    let indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
+    let index = |l: usize| indices[l];
+    let omega = lanes(|l| input.omega(indices[l]));
     let scale = mount_blocks(problem, input, &index, &omega, ws);
 
     // Δ⁻¹ per mode and lane; any near-resonant mode sends the batch to the scalar path.
+    // (The test of `chassis::near_resonance`, lane-wise: |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0.)
+    let w2 = lanes(|l| omega[l] * omega[l]);
+    let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
+    let mut resonant = [false; LANES];
     for k in 0..n {
-        let (wk, bk) = (problem.omega_modes[k], beta[k]);
-        let delta = Cv { re: lanes(|l| wk * wk - omega[l] * omega[l]), im: lanes(|l| omega[l] * bk) };
+        let (wk2, bk, weight) = (problem.omega_modes[k] * problem.omega_modes[k], beta[k], problem.attach_weight[k]);
+        let delta = Cv { re: lanes(|l| wk2 - w2[l]), im: lanes(|l| omega[l] * bk) };
+        let size1 = delta.norm1();
         for l in 0..LANES {
-            if near_resonance(delta.lane(l), scale[l], problem.attach_weight[k]) {
-                return false;
-            }
+            resonant[l] |= size1[l] <= tau_scale[l] * weight || size1[l] == 0.0;
         }
         ws.inv[k] = delta.inv();
+    }
+    if resonant.iter().any(|&r| r) {
+        return false;
     }
 
     // H = Φ_a Δ⁻¹ Φ_aᵀ (packed pairs): the O(n (3Nm)²) heart of the method.
@@ -406,7 +413,6 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     let mass = &problem.mass_matrix;
     let a = &mut ws.a;
     a.iter_mut().for_each(|v| *v = Z);
-    let w2 = lanes(|l| omega[l] * omega[l]);
     for r in 0..6 {
         for c in 0..6 {
             let mut v = ws.kp[r][c];
