@@ -8,9 +8,12 @@ use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{batched, dense, series, ChunkOut, Method};
 use crate::C64;
 
-/// Frequencies per chunk of the interface elimination: enough columns for the GEMMs to run
-/// at speed, small enough that a sweep of a few hundred frequencies still spreads over cores.
-const INTERFACE_CHUNK: usize = 32;
+/// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
+/// balance), whole SIMD batches, and at most 128 so that a chunk's outputs stay in cache.
+fn interface_chunk(frequencies: usize) -> usize {
+    let lanes = crate::solve::batched::LANES;
+    frequencies.div_ceil(8 * rayon::current_num_threads()).clamp(lanes, 128).next_multiple_of(lanes)
+}
 
 /// The response over a sweep, row-major with the frequency first.
 #[derive(Debug, Clone, Default)]
@@ -65,7 +68,7 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
         return Ok(result);
     }
     let interface_path = method == Method::Exact && !full_damping;
-    let lengths = chunk_lengths(f, if interface_path { INTERFACE_CHUNK } else { 1 });
+    let lengths = chunk_lengths(f, if interface_path { interface_chunk(f) } else { 1 });
     let per_series = usize::from(series_method);
     let chunks: Vec<ChunkOut<'_>> = split_chunks(&mut result.powertrain, &lengths, 6)
         .into_iter()
