@@ -222,13 +222,14 @@ fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, inv_scale: &mut [V]) -> boo
         }
         let inv_pivot = a[k * size + k].inv();
         let bk = b[k];
-        for i in k + 1..size {
-            let f = a[i * size + k].mul(inv_pivot);
-            for j in k + 1..size {
-                let akj = a[k * size + j];
-                a[i * size + j].fms(f, akj);
+        let (upper, lower) = a.split_at_mut((k + 1) * size);
+        let pivot_tail = &upper[k * size + k + 1..(k + 1) * size];
+        for (row, bi) in lower.chunks_exact_mut(size).zip(b[k + 1..].iter_mut()) {
+            let f = row[k].mul(inv_pivot);
+            for (cell, &akj) in row[k + 1..].iter_mut().zip(pivot_tail) {
+                cell.fms(f, akj);
             }
-            b[i].fms(f, bk);
+            bi.fms(f, bk);
         }
     }
     for i in (0..size).rev() {
@@ -412,7 +413,7 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     // Mount blocks as lane vectors.
     let mass = &problem.mass_matrix;
     let a = &mut ws.a;
-    a.iter_mut().for_each(|v| *v = Z);
+    // Every cell of the system is assigned below (no zeroing pass).
     for r in 0..6 {
         for c in 0..6 {
             let mut v = ws.kp[r][c];
@@ -438,23 +439,35 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
         let (lo, hi) = if x <= y { (x, y) } else { (y, x) };
         lo * m - lo * (lo + 1) / 2 + hi
     };
+    // With hw_i = (H K̂^cc)[a, block i], the row of −H K̂^cp is Σ_i −hw_i T_i = [−Σ hw_i | Σ hw_i S_i].
     for row_a in 0..m {
         let row = 6 + row_a;
-        for i in 0..nm {
+        let mut translation = [Z; 3];
+        let mut rotation = [Z; 3];
+        for (i, geo) in problem.mounts.iter().enumerate() {
             let hb = [ws.h[pair(row_a, 3 * i)], ws.h[pair(row_a, 3 * i + 1)], ws.h[pair(row_a, 3 * i + 2)]];
-            for col in 0..6 {
-                // (K̂^cp)_{3i+d, col} = (T_iᵀ k_i)_{col, d}
-                let cell = &mut a[row * size + col];
-                for d in 0..3 {
-                    cell.fms(hb[d], kpc[i][col][d]);
-                }
-            }
+            let mut hw = [Z; 3];
             for d in 0..3 {
-                let cell = &mut a[row * size + 6 + 3 * i + d];
                 for e in 0..3 {
-                    cell.fma(hb[e], kk[i][e][d]);
+                    hw[d].fma(hb[e], kk[i][e][d]);
                 }
+                a[row * size + 6 + 3 * i + d] = hw[d];
             }
+            let o = geo.offset;
+            for d in 0..3 {
+                translation[d].axpy(hw[d], -1.0);
+            }
+            // hw S with S θ = o × θ.
+            rotation[0].axpy(hw[1], o.z);
+            rotation[0].axpy(hw[2], -o.y);
+            rotation[1].axpy(hw[0], -o.z);
+            rotation[1].axpy(hw[2], o.x);
+            rotation[2].axpy(hw[0], o.y);
+            rotation[2].axpy(hw[1], -o.x);
+        }
+        for c in 0..3 {
+            a[row * size + c] = translation[c];
+            a[row * size + 3 + c] = rotation[c];
         }
         for l in 0..LANES {
             a[row * size + 6 + row_a].re[l] += 1.0;
