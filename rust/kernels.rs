@@ -37,22 +37,51 @@ pub fn dot_complex(x: &[f64], re: &[f64], im: &[f64]) -> (f64, f64) {
     (s_re + acc_re.iter().sum::<f64>(), s_im + acc_im.iter().sum::<f64>())
 }
 
-/// Which instruction set the dispatched kernels run with on this CPU.
-pub fn simd_level() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512f") {
-            return "avx512";
+/// Instruction sets the dispatched kernels are compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    Baseline,
+    Avx2,
+    Avx512,
+}
+
+/// The instruction set the dispatched kernels run with: the best the CPU has, or lower if the
+/// environment variable `PTCOUPLING_SIMD` (`baseline`, `avx2`, `avx512`) asks for it (to test
+/// or benchmark the other paths). Read once per process.
+pub fn simd_level() -> SimdLevel {
+    static LEVEL: std::sync::OnceLock<SimdLevel> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let mut detected = SimdLevel::Baseline;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512dq")
+                && std::is_x86_feature_detected!("avx512vl")
+            {
+                detected = SimdLevel::Avx512;
+            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                detected = SimdLevel::Avx2;
+            }
         }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            return "avx2+fma";
-        }
+        let forced = match std::env::var("PTCOUPLING_SIMD").as_deref() {
+            Ok("baseline") => SimdLevel::Baseline,
+            Ok("avx2") => SimdLevel::Avx2,
+            _ => SimdLevel::Avx512,
+        };
+        detected.min(forced)
+    })
+}
+
+pub fn simd_level_name() -> &'static str {
+    match simd_level() {
+        SimdLevel::Avx512 => "avx512",
+        SimdLevel::Avx2 => "avx2+fma",
+        SimdLevel::Baseline => "baseline",
     }
-    "baseline"
 }
 
 /// Defines `$name` calling `$body` (an `#[inline(always)]` function) compiled for AVX-512,
-/// AVX2+FMA or the baseline, chosen once per call by CPU feature detection.
+/// AVX2+FMA or the baseline, as [`simd_level`] says.
 macro_rules! dispatch {
     ($vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty => $body:path) => {
         $vis fn $name($($arg: $ty),*) -> $ret {
@@ -62,13 +91,11 @@ macro_rules! dispatch {
                 unsafe fn avx512($($arg: $ty),*) -> $ret { $body($($arg),*) }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) -> $ret { $body($($arg),*) }
-                if std::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU has the features the function was compiled for.
-                    return unsafe { avx512($($arg),*) };
-                }
-                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                    // SAFETY: as above.
-                    return unsafe { avx2($($arg),*) };
+                match $crate::kernels::simd_level() {
+                    // SAFETY: simd_level() only reports features the CPU has.
+                    $crate::kernels::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    $crate::kernels::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::kernels::SimdLevel::Baseline => {}
                 }
             }
             $body($($arg),*)

@@ -284,10 +284,11 @@ fn row_major(m: &Mat<Complex64>) -> Vec<Complex64> {
     (0..m.nrows()).flat_map(|i| (0..m.ncols()).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect()
 }
 
-/// The instruction set the vector kernels run with on this CPU ("avx512", "avx2+fma", "baseline").
+/// The instruction set the vector kernels run with ("avx512", "avx2+fma", "baseline"); the
+/// environment variable PTCOUPLING_SIMD can lower it.
 #[pyfunction]
 fn simd_level() -> &'static str {
-    crate::kernels::simd_level()
+    crate::kernels::simd_level_name()
 }
 
 #[pymodule]

@@ -121,13 +121,17 @@ impl Cv {
 #[inline(always)]
 fn pair_sums(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F; slices are sized by the problem (checked below).
-            unsafe { pair_sums_avx512(problem, inv, h) };
-            return;
-        }
+    match crate::kernels::simd_level() {
+        // SAFETY: simd_level() only reports features the CPU has; slices are checked inside.
+        crate::kernels::SimdLevel::Avx512 => return unsafe { pair_sums_avx512(problem, inv, h) },
+        crate::kernels::SimdLevel::Avx2 => return unsafe { pair_sums_avx2(problem, inv, h) },
+        crate::kernels::SimdLevel::Baseline => {}
     }
+    pair_sums_portable(problem, inv, h);
+}
+
+#[inline(always)]
+fn pair_sums_portable(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
     let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
     h[..np].iter_mut().for_each(|v| *v = Z);
     for k in 0..n {
@@ -161,6 +165,42 @@ unsafe fn pair_sums_avx512(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
         for c in 0..8.min(np.saturating_sub(p0)) {
             _mm512_storeu_pd(h[p0 + c].re.as_mut_ptr(), acc_re[c]);
             _mm512_storeu_pd(h[p0 + c].im.as_mut_ptr(), acc_im[c]);
+        }
+    }
+}
+
+/// As [`pair_sums_avx512`] with 4-wide registers: two per lane set, blocks of 2 pairs so that
+/// the 8 accumulators and the loaded Δ⁻¹ fit in the 16 AVX2 registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn pair_sums_avx2(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
+    use core::arch::x86_64::*;
+    let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
+    assert!(inv.len() >= n && h.len() >= np && problem.pair_products.len() >= n * stride && LANES == 8);
+    let pp = problem.pair_products.as_ptr();
+    for p0 in (0..np).step_by(2) {
+        let width = 2.min(np - p0);
+        let mut acc = [_mm256_setzero_pd(); 8]; // [pair][re lo, re hi, im lo, im hi]
+        for k in 0..n {
+            let d = [
+                _mm256_loadu_pd(inv[k].re.as_ptr()),
+                _mm256_loadu_pd(inv[k].re.as_ptr().add(4)),
+                _mm256_loadu_pd(inv[k].im.as_ptr()),
+                _mm256_loadu_pd(inv[k].im.as_ptr().add(4)),
+            ];
+            let row = pp.add(k * stride + p0);
+            for c in 0..2 {
+                let x = _mm256_set1_pd(*row.add(c));
+                for q in 0..4 {
+                    acc[4 * c + q] = _mm256_fmadd_pd(d[q], x, acc[4 * c + q]);
+                }
+            }
+        }
+        for c in 0..width {
+            _mm256_storeu_pd(h[p0 + c].re.as_mut_ptr(), acc[4 * c]);
+            _mm256_storeu_pd(h[p0 + c].re.as_mut_ptr().add(4), acc[4 * c + 1]);
+            _mm256_storeu_pd(h[p0 + c].im.as_mut_ptr(), acc[4 * c + 2]);
+            _mm256_storeu_pd(h[p0 + c].im.as_mut_ptr().add(4), acc[4 * c + 3]);
         }
     }
 }
@@ -558,4 +598,45 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
         }
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::test_support::{random_problem, Lcg};
+
+    /// The AVX-512 and AVX2 pair sums equal the portable loop (on CPUs that have them).
+    #[test]
+    fn pair_sum_kernels_agree() {
+        for mounts in [1, 3, 5] {
+            let (problem, _) = random_problem(3, 37, mounts, false, 0.02);
+            let mut rng = Lcg(9);
+            let mut random_lanes = || -> V { std::array::from_fn(|_| rng.range(-1.0, 1.0)) };
+            let inv: Vec<Cv> = (0..37).map(|_| Cv { re: random_lanes(), im: random_lanes() }).collect();
+            let np = problem.n_pairs;
+            let mut expected = vec![Z; problem.pair_stride];
+            pair_sums_portable(&problem, &inv, &mut expected);
+            let check = |got: &[Cv]| {
+                for p in 0..np {
+                    for l in 0..LANES {
+                        assert!((got[p].re[l] - expected[p].re[l]).abs() < 1e-12);
+                        assert!((got[p].im[l] - expected[p].im[l]).abs() < 1e-12);
+                    }
+                }
+            };
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::is_x86_feature_detected!("avx512f") {
+                    let mut got = vec![Z; problem.pair_stride];
+                    unsafe { pair_sums_avx512(&problem, &inv, &mut got) };
+                    check(&got);
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    let mut got = vec![Z; problem.pair_stride];
+                    unsafe { pair_sums_avx2(&problem, &inv, &mut got) };
+                    check(&got);
+                }
+            }
+        }
+    }
 }
