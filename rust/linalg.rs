@@ -44,10 +44,6 @@ impl SmallLu {
         self.row_scale.resize(size, 0.0);
     }
 
-    pub fn size(&self) -> usize {
-        self.size
-    }
-
     #[inline(always)]
     pub fn set(&mut self, row: usize, col: usize, value: C64) {
         self.a[row * self.size + col] = value;
@@ -56,11 +52,6 @@ impl SmallLu {
     #[inline(always)]
     pub fn add(&mut self, row: usize, col: usize, value: C64) {
         self.a[row * self.size + col] += value;
-    }
-
-    #[inline(always)]
-    pub fn get(&self, row: usize, col: usize) -> C64 {
-        self.a[row * self.size + col]
     }
 
     /// Factors in place with scaled partial pivoting (rows have mixed units: N/m, N·m/rad and
