@@ -503,7 +503,8 @@ def driver(args):
     for line in machine_header():
         print(line)
     print("Model: N = %d chassis DOF, 3 mounts, F = %d frequencies %.1f-%.1f Hz, 1 output DOF, "
-          "best of %d; powertrain load 220 N m about x" % (N_DOF, args.freqs, F_MIN, F_MAX, args.repeat))
+          "best of %d repeats x %d rounds; powertrain load 220 N m about x"
+          % (N_DOF, args.freqs, F_MIN, F_MAX, args.repeat, args.rounds))
     print("Threads: numpy variants split the frequencies over %d Python threads, BLAS limited to 1 thread in "
           "every worker; ptcoupling uses its own thread pool (RAYON_NUM_THREADS=%s)"
           % (args.threads, os.environ.get("RAYON_NUM_THREADS", "unset")))
@@ -512,9 +513,15 @@ def driver(args):
     with tempfile.TemporaryDirectory(prefix="ptc_sweep_") as tmp:
         for n in args.n:
             res = {}
-            for v in args.variants:
-                print("  running %s, n = %d ..." % (v, n), file=sys.stderr, flush=True)
-                res[v] = run_variant(v, n, args, tmp)
+            # Rounds of all variants in turn, best rate kept per variant: a slow drift of the
+            # shared machine's load then hits every variant alike instead of one of them.
+            for rnd in range(args.rounds):
+                for v in args.variants:
+                    print("  round %d: running %s, n = %d ..." % (rnd + 1, v, n), file=sys.stderr, flush=True)
+                    r = run_variant(v, n, args, tmp)
+                    if r is not None and (res.get(v) is None or r["info"]["rate"] > res[v]["info"]["rate"]):
+                        res[v] = r
+                    res.setdefault(v, None)
             ref = res.get("ptc")
             for v in args.variants:
                 r = res[v]
@@ -585,6 +592,8 @@ def main(argv=None):
     ap.add_argument("--n", type=int, nargs="+", default=[105, 270, 1000], help="numbers of modes")
     ap.add_argument("--freqs", type=int, default=None, help="number of frequencies F (default 2000)")
     ap.add_argument("--repeat", type=int, default=None, help="timed repeats, best taken (default 5)")
+    ap.add_argument("--rounds", type=int, default=None,
+                    help="rounds of all variants in turn, best per variant kept (default 3, 1 with --quick)")
     ap.add_argument("--quick", action="store_true", help="smoke run: F = 200, 2 repeats")
     ap.add_argument("--variants", nargs="+", default=["ptc", "dense", "iface"],
                     choices=["ptc", "dense", "iface"])
@@ -604,6 +613,8 @@ def main(argv=None):
         args.freqs = 200 if args.quick else 2000
     if args.repeat is None:
         args.repeat = 2 if args.quick else 5
+    if args.rounds is None:
+        args.rounds = 1 if args.quick else 3
     if args.threads is None:
         args.threads = usable_cores()
     if args.worker:
