@@ -1,14 +1,16 @@
 //! Per-frequency solvers of the coupled problem.
 //!
-//! - [`interface`]: the exact solution by elimination through the 3·Nm interface DOFs
-//!   (β diagonal), a chunk of frequencies at a time so that the O(n) work is real GEMM;
+//! - [`batched`]: the exact solution by elimination through the 3·Nm interface DOFs (β
+//!   diagonal), eight frequencies at a time, one per SIMD lane;
+//! - [`interface`]: the same elimination one frequency at a time, keeping modes near resonance
+//!   as unknowns (the batched kernel hands such frequencies to it);
 //! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full);
 //! - [`series`]: the coupling-matrix approximations — Neumann series (eq. 33), second order
 //!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D), through the chassis impedance of [`chassis`].
 
+pub mod batched;
 pub mod chassis;
 pub mod dense;
-pub mod batched;
 pub mod interface;
 pub mod series;
 
