@@ -4,7 +4,7 @@
 use faer::linalg::solvers::{PartialPivLu, Solve};
 use faer::Mat;
 
-use crate::coupling::{chassis_dynamic_stiffness, interface_displacement, project_interface, MountBlocks};
+use crate::coupling::{chassis_dynamic_stiffness, interface_displacement, MountBlocks};
 use crate::error::{Error, Result};
 use crate::linalg::{checked_lu, norm1, SmallLu};
 use crate::problem::{ModalDamping, Problem};
@@ -53,7 +53,7 @@ pub fn interface_receptance(problem: &Problem, inv_delta: &[C64], out: &mut [C64
 /// How Z^c is applied at one frequency.
 pub enum ChassisImpedance {
     /// β diagonal, no mode near resonance: `Z^c = Δ⁻¹ − Δ⁻¹ Φ_aᵀ K̂^cc (I + H K̂^cc)⁻¹ Φ_a Δ⁻¹`.
-    LowRank { inv_delta: Vec<C64>, lu: SmallLu, blocks: MountBlocks },
+    LowRank { inv_delta: Vec<C64>, lu: SmallLu },
     /// Dense LU of the chassis block.
     Dense { lu: PartialPivLu<C64> },
     /// The diagonal approximation (eq. 40): `1 / (Δ_k + ŵ_k²)`.
@@ -96,7 +96,7 @@ impl ChassisImpedance {
                     lu.add(a, a, C64::new(1.0, 0.0));
                 }
                 lu.factor().map_err(|_| singular.clone())?;
-                return Ok(Self::LowRank { inv_delta, lu, blocks: blocks.clone() });
+                return Ok(Self::LowRank { inv_delta, lu });
             }
         }
         let c = chassis_dynamic_stiffness(problem, blocks, omega);
@@ -130,8 +130,8 @@ impl ChassisImpedance {
         Ok(Self::Diagonal { inv })
     }
 
-    /// `x ← Z^c x` (n).
-    pub fn apply(&self, problem: &Problem, x: &mut [C64]) {
+    /// `x ← Z^c x` (n); `blocks` are the mount blocks Z^c was built with.
+    pub fn apply(&self, problem: &Problem, blocks: &MountBlocks, x: &mut [C64]) {
         match self {
             Self::Diagonal { inv } => x.iter_mut().zip(inv).for_each(|(v, d)| *v *= d),
             Self::Dense { lu } => {
@@ -139,7 +139,7 @@ impl ChassisImpedance {
                 lu.solve_in_place(rhs.as_mut());
                 x.copy_from_slice(rhs.col_as_slice(0));
             }
-            Self::LowRank { inv_delta, lu, blocks } => {
+            Self::LowRank { inv_delta, lu } => {
                 let m = problem.n_interface();
                 x.iter_mut().zip(inv_delta).for_each(|(v, d)| *v *= d);
                 let mut t = vec![ZERO; m];
@@ -147,10 +147,12 @@ impl ChassisImpedance {
                 lu.solve(&mut t);
                 let mut r = vec![ZERO; m];
                 blocks.kcc_times(&t, &mut r);
-                let mut back = vec![ZERO; x.len()];
-                project_interface(problem, &r, &mut back);
-                for ((v, b), d) in x.iter_mut().zip(&back).zip(inv_delta) {
-                    *v -= b * d;
+                // x −= Δ⁻¹ Φ_aᵀ r, one mode at a time (no n-long temporary).
+                let phi = &problem.phi_attach_rows;
+                let n = x.len();
+                for (k, (v, d)) in x.iter_mut().zip(inv_delta).enumerate() {
+                    let back: C64 = r.iter().enumerate().map(|(a, &ra)| ra * phi[a * n + k]).sum();
+                    *v -= back * d;
                 }
             }
         }

@@ -37,7 +37,7 @@ impl CouplingOperators<'_> {
         let mut f = vec![ZERO; self.problem.n_interface()];
         self.blocks.kcp_times(y, &mut f);
         project_interface(self.problem, &f, out);
-        self.zc.apply(self.problem, out);
+        self.zc.apply(self.problem, self.blocks, out);
     }
 }
 
@@ -69,7 +69,7 @@ pub fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, meth
     let q0_p = ops.zp * fp;
     let mut q0_c = vec![ZERO; n];
     modal_load(problem, input.chassis_load_at(j, problem.n_loads()), &mut q0_c);
-    ops.zc.apply(problem, &mut q0_c);
+    ops.zc.apply(problem, &blocks, &mut q0_c);
 
     let mut q_p = q0_p;
     out.modal.copy_from_slice(&q0_c);
