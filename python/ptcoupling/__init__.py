@@ -28,3 +28,13 @@ __all__ = [
     "Table",
 ]
 __version__ = "0.1.0"
+
+# Submodules that pull in scipy load on first use: ``ptc.fe``, ``ptc.examples``.
+_LAZY = ("fe", "examples")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'ptcoupling' has no attribute {name!r}")

@@ -7,7 +7,7 @@ from typing import Any, Dict, Iterable, List, Optional, Tuple
 import numpy as np
 
 from ._native import InputError
-from ._validate import dof_label, integer_array, real_array
+from ._validate import dof_label, integer, integer_array, real_array, real_scalar
 
 
 class ModalBasis:
@@ -33,6 +33,15 @@ class ModalBasis:
         Give ``nodes`` or ``dofs``, not both; with neither, ``nodes = 1 .. N/6``.
     coordinates : array_like, shape (N_nodes, 3), optional
         Node coordinates (m), in the order of :attr:`node_ids`.
+
+    Attributes
+    ----------
+    residuals : ndarray (n,) or None
+        Backward error of each mode when the basis was computed here (:mod:`ptcoupling.fe`).
+    kept_modes : ndarray (n,) of int or None
+        After :meth:`select`: the indices of the kept modes in the basis it was selected from.
+    selection : str or None
+        After :meth:`select`: what was kept and why.
 
     Examples
     --------
@@ -75,6 +84,9 @@ class ModalBasis:
             self._beta_full = None
             self._beta_diag = 2.0 * zeta * self.omega
         self._labels(nodes, dofs, n_dof)
+        self.residuals: Optional[np.ndarray] = None
+        self.kept_modes: Optional[np.ndarray] = None
+        self.selection: Optional[str] = None
         if coordinates is None:
             self.coordinates = None
         else:
@@ -154,6 +166,112 @@ class ModalBasis:
             node, comp = dof_label(label, f"{name}[{i}]")
             out.append(self.row(node, comp, f"{name}[{i}]"))
         return np.asarray(out, dtype=np.int64)
+
+    def participation(self, dofs: Iterable[Any]) -> np.ndarray:
+        """Share of each mode at the given DOFs, shape (n,), the largest equal to 1.
+
+        ``p_k = Σ_r φ_rk² / max_j Σ_r φ_rj²`` over the rows r of ``dofs`` ((node, component)
+        pairs). With mass-normalised shapes this measures how much a mode moves the DOFs
+        where the chassis is coupled and observed: "global" modes score high, local modes
+        (a panel, a bracket) near 0.
+        """
+        rows = self.rows(dofs, "dofs")
+        if rows.size == 0:
+            raise InputError("dofs: expected at least one (node, component) pair")
+        energy = np.einsum("rk,rk->k", self.shapes[rows], self.shapes[rows])
+        top = energy.max()
+        return energy / top if top > 0 else energy
+
+    def select(self, band: Any = None, *, dofs: Optional[Iterable[Any]] = None, threshold: Optional[float] = None,
+               count: Optional[int] = None, indices: Any = None) -> "ModalBasis":
+        """A basis with a subset of the modes (condensation), saying which it kept.
+
+        The criteria combine (a mode is kept when it passes all of those given):
+
+        Parameters
+        ----------
+        band : (f_min, f_max), optional
+            Keep the modes with f_min <= f <= f_max (Hz).
+        dofs : sequence of (node, component), optional
+            The DOFs the participation is measured at (typically the mount nodes' translations
+            and the outputs), see :meth:`participation`. Needed by ``threshold`` and ``count``.
+        threshold : float, optional
+            Keep the modes whose participation at ``dofs`` is at least this (0..1).
+        count : int, optional
+            Keep the ``count`` modes of highest participation at ``dofs`` (after ``band`` and
+            ``threshold``), e.g. the paper's 105 "global" modes of 270.
+        indices : array_like of int, optional
+            Keep these modes (0-based, into this basis).
+
+        Returns
+        -------
+        ModalBasis
+            Same rows, labels and coordinates; modes in ascending frequency; β restricted to the
+            kept modes (rows and columns of a full β). ``kept_modes`` gives their indices in this
+            basis and ``selection`` a description.
+
+        Examples
+        --------
+        >>> import numpy as np, ptcoupling as ptc
+        >>> b = ptc.ModalBasis(np.eye(12)[:, :4], [1.0, 5.0, 9.0, 40.0], damping=0.02)
+        >>> s = b.select(band=(2.0, 30.0))
+        >>> s.kept_modes.tolist(), s.selection
+        ([1, 2], 'band 2-30 Hz: 2 of 4 modes kept')
+        """
+        n = self.n_modes
+        keep = np.ones(n, dtype=bool)
+        notes = []
+        if indices is not None:
+            idx = integer_array(indices, "indices").reshape(-1)
+            if ((idx < 0) | (idx >= n)).any():
+                raise InputError(f"indices: expected mode indices in 0..{n - 1}")
+            chosen = np.zeros(n, dtype=bool)
+            chosen[idx] = True
+            keep &= chosen
+            notes.append(f"indices ({idx.size} given)")
+        if band is not None:
+            lims = real_array(band, "band", (2,), nonnegative=True, unit="Hz")
+            if lims[0] > lims[1]:
+                raise InputError(f"band: expected (f_min, f_max) with f_min <= f_max, got {lims.tolist()}")
+            keep &= (self.frequencies >= lims[0]) & (self.frequencies <= lims[1])
+            notes.append(f"band {lims[0]:g}-{lims[1]:g} Hz")
+        if (threshold is not None or count is not None) and dofs is None:
+            raise InputError("dofs: threshold and count rank modes by their participation at dofs; give dofs")
+        part = self.participation(dofs) if dofs is not None else None
+        if threshold is not None:
+            t = real_scalar(threshold, "threshold", nonnegative=True)
+            if t > 1:
+                raise InputError(f"threshold: expected a participation in 0..1, got {t:g}")
+            keep &= part >= t
+            notes.append(f"participation >= {t:g}")
+        if count is not None:
+            c = integer(count, "count")
+            if c < 1:
+                raise InputError(f"count: expected at least 1 mode, got {c}")
+            candidates = np.flatnonzero(keep)
+            if candidates.size > c:
+                best = candidates[np.argsort(-part[candidates], kind="stable")[:c]]
+                keep[:] = False
+                keep[best] = True
+            notes.append(f"{c} of highest participation")
+        kept = np.flatnonzero(keep)
+        if kept.size == 0:
+            raise InputError(f"select: no mode passes {', '.join(notes) or 'the criteria'}")
+        if self._beta_full is not None:
+            damping_matrix = self._beta_full[np.ix_(kept, kept)]
+        else:
+            damping_matrix = np.diag(self._beta_diag[kept])
+        if self._node_index is not None:
+            out = ModalBasis(self.shapes[:, kept], self.frequencies[kept], damping_matrix=damping_matrix,
+                             nodes=self.node_ids, coordinates=self.coordinates)
+        else:
+            out = ModalBasis(self.shapes[:, kept], self.frequencies[kept], damping_matrix=damping_matrix,
+                             dofs=self.dofs, coordinates=self.coordinates)
+        if self.residuals is not None:
+            out.residuals = self.residuals[kept]
+        out.kept_modes = kept
+        out.selection = f"{', '.join(notes) or 'all'}: {kept.size} of {n} modes kept"
+        return out
 
     def _native_damping(self) -> np.ndarray:
         """β for the core: (1, n) diagonal or (n, n) full."""

@@ -29,6 +29,10 @@ class Response:
         For ``method="neumann"``: whether the last increment fell below the tolerance, and how
         many terms ``D^0 x0 .. D^K x0`` were summed (K + 1). None for the other methods.
     method : str
+        ``"exact"``, ``"neumann"``, ``"second_order"``, ``"diagonal"``, or ``"direct"`` for the
+        physical solution of :func:`ptcoupling.fe.direct_response` (no modal coordinates).
+    field : ndarray, shape (F, N), complex, or None
+        The whole chassis displacement field, when asked for (``direct_response(field=True)``).
     """
 
     def __init__(self, frequencies: np.ndarray, powertrain: np.ndarray, modal: np.ndarray,
@@ -47,6 +51,8 @@ class Response:
         self._mount_axes = mount_axes
         self._spectral_radius_fn = spectral_radius
         self._spectral_radius: Optional[np.ndarray] = None
+        #: The whole chassis field (F, N), when a solver was asked for it; else None.
+        self.field: Optional[np.ndarray] = None
 
     @property
     def omega(self) -> np.ndarray:

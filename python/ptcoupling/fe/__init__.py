@@ -1,0 +1,16 @@
+"""A small 3D frame finite-element module: build a chassis, take its modes, solve the full model.
+
+- :class:`Frame` with :class:`BeamSection` and :class:`Material`: Euler-Bernoulli beams
+  (consistent mass), lumped masses, springs and dampers, supports, Rayleigh damping;
+  ``matrices()`` gives scipy.sparse K, M, C.
+- :func:`modes` (also ``Frame.modes``): mass-normalised modes by shift-invert Lanczos, as a
+  :class:`ptcoupling.ModalBasis`.
+- :func:`direct_response`: the coupled powertrain-chassis response in physical coordinates,
+  the reference the condensed modal solution is checked against.
+"""
+
+from .direct import direct_response
+from .frame import BeamSection, Frame, Material
+from .modes import modes
+
+__all__ = ["BeamSection", "Frame", "Material", "direct_response", "modes"]

@@ -1,0 +1,159 @@
+"""Modal extraction of a frame: shift-invert Lanczos (scipy's ARPACK) or a dense solve."""
+
+from __future__ import annotations
+
+from typing import Optional, TYPE_CHECKING
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .._native import InputError
+from .._progress import Progress, enabled
+from .._validate import integer, real_scalar
+from ..basis import ModalBasis
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .frame import Frame
+
+#: Below this many free DOFs the eigenproblem is solved densely by default.
+DENSE_LIMIT = 2000
+#: Shift of the shift-invert Lanczos, in Hz below zero: ``σ = -(2π·SHIFT_HZ)²`` keeps
+#: ``K − σM`` positive definite for a free structure (rigid-body modes).
+SHIFT_HZ = 1.0
+
+
+def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[float] = None, *,
+          dense: Optional[bool] = None, progress: Optional[bool] = None) -> ModalBasis:
+    """Mass-normalised modes of ``frame`` (``Φᵀ M Φ = I``), lowest first.
+
+    Parameters
+    ----------
+    frame : Frame
+    count : int, optional
+        Keep at most this many modes.
+    max_frequency : float, optional
+        Keep the modes up to this frequency (Hz). Give ``count``, ``max_frequency`` or both.
+    dense : bool, optional
+        Solve the generalised eigenproblem densely (scipy.linalg.eigh). Default: when the frame
+        has at most 2000 free DOFs and a positive definite mass matrix. Otherwise shift-invert
+        Lanczos about ``σ = -(2π·1 Hz)²``, with more modes requested until ``max_frequency``
+        is passed.
+    progress : bool, optional
+        Print the stages on stderr (default: when stderr is a terminal).
+
+    Returns
+    -------
+    ModalBasis
+        Rows for every DOF of the frame (6 per node, zero at supported DOFs), the node ids and
+        coordinates of the frame, frequencies in Hz (rigid-body modes at exactly 0), and the
+        modal damping ``β = Φᵀ C Φ``: ``diag(α + β ω_k²)`` for Rayleigh damping alone, full when
+        the frame has dampers. ``basis.residuals`` holds the backward error of each mode,
+        ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)``.
+
+    Raises
+    ------
+    InputError
+        Neither ``count`` nor ``max_frequency``; a DOF with neither stiffness nor mass; a
+        stiffness matrix with a negative eigenvalue.
+    """
+    if count is None and max_frequency is None:
+        raise InputError("count: give count, max_frequency or both")
+    if count is not None:
+        count = integer(count, "count")
+        if count < 1:
+            raise InputError(f"count: expected at least 1 mode, got {count}")
+    if max_frequency is not None:
+        max_frequency = real_scalar(max_frequency, "max_frequency", positive=True, unit="Hz")
+    show = enabled(progress)
+    with Progress("modes", enabled=show) as bar:
+        k_full, m_full, c_full = frame.matrices()
+        free = frame.free_dofs()
+        if free.size == 0:
+            raise InputError("frame: every DOF is fixed")
+        kf = k_full[free][:, free].tocsc()
+        mf = m_full[free][:, free].tocsc()
+        dk, dm = kf.diagonal(), mf.diagonal()
+        empty = (dk == 0) & (dm == 0)
+        if empty.any():
+            row = int(free[np.flatnonzero(empty)[0]])
+            node = int(frame.node_ids[row // 6])
+            raise InputError(f"frame: node {node} component {row % 6 + 1} has neither stiffness nor mass "
+                             f"(an unconnected node or rotation?); fix it or connect it")
+        nf = free.size
+        wanted = nf if count is None else min(count, nf)
+        if dense is None:
+            dense = nf <= DENSE_LIMIT and (dm > 0).all()
+        if not dense and wanted >= nf - 1:
+            dense = True
+        bar.stage(f"{frame.n_dofs} DOF ({nf} free), {'dense' if dense else 'shift-invert Lanczos'}")
+        if dense:
+            try:
+                lam, vec = la.eigh(kf.toarray(), mf.toarray())
+            except la.LinAlgError:
+                raise InputError("frame: the mass matrix is not positive definite on the free DOFs "
+                                 "(massless DOFs); use dense=False") from None
+        else:
+            lam, vec = _lanczos(kf, mf, count, max_frequency, bar)
+        # Rayleigh-Ritz on the subspace found: M-orthonormal and sorted to round-off.
+        kr = vec.T @ (kf @ vec)
+        mr = vec.T @ (mf @ vec)
+        lam, rot = la.eigh((kr + kr.T) / 2, (mr + mr.T) / 2)
+        vec = vec @ rot
+        k_norm = spla.norm(kf, 1)
+        m_norm = spla.norm(mf, 1)
+        tol = 1e-9 * k_norm / max(m_norm, 1e-300)
+        if lam.min() < -tol:
+            raise InputError(f"frame: the stiffness matrix has a negative eigenvalue ({lam.min():.3g} rad²/s²); "
+                             "check for negative springs")
+        lam = np.where(np.abs(lam) <= tol, 0.0, lam)
+        freq = np.sqrt(lam) / (2 * np.pi)
+        keep = np.ones(lam.size, dtype=bool)
+        if max_frequency is not None:
+            keep &= freq <= max_frequency
+        idx = np.flatnonzero(keep)
+        if count is not None:
+            idx = idx[:count]
+        if idx.size == 0:
+            raise InputError(f"max_frequency: no mode at or below {max_frequency:g} Hz "
+                             f"(the lowest is {freq.min():.4g} Hz)")
+        lam, freq, vec = lam[idx], freq[idx], vec[:, idx]
+        residual = (np.linalg.norm(kf @ vec - (mf @ vec) * lam, axis=0)
+                    / ((k_norm + lam * m_norm) * np.linalg.norm(vec, axis=0)))
+        shapes = np.zeros((frame.n_dofs, idx.size))
+        shapes[free] = vec
+        if frame.has_dampers:
+            beta = vec.T @ (c_full[free][:, free] @ vec)
+            basis = ModalBasis(shapes, freq, damping_matrix=(beta + beta.T) / 2, nodes=frame.node_ids,
+                               coordinates=frame.coordinates)
+        else:
+            beta_diag = frame.alpha + frame.beta * lam
+            basis = ModalBasis(shapes, freq, damping_matrix=np.diag(beta_diag), nodes=frame.node_ids,
+                               coordinates=frame.coordinates)
+        basis.residuals = residual
+        bar.stage(f"{idx.size} modes, {freq[0]:.4g}-{freq[-1]:.4g} Hz, max backward error {residual.max():.1e}")
+    return basis
+
+
+def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_frequency: Optional[float],
+             bar: Progress) -> "tuple[np.ndarray, np.ndarray]":
+    """Eigenpairs nearest above σ by shift-invert; more are requested until max_frequency is passed."""
+    nf = kf.shape[0]
+    sigma = -(2 * np.pi * SHIFT_HZ) ** 2
+    lu = spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    op = spla.LinearOperator(kf.shape, matvec=lu.solve, dtype=np.float64)
+    bar.stage(f"factorised K - σM (nnz(L+U) = {lu.L.nnz + lu.U.nnz})")
+    k = count if count is not None else 40
+    while True:
+        k = min(k, nf - 2)
+        ncv = min(nf, max(2 * k + 1, k + 40))
+        lam, vec = spla.eigsh(kf, k=k, M=mf, sigma=sigma, which="LM", OPinv=op, ncv=ncv)
+        order = np.argsort(lam)
+        lam, vec = lam[order], vec[:, order]
+        top = np.sqrt(max(lam[-1], 0.0)) / (2 * np.pi)
+        bar.stage(f"{k} modes up to {top:.4g} Hz")
+        if count is not None or max_frequency is None or top > max_frequency or k >= nf - 2:
+            return lam, vec
+        # Not past max_frequency yet: grow the request by the observed mode density.
+        k = int(min(2.0, 1.15 * max_frequency / max(top, 1e-12)) * k) + 10
