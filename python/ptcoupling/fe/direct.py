@@ -183,7 +183,7 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
             rhs[nf:] = fp[j]
             np.add.at(rhs, load_rows, load_amps[j])
             try:
-                x = spla.splu(a, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+                x = _solve(a, rhs)
             except RuntimeError:
                 raise SingularSystemError(f"the full system is singular at {fj:g} Hz") from None
             if not np.isfinite(x).all():
@@ -208,6 +208,18 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
                         converged=None, terms=None, spectral_radius=no_radius)
     response.field = full
     return response
+
+
+def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
+    """Sparse LU keeping the symmetric structure (threshold pivoting on the diagonal first),
+    then one step of iterative refinement; full partial pivoting if the residual stays large."""
+    lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
+    x = lu.solve(rhs)
+    x += lu.solve(rhs - a @ x)
+    scale = np.abs(a).max() * np.abs(x).max() + np.abs(rhs).max()
+    if np.abs(a @ x - rhs).max() > 1e-12 * scale:
+        x = spla.splu(a, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    return x
 
 
 def _powertrain_load(value: Any, nfreq: int) -> np.ndarray:

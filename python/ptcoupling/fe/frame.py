@@ -294,7 +294,7 @@ class Frame:
         """Clamp ``components`` (1..6) of ``nodes``: those DOFs are removed from the solves."""
         ids = integer_array(nodes, "nodes").reshape(-1)
         self.index(ids, "nodes")
-        comps = integer_array(list(components), "components").reshape(-1)
+        comps = integer_array(components, "components").reshape(-1)
         if comps.size == 0 or ((comps < 1) | (comps > 6)).any():
             raise InputError("components: expected values in 1..6 (T1 T2 T3 R1 R2 R3)")
         for i in ids:

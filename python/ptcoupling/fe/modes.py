@@ -19,6 +19,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: Below this many free DOFs the eigenproblem is solved densely by default.
 DENSE_LIMIT = 2000
+#: Above this many free DOFs a dense eigensolution is refused (memory).
+DENSE_MAX = 20000
 #: Shift of the shift-invert Lanczos, in Hz below zero: ``σ = -(2π·SHIFT_HZ)²`` keeps
 #: ``K − σM`` positive definite for a free structure (rigid-body modes).
 SHIFT_HZ = 1.0
@@ -82,29 +84,42 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
             raise InputError(f"frame: node {node} component {row % 6 + 1} has neither stiffness nor mass "
                              f"(an unconnected node or rotation?); fix it or connect it")
         nf = free.size
-        wanted = nf if count is None else min(count, nf)
         if dense is None:
             dense = nf <= DENSE_LIMIT and (dm > 0).all()
-        if not dense and wanted >= nf - 1:
-            dense = True
+        if not dense and count is not None and count >= nf - 1:
+            dense = True     # ARPACK finds at most nf - 2 eigenpairs
+        if dense and nf > DENSE_MAX:
+            raise InputError(f"dense: {nf} free DOFs is too many for a dense eigensolution "
+                             f"({8 * nf * nf / 2**30:.1f} GiB per matrix); ask for fewer modes (count < {nf - 1})")
         bar.stage(f"{frame.n_dofs} DOF ({nf} free), {'dense' if dense else 'shift-invert Lanczos'}")
         if dense:
+            # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²):
+            # measured 10x smaller errors of the coupled solution than the unscaled problem.
+            if (dm <= 0).any():
+                raise InputError("dense: the mass matrix has massless free DOFs; use dense=False")
+            scale = 1.0 / np.sqrt(dm)
+            ks = kf.multiply(scale[:, None]).multiply(scale[None, :]).toarray()
+            ms = mf.multiply(scale[:, None]).multiply(scale[None, :]).toarray()
             try:
-                lam, vec = la.eigh(kf.toarray(), mf.toarray())
+                lam, vec = la.eigh((ks + ks.T) / 2, (ms + ms.T) / 2)
             except la.LinAlgError:
                 raise InputError("frame: the mass matrix is not positive definite on the free DOFs "
                                  "(massless DOFs); use dense=False") from None
+            vec = vec * scale[:, None]
         else:
             lam, vec = _lanczos(kf, mf, count, max_frequency, bar)
-        # Rayleigh-Ritz on the subspace found: M-orthonormal and sorted to round-off.
-        kr = vec.T @ (kf @ vec)
-        mr = vec.T @ (mf @ vec)
-        lam, rot = la.eigh((kr + kr.T) / 2, (mr + mr.T) / 2)
-        vec = vec @ rot
+            # Rayleigh-Ritz on the subspace found: M-orthonormal and sorted to round-off.
+            kr = vec.T @ (kf @ vec)
+            mr = vec.T @ (mf @ vec)
+            lam, rot = la.eigh((kr + kr.T) / 2, (mr + mr.T) / 2)
+            vec = vec @ rot
         k_norm = spla.norm(kf, 1)
         m_norm = spla.norm(mf, 1)
-        tol = 1e-9 * k_norm / max(m_norm, 1e-300)
-        if lam.min() < -tol:
+        # A rigid-body eigenvalue is round-off of the mode's own stiffness scale |φ|ᵀ|K||φ|
+        # (measured <= 3e-15 of it; elastic modes >= 6e-9), not of a global ‖K‖/‖M‖ which
+        # would zero the first elastic modes of a slender or finely meshed frame.
+        tol = 1e3 * np.finfo(float).eps * np.einsum("ik,ik->k", np.abs(vec), abs(kf) @ np.abs(vec))
+        if (lam < -tol).any():
             raise InputError(f"frame: the stiffness matrix has a negative eigenvalue ({lam.min():.3g} rad²/s²); "
                              "check for negative springs")
         lam = np.where(np.abs(lam) <= tol, 0.0, lam)
@@ -141,7 +156,10 @@ def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_fre
     """Eigenpairs nearest above σ by shift-invert; more are requested until max_frequency is passed."""
     nf = kf.shape[0]
     sigma = -(2 * np.pi * SHIFT_HZ) ** 2
-    lu = spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    # K − σM is symmetric positive definite: no pivoting, symmetric ordering (a 64k-DOF frame
+    # factorises in about a second this way, against minutes with SuperLU's default pivoting).
+    lu = spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options=dict(SymmetricMode=True))
     op = spla.LinearOperator(kf.shape, matvec=lu.solve, dtype=np.float64)
     bar.stage(f"factorised K - σM (nnz(L+U) = {lu.L.nnz + lu.U.nnz})")
     k = count if count is not None else 40
