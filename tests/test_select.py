@@ -29,17 +29,28 @@ def test_band_keeps_the_modes_inside(basis):
     assert f"{expect.size} of 12 modes kept" in s.selection
 
 
-def test_participation_and_count(basis):
+@pytest.mark.parametrize("weighting", ["flexibility", "amplitude"])
+def test_participation_and_count(basis, weighting):
     b, shapes, freqs, _ = basis
     dofs = [(101, 1), (101, 2), (101, 3), (110, 3)]
     rows = [0, 1, 2, 9 * 6 + 2]
     energy = (shapes[rows] ** 2).sum(axis=0)
-    np.testing.assert_allclose(b.participation(dofs), energy / energy.max(), rtol=1e-14)
-    s = b.select(dofs=dofs, count=5)
+    if weighting == "flexibility":
+        energy = energy / np.maximum(2 * np.pi * freqs, 2 * np.pi * 1.0) ** 2
+    np.testing.assert_allclose(b.participation(dofs, weighting), energy / energy.max(), rtol=1e-14)
+    s = b.select(dofs=dofs, count=5, weighting=weighting)
     best = np.sort(np.argsort(-energy)[:5])
     assert s.kept_modes.tolist() == best.tolist()
-    t = b.select(dofs=dofs, threshold=0.3)
+    t = b.select(dofs=dofs, threshold=0.3, weighting=weighting)
     assert t.kept_modes.tolist() == np.flatnonzero(energy / energy.max() >= 0.3).tolist()
+
+
+def test_flexibility_floor_for_rigid_body_modes():
+    shapes = np.eye(6)[:, :3]
+    b = ptc.ModalBasis(shapes, [0.0, 0.5, 4.0])
+    dofs = [(1, 1), (1, 2), (1, 3)]
+    # ω floored at 2π·2 Hz: the 0 and 0.5 Hz modes tie, the 4 Hz mode has (2/4)² of their share.
+    np.testing.assert_allclose(b.participation(dofs, reference_frequency=2.0), [1.0, 1.0, 0.25], rtol=1e-14)
 
 
 def test_criteria_combine_and_indices(basis):
@@ -75,7 +86,17 @@ def test_selected_basis_solves_like_the_truncated_one(basis):
     (dict(dofs=[(999, 1)], threshold=0.5), "node 999"),
     (dict(indices=[12]), "indices"),
     (dict(band=(1000.0, 2000.0)), "no mode"),
+    (dict(dofs=[(101, 1)], count=2, weighting="energy"), "weighting"),
+    (dict(dofs=[(101, 1)], count=2, reference_frequency=0.0), "reference_frequency"),
 ])
 def test_bad_selections(basis, kwargs, match):
     with pytest.raises(ptc.InputError, match=match):
         basis[0].select(**kwargs)
+
+
+def test_with_diagonal_damping_keeps_the_diagonal_of_beta(basis):
+    b, shapes, freqs, beta = basis
+    d = b.with_diagonal_damping()
+    assert d.is_diagonal_damping and not b.is_diagonal_damping
+    np.testing.assert_array_equal(d.modal_damping_matrix(), np.diag(np.diag(beta)))
+    assert d.shapes is b.shapes

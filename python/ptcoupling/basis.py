@@ -167,23 +167,63 @@ class ModalBasis:
             out.append(self.row(node, comp, f"{name}[{i}]"))
         return np.asarray(out, dtype=np.int64)
 
-    def participation(self, dofs: Iterable[Any]) -> np.ndarray:
+    def with_diagonal_damping(self) -> "ModalBasis":
+        """The same basis with only the diagonal of β kept (the assumption of the paper's §4.3).
+
+        Needed by ``method="diagonal"`` (eq. 40) on a basis with non-proportional damping; the
+        dropped off-diagonal terms are a further approximation, to be checked against the
+        full β (e.g. with ``method="exact"`` on the original basis).
+        """
+        beta = np.diag(self.modal_damping_matrix().diagonal())
+        if self._node_index is not None:
+            out = ModalBasis(self.shapes, self.frequencies, damping_matrix=beta, nodes=self.node_ids,
+                             coordinates=self.coordinates)
+        else:
+            out = ModalBasis(self.shapes, self.frequencies, damping_matrix=beta, dofs=self.dofs,
+                             coordinates=self.coordinates)
+        out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
+        return out
+
+    def participation(self, dofs: Iterable[Any], weighting: str = "flexibility",
+                      reference_frequency: float = 1.0) -> np.ndarray:
         """Share of each mode at the given DOFs, shape (n,), the largest equal to 1.
 
-        ``p_k = Σ_r φ_rk² / max_j Σ_r φ_rj²`` over the rows r of ``dofs`` ((node, component)
-        pairs). With mass-normalised shapes this measures how much a mode moves the DOFs
-        where the chassis is coupled and observed: "global" modes score high, local modes
-        (a panel, a bracket) near 0.
+        Parameters
+        ----------
+        dofs : sequence of (node, component)
+            Where the chassis is coupled and observed (the mount nodes' translations, outputs).
+        weighting : {"flexibility", "amplitude"}, default "flexibility"
+            ``"flexibility"``: ``p_k ∝ Σ_r φ_rk² / max(ω_k, ω_ref)²``, the mode's share of the
+            receptance at those DOFs below its resonance (for mass-normalised shapes), so a
+            low mode that moves the mounts outranks a high one of the same amplitude.
+            ``"amplitude"``: ``p_k ∝ Σ_r φ_rk²``, the plain share of motion there ("global"
+            modes high, local modes of a panel or bracket near 0).
+        reference_frequency : float, default 1
+            ``ω_ref / 2π`` (Hz), the floor of ω_k in the flexibility weighting (rigid-body
+            modes have ω_k = 0).
+
+        Notes
+        -----
+        On the city-bus example (89 modes to 60 Hz, mounts and driver's seat), keeping 50 modes
+        by flexibility gave a median error of 19 % on the seat response against 20 % for the
+        50 lowest and a maximum error of 0.8 % of the peak, against 99 % by amplitude (which
+        dropped a suspension mode).
         """
         rows = self.rows(dofs, "dofs")
         if rows.size == 0:
             raise InputError("dofs: expected at least one (node, component) pair")
         energy = np.einsum("rk,rk->k", self.shapes[rows], self.shapes[rows])
+        if weighting == "flexibility":
+            w_ref = 2 * np.pi * real_scalar(reference_frequency, "reference_frequency", positive=True, unit="Hz")
+            energy = energy / np.maximum(self.omega, w_ref) ** 2
+        elif weighting != "amplitude":
+            raise InputError(f"weighting: expected 'flexibility' or 'amplitude', got {weighting!r}")
         top = energy.max()
         return energy / top if top > 0 else energy
 
     def select(self, band: Any = None, *, dofs: Optional[Iterable[Any]] = None, threshold: Optional[float] = None,
-               count: Optional[int] = None, indices: Any = None) -> "ModalBasis":
+               count: Optional[int] = None, indices: Any = None, weighting: str = "flexibility",
+               reference_frequency: float = 1.0) -> "ModalBasis":
         """A basis with a subset of the modes (condensation), saying which it kept.
 
         The criteria combine (a mode is kept when it passes all of those given):
@@ -195,6 +235,8 @@ class ModalBasis:
         dofs : sequence of (node, component), optional
             The DOFs the participation is measured at (typically the mount nodes' translations
             and the outputs), see :meth:`participation`. Needed by ``threshold`` and ``count``.
+        weighting, reference_frequency
+            How participation is measured, see :meth:`participation`.
         threshold : float, optional
             Keep the modes whose participation at ``dofs`` is at least this (0..1).
         count : int, optional
@@ -237,13 +279,13 @@ class ModalBasis:
             notes.append(f"band {lims[0]:g}-{lims[1]:g} Hz")
         if (threshold is not None or count is not None) and dofs is None:
             raise InputError("dofs: threshold and count rank modes by their participation at dofs; give dofs")
-        part = self.participation(dofs) if dofs is not None else None
+        part = self.participation(dofs, weighting, reference_frequency) if dofs is not None else None
         if threshold is not None:
             t = real_scalar(threshold, "threshold", nonnegative=True)
             if t > 1:
                 raise InputError(f"threshold: expected a participation in 0..1, got {t:g}")
             keep &= part >= t
-            notes.append(f"participation >= {t:g}")
+            notes.append(f"{weighting} participation >= {t:g}")
         if count is not None:
             c = integer(count, "count")
             if c < 1:
@@ -253,7 +295,7 @@ class ModalBasis:
                 best = candidates[np.argsort(-part[candidates], kind="stable")[:c]]
                 keep[:] = False
                 keep[best] = True
-            notes.append(f"{c} of highest participation")
+            notes.append(f"{c} of highest {weighting} participation")
         kept = np.flatnonzero(keep)
         if kept.size == 0:
             raise InputError(f"select: no mode passes {', '.join(notes) or 'the criteria'}")

@@ -519,9 +519,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     displacement (component 3) of the floor node at (-5.25, -0.75, -0.75) m, under the
     driver's seat (front left). Default sweep: 1-60 Hz, 591 points.
 
-    Measured (2 shared cores, OPENBLAS_NUM_THREADS=1): frame build 0.1-0.25 s; modal extraction
-    (shift-invert Lanczos on 64 146 DOF: factorisation, nnz(L+U) = 36 million, 33 s, then one
-    135-mode run) 75 s, up to 150 s when the cores are busy; 89 modes in 0-60 Hz (the paper: 270,
+    Measured (2 shared cores): frame build 0.1-0.25 s; modal extraction (shift-invert Lanczos on
+    64 146 DOF: factorisation 0.2 s, nnz(L+U) = 1.1 million, then one 135-mode run) about 35 s; 89 modes in 0-60 Hz (the paper: 270,
     its model has plates); suspension modes: roll 0.89 Hz, pitch 1.27 Hz, bounce 1.63 Hz (bounce
     and pitch are coupled: the front and rear stiffness moments differ); first elastic mode
     4.72 Hz; loading the cached basis 0.06 s (a cached ``city_bus()`` call about 0.8 s, mostly the
@@ -552,12 +551,12 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
 
     Examples
     --------
-    The first call takes one to three minutes (the modal extraction), later ones about a second:
+    The first call takes about half a minute (the modal extraction), later ones about a second:
 
     >>> import ptcoupling as ptc
     >>> bus = ptc.examples.city_bus()                           # doctest: +SKIP
     >>> bus.frame.n_dofs, bus.basis.n_modes                     # doctest: +SKIP
-    (64146, 92)
+    (64146, 89)
     >>> response = bus.frequency_response(method="second_order")  # doctest: +SKIP
     >>> response.acceleration.shape                             # doctest: +SKIP
     (591, 1)

@@ -11,6 +11,6 @@
 
 from .direct import direct_response
 from .frame import BeamSection, Frame, Material
-from .modes import modes
+from .eigen import modes
 
 __all__ = ["BeamSection", "Frame", "Material", "direct_response", "modes"]

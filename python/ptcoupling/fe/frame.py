@@ -403,7 +403,7 @@ class Frame:
 
         See :func:`ptcoupling.fe.modes` for the parameters.
         """
-        from .modes import modes
+        from .eigen import modes
         return modes(self, count=count, max_frequency=max_frequency, dense=dense, progress=progress)
 
     def __repr__(self) -> str:

@@ -1,0 +1,86 @@
+"""The paper's industrial case end to end: powertrain on a 64 146-DOF city-bus chassis.
+
+Builds the bus chassis (cached modal basis after the first run), condenses its basis, and
+compares at the driver's seat:
+- the spectral radius rho(D), full basis vs condensed (the paper's Fig. 4);
+- the exact coupled solution on the full basis, the second-order approximation on the
+  condensed basis (Fig. 5) and the diagonal approximation (Fig. 6);
+- the modal solutions against the physical direct solution of the whole FE model, at a few
+  frequencies (the ground truth).
+
+Run: python examples/city_bus.py [--quiet]
+"""
+
+import sys
+import time
+
+import numpy as np
+
+import ptcoupling as ptc
+
+
+def bands(freqs, mask):
+    """'a-b Hz' intervals where mask is True."""
+    out, start = [], None
+    for f, m in zip(np.append(freqs, np.nan), np.append(mask, False)):
+        if m and start is None:
+            start = f
+        if not m and start is not None:
+            out.append(f"{start:.1f}-{prev:.1f}")
+            start = None
+        prev = f
+    return ", ".join(out) + " Hz" if out else "none"
+
+
+def main(progress: bool) -> None:
+    t0 = time.perf_counter()
+    bus = ptc.examples.city_bus(progress=progress)
+    basis = bus.basis
+    print(f"chassis: {bus.frame}, {basis.n_modes} modes {basis.frequencies[0]:.2f}-{basis.frequencies[-1]:.1f} Hz "
+          f"({'loaded from cache' if bus.details['cached'] else 'extracted'} in {time.perf_counter() - t0:.1f} s)")
+    print(f"suspension modes: pitch {bus.details['pitch'][1]:.2f} Hz, bounce {bus.details['bounce'][1]:.2f} Hz")
+
+    # Condensation: the modes that matter most at the mounts and the driver's seat.
+    dofs = [(m.node, c) for m in bus.mounts for c in (1, 2, 3)] + list(bus.outputs)
+    condensed = basis.select(dofs=dofs, count=int(round(0.56 * basis.n_modes)))
+    print(f"condensed basis: {condensed.selection}")
+
+    f = bus.frequencies
+    torque = bus.powertrain_load
+    full_model, cond_model = bus.model(), bus.model(condensed)
+    t = time.perf_counter()
+    exact = full_model.frequency_response(f, torque, outputs=bus.outputs)
+    second_full = full_model.frequency_response(f, torque, outputs=bus.outputs, method="second_order")
+    condensed_exact = cond_model.frequency_response(f, torque, outputs=bus.outputs)
+    second = cond_model.frequency_response(f, torque, outputs=bus.outputs, method="second_order")
+    diagonal = bus.model(condensed.with_diagonal_damping()).frequency_response(
+        f, torque, outputs=bus.outputs, method="diagonal")
+    rho_full, rho_cond = full_model.spectral_radius(f), cond_model.spectral_radius(f)
+    print(f"modal sweeps ({f.size} frequencies x 5 + rho x 2): {time.perf_counter() - t:.2f} s")
+
+    weak = rho_full < 1
+    print(f"rho(D) full basis: max {rho_full.max():.2f}; weak coupling (rho < 1) at {bands(f, weak)}")
+    print(f"rho(D) condensed vs full: max difference {np.abs(rho_cond - rho_full).max():.3f}")
+    acc = exact.acceleration[:, 0]
+    for name, r in (("second order, full basis", second_full), ("exact, condensed", condensed_exact),
+                    ("second order, condensed", second), ("diagonal, condensed", diagonal)):
+        err = np.abs(r.acceleration[:, 0] - acc) / np.abs(acc)
+        print(f"driver-seat acceleration, {name} vs exact full: median error {np.median(err[weak]):.1%} "
+              f"where rho < 1, {np.median(err[~weak]):.1%} where rho >= 1")
+
+    # The whole FE model in physical coordinates, at 12 frequencies (about half a second each).
+    f_check = np.linspace(f[0], f[-1], 12)
+    t = time.perf_counter()
+    direct = bus.direct_response(f_check, progress=progress)
+    check = full_model.frequency_response(f_check, torque, outputs=bus.outputs)
+    err = np.abs(check.outputs[:, 0] - direct.outputs[:, 0]) / np.abs(direct.outputs[:, 0])
+    print(f"exact modal ({basis.n_modes} modes) vs direct FE solution at {f_check.size} frequencies "
+          f"({time.perf_counter() - t:.1f} s): median {np.median(err):.1%}, max {err.max():.1%} (modal truncation)")
+    peak = np.argmax(np.abs(acc))
+    print(f"peak driver-seat vertical acceleration {np.abs(acc[peak]):.3g} m/s^2 at {f[peak]:.1f} Hz; "
+          f"peak mount force {np.abs(exact.mount_forces).max():.0f} N")
+    print(f"total {time.perf_counter() - t0:.1f} s")
+
+
+if __name__ == "__main__":
+    main(progress="--quiet" not in sys.argv[1:])
