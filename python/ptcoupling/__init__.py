@@ -8,6 +8,7 @@ frequencies in Hz.
 
 from ._native import InputError, InternalError, SingularSystemError
 from .basis import ModalBasis
+from .field import field_response, recover_field
 from .model import ConvergenceWarning, CoupledModel
 from .mount import Mount
 from .powertrain import Powertrain
@@ -26,6 +27,8 @@ __all__ = [
     "Response",
     "SingularSystemError",
     "Table",
+    "field_response",
+    "recover_field",
 ]
 __version__ = "0.1.0"
 
