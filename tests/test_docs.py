@@ -5,11 +5,11 @@ import doctest
 import pytest
 
 import ptcoupling
-from ptcoupling import basis, model, mount, powertrain, table
+from ptcoupling import basis, field, model, mount, powertrain, table
 from ptcoupling.fe import frame
 
 
-@pytest.mark.parametrize("module", [basis, model, mount, powertrain, table, frame], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", [basis, field, model, mount, powertrain, table, frame], ids=lambda m: m.__name__)
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0, f"{module.__name__} has no example"
