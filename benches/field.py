@@ -21,7 +21,6 @@ shared machines). Throughput is in DOF·frequencies per second.
 import argparse
 import os
 import platform
-import resource
 import tempfile
 import time
 
@@ -39,9 +38,33 @@ def best_of(fn, rounds):
     return best
 
 
-def rss_mb():
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+def anon_mb():
+    """Anonymous resident memory (MB): heap and arrays, not the file pages of a memmap."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("RssAnon:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+class PeakSampler:
+    """Samples anon_mb() every 5 ms in a thread (BLAS releases the GIL)."""
+
+    def __enter__(self):
+        import threading
+        self.peak, self._stop = anon_mb(), False
+
+        def run():
+            while not self._stop:
+                self.peak = max(self.peak, anon_mb())
+                time.sleep(0.005)
+        self._thread = threading.Thread(target=run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop = True
+        self._thread.join()
 
 
 def main():
@@ -72,16 +95,18 @@ def main():
     check = phi[:: max(1, args.dofs // 50)].astype(complex) @ q.T
     err = np.abs(out[:: max(1, args.dofs // 50)] - check).max() / np.abs(check).max()
 
+    del out, gemm_out, real_rhs
     with tempfile.TemporaryDirectory() as tmp:
         mm = np.lib.format.open_memmap(os.path.join(tmp, "field.npy"), mode="w+", dtype=complex,
                                        shape=(args.dofs, args.freqs))
-        base = rss_mb()
-        t = time.perf_counter()
-        ptc.recover_field(phi, q, out=mm, memory_budget=64 * 2**20)
-        mm.flush()
-        t_mm = time.perf_counter() - t
+        base = anon_mb()
+        with PeakSampler() as sampler:
+            t = time.perf_counter()
+            ptc.recover_field(phi, q, out=mm, memory_budget=64 * 2**20)
+            mm.flush()
+            t_mm = time.perf_counter() - t
         del mm
-    peak_note = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    mm_extra = sampler.peak - base
 
     work = args.dofs * args.freqs
     try:
@@ -106,8 +131,8 @@ def main():
     ratio = best["numpy real GEMM (same shapes)"] / best["ptcoupling.recover_field"]
     print(f"Target 5: recover_field throughput / numpy real GEMM = {ratio:.2f} (target >= 0.9); "
           f"max rel diff vs the upcast product {err:.1e}")
-    print(f"Resident memory before the memmap run {base:.0f} MB; process peak {peak_note:.0f} MB "
-          f"(the in-memory variants' arrays included; the memmap run adds only its 64 MiB blocks)")
+    print(f"Streamed run: peak extra anonymous memory {mm_extra:.0f} MB over its inputs (budget 64 MiB, plus "
+          f"q transposed: {16 * q.size / 2**20:.0f} MB) for a {16 * work / 2**20:.0f} MB field on disk")
 
 
 if __name__ == "__main__":
