@@ -174,15 +174,14 @@ class ModalBasis:
         dropped off-diagonal terms are a further approximation, to be checked against the
         full β (e.g. with ``method="exact"`` on the original basis).
         """
-        beta = np.diag(self.modal_damping_matrix().diagonal())
-        if self._node_index is not None:
-            out = ModalBasis(self.shapes, self.frequencies, damping_matrix=beta, nodes=self.node_ids,
-                             coordinates=self.coordinates)
-        else:
-            out = ModalBasis(self.shapes, self.frequencies, damping_matrix=beta, dofs=self.dofs,
-                             coordinates=self.coordinates)
+        out = self._derived(self.shapes, self.frequencies, np.diag(self.modal_damping_matrix().diagonal()))
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
         return out
+
+    def _derived(self, shapes: np.ndarray, frequencies: np.ndarray, damping_matrix: np.ndarray) -> "ModalBasis":
+        """A basis with this one's row labels and coordinates."""
+        labels = dict(nodes=self.node_ids) if self._node_index is not None else dict(dofs=self.dofs)
+        return ModalBasis(shapes, frequencies, damping_matrix=damping_matrix, coordinates=self.coordinates, **labels)
 
     def participation(self, dofs: Iterable[Any], weighting: str = "flexibility",
                       reference_frequency: float = 1.0) -> np.ndarray:
@@ -303,12 +302,7 @@ class ModalBasis:
             damping_matrix = self._beta_full[np.ix_(kept, kept)]
         else:
             damping_matrix = np.diag(self._beta_diag[kept])
-        if self._node_index is not None:
-            out = ModalBasis(self.shapes[:, kept], self.frequencies[kept], damping_matrix=damping_matrix,
-                             nodes=self.node_ids, coordinates=self.coordinates)
-        else:
-            out = ModalBasis(self.shapes[:, kept], self.frequencies[kept], damping_matrix=damping_matrix,
-                             dofs=self.dofs, coordinates=self.coordinates)
+        out = self._derived(self.shapes[:, kept], self.frequencies[kept], damping_matrix)
         if self.residuals is not None:
             out.residuals = self.residuals[kept]
         out.kept_modes = kept

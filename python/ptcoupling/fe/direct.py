@@ -55,7 +55,7 @@ class _Assembly:
         for i, mnt in enumerate(mounts):
             base = COMPONENTS * int(frame.index(mnt.node, f"mounts[{i}].node"))
             node_rows = self.position[base:base + 3]
-            dofs = np.concatenate([pt, np.where(node_rows >= 0, node_rows, -1)])
+            dofs = np.concatenate([pt, node_rows])      # -1 marks a supported translation
             self.mount_dofs.append(dofs)
             r, q = np.meshgrid(dofs, dofs, indexing="ij")
             ok = (r >= 0) & (q >= 0)
@@ -73,7 +73,7 @@ class _Assembly:
         self.values = [np.zeros(uniq.size) for _ in range(3)]
         start = 0
         for r_, _, d_, t_ in parts:
-            np.add.at(self.values[t_], inverse[start:start + r_.size], d_)
+            self.values[t_] += np.bincount(inverse[start:start + r_.size], weights=d_, minlength=uniq.size)
             start += r_.size
         self.mount_positions: List[np.ndarray] = []
         for r_ in mount_rows:
