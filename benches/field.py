@@ -95,7 +95,7 @@ def main():
     check = phi[:: max(1, args.dofs // 50)].astype(complex) @ q.T
     err = np.abs(out[:: max(1, args.dofs // 50)] - check).max() / np.abs(check).max()
 
-    del out, gemm_out, real_rhs
+    out = gemm_out = real_rhs = None      # free them before measuring the streamed run
     with tempfile.TemporaryDirectory() as tmp:
         mm = np.lib.format.open_memmap(os.path.join(tmp, "field.npy"), mode="w+", dtype=complex,
                                        shape=(args.dofs, args.freqs))

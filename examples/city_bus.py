@@ -21,15 +21,9 @@ import ptcoupling as ptc
 
 def bands(freqs, mask):
     """'a-b Hz' intervals where mask is True."""
-    out, start = [], None
-    for f, m in zip(np.append(freqs, np.nan), np.append(mask, False)):
-        if m and start is None:
-            start = f
-        if not m and start is not None:
-            out.append(f"{start:.1f}-{prev:.1f}")
-            start = None
-        prev = f
-    return ", ".join(out) + " Hz" if out else "none"
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    spans = [f"{freqs[a]:.1f}-{freqs[b - 1]:.1f}" for a, b in zip(edges[::2], edges[1::2])]
+    return ", ".join(spans) + " Hz" if spans else "none"
 
 
 def main(progress: bool) -> None:

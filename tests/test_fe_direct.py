@@ -123,7 +123,7 @@ MOUNT_SPECS = [  # the same data as mounts(), written out (k, c, η, R)
 
 def dense_physical(frame, freqs, pt_load=None, ch_load=None):
     """Q^p (F, 6), chassis field (F, N), mount forces (F, Nm, 3) of the dense physical system."""
-    pt, ms = powertrain(), mounts()
+    ms = mounts()      # positions and nodes only: M^p, CG and k(ω) are written out below
     k, m, c = (a.toarray() for a in frame.matrices())
     n = frame.n_dofs
     index = {int(v): i for i, v in enumerate(frame.node_ids)}

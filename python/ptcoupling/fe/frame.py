@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -11,6 +11,9 @@ import scipy.sparse as sp
 from .._native import InputError
 from .._validate import integer, integer_array, real_array, real_scalar
 from . import elements
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..basis import ModalBasis
 
 COMPONENTS = 6
 
@@ -398,7 +401,7 @@ class Frame:
 
     # -- analysis ------------------------------------------------------------------------------
     def modes(self, count: Optional[int] = None, max_frequency: Optional[float] = None, *,
-              dense: Optional[bool] = None, progress: Optional[bool] = None) -> "ModalBasis":  # noqa: F821
+              dense: Optional[bool] = None, progress: Optional[bool] = None) -> "ModalBasis":
         """Mass-normalised modes of the frame (with its springs and supports, without mounts).
 
         See :func:`ptcoupling.fe.modes` for the parameters.
