@@ -414,3 +414,20 @@ def test_discrete_dampers_full_beta():
     beta_pkg = basis.modal_damping_matrix()
     assert np.abs(beta_pkg - by_hand).max() < 1e-10 * np.abs(by_hand).max()
     assert np.abs(by_hand - np.diag(np.diag(by_hand))).max() > 1e-3 * np.abs(by_hand).max()   # really full
+
+
+@pytest.mark.parametrize("fixed", [True, False])
+@pytest.mark.parametrize("cutoff", [30.0, 400.0, 2500.0])
+def test_lanczos_with_a_cutoff_finds_exactly_the_modes_below_it(fixed, cutoff):
+    """The Lanczos path counts the modes below max_frequency (Sylvester inertia) before its one run:
+    it must return the same set as a dense eigensolution written here."""
+    frame = straight_beam(n_el=40, fixed=fixed)
+    k, m, _ = frame.matrices()
+    free = frame.free_dofs()
+    lam = la.eigh(k[free][:, free].toarray(), m[free][:, free].toarray(), eigvals_only=True)
+    dense_freqs = np.sqrt(np.clip(lam, 0.0, None)) / (2 * np.pi)
+    expected = dense_freqs[dense_freqs <= cutoff]
+    expected[: 0 if fixed else 6] = 0.0                     # rigid-body modes of the free beam
+    basis = frame.modes(max_frequency=cutoff, dense=False)
+    assert basis.n_modes == expected.size
+    np.testing.assert_allclose(basis.frequencies, expected, rtol=1e-8, atol=1e-9)

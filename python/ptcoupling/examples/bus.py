@@ -351,18 +351,8 @@ def _powertrain() -> Powertrain:
 
 
 def _modal_basis(frame: Frame, max_frequency: float, show: bool) -> ModalBasis:
-    """Modes up to ``max_frequency``, in one Lanczos run when the mode count is guessed right.
-
-    ``frame.modes(max_frequency=...)`` alone restarts the Lanczos run as it learns the mode
-    density; one run with a generous ``count`` is faster, repeated with twice the count if
-    every mode it found is below the cutoff (then some may be missing).
-    """
-    count = int(1.3 * 89 * (max_frequency / 60.0) ** 1.5) + 20    # 89 modes below 60 Hz measured
-    while True:
-        basis = frame.modes(count=count, max_frequency=max_frequency, progress=show)
-        if basis.n_modes < count or count >= frame.n_dofs - 2:
-            return basis
-        count *= 2
+    """Modes up to ``max_frequency`` (one Lanczos run: frame.modes counts them first)."""
+    return frame.modes(max_frequency=max_frequency, progress=show)
 
 
 def cache_folder() -> Path:
@@ -520,7 +510,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     driver's seat (front left). Default sweep: 1-60 Hz, 591 points.
 
     Measured (2 shared cores): frame build 0.1-0.25 s; modal extraction (shift-invert Lanczos on
-    64 146 DOF: factorisation 0.2 s, nnz(L+U) = 1.1 million, then one 135-mode run) about 35 s; 89 modes in 0-60 Hz (the paper: 270,
+    64 146 DOF: factorisation 0.2 s, nnz(L+U) = 1.1 million, the mode count below 60 Hz from the
+    inertia of K - ω²M, then one 90-mode run) about 30 s; 89 modes in 0-60 Hz (the paper: 270,
     its model has plates); suspension modes: roll 0.89 Hz, pitch 1.27 Hz, bounce 1.63 Hz (bounce
     and pitch are coupled: the front and rear stiffness moments differ); first elastic mode
     4.72 Hz; loading the cached basis 0.06 s (a cached ``city_bus()`` call about 0.8 s, mostly the

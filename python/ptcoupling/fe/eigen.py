@@ -151,9 +151,36 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
     return basis
 
 
+def _modes_below(kf: sp.csc_matrix, mf: sp.csc_matrix, max_frequency: float) -> Optional[int]:
+    """How many eigenvalues lie below (2π f_max)², from the signs of the pivots of K − ω²M.
+
+    Sylvester's law of inertia: for P(K − ω²M)Pᵀ = L D Lᵀ the number of negative entries of D
+    is the number of eigenvalues below ω². SuperLU in symmetric mode without pivoting gives
+    that factorisation (checked: row and column permutations equal). None when it could not
+    (a pivot had to leave the diagonal, or ω² is an eigenvalue to machine precision).
+    """
+    shift = (2 * np.pi * max_frequency) ** 2
+    try:
+        lu = spla.splu((kf - shift * mf).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options=dict(SymmetricMode=True))
+    except RuntimeError:
+        return None
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return None
+    pivots = lu.U.diagonal()
+    if not np.isfinite(pivots).all() or (pivots == 0).any():
+        return None
+    return int((pivots < 0).sum())
+
+
 def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_frequency: Optional[float],
              bar: Progress) -> "tuple[np.ndarray, np.ndarray]":
-    """Eigenpairs nearest above σ by shift-invert; more are requested until max_frequency is passed."""
+    """Eigenpairs nearest above σ by shift-invert.
+
+    With ``max_frequency`` the number of modes below it is counted first (one more sparse
+    factorisation) so one Lanczos run suffices; if it cannot be counted, more modes are
+    requested until max_frequency is passed.
+    """
     nf = kf.shape[0]
     sigma = -(2 * np.pi * SHIFT_HZ) ** 2
     # K − σM is symmetric positive definite: no pivoting, symmetric ordering (a 64k-DOF frame
@@ -162,6 +189,15 @@ def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_fre
                    options=dict(SymmetricMode=True))
     op = spla.LinearOperator(kf.shape, matvec=lu.solve, dtype=np.float64)
     bar.stage(f"factorised K - σM (nnz(L+U) = {lu.L.nnz + lu.U.nnz})")
+    below = None if max_frequency is None else _modes_below(kf, mf, max_frequency)
+    if below is not None:
+        bar.stage(f"{below} modes below {max_frequency:g} Hz (Sylvester inertia of K - ω²M)")
+        if below == 0:
+            raise InputError(f"max_frequency: no mode at or below {max_frequency:g} Hz")
+        # One Lanczos run for exactly the modes wanted, plus one to see past the cut-off.
+        k = below + 1 if count is None else min(count, below + 1)
+        if k <= nf - 2:
+            count = k
     k = count if count is not None else 40
     while True:
         k = min(k, nf - 2)
