@@ -295,3 +295,26 @@ def test_truncated_bases_converge(case):
     assert errors[0] > 1e-2                         # the coarsest basis is visibly truncated
     assert all(b < 0.5 * a for a, b in zip(errors, errors[1:])), errors
     assert errors[-1] < RTOL
+
+
+def test_direct_falls_back_to_partial_pivoting_when_the_symmetric_factorisation_fails(monkeypatch):
+    """A symmetric-mode factorisation that returns garbage must not reach the user: the solve
+    retries with SuperLU's partial pivoting and still equals the dense physical solution."""
+    from ptcoupling.fe import direct as direct_module
+    real_splu = direct_module.spla.splu
+
+    class Garbage:
+        def solve(self, rhs):
+            return np.full_like(rhs, np.nan)
+
+    def splu(a, **kwargs):
+        return Garbage() if kwargs.get("options", {}).get("SymmetricMode") else real_splu(a, **kwargs)
+
+    monkeypatch.setattr(direct_module.spla, "splu", splu)
+    frame = ladder()
+    freqs = np.array([3.0, 17.0])
+    load = np.array([0, 0, 40.0, 15.0, -8.0, 0])
+    got = ptc.fe.direct_response(frame, powertrain(), mounts(), freqs, powertrain_load=load, field=True)
+    q_pt, field, forces = dense_physical(frame, freqs, pt_load=load)
+    assert worst(got.powertrain, q_pt) < 1e-10
+    assert worst(got.field, field) < 1e-10

@@ -431,3 +431,30 @@ def test_lanczos_with_a_cutoff_finds_exactly_the_modes_below_it(fixed, cutoff):
     basis = frame.modes(max_frequency=cutoff, dense=False)
     assert basis.n_modes == expected.size
     np.testing.assert_allclose(basis.frequencies, expected, rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("count", [10, 140, 147, 500])
+def test_lumped_mass_frame_has_as_many_finite_modes_as_massive_dofs(count):
+    """Massless beams with 1 kg lumped at each node: 3 finite modes per free node. Against the
+    finite eigenvalues of the dense generalised problem (scipy's eigvals, infinite ones dropped)."""
+    n = 50
+    frame = ptc.fe.Frame()
+    frame.add_nodes(np.arange(n), np.column_stack([np.linspace(0, 5, n), np.zeros(n), np.zeros(n)]))
+    frame.add_beams(np.column_stack([np.arange(n - 1), np.arange(1, n)]), ptc.fe.BeamSection(1e-4, 1e-8, 2e-8, 2e-8),
+                    ptc.fe.Material(210e9, 0.3, 0.0))
+    for i in range(n):
+        frame.add_mass(i, 1.0)
+    frame.fix(0)
+    k, m, _ = frame.matrices()
+    free = frame.free_dofs()
+    w = la.eigvals(k[free][:, free].toarray(), m[free][:, free].toarray())
+    w = np.sort(w[np.isfinite(w)].real)
+    expected = np.sqrt(w) / (2 * np.pi)
+    assert expected.size == 3 * (n - 1)
+    basis = frame.modes(count=count)
+    assert basis.n_modes == min(count, expected.size)
+    np.testing.assert_allclose(basis.frequencies, expected[:basis.n_modes], rtol=1e-8)
+    phi = basis.shapes[free]
+    np.testing.assert_allclose(phi.T @ (m[free][:, free] @ phi), np.eye(basis.n_modes), atol=1e-10)
+    cut = frame.modes(max_frequency=50.0, dense=False)
+    assert cut.n_modes == int((expected <= 50.0).sum())

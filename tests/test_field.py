@@ -107,3 +107,21 @@ def test_bad_arguments(data, kwargs, match):
     args.update(kwargs)
     with pytest.raises(ptc.InputError, match=match):
         recover_field(**args)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(powertrain_load=np.zeros((36, 6))), r"powertrain_load: expected shape \(6,\) or \(37, 6\)"),
+    (dict(chassis_load={(7, 3): np.ones(36)}), r"chassis_load\[\(7, 3\)\]: expected a scalar or shape \(37,\)"),
+    (dict(chassis_load=[1, 2]), "chassis_load: expected a mapping"),
+    (dict(rows=[10**6]), "rows"),
+    (dict(memory_budget=1), "memory_budget"),
+    (dict(out=np.zeros((180, 36), complex)), "out"),
+])
+def test_field_response_checks_everything_before_solving(kwargs, match, monkeypatch):
+    model = small_model()
+    solved = []
+    original = model.frequency_response
+    monkeypatch.setattr(model, "frequency_response", lambda *a, **k: solved.append(1) or original(*a, **k))
+    with pytest.raises(ptc.InputError, match=match):
+        field_response(model, np.linspace(1.0, 80.0, 37), memory_budget=kwargs.pop("memory_budget", 6080), **kwargs)
+    assert not solved

@@ -83,6 +83,8 @@ def integer_array(value: Any, name: str, shape: Optional[Shape] = None) -> np.nd
         raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name}: expected an integer array ({exc})") from None
+    if raw.size == 0 and raw.dtype != bool:
+        raw = raw.astype(np.int64)      # an empty list comes as float64
     if raw.dtype == bool or not (np.issubdtype(raw.dtype, np.integer) or raw.size == 0):
         if (np.issubdtype(raw.dtype, np.floating) and np.isfinite(raw).all() and (raw == np.round(raw)).all()
                 and (np.abs(raw) < 2.0**63).all()):

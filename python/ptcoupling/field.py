@@ -34,7 +34,8 @@ def recover_field(shapes: Any, modal: Any, rows: Any = None, out: Any = None,
     Parameters
     ----------
     shapes : array_like, shape (N, n), float64
-        Φ, e.g. ``basis.shapes`` (read in place, C or Fortran order, never copied whole).
+        Φ, e.g. ``basis.shapes`` (a float64 array is read in place, C or Fortran order, never
+        copied whole; other dtypes are converted first).
     modal : array_like, shape (F, n), complex
         Modal coordinates, e.g. ``response.modal``.
     rows : array_like of int, shape (k,), optional
@@ -135,37 +136,65 @@ def field_response(model: Any, frequencies: Any, powertrain_load: Any = None, ch
     -------
     out : (k, F) complex128, DOF-major (m or rad).
     """
-    from ._validate import frequencies as _frequencies
+    from collections.abc import Mapping
+    from ._validate import dof_label, frequencies as _frequencies
     from .model import CoupledModel
     if not isinstance(model, CoupledModel):
         raise InputError(f"model: expected a ptcoupling.CoupledModel, got {type(model).__name__}")
     f = _frequencies(frequencies)
     basis = model.chassis
-    k = basis.n_dofs if rows is None else np.asarray(rows).size
-    if isinstance(memory_budget, bool) or not isinstance(memory_budget, (int, np.integer)) or memory_budget <= 0:
-        raise InputError(f"memory_budget: expected a positive number of bytes, got {memory_budget!r}")
+    # Everything is checked against the whole sweep before the first chunk is solved.
+    if rows is None:
+        k = basis.n_dofs
+    else:
+        rows = integer_array(rows, "rows").reshape(-1)
+        if ((rows < 0) | (rows >= basis.n_dofs)).any():
+            raise InputError(f"rows: expected row numbers in 0..{basis.n_dofs - 1}")
+        k = rows.size
+    if isinstance(memory_budget, bool) or not isinstance(memory_budget, (int, np.integer)) or memory_budget < 2:
+        raise InputError(f"memory_budget: expected a number of bytes >= 2, got {memory_budget!r}")
+    load = None
+    if powertrain_load is not None:
+        load = complex_array(powertrain_load, "powertrain_load", unit="N and N m")
+        if load.shape == (6,):
+            load = np.broadcast_to(load, (f.size, 6))
+        if load.shape != (f.size, 6):
+            raise InputError(f"powertrain_load: expected shape (6,) or ({f.size}, 6), got {load.shape}")
+    chassis = None
+    if chassis_load is not None:
+        if not isinstance(chassis_load, Mapping):
+            raise InputError("chassis_load: expected a mapping {(node, component): amplitude}")
+        chassis = {}
+        for key, amp in chassis_load.items():
+            dof_label(key, f"chassis_load key {key!r}")
+            a = complex_array(amp, f"chassis_load[{key!r}]", unit="N or N m")
+            if a.ndim == 0:
+                a = np.broadcast_to(a, (f.size,))
+            if a.shape != (f.size,):
+                raise InputError(f"chassis_load[{key!r}]: expected a scalar or shape ({f.size},), got {a.shape}")
+            chassis[key] = a
     if out is None:
         out = np.empty((k, f.size), dtype=np.complex128)
     if tuple(getattr(out, "shape", ())) != (k, f.size):
         raise InputError(f"out: expected shape ({k}, {f.size}), got {getattr(out, 'shape', None)}")
+    if np.dtype(getattr(out, "dtype", None)) != np.complex128:
+        raise InputError(f"out: expected dtype complex128, got {getattr(out, 'dtype', None)}")
     # Modal coordinates of a chunk and their transposed copy take half the budget.
     chunk = int(max(1, min(f.size, (memory_budget // 2) // (32 * basis.n_modes))))
-    load = None if powertrain_load is None else np.asarray(powertrain_load)
-    per_freq_load = load is not None and load.ndim == 2
+    block_budget = max(1, memory_budget // 2)
     with Progress("field sweep", total=f.size, enabled=enabled(progress)) as bar:
         for f0 in range(0, f.size, chunk):
             f1 = min(f.size, f0 + chunk)
-            pl = load[f0:f1] if per_freq_load else load
-            cl = None
-            if chassis_load is not None:
-                cl = {key: (v[f0:f1] if np.ndim(v) == 1 else v) for key, v in chassis_load.items()}
+            pl = None if load is None else load[f0:f1]
+            cl = None if chassis is None else {key: a[f0:f1] for key, a in chassis.items()}
             r = model.frequency_response(f[f0:f1], powertrain_load=pl, chassis_load=cl, method=method)
-            target = out if (f0 == 0 and f1 == f.size) else out[:, f0:f1] if isinstance(out, np.ndarray) else None
-            if target is not None:
-                recover_field(basis.shapes, r.modal, rows, target, memory_budget // 2, progress=False)
-            else:      # an HDF5 dataset: write the chunk through a block buffer
-                recover_field(basis.shapes, r.modal, rows, _ColumnWindow(out, f0, f1), memory_budget // 2,
-                              progress=False)
+            if f0 == 0 and f1 == f.size:
+                target = out
+            elif isinstance(out, np.ndarray):
+                target = out[:, f0:f1]
+            else:          # an HDF5 dataset: slicing reads, so write the chunk through a window
+                target = _ColumnWindow(out, f0, f1)
+            recover_field(basis.shapes, r.modal, rows, target, block_budget, progress=False)
             bar.update(f1 - f0)
     return out
 

@@ -212,13 +212,29 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
 
 def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
     """Sparse LU keeping the symmetric structure (threshold pivoting on the diagonal first),
-    then one step of iterative refinement; full partial pivoting if the residual stays large."""
-    lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
-    x = lu.solve(rhs)
-    x += lu.solve(rhs - a @ x)
-    scale = np.abs(a).max() * np.abs(x).max() + np.abs(rhs).max()
-    if np.abs(a @ x - rhs).max() > 1e-12 * scale:
-        x = spla.splu(a, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    one step of iterative refinement, and SuperLU's full partial pivoting if the residual is
+    still large (or not finite). RuntimeError when neither gives an acceptable solution."""
+    def refined(lu: Any) -> Tuple[np.ndarray, float]:
+        x = lu.solve(rhs)
+        x = x + lu.solve(rhs - a @ x)
+        if not np.isfinite(x).all():
+            return x, np.inf
+        scale = abs_max * np.abs(x).max() + np.abs(rhs).max()
+        residual = np.abs(a @ x - rhs).max() / scale if scale > 0 else 0.0
+        return x, residual
+
+    abs_max = np.abs(a.data).max() if a.nnz else 0.0
+    tolerance = 1e-12
+    try:
+        x, residual = refined(spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01,
+                                        options=dict(SymmetricMode=True)))
+        if np.isfinite(residual) and residual <= tolerance:
+            return x
+    except RuntimeError:
+        pass
+    x, residual = refined(spla.splu(a, permc_spec="MMD_AT_PLUS_A"))
+    if not (np.isfinite(residual) and residual <= tolerance):
+        raise RuntimeError(f"residual {residual:.1e} after refinement")
     return x
 
 

@@ -84,10 +84,15 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
             raise InputError(f"frame: node {node} component {row % 6 + 1} has neither stiffness nor mass "
                              f"(an unconnected node or rotation?); fix it or connect it")
         nf = free.size
+        # Massless DOFs (lumped translational masses, no rotary inertia) have no finite mode:
+        # the spectrum has as many finite eigenvalues as DOFs with mass.
+        massive = int((dm > 0).sum())
+        if dense is not None and not isinstance(dense, (bool, np.bool_)):
+            raise InputError(f"dense: expected True, False or None, got {dense!r}")
         if dense is None:
-            dense = nf <= DENSE_LIMIT and (dm > 0).all()
-        if not dense and count is not None and count >= nf - 1:
-            dense = True     # ARPACK finds at most nf - 2 eigenpairs
+            dense = nf <= DENSE_LIMIT
+        if not dense and count is not None and count >= massive - 1:
+            dense = True     # ARPACK finds at most (finite modes - 2) eigenpairs
         if dense and nf > DENSE_MAX:
             raise InputError(f"dense: {nf} free DOFs is too many for a dense eigensolution "
                              f"({8 * nf * nf / 2**30:.1f} GiB per matrix); ask for fewer modes (count < {nf - 1})")
@@ -95,17 +100,7 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         if dense:
             # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²):
             # measured 10x smaller errors of the coupled solution than the unscaled problem.
-            if (dm <= 0).any():
-                raise InputError("dense: the mass matrix has massless free DOFs; use dense=False")
-            scale = 1.0 / np.sqrt(dm)
-            ks = kf.multiply(scale[:, None]).multiply(scale[None, :]).toarray()
-            ms = mf.multiply(scale[:, None]).multiply(scale[None, :]).toarray()
-            try:
-                lam, vec = la.eigh((ks + ks.T) / 2, (ms + ms.T) / 2)
-            except la.LinAlgError:
-                raise InputError("frame: the mass matrix is not positive definite on the free DOFs "
-                                 "(massless DOFs); use dense=False") from None
-            vec = vec * scale[:, None]
+            lam, vec = _dense_modes(kf, mf, dm)
         else:
             lam, vec = _lanczos(kf, mf, count, max_frequency, bar)
             # Rayleigh-Ritz on the subspace found: M-orthonormal and sorted to round-off.
@@ -151,6 +146,40 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
     return basis
 
 
+def _dense_modes(kf: sp.csc_matrix, mf: sp.csc_matrix, dm: np.ndarray) -> "tuple[np.ndarray, np.ndarray]":
+    """All finite eigenpairs by a dense solve; massless DOFs are condensed out statically (exact)."""
+    has_mass = dm > 0
+    k_dense = kf.toarray()
+    m_dense = mf.toarray()
+    slave = ~has_mass
+    if slave.any():
+        if np.abs(m_dense[slave]).max() > 0:
+            raise InputError("frame: the mass matrix couples DOFs without mass to others (not positive semi-definite)")
+        kss = k_dense[np.ix_(slave, slave)]
+        ksm = k_dense[np.ix_(slave, has_mass)]
+        try:
+            recover = -la.solve(kss, ksm, assume_a="sym")     # u_s = -K_ss⁻¹ K_sm u_m
+        except la.LinAlgError:
+            raise InputError("frame: the DOFs without mass are not held by any stiffness (a mechanism)") from None
+        k_dense = k_dense[np.ix_(has_mass, has_mass)] + k_dense[np.ix_(has_mass, slave)] @ recover
+        m_dense = m_dense[np.ix_(has_mass, has_mass)]
+    # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²):
+    # measured 10x smaller errors of the coupled solution than the unscaled problem.
+    scale = 1.0 / np.sqrt(dm[has_mass])
+    ks = k_dense * scale[:, None] * scale[None, :]
+    ms = m_dense * scale[:, None] * scale[None, :]
+    try:
+        lam, v = la.eigh((ks + ks.T) / 2, (ms + ms.T) / 2)
+    except la.LinAlgError:
+        raise InputError("frame: the mass matrix is not positive definite on the DOFs with mass") from None
+    v = v * scale[:, None]
+    vec = np.zeros((dm.size, v.shape[1]))
+    vec[has_mass] = v
+    if slave.any():
+        vec[slave] = recover @ v
+    return lam, vec
+
+
 def _modes_below(kf: sp.csc_matrix, mf: sp.csc_matrix, max_frequency: float) -> Optional[int]:
     """How many eigenvalues lie below (2π f_max)², from the signs of the pivots of K − ω²M.
 
@@ -181,33 +210,45 @@ def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_fre
     factorisation) so one Lanczos run suffices; if it cannot be counted, more modes are
     requested until max_frequency is passed.
     """
-    nf = kf.shape[0]
     sigma = -(2 * np.pi * SHIFT_HZ) ** 2
     # K − σM is symmetric positive definite: no pivoting, symmetric ordering (a 64k-DOF frame
     # factorises in about a second this way, against minutes with SuperLU's default pivoting).
-    lu = spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options=dict(SymmetricMode=True))
+    try:
+        lu = spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options=dict(SymmetricMode=True))
+    except RuntimeError:
+        raise InputError("frame: K - σM is singular (a mechanism without mass?)") from None
+    # K is positive semi-definite, so K − σM (σ < 0) is positive definite: a negative pivot
+    # reveals a negative stiffness even where no computed eigenvalue would show it.
+    if np.array_equal(lu.perm_r, lu.perm_c) and (lu.U.diagonal() < 0).any():
+        raise InputError("frame: the stiffness matrix is not positive semi-definite (negative springs?)")
     op = spla.LinearOperator(kf.shape, matvec=lu.solve, dtype=np.float64)
     bar.stage(f"factorised K - σM (nnz(L+U) = {lu.L.nnz + lu.U.nnz})")
+    limit = max(1, int((mf.diagonal() > 0).sum()) - 2)     # finite modes ARPACK can return
+    wanted = count
     below = None if max_frequency is None else _modes_below(kf, mf, max_frequency)
     if below is not None:
         bar.stage(f"{below} modes below {max_frequency:g} Hz (Sylvester inertia of K - ω²M)")
         if below == 0:
             raise InputError(f"max_frequency: no mode at or below {max_frequency:g} Hz")
         # One Lanczos run for exactly the modes wanted, plus one to see past the cut-off.
-        k = below + 1 if count is None else min(count, below + 1)
-        if k <= nf - 2:
-            count = k
-    k = count if count is not None else 40
+        wanted = below + 1 if count is None else min(count, below + 1)
+    k = wanted if wanted is not None else 40
     while True:
-        k = min(k, nf - 2)
-        ncv = min(nf, max(2 * k + 1, k + 40))
-        lam, vec = spla.eigsh(kf, k=k, M=mf, sigma=sigma, which="LM", OPinv=op, ncv=ncv)
+        k = min(k, limit)
+        ncv = min(limit + 2, max(2 * k + 1, k + 40))
+        try:
+            lam, vec = spla.eigsh(kf, k=k, M=mf, sigma=sigma, which="LM", OPinv=op, ncv=ncv)
+        except spla.ArpackError as exc:
+            raise InputError(f"count: the Lanczos run for {k} modes failed ({exc}); ask for fewer modes "
+                             f"or use dense=True") from None
         order = np.argsort(lam)
         lam, vec = lam[order], vec[:, order]
         top = np.sqrt(max(lam[-1], 0.0)) / (2 * np.pi)
         bar.stage(f"{k} modes up to {top:.4g} Hz")
-        if count is not None or max_frequency is None or top > max_frequency or k >= nf - 2:
+        # Done when past the cut-off, or when the modes asked for are all there; a low
+        # inertia count (it should not happen) falls through to growing the request.
+        if max_frequency is None or top > max_frequency or (count is not None and k >= count) or k >= limit:
             return lam, vec
         # Not past max_frequency yet: grow the request by the observed mode density.
         k = int(min(2.0, 1.15 * max_frequency / max(top, 1e-12)) * k) + 10
