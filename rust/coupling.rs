@@ -5,7 +5,7 @@ use faer::Mat;
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector6};
 
 use crate::error::{Error, Result};
-use crate::linalg::{dense_solve_in_place, norm1};
+use crate::linalg::{dense_solve_in_place, norm1, small_eigenvalues};
 use crate::mount::MountProperties;
 use crate::problem::{ModalDamping, Problem};
 use crate::C64;
@@ -279,10 +279,34 @@ pub fn spectral_radius_of_product(ab: &Matrix6<C64>, frequency_hz: f64) -> Resul
     if scale == 0.0 {
         return Ok(0.0);
     }
-    // Eigenvalues of the scaled matrix (scaling keeps the QR iteration away from under/overflow).
-    let schur = nalgebra::linalg::Schur::try_new(ab / C64::new(scale, 0.0), f64::EPSILON, 10_000)
-        .ok_or(Error::NonFinite { what: "the eigenvalues of AB", frequency_hz })?;
-    let eig = schur.eigenvalues().ok_or(Error::NonFinite { what: "the eigenvalues of AB", frequency_hz })?;
+    // Eigenvalues of the scaled matrix (scaling keeps the QR iteration away from under/overflow),
+    // on the stack: no allocation per frequency.
+    let inv = 1.0 / scale;
+    let rows: [[C64; 6]; 6] = std::array::from_fn(|r| std::array::from_fn(|c| ab[(r, c)] * inv));
+    let eig = small_eigenvalues(rows).ok_or(Error::NonFinite { what: "the eigenvalues of AB", frequency_hz })?;
     let rho_ab = eig.iter().fold(0.0_f64, |m, z| m.max(z.norm())) * scale;
     Ok(rho_ab.sqrt())
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// Not a test of speed: `cargo test --release timing -- --ignored --nocapture` prints the
+    /// cost of ρ(AB) for a 6×6 complex matrix (the QR iteration of `small_eigenvalues`).
+    #[test]
+    #[ignore]
+    fn spectral_radius_of_product_cost() {
+        let mut s = 1u64;
+        let mut r = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        let ms: Vec<Matrix6<C64>> = (0..2000).map(|_| Matrix6::from_fn(|_, _| C64::new(r(), r()))).collect();
+        for _ in 0..3 {
+            let t = std::time::Instant::now();
+            let acc: f64 = ms.iter().map(|m| spectral_radius_of_product(m, 1.0).unwrap()).sum();
+            println!("{:.3} us per 6x6 rho(AB) (check {acc})", t.elapsed().as_secs_f64() / 2000.0 * 1e6);
+        }
+    }
 }

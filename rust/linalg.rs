@@ -49,6 +49,12 @@ impl SmallLu {
         self.a[row * self.size + col] = value;
     }
 
+    /// An entry (of the matrix as set, or of its factors after [`SmallLu::factor`]).
+    #[inline(always)]
+    pub fn get(&self, row: usize, col: usize) -> C64 {
+        self.a[row * self.size + col]
+    }
+
     #[inline(always)]
     pub fn add(&mut self, row: usize, col: usize, value: C64) {
         self.a[row * self.size + col] += value;
@@ -166,6 +172,191 @@ pub fn all_finite(values: &[C64]) -> bool {
     values.iter().all(|z| z.re.is_finite() && z.im.is_finite())
 }
 
+/// Principal square root without trigonometry (num-complex's goes through polar form).
+#[inline(always)]
+fn csqrt(z: C64) -> C64 {
+    let r = z.norm_sqr().sqrt();
+    if r == 0.0 {
+        return C64::new(0.0, 0.0);
+    }
+    let t = (0.5 * (z.re.abs() + r)).sqrt();
+    if z.re >= 0.0 {
+        C64::new(t, 0.5 * z.im / t)
+    } else {
+        C64::new(0.5 * z.im.abs() / t, t.copysign(z.im))
+    }
+}
+
+/// Eigenvalues of a small complex matrix (row-major, fixed size, on the stack): Householder
+/// reduction to upper Hessenberg form, then the single-shift complex QR iteration of LAPACK's
+/// `zlahqr` (Wilkinson shift, exceptional shifts after 10 and 20 stalled steps, deflation when a
+/// subdiagonal is negligible against its diagonal neighbours), eigenvalues only: rotations touch
+/// the active block alone. `None` if the iteration does not converge (or meets NaN).
+///
+/// Scale the matrix to unit magnitude first (as [`crate::coupling::spectral_radius_of_product`]
+/// does): this keeps the squares of the rotations away from overflow and underflow.
+pub fn small_eigenvalues<const N: usize>(mut h: [[C64; N]; N]) -> Option<[C64; N]> {
+    let zero = C64::new(0.0, 0.0);
+    // Householder: zero column k below the subdiagonal, H ← P H P with P = I − 2 v vᴴ / vᴴv.
+    for k in 0..N.saturating_sub(2) {
+        let mut alpha2 = 0.0;
+        for r in k + 1..N {
+            alpha2 += h[r][k].norm_sqr();
+        }
+        let tail: f64 = (k + 2..N).map(|r| h[r][k].norm_sqr()).sum();
+        if tail == 0.0 {
+            continue;
+        }
+        let alpha = alpha2.sqrt();
+        let x0 = h[k + 1][k];
+        let phase = if x0 == zero { C64::new(1.0, 0.0) } else { x0 / x0.norm_sqr().sqrt() };
+        let mut v = [zero; N];
+        for r in k + 1..N {
+            v[r] = h[r][k];
+        }
+        v[k + 1] += phase * alpha;
+        let vv: f64 = (k + 1..N).map(|r| v[r].norm_sqr()).sum();
+        let tau = 2.0 / vv;
+        // Left: rows k+1.., columns k.. : h −= τ v (vᴴ h).
+        for c in k..N {
+            let mut s = zero;
+            for r in k + 1..N {
+                s += v[r].conj() * h[r][c];
+            }
+            s *= tau;
+            for r in k + 1..N {
+                h[r][c] -= v[r] * s;
+            }
+        }
+        // Right: all rows, columns k+1.. : h −= τ (h v) vᴴ.
+        for row in h.iter_mut() {
+            let mut s = zero;
+            for c in k + 1..N {
+                s += row[c] * v[c];
+            }
+            s *= tau;
+            for c in k + 1..N {
+                row[c] -= s * v[c].conj();
+            }
+        }
+        for r in k + 2..N {
+            h[r][k] = zero;
+        }
+    }
+    let mut eig = [zero; N];
+    if N == 0 {
+        return Some(eig);
+    }
+    let ulp = f64::EPSILON;
+    let mut hi = N - 1;
+    let mut its = 0;
+    while hi > 0 {
+        // Find the active block lo..=hi: the last negligible subdiagonal at or below hi.
+        let mut lo = hi;
+        while lo > 0 {
+            let sub = norm1(h[lo][lo - 1]);
+            if sub.is_nan() {
+                return None;
+            }
+            let mut s = norm1(h[lo - 1][lo - 1]) + norm1(h[lo][lo]);
+            if s == 0.0 {
+                s = (0..N).flat_map(|r| (0..N).map(move |c| (r, c))).map(|(r, c)| norm1(h[r][c])).fold(0.0, f64::max);
+            }
+            if sub <= ulp * s {
+                h[lo][lo - 1] = zero;
+                break;
+            }
+            lo -= 1;
+        }
+        if lo == hi {
+            eig[hi] = h[hi][hi];
+            hi -= 1;
+            its = 0;
+            continue;
+        }
+        if lo + 1 == hi {
+            // A 2×2 block: its eigenvalues in closed form, the larger from the stable root and
+            // the smaller from the determinant.
+            let (a, b, c, d) = (h[lo][lo], h[lo][hi], h[hi][lo], h[hi][hi]);
+            let mean = 0.5 * (a + d);
+            let x = 0.5 * (a - d);
+            let root = csqrt(x * x + b * c);
+            let big = if (mean + root).norm_sqr() >= (mean - root).norm_sqr() { mean + root } else { mean - root };
+            let small = if big == zero { zero } else { (a * d - b * c) / big };
+            eig[lo] = big;
+            eig[hi] = small;
+            if hi < 2 {
+                break;
+            }
+            hi -= 2;
+            its = 0;
+            continue;
+        }
+        its += 1;
+        if its > 30 * N.max(10) {
+            return None;
+        }
+        let shift = if its % 10 == 0 {
+            // Exceptional shift.
+            h[hi][hi] + 0.75 * h[hi][hi - 1].re.abs()
+        } else {
+            // The eigenvalue of the trailing 2×2 nearer h[hi][hi] (zlahqr's formula).
+            let t = h[hi][hi];
+            let u = csqrt(h[hi - 1][hi]) * csqrt(h[hi][hi - 1]);
+            let s = norm1(u);
+            if s == 0.0 {
+                t
+            } else {
+                let x = 0.5 * (h[hi - 1][hi - 1] - t);
+                let sx = norm1(x);
+                let s = s.max(sx);
+                let mut y = s * csqrt((x / s) * (x / s) + (u / s) * (u / s));
+                if sx > 0.0 {
+                    let xs = x / sx;
+                    if xs.re * y.re + xs.im * y.im < 0.0 {
+                        y = -y;
+                    }
+                }
+                t - u * (u / (x + y))
+            }
+        };
+        // One implicit QR step on lo..=hi: chase the bulge with Givens rotations.
+        for k in lo..hi {
+            let (x, y) = if k == lo { (h[lo][lo] - shift, h[lo + 1][lo]) } else { (h[k][k - 1], h[k + 1][k - 1]) };
+            // Entries are O(1) after the caller's scaling: plain squares do not overflow.
+            let (x2, y2) = (x.norm_sqr(), y.norm_sqr());
+            if x2 + y2 == 0.0 {
+                continue;
+            }
+            let (xn, rho) = (x2.sqrt(), (x2 + y2).sqrt());
+            let (c, s) = if xn == 0.0 { (0.0, C64::new(1.0, 0.0)) } else { (xn / rho, (x / xn) * y.conj() / rho) };
+            if k > lo {
+                h[k][k - 1] = c * x + s * y;
+                h[k + 1][k - 1] = zero;
+            }
+            for j in k..=hi {
+                let (u, v) = (h[k][j], h[k + 1][j]);
+                h[k][j] = c * u + s * v;
+                h[k + 1][j] = c * v - s.conj() * u;
+            }
+            for i in lo..=(k + 2).min(hi) {
+                let (u, v) = (h[i][k], h[i][k + 1]);
+                h[i][k] = c * u + s.conj() * v;
+                h[i][k + 1] = c * v - s * u;
+            }
+        }
+    }
+    if hi == 0 {
+        eig[0] = h[0][0];
+    }
+    if eig.iter().all(|z| z.re.is_finite() && z.im.is_finite()) {
+        Some(eig)
+    } else {
+        None
+    }
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -205,5 +396,59 @@ mod tests {
             lu.set(i, j, C64::new(v, 0.0));
         }
         assert_eq!(lu.factor(), Err(SingularMatrix));
+    }
+    /// Eigenvalues known by construction: A = S diag(λ) S⁻¹ with random S; a Jordan-like
+    /// defective block; a triangular matrix; and agreement with nalgebra's Schur on random ones.
+    #[test]
+    fn small_eigenvalues_match_known_spectra() {
+        use nalgebra::Matrix6;
+        let mut seed = 11;
+        for trial in 0..200 {
+            let lambda: Vec<C64> = (0..6).map(|i| C64::new(lcg(&mut seed), lcg(&mut seed)) * 10f64.powi(-(i as i32) * (trial % 3))).collect();
+            let s = Matrix6::from_fn(|_, _| C64::new(lcg(&mut seed), lcg(&mut seed)));
+            let a = s * Matrix6::from_diagonal(&nalgebra::Vector6::from_column_slice(&lambda)) * s.try_inverse().unwrap();
+            let rows: [[C64; 6]; 6] = std::array::from_fn(|r| std::array::from_fn(|c| a[(r, c)]));
+            let mut got = small_eigenvalues(rows).expect("converges").to_vec();
+            let cond = s.norm() * s.try_inverse().unwrap().norm();
+            for want in &lambda {
+                let (i, err) = got.iter().enumerate().map(|(i, z)| (i, (z - want).norm())).min_by(|x, y| x.1.total_cmp(&y.1)).unwrap();
+                let scale = a.iter().map(|z| z.norm()).fold(0.0, f64::max);
+                assert!(err <= 1e-13 * cond * scale, "trial {trial}: eigenvalue {want} off by {err:e} (cond {cond:e})");
+                got.remove(i);
+            }
+        }
+        // Triangular: the diagonal exactly.
+        let mut t = [[C64::new(0.0, 0.0); 5]; 5];
+        for r in 0..5 {
+            for c in r..5 {
+                t[r][c] = C64::new(r as f64 + 1.0, c as f64 - 2.0);
+            }
+        }
+        let e = small_eigenvalues(t).unwrap();
+        for r in 0..5 {
+            assert!(e.iter().any(|z| (z - t[r][r]).norm() < 1e-14 * 8.0));
+        }
+        // A 3×3 Jordan block with eigenvalue 1 + 2j: eigenvalues within eps^(1/3).
+        let j = C64::new(1.0, 2.0);
+        let one = C64::new(1.0, 0.0);
+        let z = C64::new(0.0, 0.0);
+        let e = small_eigenvalues([[j, one, z], [z, j, one], [z, z, j]]).unwrap();
+        assert!(e.iter().all(|v| (v - j).norm() < 1e-5));
+        for z in [C64::new(4.0, 0.0), C64::new(-4.0, 0.0), C64::new(0.0, 2.0), C64::new(0.0, -2.0), C64::new(-3.0, 1e-300), C64::new(1.0, -7.0)] {
+            let r = csqrt(z);
+            assert!((r * r - z).norm() <= 4.0 * f64::EPSILON * z.norm() && r.re >= 0.0, "sqrt {z}: {r}");
+            assert!((r - z.sqrt()).norm() <= 4.0 * f64::EPSILON * r.norm(), "sqrt {z}: {r} vs {}", z.sqrt());
+        }
+        // Zero and 1×1.
+        assert_eq!(small_eigenvalues([[z; 4]; 4]).unwrap(), [z; 4]);
+        assert_eq!(small_eigenvalues([[j]]).unwrap(), [j]);
+        // Random: the spectral radius agrees with nalgebra's Schur.
+        for _ in 0..200 {
+            let a = Matrix6::from_fn(|_, _| C64::new(lcg(&mut seed), lcg(&mut seed)));
+            let rows: [[C64; 6]; 6] = std::array::from_fn(|r| std::array::from_fn(|c| a[(r, c)]));
+            let mine = small_eigenvalues(rows).unwrap().iter().map(|z| z.norm()).fold(0.0, f64::max);
+            let theirs = nalgebra::linalg::Schur::new(a).eigenvalues().unwrap().iter().map(|z| z.norm()).fold(0.0, f64::max);
+            assert!((mine - theirs).abs() <= 1e-13 * theirs, "{mine} vs {theirs}");
+        }
     }
 }

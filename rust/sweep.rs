@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use crate::error::{invalid, Result};
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::{batched, dense, series, ChunkOut, Method};
+use crate::solve::{batched, dense, radius, series, ChunkOut, Method};
 use crate::C64;
 
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
@@ -106,10 +106,24 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
     Ok(result)
 }
 
-/// ρ(D) at every frequency of `input` (loads are not used).
+/// ρ(D) at every frequency of `input` (loads are not used): batched through the interface
+/// receptance when β is diagonal, through a dense Z^c per frequency otherwise.
 pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<f64>> {
     problem.check_input(input)?;
-    (0..input.len()).into_par_iter().map(|j| series::spectral_radius(problem, input, j)).collect()
+    if matches!(problem.damping, ModalDamping::Full(_)) {
+        return (0..input.len()).into_par_iter().map(|j| series::spectral_radius(problem, input, j)).collect();
+    }
+    let f = input.len();
+    let mut rho = vec![0.0; f];
+    let chunk = interface_chunk(f.max(1));
+    let outcomes: Vec<Result<()>> = rho
+        .par_chunks_mut(chunk)
+        .enumerate()
+        .map(|(c, out)| radius::spectral_radius_chunk(problem, input, c * chunk, out))
+        .collect();
+    // The error of the lowest frequency that failed.
+    outcomes.into_iter().collect::<Result<Vec<()>>>()?;
+    Ok(rho)
 }
 
 #[cfg(test)]
@@ -179,6 +193,12 @@ mod timing {
         let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
         let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 0.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
         let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[] };
+        for _ in 0..3 {
+            let t = std::time::Instant::now();
+            let rho = spectral_radius(&problem, &input).unwrap();
+            let dt = t.elapsed().as_secs_f64();
+            println!("rho: {:.3} us per frequency ({} threads), {:.0} frequencies/s, check {:e}", dt / f as f64 * 1e6, rayon::current_num_threads(), f as f64 / dt, rho[3]);
+        }
         for _ in 0..3 {
             let t = std::time::Instant::now();
             let out = frequency_response(&problem, &input, Method::Exact).unwrap();

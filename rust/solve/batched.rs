@@ -17,19 +17,19 @@ use crate::C64;
 
 /// Frequencies per batch: one AVX-512 register of f64 (two AVX2 registers).
 pub const LANES: usize = 8;
-type V = [f64; LANES];
+pub(crate) type V = [f64; LANES];
 
 /// A complex number per lane.
 #[derive(Clone, Copy, Default)]
-struct Cv {
-    re: V,
-    im: V,
+pub(crate) struct Cv {
+    pub(crate) re: V,
+    pub(crate) im: V,
 }
 
-const Z: Cv = Cv { re: [0.0; LANES], im: [0.0; LANES] };
+pub(crate) const Z: Cv = Cv { re: [0.0; LANES], im: [0.0; LANES] };
 
 #[inline(always)]
-fn lanes(f: impl Fn(usize) -> f64) -> V {
+pub(crate) fn lanes(f: impl Fn(usize) -> f64) -> V {
     let mut v = [0.0; LANES];
     for (l, x) in v.iter_mut().enumerate() {
         *x = f(l);
@@ -39,7 +39,7 @@ fn lanes(f: impl Fn(usize) -> f64) -> V {
 
 impl Cv {
     #[inline(always)]
-    fn from_fn(f: impl Fn(usize) -> C64) -> Cv {
+    pub(crate) fn from_fn(f: impl Fn(usize) -> C64) -> Cv {
         let mut c = Z;
         for l in 0..LANES {
             let z = f(l);
@@ -50,12 +50,12 @@ impl Cv {
     }
 
     #[inline(always)]
-    fn lane(&self, l: usize) -> C64 {
+    pub(crate) fn lane(&self, l: usize) -> C64 {
         C64::new(self.re[l], self.im[l])
     }
 
     #[inline(always)]
-    fn mul(self, b: Cv) -> Cv {
+    pub(crate) fn mul(self, b: Cv) -> Cv {
         Cv {
             re: lanes(|l| self.re[l] * b.re[l] - self.im[l] * b.im[l]),
             im: lanes(|l| self.re[l] * b.im[l] + self.im[l] * b.re[l]),
@@ -64,7 +64,7 @@ impl Cv {
 
     /// `self += a·b`
     #[inline(always)]
-    fn fma(&mut self, a: Cv, b: Cv) {
+    pub(crate) fn fma(&mut self, a: Cv, b: Cv) {
         for l in 0..LANES {
             self.re[l] += a.re[l] * b.re[l] - a.im[l] * b.im[l];
             self.im[l] += a.re[l] * b.im[l] + a.im[l] * b.re[l];
@@ -73,7 +73,7 @@ impl Cv {
 
     /// `self −= a·b`
     #[inline(always)]
-    fn fms(&mut self, a: Cv, b: Cv) {
+    pub(crate) fn fms(&mut self, a: Cv, b: Cv) {
         for l in 0..LANES {
             self.re[l] -= a.re[l] * b.re[l] - a.im[l] * b.im[l];
             self.im[l] -= a.re[l] * b.im[l] + a.im[l] * b.re[l];
@@ -82,7 +82,7 @@ impl Cv {
 
     /// `self += a·x` for a real scalar x.
     #[inline(always)]
-    fn axpy(&mut self, a: Cv, x: f64) {
+    pub(crate) fn axpy(&mut self, a: Cv, x: f64) {
         for l in 0..LANES {
             self.re[l] += a.re[l] * x;
             self.im[l] += a.im[l] * x;
@@ -90,24 +90,24 @@ impl Cv {
     }
 
     #[inline(always)]
-    fn inv(self) -> Cv {
+    pub(crate) fn inv(self) -> Cv {
         let d = lanes(|l| 1.0 / (self.re[l] * self.re[l] + self.im[l] * self.im[l]));
         Cv { re: lanes(|l| self.re[l] * d[l]), im: lanes(|l| -self.im[l] * d[l]) }
     }
 
     #[inline(always)]
-    fn neg(self) -> Cv {
+    pub(crate) fn neg(self) -> Cv {
         Cv { re: lanes(|l| -self.re[l]), im: lanes(|l| -self.im[l]) }
     }
 
     #[inline(always)]
-    fn norm1(&self) -> V {
+    pub(crate) fn norm1(&self) -> V {
         lanes(|l| self.re[l].abs() + self.im[l].abs())
     }
 
     /// Lane-wise `if mask { a } else { b }`.
     #[inline(always)]
-    fn select(mask: &[bool; LANES], a: Cv, b: Cv) -> Cv {
+    pub(crate) fn select(mask: &[bool; LANES], a: Cv, b: Cv) -> Cv {
         Cv {
             re: lanes(|l| if mask[l] { a.re[l] } else { b.re[l] }),
             im: lanes(|l| if mask[l] { a.im[l] } else { b.im[l] }),
@@ -119,7 +119,7 @@ impl Cv {
 /// (n × LANES) product. LLVM vectorises this loop nest the wrong way round (gathers over k), so
 /// the AVX-512 build gets it written with intrinsics, blocks of 8 pairs held in registers.
 #[inline(always)]
-fn pair_sums(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
+pub(crate) fn pair_sums(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
     #[cfg(target_arch = "x86_64")]
     match crate::kernels::simd_level() {
         // SAFETY: simd_level() only reports features the CPU has; slices are checked inside.
@@ -208,10 +208,11 @@ unsafe fn pair_sums_avx2(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
 /// Same threshold as the scalar LU: below it the lane goes to the scalar path.
 const RELATIVE_PIVOT_TOLERANCE: f64 = 1e-13;
 
-/// Solves the lane systems `A x = b` in place (`a` row-major `size × size`), partial pivoting
-/// per lane scaled by the row magnitude. `false` if any lane has a negligible pivot.
+/// Solves the lane systems `A X = B` in place (`a` row-major `size × size`, `b` row-major
+/// `size × nrhs`), partial pivoting per lane scaled by the row magnitude. `false` if any lane
+/// has a negligible pivot.
 #[inline(always)]
-fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, inv_scale: &mut [V]) -> bool {
+pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv_scale: &mut [V]) -> bool {
     for i in 0..size {
         let mut s: V = [0.0; LANES];
         for j in 0..size {
@@ -253,41 +254,59 @@ fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, inv_scale: &mut [V]) -> boo
                 a[k * size + j] = Cv::select(&mask, y, x);
                 a[i * size + j] = Cv::select(&mask, x, y);
             }
-            let (x, y) = (b[k], b[i]);
-            b[k] = Cv::select(&mask, y, x);
-            b[i] = Cv::select(&mask, x, y);
+            for r in 0..nrhs {
+                let (x, y) = (b[k * nrhs + r], b[i * nrhs + r]);
+                b[k * nrhs + r] = Cv::select(&mask, y, x);
+                b[i * nrhs + r] = Cv::select(&mask, x, y);
+            }
             let (x, y) = (inv_scale[k], inv_scale[i]);
             inv_scale[k] = lanes(|l| if mask[l] { y[l] } else { x[l] });
             inv_scale[i] = lanes(|l| if mask[l] { x[l] } else { y[l] });
         }
         let inv_pivot = a[k * size + k].inv();
-        let bk = b[k];
         let (upper, lower) = a.split_at_mut((k + 1) * size);
         let pivot_tail = &upper[k * size + k + 1..(k + 1) * size];
-        for (row, bi) in lower.chunks_exact_mut(size).zip(b[k + 1..].iter_mut()) {
+        let (b_upper, b_lower) = b.split_at_mut((k + 1) * nrhs);
+        let bk = &b_upper[k * nrhs..(k + 1) * nrhs];
+        for (row, bi) in lower.chunks_exact_mut(size).zip(b_lower.chunks_exact_mut(nrhs)) {
             let f = row[k].mul(inv_pivot);
             for (cell, &akj) in row[k + 1..].iter_mut().zip(pivot_tail) {
                 cell.fms(f, akj);
             }
-            bi.fms(f, bk);
+            for (x, &y) in bi.iter_mut().zip(bk) {
+                x.fms(f, y);
+            }
         }
     }
     for i in (0..size).rev() {
-        let mut s = b[i];
-        for j in i + 1..size {
-            s.fms(a[i * size + j], b[j]);
+        let inv_diag = a[i * size + i].inv();
+        for r in 0..nrhs {
+            let mut s = b[i * nrhs + r];
+            for j in i + 1..size {
+                s.fms(a[i * size + j], b[j * nrhs + r]);
+            }
+            b[i * nrhs + r] = s.mul(inv_diag);
         }
-        b[i] = s.mul(a[i * size + i].inv());
     }
     true
 }
 
+/// The mount blocks of a batch, lane vectors: per mount k_i (3×3) and T_iᵀ k_i (6×3); K^p.
+pub(crate) struct LaneMounts {
+    pub(crate) kk: Vec<[[Cv; 3]; 3]>,
+    pub(crate) kpc: Vec<[[Cv; 3]; 6]>,
+    pub(crate) kp: [[Cv; 6]; 6],
+}
+
+impl LaneMounts {
+    pub(crate) fn new(n_mounts: usize) -> Self {
+        Self { kk: vec![[[Z; 3]; 3]; n_mounts], kpc: vec![[[Z; 3]; 6]; n_mounts], kp: [[Z; 6]; 6] }
+    }
+}
+
 /// Buffers reused across the batches of a chunk.
 struct Workspace {
-    /// Per mount: k_i (3×3) and T_iᵀ k_i (6×3); K^p; all lane vectors.
-    kk: Vec<[[Cv; 3]; 3]>,
-    kpc: Vec<[[Cv; 3]; 6]>,
-    kp: [[Cv; 6]; 6],
+    mounts: LaneMounts,
     inv: Vec<Cv>,
     h: Vec<Cv>,
     g: Vec<Cv>,
@@ -310,9 +329,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
     let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
     let size = 6 + m;
     let mut ws = Workspace {
-        kk: vec![[[Z; 3]; 3]; problem.n_mounts()],
-        kpc: vec![[[Z; 3]; 6]; problem.n_mounts()],
-        kp: [[Z; 6]; 6],
+        mounts: LaneMounts::new(problem.n_mounts()),
         inv: vec![Z; n],
         h: vec![Z; np],
         g: vec![Z; n],
@@ -346,11 +363,11 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
     Ok(())
 }
 
-/// The mount blocks of eqs. 8, 10, 17 for every lane, into `ws.kk`, `ws.kpc`, `ws.kp`
+/// The mount blocks of eqs. 8, 10, 17 for every lane, into `ws` (k_i, T_iᵀ k_i, K^p)
 /// (`T_i = [I | −S_i]` with `S_i θ = r_i × θ`, so `T_iᵀ k = [k; S k]` and
 /// `K^p = Σ [[k, −k S], [S k, −S k S]]`); returns the largest ‖k_i‖ per lane.
 #[inline(always)]
-fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &impl Fn(usize) -> usize, omega: &V, ws: &mut Workspace) -> V {
+pub(crate) fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &impl Fn(usize) -> usize, omega: &V, ws: &mut LaneMounts) -> V {
     let nm = problem.n_mounts();
     let mut scale: V = [0.0; LANES];
     ws.kp = [[Z; 6]; 6];
@@ -417,46 +434,38 @@ fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &impl Fn(usize
     scale
 }
 
-/// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
-/// repeat the last frequency). `false`, with nothing written, when the batch needs the scalar path.
+/// `inv[k] = Δ_k⁻¹` per mode and lane; `false` if a mode is near resonance in any lane (the
+/// batch then goes to the scalar path). The test of `chassis::near_resonance`, lane-wise:
+/// |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0.
 #[inline(always)]
-fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut Workspace) -> bool {
-    let (n, m) = (problem.n_modes(), problem.n_interface());
-    let (n_loads, nm) = (problem.n_loads(), problem.n_mounts());
-    let size = 6 + m;
-    let indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
-    let index = |l: usize| indices[l];
-    let omega = lanes(|l| input.omega(indices[l]));
-    let scale = mount_blocks(problem, input, &index, &omega, ws);
-
-    // Δ⁻¹ per mode and lane; any near-resonant mode sends the batch to the scalar path.
-    // (The test of `chassis::near_resonance`, lane-wise: |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0.)
+pub(crate) fn inverse_impedances(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv]) -> bool {
     let w2 = lanes(|l| omega[l] * omega[l]);
     let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
     let mut resonant = [false; LANES];
-    for k in 0..n {
+    for k in 0..problem.n_modes() {
         let (wk2, bk, weight) = (problem.omega_modes[k] * problem.omega_modes[k], beta[k], problem.attach_weight[k]);
         let delta = Cv { re: lanes(|l| wk2 - w2[l]), im: lanes(|l| omega[l] * bk) };
         let size1 = delta.norm1();
         for l in 0..LANES {
             resonant[l] |= size1[l] <= tau_scale[l] * weight || size1[l] == 0.0;
         }
-        ws.inv[k] = delta.inv();
+        inv[k] = delta.inv();
     }
-    if resonant.iter().any(|&r| r) {
-        return false;
-    }
+    !resonant.iter().any(|&r| r)
+}
 
-    // H = Φ_a Δ⁻¹ Φ_aᵀ (packed pairs): the O(n (3Nm)²) heart of the method.
-    pair_sums(problem, &ws.inv, &mut ws.h);
-
+/// The (6 + 3Nm) interface system of every lane into `a` (row-major):
+/// `[[K^p − ω² M^p, −K̂^pc], [−H K̂^cp, I + H K̂^cc]]`, H from its packed pairs.
+#[inline(always)]
+pub(crate) fn assemble_system(problem: &Problem, w2: &V, h: &[Cv], mounts: &LaneMounts, a: &mut [Cv]) {
     // Mount blocks as lane vectors.
+    let (m, nm) = (problem.n_interface(), problem.n_mounts());
+    let size = 6 + m;
     let mass = &problem.mass_matrix;
-    let a = &mut ws.a;
     // Every cell of the system is assigned below (no zeroing pass).
     for r in 0..6 {
         for c in 0..6 {
-            let mut v = ws.kp[r][c];
+            let mut v = mounts.kp[r][c];
             let mrc = mass[(r, c)];
             if mrc != 0.0 {
                 for l in 0..LANES {
@@ -466,7 +475,7 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             a[r * size + c] = v;
         }
     }
-    let (kk, kpc) = (&ws.kk, &ws.kpc);
+    let (kk, kpc) = (&mounts.kk, &mounts.kpc);
     for i in 0..nm {
         for r in 0..6 {
             for d in 0..3 {
@@ -485,7 +494,7 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
         let mut translation = [Z; 3];
         let mut rotation = [Z; 3];
         for (i, geo) in problem.mounts.iter().enumerate() {
-            let hb = [ws.h[pair(row_a, 3 * i)], ws.h[pair(row_a, 3 * i + 1)], ws.h[pair(row_a, 3 * i + 2)]];
+            let hb = [h[pair(row_a, 3 * i)], h[pair(row_a, 3 * i + 1)], h[pair(row_a, 3 * i + 2)]];
             let mut hw = [Z; 3];
             for d in 0..3 {
                 for e in 0..3 {
@@ -513,6 +522,31 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             a[row * size + 6 + row_a].re[l] += 1.0;
         }
     }
+}
+
+/// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
+/// repeat the last frequency). `false`, with nothing written, when the batch needs the scalar path.
+#[inline(always)]
+fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut Workspace) -> bool {
+    let (n, m) = (problem.n_modes(), problem.n_interface());
+    let (n_loads, nm) = (problem.n_loads(), problem.n_mounts());
+    let size = 6 + m;
+    let indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
+    let index = |l: usize| indices[l];
+    let omega = lanes(|l| input.omega(indices[l]));
+    let scale = mount_blocks(problem, input, &index, &omega, &mut ws.mounts);
+
+    let w2 = lanes(|l| omega[l] * omega[l]);
+    if !inverse_impedances(problem, beta, &omega, &scale, &mut ws.inv) {
+        return false;
+    }
+
+    // H = Φ_a Δ⁻¹ Φ_aᵀ (packed pairs): the O(n (3Nm)²) heart of the method.
+    pair_sums(problem, &ws.inv, &mut ws.h);
+
+    assemble_system(problem, &w2, &ws.h, &ws.mounts, &mut ws.a);
+    let (kk, kpc) = (&ws.mounts.kk, &ws.mounts.kpc);
+    let a = &mut ws.a;
 
     // Right-hand side [F^p; Φ_a Δ⁻¹ g] and the modal load g.
     let b = &mut ws.b;
@@ -537,7 +571,7 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             }
         }
     }
-    if !lu_solve(a, b, size, &mut ws.inv_scale) {
+    if !lu_solve(a, b, size, 1, &mut ws.inv_scale) {
         return false;
     }
 

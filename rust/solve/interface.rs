@@ -30,7 +30,7 @@ use crate::C64;
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
 /// Buffers reused across the frequencies of a chunk (no allocation per frequency).
-struct Workspace {
+pub(crate) struct Workspace {
     blocks: MountBlocks,
     inv_re: Vec<f64>,
     inv_im: Vec<f64>,
@@ -47,10 +47,15 @@ struct Workspace {
     resonant: Vec<(usize, C64)>,
     lu: SmallLu,
     rhs: Vec<C64>,
+    /// ρ(D) only: the chassis part of the system and one right-hand side.
+    chassis_lu: SmallLu,
+    column: Vec<C64>,
+    /// `(I + H W)⁻¹ H K̂^cp` and so on, (3Nm + |S|) × 6 row-major.
+    product: Vec<C64>,
 }
 
 impl Workspace {
-    fn new(problem: &Problem) -> Self {
+    pub(crate) fn new(problem: &Problem) -> Self {
         let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
         let z = |len| vec![0.0; len];
         Self {
@@ -70,6 +75,9 @@ impl Workspace {
             resonant: Vec::new(),
             lu: SmallLu::default(),
             rhs: Vec::new(),
+            chassis_lu: SmallLu::default(),
+            column: Vec::new(),
+            product: Vec::new(),
         }
     }
 }
@@ -90,13 +98,13 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
     Ok(())
 }
 
+/// Fills `ws.lu` with the (6 + 3Nm + |S|) system at frequency `j` (not yet factored), with
+/// Δ⁻¹ (zero for the near-resonant modes S, listed in `ws.resonant`) and H in `ws`.
 #[inline(always)]
-fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, ws: &mut Workspace, out: FrequencyOut<'_>) -> Result<()> {
+fn assemble(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, ws: &mut Workspace) {
     let n = problem.n_modes();
     let m = problem.n_interface();
     let np = problem.n_pairs;
-    let n_loads = problem.n_loads();
-    let frequency_hz = input.frequencies_hz[j];
     let omega = input.omega(j);
     ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
     let b = &ws.blocks;
@@ -186,7 +194,20 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
         }
         lu.set(row, row, delta);
     }
+}
 
+#[inline(always)]
+fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, ws: &mut Workspace, out: FrequencyOut<'_>) -> Result<()> {
+    let n = problem.n_modes();
+    let m = problem.n_interface();
+    let n_loads = problem.n_loads();
+    let frequency_hz = input.frequencies_hz[j];
+    assemble(problem, beta, input, j, ws);
+    let b = &ws.blocks;
+    let phi_row = |a: usize| &problem.phi_attach_rows[a * n..(a + 1) * n];
+    let res = &ws.resonant;
+    let size = 6 + m + res.len();
+    let lu = &mut ws.lu;
     let rhs = &mut ws.rhs;
     rhs.clear();
     rhs.extend_from_slice(input.powertrain_load_at(j));
@@ -247,5 +268,52 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
         Ok(())
     } else {
         Err(Error::NonFinite { what: "the coupled response", frequency_hz })
+    }
+}
+
+/// ρ(D) at frequency `j` from the blocks of the interface system `[[P, −K̂^pc, 0], [−R, L]]`
+/// (see [`crate::solve::radius`]): `AB = Z^p K̂^pc Y` with `L Y = R`, where L is the chassis part
+/// `[[I + H W, −Φ_aS], [Φ_aSᵀ W, Δ_S]]` and the near-resonant modes S stay unknowns, as in the
+/// exact solve: no dense Z^c, and exact near resonance. β must be diagonal.
+pub(crate) fn spectral_radius_at(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, ws: &mut Workspace) -> Result<f64> {
+    let m = problem.n_interface();
+    let frequency_hz = input.frequencies_hz[j];
+    assemble(problem, beta, input, j, ws);
+    let zp = crate::coupling::powertrain_impedance(&ws.blocks, problem, input.omega(j), frequency_hz)?;
+    let ls = m + ws.resonant.len();
+    let (lu, chassis) = (&ws.lu, &mut ws.chassis_lu);
+    chassis.reset(ls);
+    for r in 0..ls {
+        for c in 0..ls {
+            chassis.set(r, c, lu.get(6 + r, 6 + c));
+        }
+    }
+    chassis.factor().map_err(|_| Error::Singular { what: "the grounded chassis impedance Z^c", frequency_hz })?;
+    ws.product.clear();
+    ws.product.resize(ls * 6, ZERO);
+    for c in 0..6 {
+        ws.column.clear();
+        ws.column.extend((0..ls).map(|r| -lu.get(6 + r, c)));
+        chassis.solve(&mut ws.column);
+        for r in 0..ls {
+            ws.product[r * 6 + c] = ws.column[r];
+        }
+    }
+    // K̂^pc Y: the upper-right block is −K̂^pc on the interface columns, 0 on S.
+    let mut x = nalgebra::Matrix6::<C64>::zeros();
+    for r in 0..6 {
+        for c in 0..6 {
+            let mut s = ZERO;
+            for a in 0..m {
+                s -= lu.get(r, 6 + a) * ws.product[a * 6 + c];
+            }
+            x[(r, c)] = s;
+        }
+    }
+    let rho = crate::coupling::spectral_radius_of_product(&(zp * x), frequency_hz)?;
+    if rho.is_finite() {
+        Ok(rho)
+    } else {
+        Err(Error::NonFinite { what: "the spectral radius", frequency_hz })
     }
 }

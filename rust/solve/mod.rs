@@ -6,12 +6,15 @@
 //!   as unknowns (the batched kernel hands such frequencies to it);
 //! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full);
 //! - [`series`]: the coupling-matrix approximations — Neumann series (eq. 33), second order
-//!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D), through the chassis impedance of [`chassis`].
+//!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D) one frequency at a time, through the chassis
+//!   impedance of [`chassis`];
+//! - [`radius`]: ρ(D) for eight frequencies at a time through the interface receptance (β diagonal).
 
 pub mod batched;
 pub mod chassis;
 pub mod dense;
 pub mod interface;
+pub mod radius;
 pub mod series;
 
 use crate::C64;
