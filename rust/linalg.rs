@@ -404,7 +404,7 @@ mod tests {
         use nalgebra::Matrix6;
         let mut seed = 11;
         for trial in 0..200 {
-            let lambda: Vec<C64> = (0..6).map(|i| C64::new(lcg(&mut seed), lcg(&mut seed)) * 10f64.powi(-(i as i32) * (trial % 3))).collect();
+            let lambda: Vec<C64> = (0..6_i32).map(|i| C64::new(lcg(&mut seed), lcg(&mut seed)) * 10f64.powi(-i * (trial % 3))).collect();
             let s = Matrix6::from_fn(|_, _| C64::new(lcg(&mut seed), lcg(&mut seed)));
             let a = s * Matrix6::from_diagonal(&nalgebra::Vector6::from_column_slice(&lambda)) * s.try_inverse().unwrap();
             let rows: [[C64; 6]; 6] = std::array::from_fn(|r| std::array::from_fn(|c| a[(r, c)]));

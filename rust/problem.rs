@@ -55,10 +55,13 @@ pub struct SweepInput<'a> {
     pub frequencies_hz: &'a [f64],
     /// F × Nm mount properties.
     pub mount_properties: &'a [MountProperties],
-    /// F × 6 load at the CG (N, N·m).
+    /// F × 6 × cases load at the CG (N, N·m): `cases` load cases solved together (the exact
+    /// method shares each frequency's factorisation between them).
     pub powertrain_load: &'a [C64],
     /// F × L amplitudes at the loaded chassis DOFs (N, N·m).
     pub chassis_load: &'a [C64],
+    /// Number of load cases (≥ 1); a chassis load is allowed with one case only.
+    pub cases: usize,
 }
 
 impl Problem {
@@ -167,8 +170,14 @@ impl Problem {
         if input.mount_properties.len() != f * self.n_mounts() {
             return Err(invalid("mount properties: expected one set per frequency and mount"));
         }
-        if input.powertrain_load.len() != f * 6 {
-            return Err(invalid("powertrain_load: expected (F, 6)"));
+        if input.cases == 0 {
+            return Err(invalid("powertrain_load: at least one load case is needed"));
+        }
+        if input.powertrain_load.len() != f * 6 * input.cases {
+            return Err(invalid("powertrain_load: expected (F, 6, load cases)"));
+        }
+        if input.cases > 1 && self.n_loads() > 0 {
+            return Err(invalid("chassis_load: not supported with several load cases"));
         }
         if input.chassis_load.len() != f * self.n_loads() {
             return Err(invalid("chassis_load: expected one amplitude per frequency and loaded DOF"));
@@ -197,8 +206,9 @@ impl<'a> SweepInput<'a> {
         &self.mount_properties[j * n_mounts..(j + 1) * n_mounts]
     }
 
+    /// The load at frequency j, 6 × cases row-major.
     pub fn powertrain_load_at(&self, j: usize) -> &'a [C64] {
-        &self.powertrain_load[j * 6..(j + 1) * 6]
+        &self.powertrain_load[j * 6 * self.cases..(j + 1) * 6 * self.cases]
     }
 
     pub fn chassis_load_at(&self, j: usize, n_loads: usize) -> &'a [C64] {

@@ -53,11 +53,15 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
     if method == Method::Diagonal && full_damping {
         return Err(invalid("method: 'diagonal' needs a diagonal modal damping (a full damping_matrix was given)"));
     }
+    if input.cases > 1 && method != Method::Exact {
+        return Err(invalid("method: several load cases at once need the exact method"));
+    }
     let f = input.len();
-    let (n, k, m) = (problem.n_modes(), problem.n_outputs(), problem.n_interface());
+    let cases = input.cases;
+    let (n, k, m) = (problem.n_modes() * cases, problem.n_outputs() * cases, problem.n_interface() * cases);
     let series_method = matches!(method, Method::Neumann { .. });
     let mut result = SweepOutput {
-        powertrain: vec![C64::default(); f * 6],
+        powertrain: vec![C64::default(); f * 6 * cases],
         modal: vec![C64::default(); f * n],
         outputs: vec![C64::default(); f * k],
         mount_forces: vec![C64::default(); f * m],
@@ -68,9 +72,18 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
         return Ok(result);
     }
     let interface_path = method == Method::Exact && !full_damping;
-    let lengths = chunk_lengths(f, if interface_path { interface_chunk(f) } else { 1 });
+    let dense_path = method == Method::Exact && full_damping;
+    let chunk = if interface_path {
+        interface_chunk(f)
+    } else if dense_path {
+        // A workspace per chunk: a few chunks per thread for balance.
+        f.div_ceil(4 * rayon::current_num_threads()).clamp(1, 64)
+    } else {
+        1
+    };
+    let lengths = chunk_lengths(f, chunk);
     let per_series = usize::from(series_method);
-    let chunks: Vec<ChunkOut<'_>> = split_chunks(&mut result.powertrain, &lengths, 6)
+    let chunks: Vec<ChunkOut<'_>> = split_chunks(&mut result.powertrain, &lengths, 6 * cases)
         .into_iter()
         .zip(split_chunks(&mut result.modal, &lengths, n))
         .zip(split_chunks(&mut result.outputs, &lengths, k))
@@ -90,13 +103,11 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
             if interface_path {
                 return batched::solve_chunk(problem, input, &mut chunk);
             }
+            if dense_path {
+                return dense::solve_chunk(problem, input, &mut chunk);
+            }
             for i in 0..chunk.len {
-                let j = chunk.start + i;
-                let mut out = chunk.at(i);
-                match method {
-                    Method::Exact => dense::solve_frequency(problem, input, j, &mut out)?,
-                    _ => series::solve_frequency(problem, input, j, method, &mut out)?,
-                }
+                series::solve_frequency(problem, input, chunk.start + i, method, &mut chunk.at(i))?;
             }
             Ok(())
         })
@@ -133,7 +144,7 @@ mod tests {
     use crate::solve::test_support::random_problem;
 
     fn sweep_input<'a>(freqs: &'a [f64], props: &'a [crate::mount::MountProperties], fp: &'a [C64], fc: &'a [C64]) -> SweepInput<'a> {
-        SweepInput { frequencies_hz: freqs, mount_properties: props, powertrain_load: fp, chassis_load: fc }
+        SweepInput { frequencies_hz: freqs, mount_properties: props, powertrain_load: fp, chassis_load: fc, cases: 1 }
     }
 
     fn rel_err(a: &[C64], b: &[C64]) -> f64 {
@@ -192,7 +203,7 @@ mod timing {
         let freqs: Vec<f64> = (0..f).map(|i| 0.5 + 60.0 * i as f64 / f as f64).collect();
         let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
         let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 0.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
-        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[] };
+        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1 };
         for _ in 0..3 {
             let t = std::time::Instant::now();
             let rho = spectral_radius(&problem, &input).unwrap();

@@ -198,8 +198,8 @@ class CoupledModel:
         out_rows, labels = self._output_rows(outputs)
         stiffness, damping, loss = self._mount_arrays(f)
         pt, modal, out, forces, converged, terms = self._core.frequency_response(
-            self.chassis.shapes, out_rows, load_rows, f, stiffness, damping, loss, fp, load_amps, method, order,
-            NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS)
+            self.chassis.shapes, out_rows, load_rows, f, stiffness, damping, loss, fp[:, :, None], load_amps, method,
+            order, NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS)
         nf, n = f.size, self.chassis.n_modes
         series = method == "neumann"
         if series and order is None and not converged.all():
@@ -213,6 +213,82 @@ class CoupledModel:
             mount_forces=forces.reshape(nf, len(self.mounts), 3), mount_axes=self._axes, method=method,
             converged=converged if series else None, terms=terms.astype(np.int64) if series else None,
             spectral_radius=lambda: self.spectral_radius(f))
+
+    def load_cases(self, frequencies: Any, powertrain_loads: Any,
+                   outputs: Sequence[Tuple[int, int]] = ()) -> Response:
+        """The exact response (eq. 25) to several powertrain load cases in one sweep.
+
+        Each frequency's factorisation is shared by all the load cases, so L cases cost little
+        more than one. With ``powertrain_loads=np.eye(6)`` (the six unit loads at the CG),
+        ``outputs[f]`` is the k × 6 transfer matrix from the CG loads to the output DOFs.
+
+        Parameters
+        ----------
+        frequencies : array_like, shape (F,)
+            Hz, >= 0.
+        powertrain_loads : array_like, shape (6, L) or (F, 6, L), complex
+            Column l is load case l: ``(Fx, Fy, Fz, Mx, My, Mz)`` at the CG in global axes
+            (N, N m); (6, L) applies the same cases at every frequency.
+        outputs : sequence of (node, component)
+            Chassis DOFs whose response is returned.
+
+        Returns
+        -------
+        Response
+            With a trailing load-case axis: ``powertrain`` (F, 6, L), ``modal`` (F, n, L),
+            ``outputs`` (F, k, L), ``mount_forces`` (F, Nm, 3, L); ``method`` is ``"exact"``.
+
+        Raises
+        ------
+        InputError
+            Bad arguments (the message names the argument).
+        SingularSystemError
+            The system is singular at some frequency (the message names it).
+
+        Notes
+        -----
+        Load cases at the chassis are not supported here: call :meth:`frequency_response` once
+        per chassis load.
+
+        Examples
+        --------
+        >>> import numpy as np, ptcoupling as ptc
+        >>> rng = np.random.default_rng(0)
+        >>> basis = ptc.ModalBasis(0.03 * rng.standard_normal((18, 2)), [12.0, 30.0], damping=0.02)
+        >>> pt = ptc.Powertrain(1000.0, [0, 0, 0], np.diag([40.0, 60.0, 70.0]))
+        >>> mounts = [ptc.Mount(p, 1e6, 1e3, node=i + 1) for i, p in enumerate(
+        ...     [[0.5, 0.3, 0.0], [-0.5, 0.3, 0.0], [0.0, -0.4, 0.0]])]
+        >>> model = ptc.CoupledModel(pt, mounts, basis)
+        >>> f = np.linspace(1, 50, 4)
+        >>> r = model.load_cases(f, np.eye(6), outputs=[(2, 3), (3, 1)])
+        >>> r.outputs.shape  # per frequency: 2 output DOFs x 6 unit loads at the CG
+        (4, 2, 6)
+        >>> one = model.frequency_response(f, powertrain_load=[0, 0, 0, 1, 0, 0], outputs=[(2, 3), (3, 1)])
+        >>> bool(np.allclose(r.outputs[:, :, 3], one.outputs, rtol=1e-12, atol=0))
+        True
+        """
+        f = _frequencies(frequencies)
+        loads = complex_array(powertrain_loads, "powertrain_loads", unit="N and N m")
+        if loads.ndim == 2 and loads.shape[0] == 6:
+            loads = np.broadcast_to(loads, (f.size,) + loads.shape)
+        if loads.ndim != 3 or loads.shape[:2] != (f.size, 6):
+            raise InputError(f"powertrain_loads: expected shape (6, L) or ({f.size}, 6, L) (one column per load "
+                             f"case: Fx, Fy, Fz, Mx, My, Mz at the CG), got {np.shape(powertrain_loads)}")
+        cases = loads.shape[2]
+        if cases == 0:
+            raise InputError("powertrain_loads: at least one load case (column) is needed")
+        out_rows, labels = self._output_rows(outputs)
+        stiffness, damping, loss = self._mount_arrays(f)
+        pt, modal, out, forces, _, _ = self._core.frequency_response(
+            self.chassis.shapes, out_rows, np.zeros(0, dtype=np.int64), f, stiffness, damping, loss,
+            np.ascontiguousarray(loads), np.zeros((f.size, 0), dtype=complex), "exact", None, NEUMANN_TOLERANCE,
+            NEUMANN_MAX_TERMS)
+        nf, n = f.size, self.chassis.n_modes
+        return Response(
+            frequencies=f, powertrain=pt.reshape(nf, 6, cases), modal=modal.reshape(nf, n, cases),
+            outputs=out.reshape(nf, len(labels), cases), output_labels=labels,
+            mount_forces=forces.reshape(nf, len(self.mounts), 3, cases), mount_axes=self._axes, method="exact",
+            converged=None, terms=None, spectral_radius=lambda: self.spectral_radius(f))
 
     def spectral_radius(self, frequencies: Any) -> np.ndarray:
         """``ρ(D)`` at each frequency (Hz), shape (F,), from the 6×6 product AB.

@@ -29,6 +29,9 @@ class Response:
         For ``method="neumann"``: whether the last increment fell below the tolerance, and how
         many terms ``D^0 x0 .. D^K x0`` were summed (K + 1). None for the other methods.
     method : str
+
+    From :meth:`CoupledModel.load_cases`, ``powertrain``, ``modal``, ``outputs`` and
+    ``mount_forces`` (and what derives from them) carry a trailing load-case axis of length L.
     """
 
     def __init__(self, frequencies: np.ndarray, powertrain: np.ndarray, modal: np.ndarray,
@@ -53,15 +56,19 @@ class Response:
         """Angular frequencies (rad/s), shape (F,)."""
         return 2.0 * np.pi * self.frequencies
 
+    def _per_frequency(self, values: np.ndarray) -> np.ndarray:
+        """(F,) values shaped to broadcast against :attr:`outputs`."""
+        return values.reshape((-1,) + (1,) * (self.outputs.ndim - 1))
+
     @property
     def velocity(self) -> np.ndarray:
-        """``jω`` times :attr:`outputs` (m/s or rad/s), shape (F, k)."""
-        return 1j * self.omega[:, None] * self.outputs
+        """``jω`` times :attr:`outputs` (m/s or rad/s), shape (F, k) (or (F, k, L))."""
+        return 1j * self._per_frequency(self.omega) * self.outputs
 
     @property
     def acceleration(self) -> np.ndarray:
-        """``−ω²`` times :attr:`outputs` (m/s² or rad/s²), shape (F, k)."""
-        return -(self.omega ** 2)[:, None] * self.outputs
+        """``−ω²`` times :attr:`outputs` (m/s² or rad/s²), shape (F, k) (or (F, k, L))."""
+        return -self._per_frequency(self.omega ** 2) * self.outputs
 
     @property
     def spectral_radius(self) -> np.ndarray:
@@ -71,8 +78,9 @@ class Response:
         return self._spectral_radius
 
     def mount_forces_local(self) -> np.ndarray:
-        """Force of each mount on the chassis in the mount's local u, v, w axes (N), (F, Nm, 3)."""
-        return np.einsum("mdk,fmd->fmk", self._mount_axes, self.mount_forces)
+        """Force of each mount on the chassis in the mount's local u, v, w axes (N), (F, Nm, 3)
+        (or (F, Nm, 3, L))."""
+        return np.einsum("mdk,fmd...->fmk...", self._mount_axes, self.mount_forces)
 
     def __repr__(self) -> str:
         f = self.frequencies

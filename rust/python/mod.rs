@@ -128,7 +128,8 @@ impl CoupledCore {
         Ok(Self { problem })
     }
 
-    /// Frequency response; flat arrays (the Python layer reshapes them).
+    /// Frequency response for (F, 6, L) powertrain loads (L load cases); flat arrays, row-major
+    /// (F, 6, L), (F, n, L), (F, k, L), (F, 3 Nm, L) (the Python layer reshapes them).
     #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, stiffness, mount_damping, loss_factor,
                         powertrain_load, chassis_load, method, order, tolerance, max_terms))]
     #[allow(clippy::too_many_arguments)]
@@ -142,7 +143,7 @@ impl CoupledCore {
         stiffness: PyReadonlyArray3<'py, f64>,
         mount_damping: PyReadonlyArray3<'py, f64>,
         loss_factor: PyReadonlyArray2<'py, f64>,
-        powertrain_load: PyReadonlyArray2<'py, Complex64>,
+        powertrain_load: PyReadonlyArray3<'py, Complex64>,
         chassis_load: PyReadonlyArray2<'py, Complex64>,
         method: &str,
         order: Option<usize>,
@@ -163,10 +164,15 @@ impl CoupledCore {
         let freqs = slice(&frequencies, "frequencies")?;
         let f = freqs.len();
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, problem.n_mounts())?;
-        let fp = complex_rows(&powertrain_load, f, 6, "powertrain_load")?;
+        let fp_view = powertrain_load.as_array();
+        let cases = fp_view.dim().2;
+        if fp_view.dim() != (f, 6, cases) || cases == 0 {
+            return Err(input_err(format!("powertrain_load: expected ({f}, 6, load cases)")));
+        }
+        let fp: Vec<Complex64> = fp_view.iter().copied().collect();
         let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
         let method = parse_method(method, order, tolerance, max_terms)?;
-        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc };
+        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases };
         let out = run_detached(py, || sweep::frequency_response(&problem, &input, method))?;
         Ok((
             PyArray1::from_vec(py, out.powertrain),
@@ -191,7 +197,7 @@ impl CoupledCore {
         let f = freqs.len();
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, self.problem.n_mounts())?;
         let fp = vec![Complex64::new(0.0, 0.0); 6 * f];
-        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[] };
+        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1 };
         let rho = run_detached(py, || sweep::spectral_radius(&self.problem, &input))?;
         Ok(PyArray1::from_vec(py, rho))
     }

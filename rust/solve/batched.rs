@@ -328,31 +328,33 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
     };
     let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
     let size = 6 + m;
+    let cases = input.cases;
     let mut ws = Workspace {
         mounts: LaneMounts::new(problem.n_mounts()),
         inv: vec![Z; n],
         h: vec![Z; np],
         g: vec![Z; n],
-        t: vec![Z; n],
+        t: vec![Z; n * cases],
         a: vec![Z; size * size],
-        b: vec![Z; size],
+        b: vec![Z; size * cases],
         inv_scale: vec![[0.0; LANES]; size],
         load: vec![C64::default(); n],
-        forces: vec![Z; m],
-        outputs: vec![Z; problem.n_outputs()],
+        forces: vec![Z; m * cases],
+        outputs: vec![Z; problem.n_outputs() * cases],
     };
     let mut first = 0;
     while first < chunk.len {
         let count = LANES.min(chunk.len - first);
         if !solve_batch(problem, beta, input, chunk, first, count, &mut ws) {
             // A mode near resonance or a vanishing pivot: the scalar kernel handles (or names) it.
+            let (p, q, k, f) = (6 * cases, n * cases, problem.n_outputs() * cases, m * cases);
             let mut sub = ChunkOut {
                 start: chunk.start + first,
                 len: count,
-                powertrain: &mut chunk.powertrain[6 * first..6 * (first + count)],
-                modal: &mut chunk.modal[n * first..n * (first + count)],
-                outputs: &mut chunk.outputs[problem.n_outputs() * first..problem.n_outputs() * (first + count)],
-                forces: &mut chunk.forces[m * first..m * (first + count)],
+                powertrain: &mut chunk.powertrain[p * first..p * (first + count)],
+                modal: &mut chunk.modal[q * first..q * (first + count)],
+                outputs: &mut chunk.outputs[k * first..k * (first + count)],
+                forces: &mut chunk.forces[f * first..f * (first + count)],
                 converged: &mut [],
                 terms: &mut [],
             };
@@ -531,6 +533,7 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     let (n, m) = (problem.n_modes(), problem.n_interface());
     let (n_loads, nm) = (problem.n_loads(), problem.n_mounts());
     let size = 6 + m;
+    let cases = input.cases;
     let indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
     let index = |l: usize| indices[l];
     let omega = lanes(|l| input.omega(indices[l]));
@@ -548,15 +551,16 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     let (kk, kpc) = (&ws.mounts.kk, &ws.mounts.kpc);
     let a = &mut ws.a;
 
-    // Right-hand side [F^p; Φ_a Δ⁻¹ g] and the modal load g.
+    // Right-hand sides [F^p; Φ_a Δ⁻¹ g] (6 + 3Nm) × cases, and the modal load g (one case).
     let b = &mut ws.b;
     for r in 0..6 {
-        b[r] = Cv::from_fn(|l| input.powertrain_load_at(index(l))[r]);
+        for c in 0..cases {
+            b[r * cases + c] = Cv::from_fn(|l| input.powertrain_load_at(index(l))[r * cases + c]);
+        }
     }
-    for r in 6..size {
-        b[r] = Z;
-    }
+    b[6 * cases..size * cases].iter_mut().for_each(|v| *v = Z);
     if n_loads > 0 {
+        // check_input allows a chassis load with one load case only.
         for l in 0..LANES {
             modal_load(problem, input.chassis_load_at(index(l), n_loads), &mut ws.load);
             for k in 0..n {
@@ -571,44 +575,51 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             }
         }
     }
-    if !lu_solve(a, b, size, 1, &mut ws.inv_scale) {
+    if !lu_solve(a, b, size, cases, &mut ws.inv_scale) {
         return false;
     }
 
-    // Forces on the chassis −f = K̂^cp Q − K̂^cc u, per mount and lane.
+    // Forces on the chassis −f = K̂^cp Q − K̂^cc u, per mount, load case and lane.
     let forces = &mut ws.forces;
     for i in 0..nm {
         for d in 0..3 {
-            let mut f = Z;
-            for c in 0..6 {
-                f.fma(kpc[i][c][d], b[c]);
+            for c in 0..cases {
+                let mut f = Z;
+                for r in 0..6 {
+                    f.fma(kpc[i][r][d], b[r * cases + c]);
+                }
+                for e in 0..3 {
+                    f.fms(kk[i][d][e], b[(6 + 3 * i + e) * cases + c]);
+                }
+                forces[(3 * i + d) * cases + c] = f;
             }
-            for e in 0..3 {
-                f.fms(kk[i][d][e], b[6 + 3 * i + e]);
-            }
-            forces[3 * i + d] = f;
         }
     }
     // q = Δ⁻¹ (g + Φ_aᵀ(−f)).
     for k in 0..n {
-        let mut t = if n_loads > 0 { ws.g[k] } else { Z };
-        for (row_a, f) in forces.iter().enumerate() {
-            t.axpy(*f, problem.phi_attach_rows[row_a * n + k]);
+        for c in 0..cases {
+            let mut t = if n_loads > 0 { ws.g[k] } else { Z };
+            for row_a in 0..m {
+                t.axpy(forces[row_a * cases + c], problem.phi_attach_rows[row_a * n + k]);
+            }
+            ws.t[k * cases + c] = ws.inv[k].mul(t);
         }
-        ws.t[k] = ws.inv[k].mul(t);
     }
     let q = &ws.t;
     let outputs = &mut ws.outputs;
-    for (r, y) in outputs.iter_mut().enumerate() {
-        *y = Z;
+    for r in 0..problem.n_outputs() {
         let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
-        for k in 0..n {
-            y.axpy(q[k], phi[k]);
+        for c in 0..cases {
+            let mut y = Z;
+            for k in 0..n {
+                y.axpy(q[k * cases + c], phi[k]);
+            }
+            outputs[r * cases + c] = y;
         }
     }
     // Overflow or NaN anywhere in a lane shows in the lane's sum of everything it returns.
     let mut total = Z;
-    for v in b[..6].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()) {
+    for v in b[..6 * cases].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()) {
         for l in 0..LANES {
             total.re[l] += v.re[l] + v.im[l];
         }
@@ -618,8 +629,8 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     }
     for l in 0..count {
         let out = chunk.at(first + l);
-        for r in 0..6 {
-            out.powertrain[r] = b[r].lane(l);
+        for (o, v) in out.powertrain.iter_mut().zip(b.iter()) {
+            *o = v.lane(l);
         }
         for (o, v) in out.modal.iter_mut().zip(q.iter()) {
             *o = v.lane(l);

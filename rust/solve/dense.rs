@@ -1,56 +1,206 @@
 //! Eq. 25 solved by one dense LU of the (6 + n) system per frequency: the general path for a
 //! full modal damping matrix β.
+//!
+//! Each chunk of frequencies owns a [`Workspace`]: the system, the right-hand sides, the
+//! permutation and faer's scratch memory are allocated once per chunk and reused, and the LU is
+//! faer's in-place partial-pivoting factorisation run sequentially (the frequencies are already
+//! spread over the threads: one level of parallelism). Several load cases share the
+//! factorisation.
 
-use faer::Mat;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::lu::partial_pivoting::{factor, solve};
+use faer::{Mat, Par};
 use nalgebra::Vector6;
 
-use crate::coupling::{chassis_dynamic_stiffness, modal_load, powertrain_modal_coupling, MountBlocks};
+use crate::coupling::{interface_displacement, modal_load, MountBlocks};
 use crate::error::{Error, Result};
-use crate::linalg::dense_solve_in_place;
-use crate::problem::{Problem, SweepInput};
-use crate::solve::{check_finite, recover_outputs_and_forces, FrequencyOut};
+use crate::linalg::{all_finite, norm1};
+use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::solve::{ChunkOut, FrequencyOut};
 use crate::C64;
 
-pub fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, out: &mut FrequencyOut<'_>) -> Result<()> {
-    let n = problem.n_modes();
-    let omega = input.omega(j);
-    let frequency_hz = input.frequencies_hz[j];
-    let mut blocks = MountBlocks::new(problem.n_mounts());
-    blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
-    let chassis = chassis_dynamic_stiffness(problem, &blocks, omega);
-    let coupling = powertrain_modal_coupling(problem, &blocks);
-    let pt = blocks.powertrain_dynamic_stiffness(problem, omega);
-    let mut s = Mat::<C64>::zeros(6 + n, 6 + n);
+const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
+
+/// Buffers of the dense path, reused across the frequencies of a chunk.
+pub struct Workspace {
+    blocks: MountBlocks,
+    /// The (6 + n) × (6 + n) matrix of eq. 25, factored in place.
+    system: Mat<C64>,
+    /// (6 + n) × cases right-hand sides, then solutions.
+    rhs: Mat<C64>,
+    /// `K̂^cc Φ_a`, 3Nm × n, row-major.
+    kcc_phi: Vec<C64>,
+    g: Vec<C64>,
+    interface: Vec<C64>,
+    forces: Vec<C64>,
+    perm: Vec<usize>,
+    perm_inv: Vec<usize>,
+    scratch: MemBuffer,
+}
+
+impl Workspace {
+    pub fn new(problem: &Problem, cases: usize) -> Self {
+        let (n, m) = (problem.n_modes(), problem.n_interface());
+        let size = 6 + n;
+        let req = StackReq::any_of(&[
+            factor::lu_in_place_scratch::<usize, C64>(size, size, Par::Seq, Default::default()),
+            solve::solve_in_place_scratch::<usize, C64>(size, cases, Par::Seq),
+        ]);
+        Self {
+            blocks: MountBlocks::new(problem.n_mounts()),
+            system: Mat::zeros(size, size),
+            rhs: Mat::zeros(size, cases),
+            kcc_phi: vec![ZERO; m * n],
+            g: vec![ZERO; n],
+            interface: vec![ZERO; m],
+            forces: vec![ZERO; m],
+            perm: vec![0; size],
+            perm_inv: vec![0; size],
+            scratch: MemBuffer::new(req),
+        }
+    }
+}
+
+/// Solves every frequency of `chunk` by the dense factorisation.
+pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
+    let mut ws = Workspace::new(problem, input.cases);
+    for i in 0..chunk.len {
+        solve_frequency(problem, input, chunk.start + i, &mut ws, &mut chunk.at(i))?;
+    }
+    Ok(())
+}
+
+/// Fills `ws.system` with the matrix of eq. 25 at angular frequency ω:
+/// `[[K^p − ω² M^p, −K̂^pc Φ_a], [−Φ_aᵀ K̂^cp, Λ + jωβ + Φ_aᵀ K̂^cc Φ_a − ω² I]]`.
+fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace) {
+    let (n, m) = (problem.n_modes(), problem.n_interface());
+    let phi = &problem.phi_attach_rows;
+    let b = &ws.blocks;
+    let s = &mut ws.system;
+    let pt = b.powertrain_dynamic_stiffness(problem, omega);
     for c in 0..6 {
         for r in 0..6 {
             s[(r, c)] = pt[(r, c)];
         }
     }
+    // −K̂^pc Φ_a (6 × n) and its transpose (every k_i is symmetric).
     for k in 0..n {
         for r in 0..6 {
-            s[(r, 6 + k)] = -coupling[(r, k)];
-            s[(6 + k, r)] = -coupling[(r, k)];
+            let mut v = ZERO;
+            for (i, kpc) in b.kpc.iter().enumerate() {
+                for d in 0..3 {
+                    v += kpc[(r, d)] * phi[(3 * i + d) * n + k];
+                }
+            }
+            s[(r, 6 + k)] = -v;
+            s[(6 + k, r)] = -v;
         }
     }
-    for c in 0..n {
-        for r in 0..n {
-            s[(6 + r, 6 + c)] = chassis[(r, c)];
+    // K̂^cc Φ_a (row-major), then the chassis block column by column: contiguous in both.
+    for (i, km) in b.k.iter().enumerate() {
+        for d in 0..3 {
+            let row = &mut ws.kcc_phi[(3 * i + d) * n..(3 * i + d + 1) * n];
+            row.iter_mut().for_each(|v| *v = ZERO);
+            for e in 0..3 {
+                let kde = km[(d, e)];
+                for (v, &p) in row.iter_mut().zip(&phi[(3 * i + e) * n..(3 * i + e + 1) * n]) {
+                    *v += kde * p;
+                }
+            }
         }
     }
-    let mut rhs = Mat::<C64>::zeros(6 + n, 1);
-    for (r, &f) in input.powertrain_load_at(j).iter().enumerate() {
-        rhs[(r, 0)] = f;
+    let jw = C64::new(0.0, omega);
+    for j in 0..n {
+        let col = &mut s.col_mut(6 + j).try_as_col_major_mut().expect("faer matrices are column-major").as_slice_mut()[6..];
+        match &problem.damping {
+            ModalDamping::Full(beta) => {
+                for (i, v) in col.iter_mut().enumerate() {
+                    *v = jw * beta[(i, j)];
+                }
+            }
+            ModalDamping::Diagonal(beta) => {
+                col.iter_mut().for_each(|v| *v = ZERO);
+                col[j] = jw * beta[j];
+            }
+        }
+        for a in 0..m {
+            let x = ws.kcc_phi[a * n + j];
+            for (v, &p) in col.iter_mut().zip(&phi[a * n..(a + 1) * n]) {
+                *v += x * p;
+            }
+        }
+        let wk = problem.omega_modes[j];
+        col[j] += C64::new(wk * wk - omega * omega, 0.0);
     }
-    let mut g = vec![C64::new(0.0, 0.0); n];
-    modal_load(problem, input.chassis_load_at(j, problem.n_loads()), &mut g);
-    for k in 0..n {
-        rhs[(6 + k, 0)] = g[k];
+}
+
+fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Workspace, out: &mut FrequencyOut<'_>) -> Result<()> {
+    let (n, m, cases) = (problem.n_modes(), problem.n_interface(), input.cases);
+    let omega = input.omega(j);
+    let frequency_hz = input.frequencies_hz[j];
+    let singular = Error::Singular { what: "the coupled system (eq. 25)", frequency_hz };
+    ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
+    assemble(problem, omega, ws);
+    let load = input.powertrain_load_at(j);
+    for c in 0..cases {
+        for r in 0..6 {
+            ws.rhs[(r, c)] = load[r * cases + c];
+        }
     }
-    dense_solve_in_place(s.as_ref(), &mut rhs)
-        .map_err(|_| Error::Singular { what: "the coupled system (eq. 25)", frequency_hz })?;
-    let x = rhs.col_as_slice(0);
-    let q_p = Vector6::from_column_slice(&x[..6]);
-    out.modal.copy_from_slice(&x[6..]);
-    recover_outputs_and_forces(problem, &blocks, &q_p, out);
-    check_finite(out, frequency_hz)
+    if problem.n_loads() > 0 {
+        // check_input allows a chassis load with one load case only.
+        modal_load(problem, input.chassis_load_at(j, problem.n_loads()), &mut ws.g);
+        for k in 0..n {
+            ws.rhs[(6 + k, 0)] = ws.g[k];
+        }
+    } else {
+        for c in 0..cases {
+            for k in 0..n {
+                ws.rhs[(6 + k, c)] = ZERO;
+            }
+        }
+    }
+    // A pivot of U negligible against the largest entry of the matrix marks it singular (as
+    // `linalg::checked_lu`; mixed units make this coarse, so the results are checked too).
+    let mut scale = 0.0_f64;
+    for c in 0..ws.system.ncols() {
+        for v in ws.system.col(c).iter() {
+            scale = scale.max(norm1(*v));
+        }
+    }
+    if !(scale > 0.0) || !scale.is_finite() {
+        return Err(singular);
+    }
+    let stack = MemStack::new(&mut ws.scratch);
+    let (_, perm) = factor::lu_in_place(ws.system.as_mut(), &mut ws.perm, &mut ws.perm_inv, Par::Seq, stack, Default::default());
+    if (0..6 + n).any(|i| !(norm1(ws.system[(i, i)]) > 1e-15 * scale)) {
+        return Err(singular);
+    }
+    solve::solve_in_place(ws.system.as_ref(), ws.system.as_ref(), perm, ws.rhs.as_mut(), Par::Seq, stack);
+
+    for c in 0..cases {
+        let x = ws.rhs.col(c).try_as_col_major().expect("faer matrices are column-major").as_slice();
+        let q_p = Vector6::from_column_slice(&x[..6]);
+        let modal = &x[6..];
+        for r in 0..6 {
+            out.powertrain[r * cases + c] = x[r];
+        }
+        for (k, &v) in modal.iter().enumerate() {
+            out.modal[k * cases + c] = v;
+        }
+        for r in 0..problem.n_outputs() {
+            let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+            out.outputs[r * cases + c] = modal.iter().zip(phi).map(|(&q, &p)| q * p).sum();
+        }
+        interface_displacement(problem, modal, &mut ws.interface);
+        ws.blocks.mount_forces(&q_p, &ws.interface, &mut ws.forces);
+        for a in 0..m {
+            out.forces[a * cases + c] = ws.forces[a];
+        }
+    }
+    if all_finite(out.powertrain) && all_finite(out.modal) && all_finite(out.outputs) && all_finite(out.forces) {
+        Ok(())
+    } else {
+        Err(Error::NonFinite { what: "the coupled response", frequency_hz })
+    }
 }

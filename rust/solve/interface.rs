@@ -28,6 +28,8 @@ use crate::solve::{ChunkOut, FrequencyOut};
 use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
+/// Mount forces of one load case live on the stack up to this many mounts.
+const MAX_MOUNTS_ON_STACK: usize = 16;
 
 /// Buffers reused across the frequencies of a chunk (no allocation per frequency).
 pub(crate) struct Workspace {
@@ -203,66 +205,86 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
     let n_loads = problem.n_loads();
     let frequency_hz = input.frequencies_hz[j];
     assemble(problem, beta, input, j, ws);
-    let b = &ws.blocks;
     let phi_row = |a: usize| &problem.phi_attach_rows[a * n..(a + 1) * n];
-    let res = &ws.resonant;
-    let size = 6 + m + res.len();
-    let lu = &mut ws.lu;
-    let rhs = &mut ws.rhs;
-    rhs.clear();
-    rhs.extend_from_slice(input.powertrain_load_at(j));
-    rhs.resize(size, ZERO);
+    let size = 6 + m + ws.resonant.len();
+    let cases = input.cases;
+    ws.lu.factor().map_err(|_| Error::Singular { what: "the coupled system (eq. 25)", frequency_hz })?;
     if n_loads > 0 {
+        // check_input allows a chassis load with one load case only.
         modal_load(problem, input.chassis_load_at(j, n_loads), &mut ws.g);
         for k in 0..n {
             let (gr, gi) = (ws.g[k].re, ws.g[k].im);
             ws.g_re[k] = gr;
             ws.g_im[k] = gi;
-            // t = Δ_R⁻¹ g
-            ws.t_re[k] = ws.inv_re[k] * gr - ws.inv_im[k] * gi;
-            ws.t_im[k] = ws.inv_re[k] * gi + ws.inv_im[k] * gr;
-        }
-        for a in 0..m {
-            let (re, im) = dot_complex(phi_row(a), &ws.t_re, &ws.t_im);
-            rhs[6 + a] = C64::new(re, im);
-        }
-        for (s_idx, &(k, _)) in res.iter().enumerate() {
-            rhs[6 + m + s_idx] = ws.g[k];
         }
     } else {
         ws.g_re.fill(0.0);
         ws.g_im.fill(0.0);
     }
-    lu.factor().map_err(|_| Error::Singular { what: "the coupled system (eq. 25)", frequency_hz })?;
-    lu.solve(rhs);
+    let load = input.powertrain_load_at(j);
+    let mut forces = [ZERO; 3 * MAX_MOUNTS_ON_STACK];
+    let mut forces_heap = Vec::new();
+    let forces: &mut [C64] = if m <= forces.len() {
+        &mut forces[..m]
+    } else {
+        forces_heap.resize(m, ZERO);
+        &mut forces_heap
+    };
+    // One factorisation, one solve per load case.
+    for c in 0..cases {
+        let rhs = &mut ws.rhs;
+        rhs.clear();
+        rhs.extend((0..6).map(|r| load[r * cases + c]));
+        rhs.resize(size, ZERO);
+        if n_loads > 0 {
+            for k in 0..n {
+                // t = Δ_R⁻¹ g
+                ws.t_re[k] = ws.inv_re[k] * ws.g_re[k] - ws.inv_im[k] * ws.g_im[k];
+                ws.t_im[k] = ws.inv_re[k] * ws.g_im[k] + ws.inv_im[k] * ws.g_re[k];
+            }
+            for a in 0..m {
+                let (re, im) = dot_complex(phi_row(a), &ws.t_re, &ws.t_im);
+                rhs[6 + a] = C64::new(re, im);
+            }
+            for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
+                rhs[6 + m + s_idx] = ws.g[k];
+            }
+        }
+        ws.lu.solve(rhs);
 
-    let q_p = nalgebra::Vector6::from_column_slice(&rhs[..6]);
-    out.powertrain.copy_from_slice(&rhs[..6]);
-    // Force on the chassis −f = K̂^cp Q − K̂^cc u.
-    b.mount_forces(&q_p, &rhs[6..6 + m], out.forces);
+        let q_p = nalgebra::Vector6::from_column_slice(&rhs[..6]);
+        for r in 0..6 {
+            out.powertrain[r * cases + c] = rhs[r];
+        }
+        // Force on the chassis −f = K̂^cp Q − K̂^cc u.
+        ws.blocks.mount_forces(&q_p, &rhs[6..6 + m], forces);
+        for (a, f) in forces.iter().enumerate() {
+            out.forces[a * cases + c] = *f;
+        }
 
-    // q_k = Δ_k⁻¹ (g_k − φ_kᵀ f) = Δ_k⁻¹ (g_k + Φ_aᵀ(−f))_k.
-    ws.t_re.copy_from_slice(&ws.g_re);
-    ws.t_im.copy_from_slice(&ws.g_im);
-    for a in 0..m {
-        axpy_complex(phi_row(a), out.forces[a].re, out.forces[a].im, &mut ws.t_re, &mut ws.t_im);
-    }
-    for k in 0..n {
-        let (ir, ii, nr, ni) = (ws.inv_re[k], ws.inv_im[k], ws.t_re[k], ws.t_im[k]);
-        ws.q_re[k] = ir * nr - ii * ni;
-        ws.q_im[k] = ir * ni + ii * nr;
-    }
-    for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
-        let v = ws.rhs[6 + m + s_idx];
-        ws.q_re[k] = v.re;
-        ws.q_im[k] = v.im;
-    }
-    for k in 0..n {
-        out.modal[k] = C64::new(ws.q_re[k], ws.q_im[k]);
-    }
-    for (r, o) in out.outputs.iter_mut().enumerate() {
-        let (re, im) = dot_complex(&problem.phi_output_rows[r * n..(r + 1) * n], &ws.q_re, &ws.q_im);
-        *o = C64::new(re, im);
+        // q_k = Δ_k⁻¹ (g_k − φ_kᵀ f) = Δ_k⁻¹ (g_k + Φ_aᵀ(−f))_k.
+        ws.t_re.copy_from_slice(&ws.g_re);
+        ws.t_im.copy_from_slice(&ws.g_im);
+        for a in 0..m {
+            axpy_complex(phi_row(a), forces[a].re, forces[a].im, &mut ws.t_re, &mut ws.t_im);
+        }
+        for k in 0..n {
+            let (ir, ii, nr, ni) = (ws.inv_re[k], ws.inv_im[k], ws.t_re[k], ws.t_im[k]);
+            ws.q_re[k] = ir * nr - ii * ni;
+            ws.q_im[k] = ir * ni + ii * nr;
+        }
+        for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
+            let v = ws.rhs[6 + m + s_idx];
+            ws.q_re[k] = v.re;
+            ws.q_im[k] = v.im;
+        }
+        for k in 0..n {
+            out.modal[k * cases + c] = C64::new(ws.q_re[k], ws.q_im[k]);
+        }
+        for r in 0..problem.n_outputs() {
+            let (re, im) = dot_complex(&problem.phi_output_rows[r * n..(r + 1) * n], &ws.q_re, &ws.q_im);
+            out.outputs[r * cases + c] = C64::new(re, im);
+        }
     }
     if all_finite(out.powertrain) && all_finite(out.modal) && all_finite(out.outputs) && all_finite(out.forces) {
         Ok(())

@@ -33,15 +33,16 @@ pub enum Method {
     Diagonal,
 }
 
-/// Where the solution at one frequency goes (slices into the sweep's output arrays).
+/// Where the solution at one frequency goes (slices into the sweep's output arrays). With L load
+/// cases each holds L values per entry, row-major (entry, case).
 pub struct FrequencyOut<'a> {
-    /// Q^p (6).
+    /// Q^p (6 × L).
     pub powertrain: &'a mut [C64],
-    /// q^c (n).
+    /// q^c (n × L).
     pub modal: &'a mut [C64],
-    /// Φ_o q^c (k).
+    /// Φ_o q^c (k × L).
     pub outputs: &'a mut [C64],
-    /// Force of each mount on the chassis, global (3·Nm).
+    /// Force of each mount on the chassis, global (3·Nm × L).
     pub forces: &'a mut [C64],
     /// Series only: did the increment fall below the tolerance, and how many terms were summed.
     pub converged: Option<&'a mut bool>,
@@ -96,11 +97,13 @@ pub struct ChunkOut<'a> {
 impl ChunkOut<'_> {
     /// The slices of the chunk's `i`-th frequency.
     pub fn at(&mut self, i: usize) -> FrequencyOut<'_> {
+        // Per frequency: 6, n, k and 3·Nm values per load case.
+        let p = self.powertrain.len() / self.len;
         let n = self.modal.len() / self.len;
         let k = self.outputs.len() / self.len;
         let m = self.forces.len() / self.len;
         FrequencyOut {
-            powertrain: &mut self.powertrain[6 * i..6 * i + 6],
+            powertrain: &mut self.powertrain[p * i..p * (i + 1)],
             modal: &mut self.modal[n * i..n * (i + 1)],
             outputs: &mut self.outputs[k * i..k * (i + 1)],
             forces: &mut self.forces[m * i..m * (i + 1)],
