@@ -62,6 +62,8 @@ pub struct SweepInput<'a> {
     pub chassis_load: &'a [C64],
     /// Number of load cases (≥ 1); a chassis load is allowed with one case only.
     pub cases: usize,
+    /// Return the modal coordinates q^c (the exact method may skip them: outputs only).
+    pub modal: bool,
 }
 
 impl Problem {

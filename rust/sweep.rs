@@ -31,6 +31,20 @@ pub struct SweepOutput {
     pub terms: Vec<u32>,
 }
 
+/// `len` zeros, allocated zeroed (calloc: fresh pages come zeroed from the OS) instead of
+/// written: `vec![C64::default(); len]` would memset the whole output once before the kernels
+/// write it again.
+fn zeroed(len: usize) -> Vec<C64> {
+    let mut v = std::mem::ManuallyDrop::new(vec![0.0_f64; 2 * len]);
+    let (ptr, length, capacity) = (v.as_mut_ptr(), v.len(), v.capacity());
+    assert!(length == 2 * len && capacity % 2 == 0);
+    // SAFETY: C64 is `#[repr(C)] { re: f64, im: f64 }`: size 16 and alignment 8, so 2·len
+    // initialised f64s (all zero) are len valid C64s, and the allocation's layout (capacity f64s,
+    // align 8) is that of capacity / 2 C64s, as dealloc will see it.
+    const _: () = assert!(std::mem::size_of::<C64>() == 16 && std::mem::align_of::<C64>() == 8);
+    unsafe { Vec::from_raw_parts(ptr.cast::<C64>(), length / 2, capacity / 2) }
+}
+
 /// Splits `v` into consecutive pieces of `per_item * len` for the given chunk lengths.
 fn split_chunks<'a, T>(mut v: &'a mut [T], lengths: &[usize], per_item: usize) -> Vec<&'a mut [T]> {
     let mut out = Vec::with_capacity(lengths.len());
@@ -56,15 +70,18 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
     if input.cases > 1 && method != Method::Exact {
         return Err(invalid("method: several load cases at once need the exact method"));
     }
+    if !input.modal && method != Method::Exact {
+        return Err(invalid("modal: only the exact method can skip the modal coordinates"));
+    }
     let f = input.len();
     let cases = input.cases;
     let (n, k, m) = (problem.n_modes() * cases, problem.n_outputs() * cases, problem.n_interface() * cases);
     let series_method = matches!(method, Method::Neumann { .. });
     let mut result = SweepOutput {
-        powertrain: vec![C64::default(); f * 6 * cases],
-        modal: vec![C64::default(); f * n],
-        outputs: vec![C64::default(); f * k],
-        mount_forces: vec![C64::default(); f * m],
+        powertrain: zeroed(f * 6 * cases),
+        modal: zeroed(if input.modal { f * n } else { 0 }),
+        outputs: zeroed(f * k),
+        mount_forces: zeroed(f * m),
         converged: vec![false; if series_method { f } else { 0 }],
         terms: vec![0; if series_method { f } else { 0 }],
     };
@@ -85,7 +102,7 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
     let per_series = usize::from(series_method);
     let chunks: Vec<ChunkOut<'_>> = split_chunks(&mut result.powertrain, &lengths, 6 * cases)
         .into_iter()
-        .zip(split_chunks(&mut result.modal, &lengths, n))
+        .zip(split_chunks(&mut result.modal, &lengths, if input.modal { n } else { 0 }))
         .zip(split_chunks(&mut result.outputs, &lengths, k))
         .zip(split_chunks(&mut result.mount_forces, &lengths, m))
         .zip(split_chunks(&mut result.converged, &lengths, per_series))
@@ -144,7 +161,7 @@ mod tests {
     use crate::solve::test_support::random_problem;
 
     fn sweep_input<'a>(freqs: &'a [f64], props: &'a [crate::mount::MountProperties], fp: &'a [C64], fc: &'a [C64]) -> SweepInput<'a> {
-        SweepInput { frequencies_hz: freqs, mount_properties: props, powertrain_load: fp, chassis_load: fc, cases: 1 }
+        SweepInput { frequencies_hz: freqs, mount_properties: props, powertrain_load: fp, chassis_load: fc, cases: 1, modal: true }
     }
 
     fn rel_err(a: &[C64], b: &[C64]) -> f64 {
@@ -203,7 +220,7 @@ mod timing {
         let freqs: Vec<f64> = (0..f).map(|i| 0.5 + 60.0 * i as f64 / f as f64).collect();
         let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
         let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 0.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
-        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1 };
+        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
         for _ in 0..3 {
             let t = std::time::Instant::now();
             let rho = spectral_radius(&problem, &input).unwrap();

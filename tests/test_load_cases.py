@@ -68,6 +68,25 @@ def test_frequency_dependent_load_cases(ptc, full_beta):
     check_cases(ptc, model, SWEEP, 100.0 * loads)
 
 
+@pytest.mark.parametrize("full_beta", [False, True])
+def test_outputs_without_modal_coordinates(ptc, full_beta):
+    # modal=False: the outputs through the output receptance (β diagonal) or the dense path.
+    model = ref.random_model(48, full_beta=full_beta)
+    pm = ref.to_package(model, ptc)
+    outs = outputs_for(model)
+    fk = np.asarray(model.frequencies)
+    freqs = np.sort(np.concatenate([SWEEP, fk[[1]]]))
+    r = pm.load_cases(freqs, np.eye(6), outputs=outs, modal=False)
+    assert r.modal is None and r.outputs.shape == (freqs.size, len(outs), 6)
+    for c in range(6):
+        Q, q = ref.solve_dense(model, freqs, np.eye(6)[c])
+        ref.assert_close(r.powertrain[..., c], Q, RTOL, f"Q case {c}")
+        ref.assert_close(r.outputs[..., c], ref.outputs(model, q, outs), RTOL, f"outputs case {c}")
+        ref.assert_close(r.mount_forces[..., c], ref.mount_forces(model, freqs, Q, q), RTOL, f"forces case {c}")
+    with pytest.raises(ptc.InputError, match="modal"):
+        pm.load_cases(freqs, np.eye(6), modal="no")
+
+
 def test_one_case_equals_frequency_response(ptc):
     model = ref.random_model(42)
     pm = ref.to_package(model, ptc)
@@ -86,7 +105,12 @@ def test_near_and_at_undamped_resonance(ptc):
     model = ref.random_model(43, zeta=0.0, n_modes=10)
     fk = np.asarray(model.frequencies)
     freqs = np.sort(np.concatenate([SWEEP[:20], fk[[2, 5]], fk[[3]] * (1 + 1e-9)]))
-    check_cases(ptc, model, freqs, np.eye(6)[:, [0, 3, 5]])
+    r = check_cases(ptc, model, freqs, np.eye(6)[:, [0, 3, 5]])
+    outs = outputs_for(model)
+    r2 = ref.to_package(model, ptc).load_cases(freqs, np.eye(6)[:, [0, 3, 5]], outputs=outs, modal=False)
+    for c, unit in enumerate([0, 3, 5]):
+        Q, q = ref.solve_dense(model, freqs, np.eye(6)[unit])
+        ref.assert_close(r2.outputs[..., c], ref.outputs(model, q, outs), RTOL, f"outputs without modal, case {c}")
 
 
 @pytest.mark.parametrize("simd", ["baseline", "avx2"])

@@ -19,11 +19,11 @@ class CoupledCore:
     def __init__(self, shapes: F64, attach_rows: I64, omega_modes: F64, damping: F64, mass_matrix: F64,
                  offsets: F64, axes: F64) -> None: ...
     # powertrain_load: (F, 6, L) for L load cases; the results are flat, row-major
-    # (F, 6, L), (F, n, L), (F, k, L), (F, 3 Nm, L).
+    # (F, 6, L), (F, n, L), (F, k, L), (F, 3 Nm, L); modal=False (exact only) leaves the modal array empty.
     def frequency_response(
         self, shapes: F64, output_rows: I64, load_rows: I64, frequencies: F64, stiffness: F64,
         mount_damping: F64, loss_factor: F64, powertrain_load: C128, chassis_load: C128, method: str,
-        order: Optional[int], tolerance: float, max_terms: int,
+        order: Optional[int], tolerance: float, max_terms: int, modal: bool = True,
     ) -> Tuple[C128, C128, C128, C128, npt.NDArray[np.bool_], npt.NDArray[np.uint32]]: ...
     def spectral_radius(self, frequencies: F64, stiffness: F64, mount_damping: F64, loss_factor: F64) -> F64: ...
     def coupling_matrix(self, frequency: float, stiffness: F64, mount_damping: F64,

@@ -215,7 +215,7 @@ class CoupledModel:
             spectral_radius=lambda: self.spectral_radius(f))
 
     def load_cases(self, frequencies: Any, powertrain_loads: Any,
-                   outputs: Sequence[Tuple[int, int]] = ()) -> Response:
+                   outputs: Sequence[Tuple[int, int]] = (), modal: bool = True) -> Response:
         """The exact response (eq. 25) to several powertrain load cases in one sweep.
 
         Each frequency's factorisation is shared by all the load cases, so L cases cost little
@@ -231,12 +231,17 @@ class CoupledModel:
             (N, N m); (6, L) applies the same cases at every frequency.
         outputs : sequence of (node, component)
             Chassis DOFs whose response is returned.
+        modal : bool, default True
+            Return the modal coordinates. With False, ``modal`` is None and the outputs come
+            from the k × 3Nm receptance ``Φ_o Δ⁻¹ Φ_aᵀ`` formed once per frequency for all the
+            cases (β diagonal), so each further case costs O(k·Nm) instead of O(n·Nm), and no
+            F × n × L array is written.
 
         Returns
         -------
         Response
-            With a trailing load-case axis: ``powertrain`` (F, 6, L), ``modal`` (F, n, L),
-            ``outputs`` (F, k, L), ``mount_forces`` (F, Nm, 3, L); ``method`` is ``"exact"``.
+            With a trailing load-case axis: ``powertrain`` (F, 6, L), ``modal`` (F, n, L) (or
+            None), ``outputs`` (F, k, L), ``mount_forces`` (F, Nm, 3, L); ``method`` is ``"exact"``.
 
         Raises
         ------
@@ -266,6 +271,8 @@ class CoupledModel:
         >>> one = model.frequency_response(f, powertrain_load=[0, 0, 0, 1, 0, 0], outputs=[(2, 3), (3, 1)])
         >>> bool(np.allclose(r.outputs[:, :, 3], one.outputs, rtol=1e-12, atol=0))
         True
+        >>> model.load_cases(f, np.eye(6), outputs=[(2, 3)], modal=False).modal is None
+        True
         """
         f = _frequencies(frequencies)
         loads = complex_array(powertrain_loads, "powertrain_loads", unit="N and N m")
@@ -277,15 +284,17 @@ class CoupledModel:
         cases = loads.shape[2]
         if cases == 0:
             raise InputError("powertrain_loads: at least one load case (column) is needed")
+        if not isinstance(modal, (bool, np.bool_)):
+            raise InputError(f"modal: expected True or False, got {modal!r}")
         out_rows, labels = self._output_rows(outputs)
         stiffness, damping, loss = self._mount_arrays(f)
-        pt, modal, out, forces, _, _ = self._core.frequency_response(
+        pt, q, out, forces, _, _ = self._core.frequency_response(
             self.chassis.shapes, out_rows, np.zeros(0, dtype=np.int64), f, stiffness, damping, loss,
             np.ascontiguousarray(loads), np.zeros((f.size, 0), dtype=complex), "exact", None, NEUMANN_TOLERANCE,
-            NEUMANN_MAX_TERMS)
+            NEUMANN_MAX_TERMS, bool(modal))
         nf, n = f.size, self.chassis.n_modes
         return Response(
-            frequencies=f, powertrain=pt.reshape(nf, 6, cases), modal=modal.reshape(nf, n, cases),
+            frequencies=f, powertrain=pt.reshape(nf, 6, cases), modal=q.reshape(nf, n, cases) if modal else None,
             outputs=out.reshape(nf, len(labels), cases), output_labels=labels,
             mount_forces=forces.reshape(nf, len(self.mounts), 3, cases), mount_axes=self._axes, method="exact",
             converged=None, terms=None, spectral_radius=lambda: self.spectral_radius(f))

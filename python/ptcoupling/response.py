@@ -16,8 +16,8 @@ class Response:
         Hz.
     powertrain : ndarray, shape (F, 6), complex
         ``Q^p``: CG translations (m) and rotations (rad) in global axes.
-    modal : ndarray, shape (F, n), complex
-        ``q^c``, the chassis modal coordinates. The physical chassis motion at any rows of Φ is
+    modal : ndarray, shape (F, n), complex, or None
+        ``q^c``, the chassis modal coordinates (None from ``load_cases(..., modal=False)``). The physical chassis motion at any rows of Φ is
         ``modal @ basis.shapes[rows].T``.
     outputs : ndarray, shape (F, k), complex
         Displacements at the requested output DOFs (m or rad), in the order requested.
@@ -86,7 +86,7 @@ class Response:
         f = self.frequencies
         span = f"{f.min():g}-{f.max():g} Hz" if f.size else "no frequencies"
         return (f"Response(method={self.method!r}, {f.size} frequencies {span}, "
-                f"{self.modal.shape[1]} modes, {self.outputs.shape[1]} outputs)")
+                f"{'?' if self.modal is None else self.modal.shape[1]} modes, {self.outputs.shape[1]} outputs)")
 
 
 class CouplingMatrix:

@@ -129,9 +129,10 @@ impl CoupledCore {
     }
 
     /// Frequency response for (F, 6, L) powertrain loads (L load cases); flat arrays, row-major
-    /// (F, 6, L), (F, n, L), (F, k, L), (F, 3 Nm, L) (the Python layer reshapes them).
+    /// (F, 6, L), (F, n, L), (F, k, L), (F, 3 Nm, L) (the Python layer reshapes them); with
+    /// `modal = false` (exact method only) the modal array is empty.
     #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, stiffness, mount_damping, loss_factor,
-                        powertrain_load, chassis_load, method, order, tolerance, max_terms))]
+                        powertrain_load, chassis_load, method, order, tolerance, max_terms, modal = true))]
     #[allow(clippy::too_many_arguments)]
     fn frequency_response<'py>(
         &self,
@@ -149,6 +150,7 @@ impl CoupledCore {
         order: Option<usize>,
         tolerance: f64,
         max_terms: usize,
+        modal: bool,
     ) -> PyResult<SweepArrays<'py>> {
         let view = shapes.as_array();
         if view.dim().1 != self.problem.n_modes() {
@@ -172,7 +174,7 @@ impl CoupledCore {
         let fp: Vec<Complex64> = fp_view.iter().copied().collect();
         let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
         let method = parse_method(method, order, tolerance, max_terms)?;
-        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases };
+        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases, modal };
         let out = run_detached(py, || sweep::frequency_response(&problem, &input, method))?;
         Ok((
             PyArray1::from_vec(py, out.powertrain),
@@ -197,7 +199,7 @@ impl CoupledCore {
         let f = freqs.len();
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, self.problem.n_mounts())?;
         let fp = vec![Complex64::new(0.0, 0.0); 6 * f];
-        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1 };
+        let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
         let rho = run_detached(py, || sweep::spectral_radius(&self.problem, &input))?;
         Ok(PyArray1::from_vec(py, rho))
     }

@@ -317,6 +317,8 @@ struct Workspace {
     load: Vec<C64>,
     forces: Vec<Cv>,
     outputs: Vec<Cv>,
+    /// `Φ_o Δ⁻¹ Φ_aᵀ` (k × 3Nm), when the modal coordinates are not returned.
+    output_receptance: Vec<Cv>,
 }
 
 dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
@@ -341,13 +343,15 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
         load: vec![C64::default(); n],
         forces: vec![Z; m * cases],
         outputs: vec![Z; problem.n_outputs() * cases],
+        output_receptance: vec![Z; problem.n_outputs() * m],
     };
     let mut first = 0;
     while first < chunk.len {
         let count = LANES.min(chunk.len - first);
         if !solve_batch(problem, beta, input, chunk, first, count, &mut ws) {
             // A mode near resonance or a vanishing pivot: the scalar kernel handles (or names) it.
-            let (p, q, k, f) = (6 * cases, n * cases, problem.n_outputs() * cases, m * cases);
+            let q = if chunk.modal.is_empty() { 0 } else { n * cases };
+            let (p, k, f) = (6 * cases, problem.n_outputs() * cases, m * cases);
             let mut sub = ChunkOut {
                 start: chunk.start + first,
                 len: count,
@@ -595,28 +599,55 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             }
         }
     }
-    // q = Δ⁻¹ (g + Φ_aᵀ(−f)).
-    for k in 0..n {
-        for c in 0..cases {
-            let mut t = if n_loads > 0 { ws.g[k] } else { Z };
-            for row_a in 0..m {
-                t.axpy(forces[row_a * cases + c], problem.phi_attach_rows[row_a * n + k]);
-            }
-            ws.t[k * cases + c] = ws.inv[k].mul(t);
-        }
-    }
-    let q = &ws.t;
     let outputs = &mut ws.outputs;
-    for r in 0..problem.n_outputs() {
-        let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
-        for c in 0..cases {
-            let mut y = Z;
-            for k in 0..n {
-                y.axpy(q[k * cases + c], phi[k]);
+    let k_out = problem.n_outputs();
+    let with_modal = !chunk.modal.is_empty();
+    if with_modal || n_loads > 0 {
+        // q = Δ⁻¹ (g + Φ_aᵀ(−f)), then the outputs Φ_o q.
+        for k in 0..n {
+            for c in 0..cases {
+                let mut t = if n_loads > 0 { ws.g[k] } else { Z };
+                for row_a in 0..m {
+                    t.axpy(forces[row_a * cases + c], problem.phi_attach_rows[row_a * n + k]);
+                }
+                ws.t[k * cases + c] = ws.inv[k].mul(t);
             }
-            outputs[r * cases + c] = y;
+        }
+        let q = &ws.t;
+        for r in 0..k_out {
+            let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+            for c in 0..cases {
+                let mut y = Z;
+                for k in 0..n {
+                    y.axpy(q[k * cases + c], phi[k]);
+                }
+                outputs[r * cases + c] = y;
+            }
+        }
+    } else {
+        // Outputs only: Φ_o q = (Φ_o Δ⁻¹ Φ_aᵀ)(−f), the k × 3Nm receptance formed once for all
+        // the load cases (the cost of one case's q), then k·3Nm per case.
+        let receptance = &mut ws.output_receptance;
+        for r in 0..k_out {
+            let phi_o = &problem.phi_output_rows[r * n..(r + 1) * n];
+            for row_a in 0..m {
+                let phi_a = &problem.phi_attach_rows[row_a * n..(row_a + 1) * n];
+                let mut acc = Z;
+                for k in 0..n {
+                    acc.axpy(ws.inv[k], phi_o[k] * phi_a[k]);
+                }
+                receptance[r * m + row_a] = acc;
+            }
+            for c in 0..cases {
+                let mut y = Z;
+                for row_a in 0..m {
+                    y.fma(receptance[r * m + row_a], forces[row_a * cases + c]);
+                }
+                outputs[r * cases + c] = y;
+            }
         }
     }
+    let q: &[Cv] = if with_modal { &ws.t } else { &[] };
     // Overflow or NaN anywhere in a lane shows in the lane's sum of everything it returns.
     let mut total = Z;
     for v in b[..6 * cases].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()) {
@@ -627,22 +658,28 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     if total.re[..count].iter().any(|v| !v.is_finite()) {
         return false;
     }
-    for l in 0..count {
-        let out = chunk.at(first + l);
-        for (o, v) in out.powertrain.iter_mut().zip(b.iter()) {
-            *o = v.lane(l);
-        }
-        for (o, v) in out.modal.iter_mut().zip(q.iter()) {
-            *o = v.lane(l);
-        }
-        for (o, y) in out.outputs.iter_mut().zip(outputs.iter()) {
-            *o = y.lane(l);
-        }
-        for (o, f) in out.forces.iter_mut().zip(forces.iter()) {
-            *o = f.lane(l);
+    scatter_lanes(&b[..6 * cases], chunk.powertrain, first, count);
+    if with_modal {
+        scatter_lanes(q, chunk.modal, first, count);
+    }
+    scatter_lanes(outputs, chunk.outputs, first, count);
+    scatter_lanes(forces, chunk.forces, first, count);
+    true
+}
+
+/// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,
+/// `src.len()` values per frequency). The values are read once, in order, and each lane's row is
+/// written front to back: eight sequential write streams, instead of eight strided passes over
+/// `src` (which outgrows L1 with several load cases).
+#[inline(always)]
+fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
+    let width = src.len();
+    let rows = &mut dst[first * width..(first + count) * width];
+    for (i, v) in src.iter().enumerate() {
+        for l in 0..count {
+            rows[l * width + i] = C64::new(v.re[l], v.im[l]);
         }
     }
-    true
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@ use nalgebra::Vector6;
 
 use crate::coupling::{interface_displacement, modal_load, MountBlocks};
 use crate::error::{Error, Result};
+use crate::kernels::{axpy_complex, dispatch};
 use crate::linalg::{all_finite, norm1};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{ChunkOut, FrequencyOut};
@@ -28,8 +29,9 @@ pub struct Workspace {
     system: Mat<C64>,
     /// (6 + n) × cases right-hand sides, then solutions.
     rhs: Mat<C64>,
-    /// `K̂^cc Φ_a`, 3Nm × n, row-major.
-    kcc_phi: Vec<C64>,
+    /// `K̂^cc Φ_a`, 3Nm × n, row-major, real and imaginary parts apart.
+    kcc_re: Vec<f64>,
+    kcc_im: Vec<f64>,
     g: Vec<C64>,
     interface: Vec<C64>,
     forces: Vec<C64>,
@@ -50,7 +52,8 @@ impl Workspace {
             blocks: MountBlocks::new(problem.n_mounts()),
             system: Mat::zeros(size, size),
             rhs: Mat::zeros(size, cases),
-            kcc_phi: vec![ZERO; m * n],
+            kcc_re: vec![0.0; m * n],
+            kcc_im: vec![0.0; m * n],
             g: vec![ZERO; n],
             interface: vec![ZERO; m],
             forces: vec![ZERO; m],
@@ -61,8 +64,11 @@ impl Workspace {
     }
 }
 
+dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
+
 /// Solves every frequency of `chunk` by the dense factorisation.
-pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
+#[inline(always)]
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
     let mut ws = Workspace::new(problem, input.cases);
     for i in 0..chunk.len {
         solve_frequency(problem, input, chunk.start + i, &mut ws, &mut chunk.at(i))?;
@@ -72,6 +78,9 @@ pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkO
 
 /// Fills `ws.system` with the matrix of eq. 25 at angular frequency ω:
 /// `[[K^p − ω² M^p, −K̂^pc Φ_a], [−Φ_aᵀ K̂^cp, Λ + jωβ + Φ_aᵀ K̂^cc Φ_a − ω² I]]`.
+/// The chassis block, the O(n²·3Nm) part, is built a column at a time from real-by-complex
+/// products (Φ_a stays real), vectorised by the caller's target features.
+#[inline(always)]
 fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace) {
     let (n, m) = (problem.n_modes(), problem.n_interface());
     let phi = &problem.phi_attach_rows;
@@ -96,44 +105,86 @@ fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace) {
             s[(6 + k, r)] = -v;
         }
     }
-    // K̂^cc Φ_a (row-major), then the chassis block column by column: contiguous in both.
+    // X = K̂^cc Φ_a (3Nm × n, row-major).
     for (i, km) in b.k.iter().enumerate() {
         for d in 0..3 {
-            let row = &mut ws.kcc_phi[(3 * i + d) * n..(3 * i + d + 1) * n];
-            row.iter_mut().for_each(|v| *v = ZERO);
+            let a = 3 * i + d;
+            let (x_re, x_im) = (&mut ws.kcc_re[a * n..(a + 1) * n], &mut ws.kcc_im[a * n..(a + 1) * n]);
+            x_re.fill(0.0);
+            x_im.fill(0.0);
             for e in 0..3 {
                 let kde = km[(d, e)];
-                for (v, &p) in row.iter_mut().zip(&phi[(3 * i + e) * n..(3 * i + e + 1) * n]) {
-                    *v += kde * p;
-                }
+                axpy_complex(&phi[(3 * i + e) * n..(3 * i + e + 1) * n], kde.re, kde.im, x_re, x_im);
             }
         }
     }
-    let jw = C64::new(0.0, omega);
+    // Column j of the chassis block: jω β[:, j] + Σ_a X[a, j] Φ_a[a, :]ᵀ + (ω_j² − ω²) e_j, eight
+    // rows at a time with the 3Nm sums in registers, written once.
+    const B: usize = 8;
     for j in 0..n {
+        let beta_col: Option<&[f64]> = match &problem.damping {
+            ModalDamping::Full(beta) => Some(beta.col(j).try_as_col_major().expect("faer matrices are column-major").as_slice()),
+            ModalDamping::Diagonal(_) => None,
+        };
         let col = &mut s.col_mut(6 + j).try_as_col_major_mut().expect("faer matrices are column-major").as_slice_mut()[6..];
-        match &problem.damping {
-            ModalDamping::Full(beta) => {
-                for (i, v) in col.iter_mut().enumerate() {
-                    *v = jw * beta[(i, j)];
+        // Full blocks with a constant width (accumulators stay in registers), then the tail.
+        let full = n / B * B;
+        for i0 in (0..full).step_by(B) {
+            let mut re = [0.0; B];
+            let mut im = [0.0; B];
+            if let Some(bc) = beta_col {
+                let bc = &bc[i0..i0 + B];
+                for l in 0..B {
+                    im[l] = omega * bc[l];
                 }
             }
-            ModalDamping::Diagonal(beta) => {
-                col.iter_mut().for_each(|v| *v = ZERO);
-                col[j] = jw * beta[j];
+            for a in 0..m {
+                let (xr, xi) = (ws.kcc_re[a * n + j], ws.kcc_im[a * n + j]);
+                let row = &phi[a * n + i0..a * n + i0 + B];
+                for l in 0..B {
+                    re[l] += xr * row[l];
+                    im[l] += xi * row[l];
+                }
+            }
+            for l in 0..B {
+                col[i0 + l] = C64::new(re[l], im[l]);
             }
         }
-        for a in 0..m {
-            let x = ws.kcc_phi[a * n + j];
-            for (v, &p) in col.iter_mut().zip(&phi[a * n..(a + 1) * n]) {
-                *v += x * p;
+        for i in full..n {
+            let mut v = C64::new(0.0, beta_col.map_or(0.0, |bc| omega * bc[i]));
+            for a in 0..m {
+                v += C64::new(ws.kcc_re[a * n + j], ws.kcc_im[a * n + j]) * phi[a * n + i];
             }
+            col[i] = v;
         }
         let wk = problem.omega_modes[j];
-        col[j] += C64::new(wk * wk - omega * omega, 0.0);
+        let diagonal_damping = match &problem.damping {
+            ModalDamping::Diagonal(beta) => omega * beta[j],
+            ModalDamping::Full(_) => 0.0,
+        };
+        col[j] += C64::new(wk * wk - omega * omega, diagonal_damping);
     }
 }
 
+/// The largest |re| + |im| of a matrix and whether it holds a NaN, in one vectorisable pass.
+#[inline(always)]
+fn max_norm1_and_nan(a: faer::MatRef<'_, C64>) -> (f64, bool) {
+    let mut acc = [0.0_f64; 8];
+    let mut nan = false;
+    for c in 0..a.ncols() {
+        let col = a.col(c).try_as_col_major().expect("faer matrices are column-major").as_slice();
+        for chunk in col.chunks(8) {
+            for (l, z) in chunk.iter().enumerate() {
+                let v = z.re.abs() + z.im.abs();
+                nan |= v.is_nan();
+                acc[l] = if v > acc[l] { v } else { acc[l] };
+            }
+        }
+    }
+    (acc.iter().fold(0.0, |m, &v| if v > m { v } else { m }), nan)
+}
+
+#[inline(always)]
 fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Workspace, out: &mut FrequencyOut<'_>) -> Result<()> {
     let (n, m, cases) = (problem.n_modes(), problem.n_interface(), input.cases);
     let omega = input.omega(j);
@@ -162,13 +213,8 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     }
     // A pivot of U negligible against the largest entry of the matrix marks it singular (as
     // `linalg::checked_lu`; mixed units make this coarse, so the results are checked too).
-    let mut scale = 0.0_f64;
-    for c in 0..ws.system.ncols() {
-        for v in ws.system.col(c).iter() {
-            scale = scale.max(norm1(*v));
-        }
-    }
-    if !(scale > 0.0) || !scale.is_finite() {
+    let (scale, nan) = max_norm1_and_nan(ws.system.as_ref());
+    if nan || !(scale > 0.0) || !scale.is_finite() {
         return Err(singular);
     }
     let stack = MemStack::new(&mut ws.scratch);
@@ -185,8 +231,10 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
         for r in 0..6 {
             out.powertrain[r * cases + c] = x[r];
         }
-        for (k, &v) in modal.iter().enumerate() {
-            out.modal[k * cases + c] = v;
+        if !out.modal.is_empty() {
+            for (k, &v) in modal.iter().enumerate() {
+                out.modal[k * cases + c] = v;
+            }
         }
         for r in 0..problem.n_outputs() {
             let phi = &problem.phi_output_rows[r * n..(r + 1) * n];

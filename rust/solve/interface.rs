@@ -278,8 +278,10 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
             ws.q_re[k] = v.re;
             ws.q_im[k] = v.im;
         }
-        for k in 0..n {
-            out.modal[k * cases + c] = C64::new(ws.q_re[k], ws.q_im[k]);
+        if !out.modal.is_empty() {
+            for k in 0..n {
+                out.modal[k * cases + c] = C64::new(ws.q_re[k], ws.q_im[k]);
+            }
         }
         for r in 0..problem.n_outputs() {
             let (re, im) = dot_complex(&problem.phi_output_rows[r * n..(r + 1) * n], &ws.q_re, &ws.q_im);

@@ -380,7 +380,7 @@ mod tests {
             let f = freqs.len();
             let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
             let fp = vec![crate::C64::default(); 6 * f];
-            let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1 };
+            let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
             let mut got = vec![0.0; f];
             spectral_radius_chunk(&problem, &input, 0, &mut got).unwrap();
             let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };

@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""Load-case benchmark (issue 5, target 4): the 6 unit loads at the CG in one sweep
+(CoupledModel.load_cases, giving the k × 6 transfer matrix) against one load case, same run.
+
+    python benches/cases.py                       # n in {105, 270, 1000}, F = 2000, 1 output
+    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/cases.py
+
+Model: benches/sweep.py's (N = 64 146, three mounts, ζ = 0.02, diagonal β, "exact" method).
+Variants: one case = frequency_response(powertrain_load = 220 N m about x); 6 cases =
+load_cases(np.eye(6)); 6 separate calls = frequency_response once per unit load; and the same one
+and six cases with load_cases(..., modal=False) (outputs, powertrain and mount forces only: no
+F × n × L modal array). Rounds of all in turn, best kept. Agreement: each case of load_cases against its separate call (target <= 1e-10)
+and the 220 N m case against 220 × the unit-Mx case.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import sweep  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, nargs="+", default=[105, 270, 1000])
+    ap.add_argument("--freqs", type=int, default=2000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args(argv)
+    for line in sweep.machine_header():
+        print(line)
+    print("F = %d frequencies, 1 output DOF, best of %d repeats x %d rounds"
+          % (args.freqs, args.repeat, args.rounds))
+    rows, checks = [], []
+    for n in args.n:
+        inp = sweep.build_inputs(n, args.freqs)
+        model = sweep.setup_ptc(inp)
+        freqs, outs = inp["freqs"], [inp["output"]]
+        eye = np.eye(6)
+
+        def one():
+            r = model.frequency_response(freqs, powertrain_load=sweep.LOAD, outputs=outs)
+            return r.modal, r.outputs
+
+        def six():
+            r = model.load_cases(freqs, eye, outputs=outs)
+            return r.modal, r.outputs
+
+        def separate():
+            rs = [model.frequency_response(freqs, powertrain_load=eye[c], outputs=outs) for c in range(6)]
+            return np.stack([r.modal for r in rs], axis=-1), np.stack([r.outputs for r in rs], axis=-1)
+
+        def one_outputs():
+            r = model.load_cases(freqs, sweep.LOAD[:, None], outputs=outs, modal=False)
+            return None, r.outputs
+
+        def six_outputs():
+            r = model.load_cases(freqs, eye, outputs=outs, modal=False)
+            return None, r.outputs
+
+        fns = {"one": one, "six": six, "separate": separate, "one_outputs": one_outputs, "six_outputs": six_outputs}
+        best, result = {}, {}
+        for _ in range(args.rounds):
+            for v, fn in fns.items():
+                for _ in range(args.repeat):
+                    t0 = time.perf_counter()
+                    res = fn()
+                    dt = time.perf_counter() - t0
+                    best[v] = min(best.get(v, np.inf), dt)
+                    result[v] = res
+        d_sep = max(sweep.rel_diff(result["six"][0].reshape(args.freqs, -1), result["separate"][0].reshape(args.freqs, -1)),
+                    sweep.rel_diff(result["six"][1].reshape(args.freqs, -1), result["separate"][1].reshape(args.freqs, -1)))
+        d_one = sweep.rel_diff(220.0 * result["six"][0][:, :, 3], result["one"][0])
+        d_out = max(sweep.rel_diff(result["six_outputs"][1].reshape(args.freqs, -1), result["six"][1].reshape(args.freqs, -1)),
+                    sweep.rel_diff(result["one_outputs"][1][:, :, 0], result["one"][1]))
+        diff = max(d_sep, d_one, d_out)
+        ratio = best["six"] / best["one"]
+        ratio_out = best["six_outputs"] / best["one_outputs"]
+        checks.append((n, ratio, ratio_out, diff))
+        rows.append([str(n), "%.2f" % (1e3 * best["one"]), "%.2f" % (1e3 * best["six"]),
+                     "%.2f" % (1e3 * best["separate"]), "%.2fx" % ratio, "%.2fx" % (best["separate"] / best["one"]),
+                     "%.2f" % (1e3 * best["one_outputs"]), "%.2f" % (1e3 * best["six_outputs"]), "%.2fx" % ratio_out,
+                     "%.1e" % diff])
+    print()
+    print("| n | 1 case (ms) | 6 cases, load_cases (ms) | 6 separate calls (ms) | 6 cases / 1 case "
+          "| 6 separate / 1 case | 1 case, outputs only (ms) | 6 cases, outputs only (ms) "
+          "| 6 / 1, outputs only | max rel diff |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    print()
+    ok = True
+    for n, ratio, ratio_out, diff in checks:
+        if diff > 1e-10:
+            ok = False
+            print("- FAIL n = %d: max rel diff %.1e > 1e-10" % (n, diff))
+        print("- target 4 at n = %d: cost of 6 load cases <= 1.5x one: with the F x n x L modal array %.2fx "
+              "(%s); outputs only (modal=False, both sides) %.2fx (%s)"
+              % (n, ratio, "met" if ratio <= 1.5 else "NOT met", ratio_out, "met" if ratio_out <= 1.5 else "NOT met"))
+    if hasattr(os, "getloadavg"):
+        print("- load average at end: %s" % " ".join("%.2f" % x for x in os.getloadavg()))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
