@@ -92,11 +92,9 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
     let dense_path = method == Method::Exact && full_damping;
     let chunk = if interface_path {
         interface_chunk(f)
-    } else if dense_path {
+    } else {
         // A workspace per chunk: a few chunks per thread for balance.
         f.div_ceil(4 * rayon::current_num_threads()).clamp(1, 64)
-    } else {
-        1
     };
     let lengths = chunk_lengths(f, chunk);
     let per_series = usize::from(series_method);
@@ -123,10 +121,7 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
             if dense_path {
                 return dense::solve_chunk(problem, input, &mut chunk);
             }
-            for i in 0..chunk.len {
-                series::solve_frequency(problem, input, chunk.start + i, method, &mut chunk.at(i))?;
-            }
-            Ok(())
+            series::solve_chunk(problem, input, method, &mut chunk)
         })
         .collect();
     // The error of the lowest frequency that failed, whatever the thread order.
@@ -138,16 +133,20 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
 /// receptance when β is diagonal, through a dense Z^c per frequency otherwise.
 pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<f64>> {
     problem.check_input(input)?;
-    if matches!(problem.damping, ModalDamping::Full(_)) {
-        return (0..input.len()).into_par_iter().map(|j| series::spectral_radius(problem, input, j)).collect();
-    }
     let f = input.len();
     let mut rho = vec![0.0; f];
-    let chunk = interface_chunk(f.max(1));
+    let full_damping = matches!(problem.damping, ModalDamping::Full(_));
+    let chunk = if full_damping { f.div_ceil(4 * rayon::current_num_threads()).clamp(1, 64) } else { interface_chunk(f.max(1)) };
     let outcomes: Vec<Result<()>> = rho
-        .par_chunks_mut(chunk)
+        .par_chunks_mut(chunk.max(1))
         .enumerate()
-        .map(|(c, out)| radius::spectral_radius_chunk(problem, input, c * chunk, out))
+        .map(|(c, out)| {
+            if full_damping {
+                series::spectral_radius_chunk(problem, input, c * chunk, out)
+            } else {
+                radius::spectral_radius_chunk(problem, input, c * chunk, out)
+            }
+        })
         .collect();
     // The error of the lowest frequency that failed.
     outcomes.into_iter().collect::<Result<Vec<()>>>()?;

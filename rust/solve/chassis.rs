@@ -2,7 +2,6 @@
 //! applied without forming it when β is diagonal.
 
 use faer::linalg::solvers::{PartialPivLu, Solve};
-use faer::Mat;
 
 use crate::coupling::{chassis_dynamic_stiffness, interface_displacement, MountBlocks};
 use crate::error::{Error, Result};
@@ -130,23 +129,20 @@ impl ChassisImpedance {
         Ok(Self::Diagonal { inv })
     }
 
-    /// `x ← Z^c x` (n); `blocks` are the mount blocks Z^c was built with.
-    pub fn apply(&self, problem: &Problem, blocks: &MountBlocks, x: &mut [C64]) {
+    /// `x ← Z^c x` (n); `blocks` are the mount blocks Z^c was built with; `t` and `r` are
+    /// 3·Nm-long scratch.
+    pub fn apply(&self, problem: &Problem, blocks: &MountBlocks, x: &mut [C64], t: &mut [C64], r: &mut [C64]) {
         match self {
             Self::Diagonal { inv } => x.iter_mut().zip(inv).for_each(|(v, d)| *v *= d),
             Self::Dense { lu } => {
-                let mut rhs = Mat::<C64>::from_fn(x.len(), 1, |i, _| x[i]);
-                lu.solve_in_place(rhs.as_mut());
-                x.copy_from_slice(rhs.col_as_slice(0));
+                let n = x.len();
+                lu.solve_in_place(faer::MatMut::from_column_major_slice_mut(x, n, 1));
             }
             Self::LowRank { inv_delta, lu } => {
-                let m = problem.n_interface();
                 x.iter_mut().zip(inv_delta).for_each(|(v, d)| *v *= d);
-                let mut t = vec![ZERO; m];
-                interface_displacement(problem, x, &mut t);
-                lu.solve(&mut t);
-                let mut r = vec![ZERO; m];
-                blocks.kcc_times(&t, &mut r);
+                interface_displacement(problem, x, t);
+                lu.solve(t);
+                blocks.kcc_times(t, r);
                 // x −= Δ⁻¹ Φ_aᵀ r, one mode at a time (no n-long temporary).
                 let phi = &problem.phi_attach_rows;
                 let n = x.len();

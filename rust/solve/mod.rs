@@ -55,7 +55,8 @@ use crate::coupling::{interface_displacement, MountBlocks};
 use crate::problem::Problem;
 
 /// Outputs Φ_o q and mount forces `k_i (T_i Q − Φ_a,i q)` from a solution (Q, q).
-pub(crate) fn recover_outputs_and_forces(problem: &Problem, blocks: &MountBlocks, q_p: &Vector6<C64>, out: &mut FrequencyOut<'_>) {
+/// `interface` is 3·Nm-long scratch.
+pub(crate) fn recover_outputs_and_forces(problem: &Problem, blocks: &MountBlocks, q_p: &Vector6<C64>, out: &mut FrequencyOut<'_>, interface: &mut [C64]) {
     let phi = &problem.phi_output;
     for (r, o) in out.outputs.iter_mut().enumerate() {
         let mut s = C64::new(0.0, 0.0);
@@ -64,9 +65,8 @@ pub(crate) fn recover_outputs_and_forces(problem: &Problem, blocks: &MountBlocks
         }
         *o = s;
     }
-    let mut interface = vec![C64::new(0.0, 0.0); problem.n_interface()];
-    interface_displacement(problem, out.modal, &mut interface);
-    blocks.mount_forces(q_p, &interface, out.forces);
+    interface_displacement(problem, out.modal, interface);
+    blocks.mount_forces(q_p, interface, out.forces);
     out.powertrain.copy_from_slice(q_p.as_slice());
 }
 

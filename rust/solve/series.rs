@@ -9,35 +9,74 @@ use crate::coupling::{interface_displacement, modal_load, powertrain_impedance, 
 use crate::error::{Error, Result};
 use crate::problem::{Problem, SweepInput};
 use crate::solve::chassis::ChassisImpedance;
-use crate::solve::{check_finite, recover_outputs_and_forces, FrequencyOut, Method};
+use crate::solve::{check_finite, recover_outputs_and_forces, ChunkOut, FrequencyOut, Method};
 use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 /// A partial sum whose increments grew this far past x0 has diverged (and would soon overflow).
 const DIVERGED: f64 = 1e100;
 
-/// The operators A and B of D = [[0, A], [B, 0]] at one frequency.
+/// Buffers reused across the frequencies of a chunk: no allocation per application of A or B.
+pub struct Workspace {
+    blocks: MountBlocks,
+    /// 3·Nm-long scratch: interface vectors of A and B, and those of the low-rank Z^c.
+    u: Vec<C64>,
+    f: Vec<C64>,
+    t: Vec<C64>,
+    r: Vec<C64>,
+    /// n-long: blocked chassis response, B Q0, B A q0, the Neumann terms.
+    q0_c: Vec<C64>,
+    b_q0: Vec<C64>,
+    ba_q0: Vec<C64>,
+    next_c: Vec<C64>,
+}
+
+impl Workspace {
+    pub fn new(problem: &Problem) -> Self {
+        let (n, m) = (problem.n_modes(), problem.n_interface());
+        Self {
+            blocks: MountBlocks::new(problem.n_mounts()),
+            u: vec![ZERO; m],
+            f: vec![ZERO; m],
+            t: vec![ZERO; m],
+            r: vec![ZERO; m],
+            q0_c: vec![ZERO; n],
+            b_q0: vec![ZERO; n],
+            ba_q0: vec![ZERO; n],
+            next_c: vec![ZERO; n],
+        }
+    }
+}
+
+/// The operators A and B of D = [[0, A], [B, 0]] at one frequency, with their scratch.
 struct CouplingOperators<'a> {
     problem: &'a Problem,
     blocks: &'a MountBlocks,
     zp: Matrix6<C64>,
     zc: ChassisImpedance,
+    u: &'a mut [C64],
+    f: &'a mut [C64],
+    t: &'a mut [C64],
+    r: &'a mut [C64],
 }
 
 impl CouplingOperators<'_> {
     /// `A x = Z^p K̂^pc Φ_a x` (x: n).
-    fn a_times(&self, x: &[C64]) -> Vector6<C64> {
-        let mut u = vec![ZERO; self.problem.n_interface()];
-        interface_displacement(self.problem, x, &mut u);
-        self.zp * self.blocks.kpc_times(&u)
+    fn a_times(&mut self, x: &[C64]) -> Vector6<C64> {
+        interface_displacement(self.problem, x, self.u);
+        self.zp * self.blocks.kpc_times(self.u)
     }
 
     /// `B y = Z^c Φ_aᵀ K̂^cp y` (y: 6) into `out` (n).
-    fn b_times(&self, y: &Vector6<C64>, out: &mut [C64]) {
-        let mut f = vec![ZERO; self.problem.n_interface()];
-        self.blocks.kcp_times(y, &mut f);
-        project_interface(self.problem, &f, out);
-        self.zc.apply(self.problem, self.blocks, out);
+    fn b_times(&mut self, y: &Vector6<C64>, out: &mut [C64]) {
+        self.blocks.kcp_times(y, self.f);
+        project_interface(self.problem, self.f, out);
+        self.apply_zc(out);
+    }
+
+    /// `x ← Z^c x`.
+    fn apply_zc(&mut self, x: &mut [C64]) {
+        self.zc.apply(self.problem, self.blocks, x, self.t, self.r);
     }
 }
 
@@ -45,60 +84,77 @@ fn norm2(q: &Vector6<C64>, modal: &[C64]) -> f64 {
     (q.norm_squared() + modal.iter().map(|z| z.norm_sqr()).sum::<f64>()).sqrt()
 }
 
-fn operators<'a>(problem: &'a Problem, blocks: &'a MountBlocks, omega: f64, frequency_hz: f64, diagonal: bool) -> Result<CouplingOperators<'a>> {
+/// The operators at angular frequency ω, for the mount blocks already in `ws.blocks`.
+fn operators<'a>(problem: &'a Problem, ws: &'a mut Workspace, omega: f64, frequency_hz: f64, diagonal: bool) -> Result<(CouplingOperators<'a>, Scratch<'a>)> {
+    let Workspace { blocks, u, f, t, r, q0_c, b_q0, ba_q0, next_c } = ws;
     let zp = powertrain_impedance(blocks, problem, omega, frequency_hz)?;
     let zc = if diagonal {
         ChassisImpedance::diagonal(problem, blocks, omega, frequency_hz)?
     } else {
         ChassisImpedance::exact(problem, blocks, omega, frequency_hz)?
     };
-    Ok(CouplingOperators { problem, blocks, zp, zc })
+    Ok((CouplingOperators { problem, blocks, zp, zc, u, f, t, r }, Scratch { q0_c, b_q0, ba_q0, next_c }))
+}
+
+/// The n-long buffers of one frequency.
+struct Scratch<'a> {
+    q0_c: &'a mut [C64],
+    b_q0: &'a mut [C64],
+    ba_q0: &'a mut [C64],
+    next_c: &'a mut [C64],
+}
+
+/// Solves every frequency of `chunk` by one of the series methods.
+pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, method: Method, chunk: &mut ChunkOut<'_>) -> Result<()> {
+    let mut ws = Workspace::new(problem);
+    for i in 0..chunk.len {
+        solve_frequency(problem, input, chunk.start + i, method, &mut chunk.at(i), &mut ws)?;
+    }
+    Ok(())
 }
 
 /// Solves frequency `j` of the sweep by one of the series methods.
-pub fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: Method, out: &mut FrequencyOut<'_>) -> Result<()> {
+fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: Method, out: &mut FrequencyOut<'_>, ws: &mut Workspace) -> Result<()> {
     let n = problem.n_modes();
     let omega = input.omega(j);
     let frequency_hz = input.frequencies_hz[j];
-    let mut blocks = MountBlocks::new(problem.n_mounts());
-    blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
-    let ops = operators(problem, &blocks, omega, frequency_hz, method == Method::Diagonal)?;
+    ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
+    let (mut ops, sc) = operators(problem, ws, omega, frequency_hz, method == Method::Diagonal)?;
 
     // Blocked responses x0 = (Q0, q0) = (Z^p F^p, Z^c Φᵀ F^c).
     let fp = Vector6::from_column_slice(input.powertrain_load_at(j));
     let q0_p = ops.zp * fp;
-    let mut q0_c = vec![ZERO; n];
-    modal_load(problem, input.chassis_load_at(j, problem.n_loads()), &mut q0_c);
-    ops.zc.apply(problem, &blocks, &mut q0_c);
+    let q0_c = sc.q0_c;
+    modal_load(problem, input.chassis_load_at(j, problem.n_loads()), q0_c);
+    ops.apply_zc(q0_c);
 
     let mut q_p = q0_p;
-    out.modal.copy_from_slice(&q0_c);
+    out.modal.copy_from_slice(q0_c);
     match method {
         Method::Exact => unreachable!("the exact method has its own kernels"),
         Method::SecondOrder | Method::Diagonal => {
             // Q = (I + AB) Q0 + A q0 ; q = q0 + B Q0 + BA q0  (eqs. 36-38).
-            let mut b_q0 = vec![ZERO; n];
-            ops.b_times(&q0_p, &mut b_q0);
-            let a_q0 = ops.a_times(&q0_c);
-            q_p += a_q0 + ops.a_times(&b_q0);
-            let mut ba_q0 = vec![ZERO; n];
-            ops.b_times(&a_q0, &mut ba_q0);
+            let (b_q0, ba_q0) = (sc.b_q0, sc.ba_q0);
+            ops.b_times(&q0_p, b_q0);
+            let a_q0 = ops.a_times(q0_c);
+            q_p += a_q0 + ops.a_times(b_q0);
+            ops.b_times(&a_q0, ba_q0);
             for k in 0..n {
                 out.modal[k] += b_q0[k] + ba_q0[k];
             }
         }
         Method::Neumann { order, tolerance, max_terms } => {
             let limit = order.map_or(max_terms, |k| k + 1);
-            let start = norm2(&q0_p, &q0_c);
+            let start = norm2(&q0_p, q0_c);
             let mut term_p = q0_p;
-            let mut term_c = q0_c;
-            let mut next_c = vec![ZERO; n];
+            // The current term lives in q0_c (no longer needed as such), the next in next_c.
+            let (mut term_c, mut next_c) = (q0_c, sc.next_c);
             let mut terms = 1_u32;
-            let mut converged = norm2(&term_p, &term_c) <= tolerance * norm2(&q_p, out.modal);
+            let mut converged = norm2(&term_p, term_c) <= tolerance * norm2(&q_p, out.modal);
             while (terms as usize) < limit && (order.is_some() || !converged) {
                 // D [Qk; qk] = [A qk; B Qk].
-                let next_p = ops.a_times(&term_c);
-                ops.b_times(&term_p, &mut next_c);
+                let next_p = ops.a_times(term_c);
+                ops.b_times(&term_p, next_c);
                 term_p = next_p;
                 std::mem::swap(&mut term_c, &mut next_c);
                 q_p += term_p;
@@ -106,7 +162,7 @@ pub fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, meth
                     out.modal[k] += term_c[k];
                 }
                 terms += 1;
-                let increment = norm2(&term_p, &term_c);
+                let increment = norm2(&term_p, term_c);
                 converged = increment <= tolerance * norm2(&q_p, out.modal);
                 if order.is_none() && increment > DIVERGED * start.max(f64::MIN_POSITIVE) {
                     break;
@@ -120,26 +176,34 @@ pub fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, meth
             }
         }
     }
-    recover_outputs_and_forces(problem, &blocks, &q_p, out);
+    recover_outputs_and_forces(problem, ops.blocks, &q_p, out, ops.u);
     check_finite(out, frequency_hz)
 }
 
-/// `ρ(D)` at one frequency from the 6×6 product `AB = Z^p K̂^pc (Φ_a Z^c Φ_aᵀ) K̂^cp`.
-pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>, j: usize) -> Result<f64> {
-    let n = problem.n_modes();
+/// `ρ(D)` at frequencies `start .. start + out.len()` from the 6×6 product
+/// `AB = Z^p K̂^pc (Φ_a Z^c Φ_aᵀ) K̂^cp`, Z^c applied as [`ChassisImpedance`] (the route for a
+/// full β; a diagonal β takes [`super::radius`]).
+pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
+    let mut ws = Workspace::new(problem);
+    for (i, rho) in out.iter_mut().enumerate() {
+        *rho = spectral_radius(problem, input, start + i, &mut ws)?;
+    }
+    Ok(())
+}
+
+fn spectral_radius(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Workspace) -> Result<f64> {
     let omega = input.omega(j);
     let frequency_hz = input.frequencies_hz[j];
-    let mut blocks = MountBlocks::new(problem.n_mounts());
-    blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
-    let ops = operators(problem, &blocks, omega, frequency_hz, false)?;
+    ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
+    let (mut ops, sc) = operators(problem, ws, omega, frequency_hz, false)?;
     // Columns of AB: A (B e_c) for the six unit vectors.
     let mut ab = Matrix6::<C64>::zeros();
-    let mut b_col = vec![ZERO; n];
+    let b_col = sc.b_q0;
     for c in 0..6 {
         let mut e = Vector6::<C64>::zeros();
         e[c] = C64::new(1.0, 0.0);
-        ops.b_times(&e, &mut b_col);
-        ab.set_column(c, &ops.a_times(&b_col));
+        ops.b_times(&e, b_col);
+        ab.set_column(c, &ops.a_times(b_col));
     }
     let rho = spectral_radius_of_product(&ab, frequency_hz)?;
     if rho.is_finite() {
