@@ -116,7 +116,7 @@ def test_near_and_at_undamped_resonance(ptc):
 @pytest.mark.parametrize("simd", ["baseline", "avx2"])
 def test_other_kernel_paths(simd):
     # The vector paths below the best one, in a subprocess (the level is read once per process):
-    # load cases and the batched spectral radius.
+    # load cases (interface and dense paths) and the batched spectral radius.
     import os
     import subprocess
     import sys
@@ -129,6 +129,11 @@ def test_other_kernel_paths(simd):
         "for c in range(6):\n"
         "    Q, q = ref.solve_dense(m, f, np.eye(6)[:, c])\n"
         "    ref.assert_close(ref.stack(r.powertrain[..., c], r.modal[..., c]), ref.stack(Q, q), 1e-10, 'case')\n"
+        "mf = ref.random_model(49, full_beta=True)\n"
+        "rf = ref.to_package(mf, ptc).load_cases(f, np.eye(6)[:, :2])\n"
+        "for c in range(2):\n"
+        "    Q, q = ref.solve_dense(mf, f, np.eye(6)[:, c])\n"
+        "    ref.assert_close(ref.stack(rf.powertrain[..., c], rf.modal[..., c]), ref.stack(Q, q), 1e-10, 'full beta')\n"
         "rho = ref.to_package(m, ptc).spectral_radius(f)\n"
         "want = np.array([ref.spectral_radius_full(m, x) for x in f])\n"
         "np.testing.assert_allclose(rho, want, rtol=1e-9, atol=0)\n"
