@@ -579,7 +579,9 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             }
         }
     }
-    if !lu_solve(a, b, size, cases, &mut ws.inv_scale) {
+    // One load case is the common case: a constant right-hand-side count lets the solve unroll.
+    let solved = if cases == 1 { lu_solve(a, b, size, 1, &mut ws.inv_scale) } else { lu_solve(a, b, size, cases, &mut ws.inv_scale) };
+    if !solved {
         return false;
     }
 
