@@ -16,8 +16,8 @@ class Response:
         Hz.
     powertrain : ndarray, shape (F, 6), complex
         ``Q^p``: CG translations (m) and rotations (rad) in global axes.
-    modal : ndarray, shape (F, n), complex
-        ``q^c``, the chassis modal coordinates. The physical chassis motion at any rows of Φ is
+    modal : ndarray, shape (F, n), complex, or None
+        ``q^c``, the chassis modal coordinates (None from ``load_cases(..., modal=False)``). The physical chassis motion at any rows of Φ is
         ``modal @ basis.shapes[rows].T``.
     outputs : ndarray, shape (F, k), complex
         Displacements at the requested output DOFs (m or rad), in the order requested.
@@ -33,6 +33,9 @@ class Response:
         physical solution of :func:`ptcoupling.fe.direct_response` (no modal coordinates).
     field : ndarray, shape (F, N), complex, or None
         The whole chassis displacement field, when asked for (``direct_response(field=True)``).
+
+    From :meth:`CoupledModel.load_cases`, ``powertrain``, ``modal``, ``outputs`` and
+    ``mount_forces`` (and what derives from them) carry a trailing load-case axis of length L.
     """
 
     def __init__(self, frequencies: np.ndarray, powertrain: np.ndarray, modal: np.ndarray,
@@ -59,15 +62,19 @@ class Response:
         """Angular frequencies (rad/s), shape (F,)."""
         return 2.0 * np.pi * self.frequencies
 
+    def _per_frequency(self, values: np.ndarray) -> np.ndarray:
+        """(F,) values shaped to broadcast against :attr:`outputs`."""
+        return values.reshape((-1,) + (1,) * (self.outputs.ndim - 1))
+
     @property
     def velocity(self) -> np.ndarray:
-        """``jω`` times :attr:`outputs` (m/s or rad/s), shape (F, k)."""
-        return 1j * self.omega[:, None] * self.outputs
+        """``jω`` times :attr:`outputs` (m/s or rad/s), shape (F, k) (or (F, k, L))."""
+        return 1j * self._per_frequency(self.omega) * self.outputs
 
     @property
     def acceleration(self) -> np.ndarray:
-        """``−ω²`` times :attr:`outputs` (m/s² or rad/s²), shape (F, k)."""
-        return -(self.omega ** 2)[:, None] * self.outputs
+        """``−ω²`` times :attr:`outputs` (m/s² or rad/s²), shape (F, k) (or (F, k, L))."""
+        return -self._per_frequency(self.omega ** 2) * self.outputs
 
     @property
     def spectral_radius(self) -> np.ndarray:
@@ -77,14 +84,15 @@ class Response:
         return self._spectral_radius
 
     def mount_forces_local(self) -> np.ndarray:
-        """Force of each mount on the chassis in the mount's local u, v, w axes (N), (F, Nm, 3)."""
-        return np.einsum("mdk,fmd->fmk", self._mount_axes, self.mount_forces)
+        """Force of each mount on the chassis in the mount's local u, v, w axes (N), (F, Nm, 3)
+        (or (F, Nm, 3, L))."""
+        return np.einsum("mdk,fmd...->fmk...", self._mount_axes, self.mount_forces)
 
     def __repr__(self) -> str:
         f = self.frequencies
         span = f"{f.min():g}-{f.max():g} Hz" if f.size else "no frequencies"
         return (f"Response(method={self.method!r}, {f.size} frequencies {span}, "
-                f"{self.modal.shape[1]} modes, {self.outputs.shape[1]} outputs)")
+                f"{'?' if self.modal is None else self.modal.shape[1]} modes, {self.outputs.shape[1]} outputs)")
 
 
 class CouplingMatrix:

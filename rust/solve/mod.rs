@@ -6,12 +6,15 @@
 //!   as unknowns (the batched kernel hands such frequencies to it);
 //! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full);
 //! - [`series`]: the coupling-matrix approximations — Neumann series (eq. 33), second order
-//!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D), through the chassis impedance of [`chassis`].
+//!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D) one frequency at a time, through the chassis
+//!   impedance of [`chassis`];
+//! - [`radius`]: ρ(D) for eight frequencies at a time through the interface receptance (β diagonal).
 
 pub mod batched;
 pub mod chassis;
 pub mod dense;
 pub mod interface;
+pub mod radius;
 pub mod series;
 
 use crate::C64;
@@ -30,15 +33,16 @@ pub enum Method {
     Diagonal,
 }
 
-/// Where the solution at one frequency goes (slices into the sweep's output arrays).
+/// Where the solution at one frequency goes (slices into the sweep's output arrays). With L load
+/// cases each holds L values per entry, row-major (entry, case).
 pub struct FrequencyOut<'a> {
-    /// Q^p (6).
+    /// Q^p (6 × L).
     pub powertrain: &'a mut [C64],
-    /// q^c (n).
+    /// q^c (n × L).
     pub modal: &'a mut [C64],
-    /// Φ_o q^c (k).
+    /// Φ_o q^c (k × L).
     pub outputs: &'a mut [C64],
-    /// Force of each mount on the chassis, global (3·Nm).
+    /// Force of each mount on the chassis, global (3·Nm × L).
     pub forces: &'a mut [C64],
     /// Series only: did the increment fall below the tolerance, and how many terms were summed.
     pub converged: Option<&'a mut bool>,
@@ -51,7 +55,8 @@ use crate::coupling::{interface_displacement, MountBlocks};
 use crate::problem::Problem;
 
 /// Outputs Φ_o q and mount forces `k_i (T_i Q − Φ_a,i q)` from a solution (Q, q).
-pub(crate) fn recover_outputs_and_forces(problem: &Problem, blocks: &MountBlocks, q_p: &Vector6<C64>, out: &mut FrequencyOut<'_>) {
+/// `interface` is 3·Nm-long scratch.
+pub(crate) fn recover_outputs_and_forces(problem: &Problem, blocks: &MountBlocks, q_p: &Vector6<C64>, out: &mut FrequencyOut<'_>, interface: &mut [C64]) {
     let phi = &problem.phi_output;
     for (r, o) in out.outputs.iter_mut().enumerate() {
         let mut s = C64::new(0.0, 0.0);
@@ -60,9 +65,8 @@ pub(crate) fn recover_outputs_and_forces(problem: &Problem, blocks: &MountBlocks
         }
         *o = s;
     }
-    let mut interface = vec![C64::new(0.0, 0.0); problem.n_interface()];
-    interface_displacement(problem, out.modal, &mut interface);
-    blocks.mount_forces(q_p, &interface, out.forces);
+    interface_displacement(problem, out.modal, interface);
+    blocks.mount_forces(q_p, interface, out.forces);
     out.powertrain.copy_from_slice(q_p.as_slice());
 }
 
@@ -93,11 +97,13 @@ pub struct ChunkOut<'a> {
 impl ChunkOut<'_> {
     /// The slices of the chunk's `i`-th frequency.
     pub fn at(&mut self, i: usize) -> FrequencyOut<'_> {
+        // Per frequency: 6, n, k and 3·Nm values per load case.
+        let p = self.powertrain.len() / self.len;
         let n = self.modal.len() / self.len;
         let k = self.outputs.len() / self.len;
         let m = self.forces.len() / self.len;
         FrequencyOut {
-            powertrain: &mut self.powertrain[6 * i..6 * i + 6],
+            powertrain: &mut self.powertrain[p * i..p * (i + 1)],
             modal: &mut self.modal[n * i..n * (i + 1)],
             outputs: &mut self.outputs[k * i..k * (i + 1)],
             forces: &mut self.forces[m * i..m * (i + 1)],
