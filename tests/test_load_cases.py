@@ -105,7 +105,7 @@ def test_near_and_at_undamped_resonance(ptc):
     model = ref.random_model(43, zeta=0.0, n_modes=10)
     fk = np.asarray(model.frequencies)
     freqs = np.sort(np.concatenate([SWEEP[:20], fk[[2, 5]], fk[[3]] * (1 + 1e-9)]))
-    r = check_cases(ptc, model, freqs, np.eye(6)[:, [0, 3, 5]])
+    check_cases(ptc, model, freqs, np.eye(6)[:, [0, 3, 5]])
     outs = outputs_for(model)
     r2 = ref.to_package(model, ptc).load_cases(freqs, np.eye(6)[:, [0, 3, 5]], outputs=outs, modal=False)
     for c, unit in enumerate([0, 3, 5]):
