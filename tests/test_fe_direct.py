@@ -11,7 +11,7 @@ Round-off: direct_response and the dense assembly here agree to ~1e-11. The moda
 error of the dense eigensolution (backward error ~eps·‖K‖ with ‖K‖/‖M‖ ~ 1e11 on this frame), amplified
 near the lightly damped suspension modes: observed up to 4e-9 at 5.37 Hz (next to the 5.378 Hz mode)
 with Rayleigh damping, ~3e-10 elsewhere; the bound is the brief's 1e-8. (A plain scipy eigh basis gives
-1.1e-9 there, a diag(M)^-1/2-scaled one 4e-10: see the report on fe/modes.py's dense path.)
+1.1e-9 there, a diag(M)^-1/2-scaled one 4e-10: the dense path of fe/eigen.py scales.)
 """
 import numpy as np
 import pytest
@@ -23,18 +23,6 @@ RTOL = 1e-8
 FREQS = np.linspace(1.0, 60.0, 28)
 OUTPUTS = [(4, 3), (22, 2), (23, 3), (14, 6), (3, 1), (1, 3)]
 PT_LOAD = np.array([50.0, -20.0, 100.0, 30.0, 220.0, -40.0])
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_blas_thread():
-    # Small dense problems: a multithreaded BLAS on busy shared cores is ~100x slower.
-    try:
-        import threadpoolctl
-    except ImportError:      # pragma: no cover
-        yield
-        return
-    with threadpoolctl.threadpool_limits(1):
-        yield
 
 
 def rotation(seed):

@@ -13,17 +13,6 @@ import ptcoupling as ptc
 TWO_PI = 2.0 * np.pi
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_blas_thread():
-    # Small dense problems: a multithreaded BLAS on busy shared cores is ~100x slower.
-    try:
-        import threadpoolctl
-    except ImportError:      # pragma: no cover
-        yield
-        return
-    with threadpoolctl.threadpool_limits(1):
-        yield
-
 E, NU, RHO = 210e9, 0.3, 7850.0
 G = E / (2.0 * (1.0 + NU))
 A, IY, IZ, J = 1.0e-4, 2.0e-9, 1.0e-9, 1.5e-9     # iy != iz: the two bending planes differ

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numbers
-from typing import Any, Optional, Sequence, Tuple
+from collections.abc import Mapping
+from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -132,3 +133,34 @@ def _check_shape(arr: np.ndarray, name: str, shape: Shape) -> None:
 
 def _unit(unit: str) -> str:
     return f" in {unit.strip()}" if unit else ""
+
+
+def powertrain_load(value: Any, n_freq: int) -> np.ndarray:
+    """``(Fx, Fy, Fz, Mx, My, Mz)`` at the CG: (6,) or (F, 6) → C-contiguous (F, 6) complex; None → 0."""
+    if value is None:
+        return np.zeros((n_freq, 6), dtype=complex)
+    load = complex_array(value, "powertrain_load", unit="N and N m")
+    if load.shape == (6,):
+        return np.ascontiguousarray(np.broadcast_to(load, (n_freq, 6)))
+    if load.shape != (n_freq, 6):
+        raise InputError(f"powertrain_load: expected shape (6,) or ({n_freq}, 6) (Fx, Fy, Fz, Mx, My, Mz at the CG), "
+                         f"got {load.shape}")
+    return np.ascontiguousarray(load)
+
+
+def chassis_loads(value: Any, n_freq: int) -> List[Tuple[Any, int, int, np.ndarray]]:
+    """``{(node, component): amplitude}`` → [(key, node, component, (F,) complex)]; None → []."""
+    if value is None:
+        return []
+    if not isinstance(value, Mapping):
+        raise InputError("chassis_load: expected a mapping {(node, component): amplitude}")
+    out = []
+    for key, amp in value.items():
+        node, comp = dof_label(key, f"chassis_load key {key!r}")
+        a = complex_array(amp, f"chassis_load[{key!r}]", unit="N or N m")
+        if a.ndim == 0:
+            a = np.full(n_freq, complex(a))
+        elif a.shape != (n_freq,):
+            raise InputError(f"chassis_load[{key!r}]: expected a scalar or shape ({n_freq},), got {a.shape}")
+        out.append((key, node, comp, a))
+    return out

@@ -21,7 +21,8 @@ import numpy as np
 
 from ._native import InputError
 from ._progress import Progress, enabled
-from ._validate import complex_array, integer_array, real_array
+from ._validate import chassis_loads, complex_array, frequencies as _frequencies, integer_array, real_array
+from ._validate import powertrain_load as powertrain_load_array
 
 #: Default memory budget (bytes) for the temporary blocks of a streamed recovery.
 DEFAULT_MEMORY_BUDGET = 256 * 2**20
@@ -136,8 +137,6 @@ def field_response(model: Any, frequencies: Any, powertrain_load: Any = None, ch
     -------
     out : (k, F) complex128, DOF-major (m or rad).
     """
-    from collections.abc import Mapping
-    from ._validate import dof_label, frequencies as _frequencies
     from .model import CoupledModel
     if not isinstance(model, CoupledModel):
         raise InputError(f"model: expected a ptcoupling.CoupledModel, got {type(model).__name__}")
@@ -153,26 +152,8 @@ def field_response(model: Any, frequencies: Any, powertrain_load: Any = None, ch
         k = rows.size
     if isinstance(memory_budget, bool) or not isinstance(memory_budget, (int, np.integer)) or memory_budget < 2:
         raise InputError(f"memory_budget: expected a number of bytes >= 2, got {memory_budget!r}")
-    load = None
-    if powertrain_load is not None:
-        load = complex_array(powertrain_load, "powertrain_load", unit="N and N m")
-        if load.shape == (6,):
-            load = np.broadcast_to(load, (f.size, 6))
-        if load.shape != (f.size, 6):
-            raise InputError(f"powertrain_load: expected shape (6,) or ({f.size}, 6), got {load.shape}")
-    chassis = None
-    if chassis_load is not None:
-        if not isinstance(chassis_load, Mapping):
-            raise InputError("chassis_load: expected a mapping {(node, component): amplitude}")
-        chassis = {}
-        for key, amp in chassis_load.items():
-            dof_label(key, f"chassis_load key {key!r}")
-            a = complex_array(amp, f"chassis_load[{key!r}]", unit="N or N m")
-            if a.ndim == 0:
-                a = np.broadcast_to(a, (f.size,))
-            if a.shape != (f.size,):
-                raise InputError(f"chassis_load[{key!r}]: expected a scalar or shape ({f.size},), got {a.shape}")
-            chassis[key] = a
+    load = None if powertrain_load is None else powertrain_load_array(powertrain_load, f.size)
+    chassis = None if chassis_load is None else {key: a for key, _, _, a in chassis_loads(chassis_load, f.size)}
     if out is None:
         out = np.empty((k, f.size), dtype=np.complex128)
     if tuple(getattr(out, "shape", ())) != (k, f.size):

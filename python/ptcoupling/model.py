@@ -9,7 +9,8 @@ import numpy as np
 
 from . import _native
 from ._native import InputError
-from ._validate import complex_array, dof_label, frequencies as _frequencies, integer
+from ._validate import chassis_loads, complex_array, dof_label, frequencies as _frequencies, integer
+from ._validate import powertrain_load as powertrain_load_array
 from .basis import ModalBasis
 from .mount import Mount
 from .powertrain import Powertrain
@@ -106,34 +107,14 @@ class CoupledModel:
         return stiffness, damping, loss
 
     def _powertrain_load(self, value: Any, f: int) -> np.ndarray:
-        if value is None:
-            return np.zeros((f, 6), dtype=complex)
-        load = complex_array(value, "powertrain_load", unit="N and N m")
-        if load.shape == (6,):
-            return np.ascontiguousarray(np.broadcast_to(load, (f, 6)))
-        if load.shape != (f, 6):
-            raise InputError(f"powertrain_load: expected shape (6,) or ({f}, 6) (Fx, Fy, Fz, Mx, My, Mz at the CG), "
-                             f"got {load.shape}")
-        return np.ascontiguousarray(load)
+        return powertrain_load_array(value, f)
 
     def _chassis_load(self, value: Any, f: int) -> Tuple[np.ndarray, np.ndarray]:
-        if value is None:
+        loads = chassis_loads(value, f)
+        if not loads:
             return np.zeros(0, dtype=np.int64), np.zeros((f, 0), dtype=complex)
-        if not isinstance(value, Mapping):
-            raise InputError("chassis_load: expected a mapping {(node, component): amplitude}")
-        rows, amps = [], []
-        for key, amp in value.items():
-            node, comp = dof_label(key, f"chassis_load key {key!r}")
-            rows.append(self.chassis.row(node, comp, f"chassis_load key {key!r}"))
-            a = complex_array(amp, f"chassis_load[{key!r}]", unit="N or N m")
-            if a.ndim == 0:
-                a = np.full(f, complex(a))
-            elif a.shape != (f,):
-                raise InputError(f"chassis_load[{key!r}]: expected a scalar or shape ({f},), got {a.shape}")
-            amps.append(a)
-        if not rows:
-            return np.zeros(0, dtype=np.int64), np.zeros((f, 0), dtype=complex)
-        return np.asarray(rows, dtype=np.int64), np.ascontiguousarray(np.stack(amps, axis=1))
+        rows = [self.chassis.row(node, comp, f"chassis_load key {key!r}") for key, node, comp, _ in loads]
+        return np.asarray(rows, dtype=np.int64), np.ascontiguousarray(np.stack([a for *_, a in loads], axis=1))
 
     def _output_rows(self, outputs: Any) -> Tuple[np.ndarray, List[Tuple[int, int]]]:
         if outputs is None:

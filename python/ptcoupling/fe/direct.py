@@ -14,7 +14,8 @@ import scipy.sparse.linalg as spla
 
 from .._native import InputError, SingularSystemError
 from .._progress import Progress, enabled
-from .._validate import complex_array, dof_label, frequencies as _frequencies
+from .._validate import chassis_loads, dof_label, frequencies as _frequencies
+from .._validate import powertrain_load as powertrain_load_array
 from ..mount import Mount
 from ..powertrain import Powertrain
 from ..response import Response
@@ -160,7 +161,7 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
             raise InputError(f"mounts[{i}].node: the chassis node the mount holds is not set")
     f = _frequencies(frequencies)
     nfreq = f.size
-    fp = _powertrain_load(powertrain_load, nfreq)
+    fp = powertrain_load_array(powertrain_load, nfreq)
     asm = _Assembly(frame, powertrain, mounts)
     load_rows, load_amps = _chassis_load(frame, asm, chassis_load, nfreq)
     if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (Sequence, np.ndarray)):
@@ -238,35 +239,13 @@ def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
     return x
 
 
-def _powertrain_load(value: Any, nfreq: int) -> np.ndarray:
-    if value is None:
-        return np.zeros((nfreq, 6), dtype=complex)
-    load = complex_array(value, "powertrain_load", unit="N and N m")
-    if load.shape == (6,):
-        return np.broadcast_to(load, (nfreq, 6))
-    if load.shape != (nfreq, 6):
-        raise InputError(f"powertrain_load: expected shape (6,) or ({nfreq}, 6), got {load.shape}")
-    return load
-
-
 def _chassis_load(frame: Frame, asm: _Assembly, value: Any, nfreq: int) -> Tuple[np.ndarray, np.ndarray]:
-    if value is None:
-        return np.zeros(0, dtype=np.int64), np.zeros((nfreq, 0), dtype=complex)
-    if not isinstance(value, Mapping):
-        raise InputError("chassis_load: expected a mapping {(node, component): amplitude}")
     rows, amps = [], []
-    for key, amp in value.items():
-        node, comp = dof_label(key, f"chassis_load key {key!r}")
+    for key, node, comp, a in chassis_loads(value, nfreq):
         pos = asm.position[COMPONENTS * int(frame.index(node, f"chassis_load key {key!r}")) + comp - 1]
-        a = complex_array(amp, f"chassis_load[{key!r}]", unit="N or N m")
-        if a.ndim == 0:
-            a = np.full(nfreq, complex(a))
-        elif a.shape != (nfreq,):
-            raise InputError(f"chassis_load[{key!r}]: expected a scalar or shape ({nfreq},), got {a.shape}")
-        if pos < 0:
-            continue     # a load on a supported DOF goes straight to the support
-        rows.append(pos)
-        amps.append(a)
+        if pos >= 0:      # a load on a supported DOF goes straight to the support
+            rows.append(pos)
+            amps.append(a)
     if not rows:
         return np.zeros(0, dtype=np.int64), np.zeros((nfreq, 0), dtype=complex)
     return np.asarray(rows, dtype=np.int64), np.stack(amps, axis=1)
