@@ -16,7 +16,6 @@ and the 220 N m case against 220 × the unit-Mx case.
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -63,15 +62,7 @@ def main(argv=None):
             return None, r.outputs
 
         fns = {"one": one, "six": six, "separate": separate, "one_outputs": one_outputs, "six_outputs": six_outputs}
-        best, result = {}, {}
-        for _ in range(args.rounds):
-            for v, fn in fns.items():
-                for _ in range(args.repeat):
-                    t0 = time.perf_counter()
-                    res = fn()
-                    dt = time.perf_counter() - t0
-                    best[v] = min(best.get(v, np.inf), dt)
-                    result[v] = res
+        best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
         d_sep = max(sweep.rel_diff(result["six"][0].reshape(args.freqs, -1), result["separate"][0].reshape(args.freqs, -1)),
                     sweep.rel_diff(result["six"][1].reshape(args.freqs, -1), result["separate"][1].reshape(args.freqs, -1)))
         d_one = sweep.rel_diff(220.0 * result["six"][0][:, :, 3], result["one"][0])

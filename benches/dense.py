@@ -21,7 +21,6 @@ Agreement: max over frequencies of ||q_numpy − q_ptc|| / ||q_ptc|| (target <= 
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -82,15 +81,7 @@ def main(argv=None):
             return r.modal
 
         fns = {"ptc": ptc_run, "numpy": lambda: sweep.run_dense(mm, dm, freqs, chunk, pool)[1]}
-        best, result = {}, {}
-        for _ in range(args.rounds):
-            for v, fn in fns.items():
-                for _ in range(args.repeat):
-                    t0 = time.perf_counter()
-                    res = fn()
-                    dt = time.perf_counter() - t0
-                    best[v] = min(best.get(v, np.inf), dt)
-                    result[v] = res
+        best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
         diff = sweep.rel_diff(result["numpy"], result["ptc"])
         ratio = best["numpy"] / best["ptc"]
         checks.append((n, ratio, diff))

@@ -27,7 +27,6 @@ Agreement: max over frequencies of |ρ_variant − ρ_ptc| / ρ_ptc (target <= 1
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -143,16 +142,7 @@ def main(argv=None):
                "woodbury": lambda: run_woodbury(mm, cm, freqs, chunk, pool)}
         if n <= args.dense_max_n:
             fns["dense"] = lambda: run_dense_b(mm, freqs, dchunk, pool)
-        best, result = {}, {}
-        for _ in range(rounds):
-            for v, fn in fns.items():
-                for _ in range(repeat):
-                    t0 = time.perf_counter()
-                    r = fn()
-                    dt = time.perf_counter() - t0
-                    if dt < best.get(v, np.inf):
-                        best[v] = dt
-                    result[v] = r
+        best, result = sweep.best_of_rounds(fns, rounds, repeat)
         ref = result["ptc"]
         for v in ("ptc", "dense", "woodbury"):
             if v not in best:

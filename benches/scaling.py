@@ -16,7 +16,6 @@ the number of mounts; the table gives the measured growth against those two refe
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -57,19 +56,13 @@ def main():
     if args.quick:
         args.n, args.mounts, args.freqs, args.repeat, args.rounds = [105, 270], [3, 6], 400, 2, 1
     configs = [(n, 3) for n in args.n] + [(args.n[0], m) for m in args.mounts if m != 3]
-    built = {}
-    for n, nm in configs:
-        model, inp = build(n, nm, args.freqs)
-        built[(n, nm)] = (model, inp)
-        # Keep only the largest Φ alive once: the models hold their basis.
-    best = {c: float("inf") for c in configs}
-    for _ in range(args.rounds):
-        for c in configs:
-            model, inp = built[c]
-            for _ in range(args.repeat):
-                t = time.perf_counter()
-                model.frequency_response(inp["freqs"], powertrain_load=sweep.LOAD, outputs=[inp["output"]])
-                best[c] = min(best[c], time.perf_counter() - t)
+    built = {c: build(c[0], c[1], args.freqs) for c in configs}
+
+    def sweep_of(c):
+        model, inp = built[c]
+        return lambda: model.frequency_response(inp["freqs"], powertrain_load=sweep.LOAD, outputs=[inp["output"]])
+
+    best, _ = sweep.best_of_rounds({c: sweep_of(c) for c in configs}, args.rounds, args.repeat)
     print(f"ptcoupling {ptc.__version__} (vector kernels: {ptc._native.simd_level()}), {os.cpu_count()} cores, "
           f"N = {sweep.N_DOF}, F = {args.freqs}, best of {args.repeat} x {args.rounds} rounds")
     print()

@@ -456,6 +456,23 @@ def machine_header():
     return lines
 
 
+def best_of_rounds(fns, rounds, repeat):
+    """Run every variant in turn, ``rounds`` times, each ``repeat`` times; keep each one's best.
+
+    Returns (best seconds, last result) per variant name. Rounds of all variants make load drift
+    on a shared machine hit them alike.
+    """
+    best, result = {}, {}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                res = fn()
+                best[name] = min(best.get(name, float("inf")), time.perf_counter() - t0)
+                result[name] = res
+    return best, result
+
+
 def fmt_rate(r):
     """3 significant figures, thousands separated: 116,000 / 4,590 / 14.5."""
     if r >= 1000:

@@ -253,6 +253,8 @@ def test_direct_bad_objects():
         ptc.fe.direct_response(frame, pt, [], [10.0])
     with pytest.raises(ptc.InputError, match=r"mounts\[1\]"):
         ptc.fe.direct_response(frame, pt, [mounts[0], "mount"], [10.0])
+    with pytest.raises(ptc.InputError, match="mounts: expected a sequence"):
+        ptc.fe.direct_response(frame, pt, 5, [10.0])
 
 
 def test_direct_mount_without_node_or_unknown_node():

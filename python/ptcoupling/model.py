@@ -12,7 +12,7 @@ from ._native import InputError
 from ._validate import chassis_loads, complex_array, dof_label, frequencies as _frequencies, integer
 from ._validate import powertrain_load as powertrain_load_array
 from .basis import ModalBasis
-from .mount import Mount
+from .mount import Mount, mount_list
 from .powertrain import Powertrain
 from .response import CouplingMatrix, Response
 from .table import Table
@@ -61,21 +61,8 @@ class CoupledModel:
             raise InputError(f"powertrain: expected a ptcoupling.Powertrain, got {type(powertrain).__name__}")
         if not isinstance(chassis, ModalBasis):
             raise InputError(f"chassis: expected a ptcoupling.ModalBasis, got {type(chassis).__name__}")
-        if isinstance(mounts, Mount):
-            mounts = [mounts]
-        try:
-            mounts = list(mounts)
-        except TypeError:
-            raise InputError(f"mounts: expected a sequence of ptcoupling.Mount, got {type(mounts).__name__}") from None
-        if not mounts:
-            raise InputError("mounts: at least one mount is needed")
-        rows: List[int] = []
-        for i, m in enumerate(mounts):
-            if not isinstance(m, Mount):
-                raise InputError(f"mounts[{i}]: expected a ptcoupling.Mount, got {type(m).__name__}")
-            if m.node is None:
-                raise InputError(f"mounts[{i}].node: the chassis node the mount holds is not set")
-            rows.extend(chassis.row(m.node, c, f"mounts[{i}].node") for c in (1, 2, 3))
+        mounts = mount_list(mounts)
+        rows = [chassis.row(m.node, c, f"mounts[{i}].node") for i, m in enumerate(mounts) for c in (1, 2, 3)]
         self.powertrain = powertrain
         self.mounts = mounts
         self.chassis = chassis

@@ -108,6 +108,24 @@ class Mount:
         return f"Mount({label}position={self.position.tolist()}, node={self.node})"
 
 
+def mount_list(mounts: Any) -> "list[Mount]":
+    """``mounts`` as a non-empty list of :class:`Mount`, each with its chassis ``node`` set."""
+    if isinstance(mounts, Mount):
+        mounts = [mounts]
+    try:
+        mounts = list(mounts)
+    except TypeError:
+        raise InputError(f"mounts: expected a sequence of ptcoupling.Mount, got {type(mounts).__name__}") from None
+    if not mounts:
+        raise InputError("mounts: at least one mount is needed")
+    for i, m in enumerate(mounts):
+        if not isinstance(m, Mount):
+            raise InputError(f"mounts[{i}]: expected a ptcoupling.Mount, got {type(m).__name__}")
+        if m.node is None:
+            raise InputError(f"mounts[{i}].node: the chassis node the mount holds is not set")
+    return mounts
+
+
 def _per_axis(prop: Union[np.ndarray, Table], f: np.ndarray) -> np.ndarray:
     if isinstance(prop, Table):
         v = prop(f)

@@ -16,7 +16,7 @@ from .._native import InputError, SingularSystemError
 from .._progress import Progress, enabled
 from .._validate import chassis_loads, dof_label, frequencies as _frequencies
 from .._validate import powertrain_load as powertrain_load_array
-from ..mount import Mount
+from ..mount import Mount, mount_list
 from ..powertrain import Powertrain
 from ..response import Response
 from .frame import COMPONENTS, Frame
@@ -149,16 +149,7 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
         raise InputError(f"frame: expected a ptcoupling.fe.Frame, got {type(frame).__name__}")
     if not isinstance(powertrain, Powertrain):
         raise InputError(f"powertrain: expected a ptcoupling.Powertrain, got {type(powertrain).__name__}")
-    if isinstance(mounts, Mount):
-        mounts = [mounts]
-    mounts = list(mounts)
-    if not mounts:
-        raise InputError("mounts: at least one mount is needed")
-    for i, mnt in enumerate(mounts):
-        if not isinstance(mnt, Mount):
-            raise InputError(f"mounts[{i}]: expected a ptcoupling.Mount, got {type(mnt).__name__}")
-        if mnt.node is None:
-            raise InputError(f"mounts[{i}].node: the chassis node the mount holds is not set")
+    mounts = mount_list(mounts)
     f = _frequencies(frequencies)
     nfreq = f.size
     fp = powertrain_load_array(powertrain_load, nfreq)
