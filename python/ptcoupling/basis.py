@@ -42,6 +42,9 @@ class ModalBasis:
         After :meth:`select`: the indices of the kept modes in the basis it was selected from.
     selection : str or None
         After :meth:`select`: what was kept and why.
+    metadata : dict
+        Where the basis came from (``source``, ``normalisation``, unit scaling, frames...), as
+        plain str/number values; filled by the readers, kept by :meth:`save`.
 
     Examples
     --------
@@ -87,6 +90,7 @@ class ModalBasis:
         self.residuals: Optional[np.ndarray] = None
         self.kept_modes: Optional[np.ndarray] = None
         self.selection: Optional[str] = None
+        self.metadata: Dict[str, Any] = {}
         if coordinates is None:
             self.coordinates = None
         else:
@@ -178,10 +182,46 @@ class ModalBasis:
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
         return out
 
+    # Readers and writers live in ptcoupling.io (optional dependencies load on first use).
+    @classmethod
+    def from_op2(cls, path: Any, subcase: Optional[int] = None, nodes: Any = None,
+                 scale: Any = None) -> "ModalBasis":
+        """Read a Nastran SOL 103 OP2 file (needs the ``nastran`` extra); see
+        :func:`ptcoupling.io.op2.read_op2`."""
+        from .io.op2 import read_op2
+        return read_op2(path, subcase=subcase, nodes=nodes, scale=scale)
+
+    @classmethod
+    def from_uff(cls, path: Any, **options: Any) -> "ModalBasis":
+        """Read a Universal File (datasets 15/2411 nodes, 55 modes; needs the ``uff`` extra);
+        see :func:`ptcoupling.io.uff.read_uff_basis`."""
+        from .io.uff import read_uff_basis
+        return read_uff_basis(path, **options)
+
+    def to_uff(self, path: Any, **options: Any) -> None:
+        """Write the basis as Universal File datasets 2411 and 55; see
+        :func:`ptcoupling.io.uff.write_uff_basis`."""
+        from .io.uff import write_uff_basis
+        write_uff_basis(self, path, **options)
+
+    def save(self, path: Any) -> None:
+        """Save to ``.npz`` (no pickle) or ``.h5``/``.hdf5`` (h5py); see
+        :func:`ptcoupling.io.native.save_basis`."""
+        from .io.native import save_basis
+        save_basis(self, path)
+
+    @classmethod
+    def load(cls, path: Any) -> "ModalBasis":
+        """Load a basis written by :meth:`save`; see :func:`ptcoupling.io.native.load_basis`."""
+        from .io.native import load_basis
+        return load_basis(path)
+
     def _derived(self, shapes: np.ndarray, frequencies: np.ndarray, damping_matrix: np.ndarray) -> "ModalBasis":
         """A basis with this one's row labels and coordinates."""
         labels = dict(nodes=self.node_ids) if self._node_index is not None else dict(dofs=self.dofs)
-        return ModalBasis(shapes, frequencies, damping_matrix=damping_matrix, coordinates=self.coordinates, **labels)
+        out = ModalBasis(shapes, frequencies, damping_matrix=damping_matrix, coordinates=self.coordinates, **labels)
+        out.metadata = dict(self.metadata)
+        return out
 
     def participation(self, dofs: Iterable[Any], weighting: str = "flexibility",
                       reference_frequency: float = 1.0) -> np.ndarray:

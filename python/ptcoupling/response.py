@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, List, Optional, Tuple
+from typing import Any, Callable, List, Optional, Tuple
 
 import numpy as np
 
@@ -87,6 +87,23 @@ class Response:
         """Force of each mount on the chassis in the mount's local u, v, w axes (N), (F, Nm, 3)
         (or (F, Nm, 3, L))."""
         return np.einsum("mdk,fmd...->fmk...", self._mount_axes, self.mount_forces)
+
+    def to_uff(self, path: Any, **options: Any) -> None:
+        """Write the output FRFs as Universal File dataset 58 (double precision; needs the
+        ``uff`` extra); see :func:`ptcoupling.io.uff.write_uff_response`."""
+        from .io.uff import write_uff_response
+        write_uff_response(self, path, **options)
+
+    def save(self, path: Any) -> None:
+        """Save to ``.npz`` (no pickle) or ``.h5``; see :func:`ptcoupling.io.native.save_response`."""
+        from .io.native import save_response
+        save_response(self, path)
+
+    @classmethod
+    def load(cls, path: Any) -> "Response":
+        """Load a response written by :meth:`save`; see :func:`ptcoupling.io.native.load_response`."""
+        from .io.native import load_response
+        return load_response(path)
 
     def __repr__(self) -> str:
         f = self.frequencies

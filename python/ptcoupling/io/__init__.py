@@ -1,0 +1,8 @@
+"""Readers and writers of modal bases and responses.
+
+- :mod:`ptcoupling.io.op2`: Nastran SOL 103 OP2 files (extra ``nastran``: pyNastran).
+- :mod:`ptcoupling.io.uff`: Universal Files, datasets 15/2411, 55 and 58 (extra ``uff``: pyuff).
+- :mod:`ptcoupling.io.native`: ``.npz`` (never pickled) and HDF5 (extra ``hdf5``: h5py).
+
+Each module imports its library on first use, so ``import ptcoupling`` needs numpy and scipy only.
+"""
