@@ -1,6 +1,15 @@
 """Shared test settings."""
 
+import importlib
+import os
+
 import pytest
+
+# CI installs every optional dependency (the `test` extra and Debian's chromium): there a
+# missing one is a failure, not a quiet skip of the file-format or report tests.
+if os.environ.get("CI") == "true":
+    for _name in ("pyNastran", "pyuff", "h5py", "matplotlib"):
+        importlib.import_module(_name)
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -1,0 +1,7 @@
+"""``python -m ptcoupling``: the same as the ``ptcoupling`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

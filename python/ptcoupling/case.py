@@ -1,0 +1,543 @@
+"""Case files: a whole study in one TOML file (SI units), read and checked field by field.
+
+A case names the chassis modal basis (an OP2, UFF, ``.npz``/``.h5`` file, or a built-in
+example), the powertrain, the mounts, the loads, the frequency grid, the outputs, an optional
+mode selection and the methods to run. :func:`read_case` checks every field and raises
+:class:`CaseError` with the field's path (``mounts[2].stiffness``), the expected type and the
+unit; :mod:`ptcoupling.study` runs it. A complete example::
+
+    title = "Engine on a ladder frame"
+
+    [chassis]
+    source = "chassis.op2"         # .op2 .uff/.unv .npz .h5, or "example:city_bus"
+    scale = "in-lbf-s"             # OP2 only: unit system of the file (default: SI)
+    damping = 0.02                 # modal damping ratio when the file has none
+
+    [chassis.select]               # optional condensation (ModalBasis.select)
+    band = [0.0, 200.0]            # Hz
+    count = 60                     # modes of highest participation at mounts + outputs
+
+    [powertrain]
+    mass = 150.0                   # kg
+    cg = [0.0, 0.0, 0.3]           # m
+    inertia = [[10, 0, 0], [0, 12, 0], [0, 0, 8]]   # kg m², at the CG
+
+    [[mounts]]
+    name = "front left"
+    position = [0.4, -0.3, 0.1]    # m
+    node = 1201                    # chassis node the mount holds
+    stiffness = [2e5, 2e5, 4e5]    # N/m along u, v, w (or one number, or a table below)
+    damping = 300.0                # N s/m
+    loss_factor = 0.1
+    # axes = [[1,0,0],[0,1,0],[0,0,1]]   # columns u, v, w in global axes
+    # stiffness = { frequencies = [0, 100], values = [[2e5, 2e5, 4e5], [3e5, 3e5, 6e5]] }
+
+    [loads]
+    powertrain = [0, 0, 0, 220, 0, 0]   # Fx Fy Fz (N) Mx My Mz (N m) at the CG
+    # powertrain = { real = [...], imag = [...] }
+    # [[loads.chassis]]  node = 3, component = 3, value = 100.0
+
+    [frequencies]                  # Hz: start/stop/count (spacing "linear" or "log"), or values
+    start = 1.0
+    stop = 200.0
+    count = 400
+
+    [[outputs]]
+    name = "seat z"
+    node = 4401
+    component = 3                  # 1-3 translations (m), 4-6 rotations (rad)
+
+    [analysis]
+    methods = ["exact", "second_order", "diagonal"]   # also "neumann"
+    quantity = "acceleration"      # of the outputs in tables and plots
+    direct_check = 0               # frequencies checked against the full FE solution (examples)
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from ._native import InputError
+from .mount import Mount
+from .powertrain import Powertrain
+from .table import Table
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+METHODS = ("exact", "neumann", "second_order", "diagonal")
+QUANTITIES = ("displacement", "velocity", "acceleration")
+EXAMPLES = ("city_bus", "beam_validation")
+BASIS_SUFFIXES = (".op2", ".uff", ".unv", ".npz", ".h5", ".hdf5")
+
+
+class CaseError(InputError):
+    """A case-file field is missing or wrong; the message starts with the field's path."""
+
+
+@dataclass
+class Selection:
+    """``[chassis.select]``: the arguments of :meth:`ModalBasis.select` (dofs default to the
+    mount nodes' translations and the outputs)."""
+
+    band: Optional[Tuple[float, float]] = None
+    count: Optional[int] = None
+    threshold: Optional[float] = None
+    weighting: str = "flexibility"
+
+
+@dataclass
+class Case:
+    """A checked case file. Fields left out of an example case are taken from the example
+    when the study runs (``None`` here)."""
+
+    title: str
+    source: str                       # "example:<name>" or a file path (resolved)
+    path: Optional[Path] = None       # the case file, when read from one
+    subcase: Optional[int] = None
+    scale: Any = None
+    damping: Optional[float] = None
+    selection: Optional[Selection] = None
+    powertrain: Optional[Powertrain] = None
+    mounts: Optional[List[Mount]] = None
+    powertrain_load: Optional[np.ndarray] = None
+    chassis_load: Dict[Tuple[int, int], complex] = field(default_factory=dict)
+    frequencies: Optional[np.ndarray] = None
+    outputs: Optional[List[Tuple[int, int]]] = None
+    output_names: Optional[List[str]] = None
+    methods: Tuple[str, ...] = ("exact", "second_order", "diagonal")
+    quantity: str = "acceleration"
+    spectral_radius: bool = True
+    direct_check: int = 0
+    settings: Dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def example(self) -> Optional[str]:
+        """The built-in example's name, or None for a file source."""
+        return self.source[len("example:"):] if self.source.startswith("example:") else None
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return f"the number {value!r}"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    return type(value).__name__
+
+
+class _Fields:
+    """One TOML table being read: typed getters that name the field, and a check for unknown keys."""
+
+    def __init__(self, data: Any, path: str) -> None:
+        if not isinstance(data, dict):
+            raise CaseError(f"{path}: expected a table, got {_type_name(data)}")
+        self.data, self.path, self.used = data, path, set()
+
+    def name(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, required: bool = False) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                raise CaseError(f"{self.name(key)}: missing (required)")
+            return None
+        return self.data[key]
+
+    def number(self, key: str, unit: str, required: bool = False, default: Optional[float] = None,
+               minimum: Optional[float] = None, positive: bool = False) -> Optional[float]:
+        value = self.raw(key, required)
+        if value is None:
+            return default
+        return _number(value, self.name(key), unit, minimum=minimum, positive=positive)
+
+    def integer(self, key: str, required: bool = False, default: Optional[int] = None,
+                minimum: Optional[int] = None) -> Optional[int]:
+        value = self.raw(key, required)
+        if value is None:
+            return default
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise CaseError(f"{self.name(key)}: expected an integer, got {_type_name(value)}")
+        if minimum is not None and value < minimum:
+            raise CaseError(f"{self.name(key)}: expected an integer >= {minimum}, got {value}")
+        return value
+
+    def string(self, key: str, required: bool = False, default: Optional[str] = None,
+               choices: Optional[Sequence[str]] = None) -> Optional[str]:
+        value = self.raw(key, required)
+        if value is None:
+            return default
+        if not isinstance(value, str):
+            raise CaseError(f"{self.name(key)}: expected a string, got {_type_name(value)}")
+        if choices is not None and value not in choices:
+            raise CaseError(f"{self.name(key)}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: bool) -> bool:
+        value = self.raw(key)
+        if value is None:
+            return default
+        if not isinstance(value, bool):
+            raise CaseError(f"{self.name(key)}: expected true or false, got {_type_name(value)}")
+        return value
+
+    def vector(self, key: str, length: int, unit: str, required: bool = False,
+               minimum: Optional[float] = None) -> Optional[np.ndarray]:
+        value = self.raw(key, required)
+        if value is None:
+            return None
+        return _vector(value, self.name(key), length, unit, minimum)
+
+    def table(self, key: str, required: bool = False) -> Optional["_Fields"]:
+        value = self.raw(key, required)
+        return None if value is None else _Fields(value, self.name(key))
+
+    def tables(self, key: str, required: bool = False) -> Optional[List["_Fields"]]:
+        value = self.raw(key, required)
+        if value is None:
+            return None
+        if not isinstance(value, list) or not value:
+            raise CaseError(f"{self.name(key)}: expected one or more [[{self.name(key)}]] tables, "
+                            f"got {_type_name(value)}")
+        return [_Fields(item, f"{self.name(key)}[{i}]") for i, item in enumerate(value)]
+
+    def finish(self) -> None:
+        """Unknown keys are errors (a misspelt field would otherwise be silently ignored)."""
+        for key in self.data:
+            if key not in self.used:
+                near = difflib.get_close_matches(key, sorted(self.used), n=1)
+                hint = f"; did you mean {near[0]!r}?" if near else f"; known fields: {', '.join(sorted(self.used))}"
+                raise CaseError(f"{self.name(key)}: unknown field{hint}")
+
+
+def _number(value: Any, name: str, unit: str, minimum: Optional[float] = None, positive: bool = False) -> float:
+    text = f" in {unit}" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CaseError(f"{name}: expected a number{text}, got {_type_name(value)}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise CaseError(f"{name}: expected a finite number{text}, got {value!r}")
+    if positive and x <= 0:
+        raise CaseError(f"{name}: expected a number > 0{text}, got {value!r}")
+    if minimum is not None and x < minimum:
+        raise CaseError(f"{name}: expected a number >= {minimum:g}{text}, got {value!r}")
+    return x
+
+
+def _vector(value: Any, name: str, length: int, unit: str, minimum: Optional[float] = None) -> np.ndarray:
+    text = f" in {unit}" if unit else ""
+    if not isinstance(value, list) or len(value) != length:
+        raise CaseError(f"{name}: expected a list of {length} numbers{text}, got {_type_name(value)}")
+    return np.array([_number(v, f"{name}[{i}]", unit, minimum) for i, v in enumerate(value)])
+
+
+def _matrix3(value: Any, name: str, unit: str) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != 3:
+        raise CaseError(f"{name}: expected a 3x3 matrix (a list of 3 rows of 3 numbers) in {unit}, "
+                        f"got {_type_name(value)}")
+    return np.array([_vector(row, f"{name}[{i}]", 3, unit) for i, row in enumerate(value)])
+
+
+def _wrap(name: str, build: Any) -> Any:
+    """Run a constructor; its InputError becomes a CaseError on the case field ``name``."""
+    try:
+        return build()
+    except CaseError:
+        raise
+    except InputError as err:
+        raise CaseError(f"{name}: {err}") from None
+
+
+def _axis_property(fields: _Fields, key: str, unit: str, default: Any) -> Any:
+    """A mount property: a number, 3 numbers (u, v, w), or {frequencies, values} (a Table)."""
+    value = fields.raw(key)
+    name = fields.name(key)
+    if value is None:
+        return default
+    if isinstance(value, dict):
+        t = _Fields(value, name)
+        f = t.raw("frequencies", required=True)
+        v = t.raw("values", required=True)
+        t.finish()
+        if not isinstance(f, list) or not f:
+            raise CaseError(f"{name}.frequencies: expected a list of frequencies in Hz, got {_type_name(f)}")
+        freqs = [_number(x, f"{name}.frequencies[{i}]", "Hz", minimum=0) for i, x in enumerate(f)]
+        if not isinstance(v, list) or len(v) != len(freqs):
+            raise CaseError(f"{name}.values: expected {len(freqs)} entries (one per frequency), got {_type_name(v)}")
+        # Each entry: 3 numbers (u, v, w) or one number for all three.
+        rows = [(_vector(r, f"{name}.values[{i}]", 3, unit, 0) if isinstance(r, list)
+                 else np.full(3, _number(r, f"{name}.values[{i}]", unit, 0))) for i, r in enumerate(v)]
+        return _wrap(name, lambda: Table(freqs, np.array(rows)))
+    if isinstance(value, list):
+        return _vector(value, name, 3, unit, 0)
+    return _number(value, name, unit, minimum=0)
+
+
+def _complex_vector(value: Any, name: str, length: int, unit: str) -> np.ndarray:
+    """Real list, or {real = [...], imag = [...]} (TOML has no complex numbers)."""
+    if isinstance(value, dict):
+        t = _Fields(value, name)
+        re = t.vector("real", length, unit, required=True)
+        im = t.vector("imag", length, unit)
+        t.finish()
+        return re + 1j * (np.zeros(length) if im is None else im)
+    return _vector(value, name, length, unit).astype(complex)
+
+
+def _complex_number(value: Any, name: str, unit: str) -> complex:
+    if isinstance(value, dict):
+        t = _Fields(value, name)
+        re = t.number("real", unit, required=True)
+        im = t.number("imag", unit, default=0.0)
+        t.finish()
+        return complex(re, im)
+    return complex(_number(value, name, unit))
+
+
+def _frequencies(t: _Fields) -> np.ndarray:
+    if t.has("values"):
+        for other in ("start", "stop", "count", "step", "spacing"):
+            if t.has(other):
+                raise CaseError(f"{t.name(other)}: give either {t.name('values')} or start/stop/count, not both")
+        v = t.raw("values")
+        if not isinstance(v, list) or not v:
+            raise CaseError(f"{t.name('values')}: expected a list of frequencies in Hz, got {_type_name(v)}")
+        f = np.array([_number(x, f"{t.name('values')}[{i}]", "Hz", minimum=0) for i, x in enumerate(v)])
+    else:
+        start = t.number("start", "Hz", required=True, minimum=0)
+        stop = t.number("stop", "Hz", required=True, minimum=0)
+        if stop < start:
+            raise CaseError(f"{t.name('stop')}: expected stop >= start ({start:g} Hz), got {stop:g} Hz")
+        spacing = t.string("spacing", default="linear", choices=("linear", "log"))
+        if t.has("step") and t.has("count"):
+            raise CaseError(f"{t.name('step')}: give either step or count, not both")
+        if t.has("step"):
+            if spacing != "linear":
+                raise CaseError(f"{t.name('step')}: only with spacing = 'linear'")
+            step = t.number("step", "Hz", positive=True)
+            count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            f = start + step * np.arange(count)
+        else:
+            count = t.integer("count", required=True, minimum=1)
+            if spacing == "log":
+                if start <= 0:
+                    raise CaseError(f"{t.name('start')}: expected a number > 0 in Hz with spacing = 'log', got {start:g}")
+                f = np.geomspace(start, stop, count)
+            else:
+                f = np.linspace(start, stop, count)
+    t.finish()
+    return f
+
+
+def _scale(value: Any, name: str) -> Any:
+    """OP2 unit scaling: a preset name or {length = m per unit, mass = kg per unit}."""
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, dict):
+        t = _Fields(value, name)
+        out = {}
+        for key in list(value):
+            out[key] = t.number(key, "", positive=True)
+        t.finish()
+        return out
+    raise CaseError(f"{name}: expected a preset name (string) or a table of factors, got {_type_name(value)}")
+
+
+def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
+    """Read and check a TOML case file.
+
+    Parameters
+    ----------
+    source : str or Path
+        The case file. Relative paths inside it resolve against its folder.
+    text : str, optional
+        The TOML text itself (``source`` then names it in messages and is the base folder).
+
+    Returns
+    -------
+    Case
+
+    Raises
+    ------
+    CaseError
+        A field is missing, unknown or of the wrong type or value; the message starts with the
+        field's path and says the expected type and unit. Also for invalid TOML (with its line).
+    """
+    path = Path(source)
+    if text is None:
+        if not path.is_file():
+            raise CaseError(f"case file: {str(path)!r} does not exist or is not a file")
+        text = path.read_text(encoding="utf-8")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise CaseError(f"case file {str(path)!r}: not valid TOML ({err})") from None
+    base = path.resolve().parent if path.suffix else Path.cwd()
+    root = _Fields(data, "")
+    title = root.string("title", default=path.stem or "case")
+
+    chassis = root.table("chassis", required=True)
+    src = chassis.string("source", required=True)
+    if src.startswith("example:"):
+        name = src[len("example:"):]
+        if name not in EXAMPLES:
+            raise CaseError(f"chassis.source: unknown example {name!r}; built-in examples: "
+                            f"{', '.join('example:' + e for e in EXAMPLES)}")
+    else:
+        file = Path(src).expanduser()
+        file = file if file.is_absolute() else base / file
+        if file.suffix.lower() not in BASIS_SUFFIXES:
+            raise CaseError(f"chassis.source: expected a modal basis file ({', '.join(BASIS_SUFFIXES)}) or "
+                            f"'example:<name>', got {src!r}")
+        if not file.is_file():
+            raise CaseError(f"chassis.source: file {str(file)!r} does not exist")
+        src = str(file)
+    case = Case(title=title, source=src, path=path if path.suffix else None)
+    case.subcase = chassis.integer("subcase", minimum=1)
+    case.scale = _scale(chassis.raw("scale"), chassis.name("scale"))
+    if (case.subcase is not None or case.scale is not None) and not src.lower().endswith(".op2"):
+        raise CaseError(f"chassis.{'subcase' if case.subcase is not None else 'scale'}: only for OP2 sources")
+    case.damping = chassis.number("damping", "", minimum=0)
+    sel = chassis.table("select")
+    if sel is not None:
+        band = sel.vector("band", 2, "Hz", minimum=0)
+        if band is not None and band[0] > band[1]:
+            raise CaseError(f"chassis.select.band: expected [f_min, f_max] with f_min <= f_max, got {band.tolist()}")
+        case.selection = Selection(
+            band=None if band is None else (float(band[0]), float(band[1])),
+            count=sel.integer("count", minimum=1),
+            threshold=sel.number("threshold", "", minimum=0),
+            weighting=sel.string("weighting", default="flexibility", choices=("flexibility", "amplitude")))
+        if case.selection.threshold is not None and case.selection.threshold > 1:
+            raise CaseError(f"chassis.select.threshold: expected a participation in 0..1, got {case.selection.threshold:g}")
+        sel.finish()
+    chassis.finish()
+
+    example = case.example
+    need = example is None  # a file source has no defaults for the rest
+
+    pt = root.table("powertrain", required=need)
+    if pt is not None:
+        mass = pt.number("mass", "kg", required=True, positive=True)
+        cg = pt.vector("cg", 3, "m", required=True)
+        inertia = _matrix3(pt.raw("inertia", required=True), pt.name("inertia"), "kg m²")
+        pt.finish()
+        case.powertrain = _wrap("powertrain", lambda: Powertrain(mass, cg, inertia))
+
+    mounts = root.tables("mounts", required=need)
+    if mounts is not None:
+        case.mounts = []
+        for m in mounts:
+            position = m.vector("position", 3, "m", required=True)
+            node = m.integer("node", required=True)
+            stiffness = _axis_property(m, "stiffness", "N/m", None)
+            if stiffness is None:
+                raise CaseError(f"{m.name('stiffness')}: missing (required), in N/m")
+            damping = _axis_property(m, "damping", "N s/m", (0.0, 0.0, 0.0))
+            loss = m.raw("loss_factor")
+            if isinstance(loss, dict):
+                lt = _Fields(loss, m.name("loss_factor"))
+                lf = [_number(x, f"{lt.name('frequencies')}[{i}]", "Hz", 0)
+                      for i, x in enumerate(lt.raw("frequencies", required=True) or [])]
+                lv = [_number(x, f"{lt.name('values')}[{i}]", "", 0)
+                      for i, x in enumerate(lt.raw("values", required=True) or [])]
+                lt.finish()
+                loss = _wrap(m.name("loss_factor"), lambda: Table(lf, lv))
+            elif loss is None:
+                loss = 0.0
+            else:
+                loss = _number(loss, m.name("loss_factor"), "", minimum=0)
+            axes = m.raw("axes")
+            axes = None if axes is None else _matrix3(axes, m.name("axes"), "(unit vectors as columns)")
+            name = m.string("name", default=f"mount {len(case.mounts) + 1}")
+            m.finish()
+            case.mounts.append(_wrap(m.path, lambda: Mount(position, stiffness, damping, loss, axes, node, name)))
+
+    loads = root.table("loads", required=need)
+    if loads is not None:
+        value = loads.raw("powertrain")
+        if value is not None:
+            case.powertrain_load = _complex_vector(value, loads.name("powertrain"), 6, "N and N m")
+        chassis_loads = loads.tables("chassis")
+        for c in chassis_loads or []:
+            node = c.integer("node", required=True)
+            comp = c.integer("component", required=True, minimum=1)
+            if comp > 6:
+                raise CaseError(f"{c.name('component')}: expected 1..6 (T1 T2 T3 R1 R2 R3), got {comp}")
+            case.chassis_load[(node, comp)] = _complex_number(c.raw("value", required=True), c.name("value"), "N or N m")
+            c.finish()
+        loads.finish()
+        if case.powertrain_load is None and not case.chassis_load:
+            raise CaseError("loads: expected loads.powertrain and/or [[loads.chassis]] entries")
+
+    freq = root.table("frequencies", required=need)
+    if freq is not None:
+        case.frequencies = _frequencies(freq)
+
+    outputs = root.tables("outputs", required=need)
+    if outputs is not None:
+        case.outputs, case.output_names = [], []
+        for o in outputs:
+            node = o.integer("node", required=True)
+            comp = o.integer("component", required=True, minimum=1)
+            if comp > 6:
+                raise CaseError(f"{o.name('component')}: expected 1..6 (T1 T2 T3 R1 R2 R3), got {comp}")
+            case.outputs.append((node, comp))
+            case.output_names.append(o.string("name", default=f"node {node} component {comp}"))
+            o.finish()
+
+    an = root.table("analysis")
+    if an is not None:
+        methods = an.raw("methods")
+        if methods is not None:
+            if not isinstance(methods, list) or not methods or not all(isinstance(x, str) for x in methods):
+                raise CaseError(f"analysis.methods: expected a list of method names ({', '.join(METHODS)}), "
+                                f"got {_type_name(methods)}")
+            bad = [x for x in methods if x not in METHODS]
+            if bad:
+                raise CaseError(f"analysis.methods: unknown method {bad[0]!r}; expected some of {', '.join(METHODS)}")
+            case.methods = tuple(dict.fromkeys(methods))
+        case.quantity = an.string("quantity", default="acceleration", choices=QUANTITIES)
+        case.spectral_radius = an.boolean("spectral_radius", True)
+        case.direct_check = an.integer("direct_check", default=0, minimum=0)
+        an.finish()
+    if case.direct_check and example is None:
+        raise CaseError("analysis.direct_check: the full FE solution needs the FE model, which only the built-in "
+                        "examples carry; set it to 0 for a file source")
+    root.finish()
+    case.settings = _flat_settings(data)
+    return case
+
+
+def _flat_settings(data: Dict[str, Any], prefix: str = "") -> Dict[str, Any]:
+    """The case as ``{"a.b": value}`` text for the report (long lists shortened)."""
+    out: Dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flat_settings(value, name + "."))
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            for i, item in enumerate(value):
+                out.update(_flat_settings(item, f"{name}[{i}]."))
+        else:
+            text = repr(value) if not isinstance(value, str) else value
+            out[name] = text if len(text) <= 120 else text[:117] + "..."
+    return out

@@ -1,0 +1,151 @@
+"""The ``ptcoupling`` command: run a case file, the city-bus demo, or describe a basis file.
+
+::
+
+    ptcoupling run case.toml -o out/      results (CSV, npz, UFF), figures and out/report.html
+    ptcoupling demo -o out/               the city-bus example end to end
+    ptcoupling check case.toml            check a case file without running it
+    ptcoupling info chassis.op2           nodes, modes, frequency range, normalisation, frames
+
+Errors in the input print one line naming the field or argument and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import resources
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+
+from . import __version__
+from ._native import InputError
+
+DEMOS = ("city_bus", "beam_validation")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ptcoupling", description="Powertrain-chassis coupling by the coupling-matrix "
+                                "method: case files, the city-bus demo, modal basis files.")
+    p.add_argument("--version", action="version", version=f"ptcoupling {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a TOML case file", description="Run a TOML case file (see "
+                         "`python -c 'import ptcoupling.case; help(ptcoupling.case)'` for its fields).")
+    run.add_argument("case", type=Path, help="the case file (.toml)")
+    run.add_argument("-o", "--output", type=Path, default=Path("out"), help="output folder (default: out/)")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
+    run.add_argument("--no-plots", action="store_true", help="skip the figures and report.html")
+
+    demo = sub.add_parser("demo", help="run a built-in example end to end (default: the city bus)")
+    demo.add_argument("-o", "--output", type=Path, default=Path("out"), help="output folder (default: out/)")
+    demo.add_argument("--example", choices=DEMOS, default="city_bus", help="which example (default: city_bus)")
+    demo.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
+    demo.add_argument("--print-case", action="store_true", help="print the demo's case file and exit")
+
+    check = sub.add_parser("check", help="check a case file without running it")
+    check.add_argument("case", type=Path)
+
+    info = sub.add_parser("info", help="summarise a modal basis file (.op2, .uff/.unv, .npz, .h5)")
+    info.add_argument("file", type=Path)
+    info.add_argument("--subcase", type=int, default=None, help="OP2 subcase")
+    info.add_argument("--scale", default=None, help="OP2 unit preset (see ModalBasis.from_op2)")
+    return p
+
+
+def _demo_case_text(name: str) -> str:
+    return resources.files("ptcoupling").joinpath("cases", f"{name}.toml").read_text(encoding="utf-8")
+
+
+def _summary(result) -> List[str]:
+    lines = [f"{result.case.title}",
+             f"  chassis: {result.basis!r}"]
+    if result.condensed is not None:
+        lines.append(f"  condensed: {result.condensed.selection}")
+    f = result.frequencies
+    lines.append(f"  {f.size} frequencies {f[0]:g}-{f[-1]:g} Hz; methods: {', '.join(result.responses)}")
+    if result.rho_full is not None:
+        weak = [(lo, hi) for lo, hi, text in result.bands if text.startswith("weak")]
+        spans = ", ".join(f"{lo:.1f}-{hi:.1f}" for lo, hi in weak) or "none"
+        lines.append(f"  rho(D) full basis: max {result.rho_full.max():.3g}; weak coupling (rho < 1) at {spans} Hz")
+    for row in result.agreement:
+        lines.append(f"  {row[0]} vs {row[1]}, {row[2]}: median error {row[3]} (rho < 1), {row[5]} (rho >= 1)")
+    for note in result.notes:
+        lines.append(f"  note: {note}")
+    lines.append(f"  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items()))
+    report = result.files.get("report")
+    lines.append(f"  wrote {len(result.files)} files to {Path(result.files['results']).parent}"
+                 + (f"; open {report}" if report else ""))
+    return lines
+
+
+def _run(case, output: Path, quiet: bool, plots: bool = True) -> int:
+    from .study import run_case
+    result = run_case(case, output, progress=False if quiet else None, plots=plots)
+    print("\n".join(_summary(result)))
+    return 0
+
+
+def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
+    from .basis import ModalBasis
+    if not path.is_file():
+        raise InputError(f"file: {str(path)!r} does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".op2":
+        basis = ModalBasis.from_op2(path, subcase=subcase, scale=scale)
+    elif suffix in (".uff", ".unv"):
+        basis = ModalBasis.from_uff(path)
+    elif suffix in (".npz", ".h5", ".hdf5"):
+        basis = ModalBasis.load(path)
+    else:
+        raise InputError(f"file: expected .op2, .uff/.unv, .npz or .h5, got {path.name!r}")
+    f = basis.frequencies
+    rigid = int(np.count_nonzero(f < 1e-3 * max(f.max(), 1e-300))) if f.size else 0
+    comps = np.bincount(basis.dofs[:, 1], minlength=7)[1:]
+    print(f"{path}")
+    print(f"  nodes: {basis.node_ids.size} (ids {basis.node_ids.min()}-{basis.node_ids.max()}), "
+          f"DOF rows: {basis.n_dofs} (T1-T3 {comps[:3].sum()}, R1-R3 {comps[3:].sum()})")
+    print(f"  modes: {basis.n_modes}, {f.min():.6g}-{f.max():.6g} Hz, {rigid} rigid-body (0 Hz)")
+    print(f"  damping: {'diagonal' if basis.is_diagonal_damping else 'full'} β, "
+          f"max ζ {np.max(np.diag(basis.modal_damping_matrix()) / np.maximum(2 * basis.omega, 1e-300)):.3g}")
+    print(f"  coordinates: {'yes' if basis.coordinates is not None else 'none in file'}")
+    for key, value in basis.metadata.items():
+        print(f"  {key}: {value}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of the ``ptcoupling`` command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    from .case import read_case
+    try:
+        if args.command == "run":
+            return _run(read_case(args.case), args.output, args.quiet, plots=not args.no_plots)
+        if args.command == "demo":
+            text = _demo_case_text(args.example)
+            if args.print_case:
+                print(text, end="")
+                return 0
+            return _run(read_case(f"{args.example}.toml", text=text), args.output, args.quiet)
+        if args.command == "check":
+            case = read_case(args.case)
+            print(f"{args.case}: ok ({case.title}; chassis {case.source}; methods {', '.join(case.methods)})")
+            return 0
+        if args.command == "info":
+            return _info(args.file, args.subcase, args.scale)
+    except InputError as err:
+        print(f"ptcoupling: error: {err}", file=sys.stderr)
+        return 2
+    except ImportError as err:
+        print(f"ptcoupling: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ptcoupling: interrupted", file=sys.stderr)
+        return 130
+    return 2  # pragma: no cover - argparse rejects unknown commands
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,391 @@
+"""Native save/load of modal bases and responses: ``.npz`` (numpy, never pickled) or HDF5 (h5py).
+
+The suffix of ``path`` chooses the format: ``.npz``, or ``.h5`` / ``.hdf5`` (needs the ``hdf5``
+extra, ``pip install ptcoupling[hdf5]``). Everything is kept bit for bit, so a model built on a
+loaded basis gives exactly the results of the original.
+
+Layout (both formats):
+
+- a format name (``"ptcoupling.ModalBasis"`` or ``"ptcoupling.Response"``) and a version, and
+  the non-array content (row layout, selection, metadata, method, ...) as one JSON text: in
+  ``.npz`` the unicode array ``__ptcoupling__`` (no object arrays, so ``np.load`` runs with
+  ``allow_pickle=False``), in HDF5 the root attributes ``format``, ``version`` and ``meta``;
+- one array (``.npz`` member, or HDF5 dataset at the root, chunked when not empty) per
+  numeric attribute: ``shapes``, ``frequencies``, ``beta_diag`` or ``beta_full``, ``node_ids``
+  or ``dofs``, ``coordinates``, ``residuals``, ``kept_modes`` for a basis; ``frequencies``,
+  ``powertrain``, ``modal``, ``outputs``, ``output_labels`` (k, 2), ``mount_forces``,
+  ``mount_axes``, ``converged``, ``terms``, ``field``, ``spectral_radius`` for a response
+  (absent when None).
+
+A file that is not one of these (another program's ``.npz``/``.h5``, a newer version, a
+truncated or corrupted file, pickled object arrays) is refused with an :class:`InputError`
+naming ``path``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from typing import Any, Dict, Optional, Tuple
+
+import numpy as np
+
+from .._native import InputError
+
+#: Format names and the version written (files of a higher version are refused).
+BASIS_FORMAT = "ptcoupling.ModalBasis"
+RESPONSE_FORMAT = "ptcoupling.Response"
+VERSION = 1
+_META_KEY = "__ptcoupling__"
+_SUFFIXES = {".npz": "npz", ".h5": "h5", ".hdf5": "h5"}
+
+
+# -- helpers -----------------------------------------------------------------------------------
+def _path(path: Any) -> Tuple[str, str]:
+    """``path`` as a str and its format ("npz" or "h5")."""
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"path: expected a file name (str or os.PathLike), got {type(path).__name__}")
+    text = os.fspath(path)
+    suffix = os.path.splitext(text)[1].lower()
+    kind = _SUFFIXES.get(suffix)
+    if kind is None:
+        raise InputError(f"path: unknown suffix {suffix or '(none)'!r} of {text!r}; expected .npz, .h5 or .hdf5")
+    return text, kind
+
+
+def _h5py() -> Any:
+    try:
+        import h5py
+    except ImportError:
+        raise ImportError("reading and writing .h5/.hdf5 files needs h5py: pip install ptcoupling[hdf5]") from None
+    return h5py
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not a plain str/number/bool value")
+
+
+def _dump(meta: Dict[str, Any], name: str) -> str:
+    try:
+        return json.dumps(meta, default=_json_default, allow_nan=True)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: cannot be saved ({exc})") from None
+
+
+def _write(path: str, kind: str, fmt: str, meta: Dict[str, Any], arrays: Dict[str, np.ndarray]) -> None:
+    meta = dict(meta, format=fmt, version=VERSION)
+    text = _dump(meta, "metadata")
+    if kind == "npz":
+        members = {name: np.asarray(a) for name, a in arrays.items()}
+        members[_META_KEY] = np.array(text)          # a unicode array, not an object array
+        with open(path, "wb") as fh:
+            np.savez(fh, **members)
+        return
+    h5py = _h5py()
+    with h5py.File(path, "w") as fh:
+        fh.attrs["format"] = fmt
+        fh.attrs["version"] = VERSION
+        fh.attrs["meta"] = text
+        for name, a in arrays.items():
+            a = np.asarray(a)
+            chunked = a.ndim > 0 and a.size > 0
+            fh.create_dataset(name, data=a, chunks=True if chunked else None)
+
+
+def _read(path: Any, fmt: str) -> Tuple[str, Dict[str, Any], Dict[str, np.ndarray]]:
+    """(path, meta, arrays) of a file written by :func:`_write` with format ``fmt``."""
+    text, kind = _path(path)
+    if not os.path.isfile(text):
+        raise InputError(f"path: no such file {text!r}")
+    if kind == "npz":
+        meta_text, arrays = _read_npz(text)
+    else:
+        meta_text, arrays = _read_h5(text)
+    if meta_text is None:
+        raise InputError(f"path: {text!r} was not written by ptcoupling (no {fmt} format key)")
+    try:
+        meta = json.loads(meta_text)
+    except (TypeError, ValueError):
+        raise InputError(f"path: {text!r} has a corrupted ptcoupling header") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"path: {text!r} has a corrupted ptcoupling header")
+    found = meta.get("format")
+    if found != fmt:
+        raise InputError(f"path: {text!r} holds {found!r}, not a {fmt}"
+                         + (" (use the matching load function)" if str(found).startswith("ptcoupling.") else ""))
+    version = meta.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InputError(f"path: {text!r} has an invalid format version {version!r}")
+    if version > VERSION:
+        raise InputError(f"path: {text!r} is format version {version}, newer than this ptcoupling reads "
+                         f"({VERSION}); upgrade ptcoupling")
+    for name, a in arrays.items():
+        if a.dtype.kind not in "biufc":
+            raise InputError(f"path: {text!r} member {name!r} has dtype {a.dtype}, not numeric")
+    return text, meta, arrays
+
+
+def _read_npz(path: str) -> Tuple[Optional[str], Dict[str, np.ndarray]]:
+    # The file is opened here so that it is closed whatever np.load raises.
+    with open(path, "rb") as fh:
+        try:
+            data = np.load(fh, allow_pickle=False)
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(f"path: {path!r} is not an .npz archive written by ptcoupling "
+                             f"({type(exc).__name__}: {exc})") from None
+        if not hasattr(data, "files"):         # an .npy array named .npz
+            raise InputError(f"path: {path!r} is an .npy array, not an .npz archive written by ptcoupling")
+        try:
+            with data:
+                arrays = {name: data[name] for name in data.files}
+        except ValueError as exc:
+            if "pickle" in str(exc):
+                raise InputError(f"path: {path!r} holds pickled object arrays, which are never loaded") from None
+            raise InputError(f"path: {path!r} is a corrupted .npz archive ({exc})") from None
+        except (OSError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError) as exc:
+            raise InputError(f"path: {path!r} is a corrupted .npz archive ({type(exc).__name__}: {exc})") from None
+    meta = arrays.pop(_META_KEY, None)
+    if meta is None:
+        return None, arrays
+    if meta.dtype.kind != "U" or meta.ndim != 0:
+        raise InputError(f"path: {path!r} has a corrupted ptcoupling header")
+    return str(meta[()]), arrays
+
+
+def _read_h5(path: str) -> Tuple[Optional[str], Dict[str, np.ndarray]]:
+    h5py = _h5py()
+    try:
+        fh = h5py.File(path, "r")
+    except OSError as exc:
+        raise InputError(f"path: {path!r} is not a readable HDF5 file ({exc})") from None
+    try:
+        with fh:
+            meta = fh.attrs.get("meta")
+            if meta is None:
+                return None, {}
+            if isinstance(meta, bytes):
+                meta = meta.decode("utf-8", errors="replace")
+            if not isinstance(meta, str):
+                raise InputError(f"path: {path!r} has a corrupted ptcoupling header")
+            arrays = {}
+            for name, item in fh.items():
+                if not isinstance(item, h5py.Dataset):
+                    raise InputError(f"path: {path!r} has an unexpected group {name!r}")
+                arrays[name] = item[()]
+                if not isinstance(arrays[name], np.ndarray):
+                    arrays[name] = np.asarray(arrays[name])
+            return meta, arrays
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"path: {path!r} is a corrupted HDF5 file ({type(exc).__name__}: {exc})") from None
+
+
+def _get(arrays: Dict[str, np.ndarray], name: str, path: str, kind: str, ndim: int,
+         required: bool = True) -> Optional[np.ndarray]:
+    a = arrays.get(name)
+    if a is None:
+        if required:
+            raise InputError(f"path: {path!r} lacks {name!r}")
+        return None
+    if a.ndim != ndim or (kind == "f" and a.dtype.kind != "f") or (kind == "c" and a.dtype.kind not in "fc") \
+            or (kind == "i" and a.dtype.kind not in "iu") or (kind == "b" and a.dtype.kind != "b"):
+        raise InputError(f"path: {path!r} member {name!r} has shape {a.shape} and dtype {a.dtype}, "
+                         f"expected {ndim}-D {dict(f='float', c='complex', i='integer', b='bool')[kind]}")
+    return a
+
+
+# -- bases -------------------------------------------------------------------------------------
+def save_basis(basis: Any, path: Any) -> None:
+    """Save a :class:`~ptcoupling.ModalBasis` to ``.npz`` (numpy, no pickle) or ``.h5``/``.hdf5``.
+
+    Keeps the shapes, frequencies, the damping as given (diagonal β or full β, bit for bit),
+    the row labels (``nodes`` or ``dofs`` layout), coordinates, residuals, ``kept_modes``,
+    ``selection`` and ``metadata`` (plain str/number/bool values; nested lists and dicts of
+    them are kept too).
+
+    Raises
+    ------
+    InputError
+        ``basis`` is not a ModalBasis, ``path`` has an unknown suffix, or ``metadata`` holds
+        values that are not plain.
+    ImportError
+        ``.h5`` without h5py (``pip install ptcoupling[hdf5]``).
+    """
+    from ..basis import ModalBasis
+    if not isinstance(basis, ModalBasis):
+        raise InputError(f"basis: expected a ptcoupling.ModalBasis, got {type(basis).__name__}")
+    text, kind = _path(path)
+    layout = "nodes" if basis._node_index is not None else "dofs"
+    arrays: Dict[str, np.ndarray] = {"shapes": basis.shapes, "frequencies": basis.frequencies}
+    if basis._beta_full is not None:
+        arrays["beta_full"] = basis._beta_full
+    else:
+        arrays["beta_diag"] = basis._beta_diag
+    arrays["node_ids" if layout == "nodes" else "dofs"] = basis.node_ids if layout == "nodes" else basis.dofs
+    for name in ("coordinates", "residuals", "kept_modes"):
+        value = getattr(basis, name)
+        if value is not None:
+            arrays[name] = np.asarray(value)
+    meta = {"layout": layout, "selection": basis.selection, "metadata": basis.metadata}
+    _dump(basis.metadata, "basis.metadata")
+    _write(text, kind, BASIS_FORMAT, meta, arrays)
+
+
+def load_basis(path: Any) -> Any:
+    """Load a basis written by :func:`save_basis` (or :meth:`ModalBasis.save`).
+
+    Raises
+    ------
+    InputError
+        ``path`` missing, of an unknown suffix, not written by ptcoupling, of a newer format
+        version, corrupted, or holding pickled data (never loaded).
+    """
+    from ..basis import ModalBasis
+    text, meta, arrays = _read(path, BASIS_FORMAT)
+    shapes = _get(arrays, "shapes", text, "f", 2)
+    freqs = _get(arrays, "frequencies", text, "f", 1)
+    diag = _get(arrays, "beta_diag", text, "f", 1, required=False)
+    full = _get(arrays, "beta_full", text, "f", 2, required=False)
+    if (diag is None) == (full is None):
+        raise InputError(f"path: {text!r} must hold exactly one of 'beta_diag' and 'beta_full'")
+    layout = meta.get("layout")
+    if layout == "nodes":
+        labels = {"nodes": _get(arrays, "node_ids", text, "i", 1)}
+    elif layout == "dofs":
+        labels = {"dofs": _get(arrays, "dofs", text, "i", 2)}
+    else:
+        raise InputError(f"path: {text!r} has an unknown row layout {layout!r}")
+    coordinates = _get(arrays, "coordinates", text, "f", 2, required=False)
+    residuals = _get(arrays, "residuals", text, "f", 1, required=False)
+    kept = _get(arrays, "kept_modes", text, "i", 1, required=False)
+    selection = meta.get("selection")
+    metadata = meta.get("metadata", {})
+    if (selection is not None and not isinstance(selection, str)) or not isinstance(metadata, dict):
+        raise InputError(f"path: {text!r} has a corrupted ptcoupling header")
+    n = shapes.shape[1]
+    try:
+        if full is not None:
+            basis = ModalBasis(shapes, freqs, damping_matrix=full, coordinates=coordinates, **labels)
+        else:
+            if diag.shape != (n,) or (diag < 0).any() or not np.isfinite(diag).all():
+                raise InputError(f"beta_diag: expected shape ({n},) finite values >= 0, got {diag.shape}")
+            basis = ModalBasis(shapes, freqs, coordinates=coordinates, **labels)
+    except InputError as exc:
+        raise InputError(f"path: {text!r} holds an invalid basis ({exc})") from None
+    # β exactly as saved (the constructor would recompute 2 ζ ω or detect a diagonal matrix).
+    if full is not None:
+        basis._beta_full, basis._beta_diag = full, None
+    else:
+        basis._beta_full, basis._beta_diag = None, diag
+    if residuals is not None and residuals.shape != (n,):
+        raise InputError(f"path: {text!r} has residuals of shape {residuals.shape}, expected ({n},)")
+    basis.residuals = residuals
+    basis.kept_modes = None if kept is None else kept.astype(np.int64, copy=False)
+    basis.selection = selection
+    basis.metadata = metadata
+    return basis
+
+
+# -- responses ---------------------------------------------------------------------------------
+def _no_radius() -> np.ndarray:
+    raise InputError("spectral_radius: not saved with this response (it had not been computed before "
+                     "Response.save); recompute it with CoupledModel.spectral_radius(response.frequencies)")
+
+
+def save_response(response: Any, path: Any) -> None:
+    """Save a :class:`~ptcoupling.Response` to ``.npz`` (no pickle) or ``.h5``/``.hdf5``.
+
+    Keeps every array (with the trailing load-case axis of :meth:`CoupledModel.load_cases`),
+    ``output_labels``, the mount axes, ``method``, ``converged``/``terms`` (or None),
+    ``field`` when present, and the spectral radius when it was computed (accessed) before
+    saving; it is not computed here.
+
+    Raises
+    ------
+    InputError
+        ``response`` is not a Response or ``path`` has an unknown suffix.
+    ImportError
+        ``.h5`` without h5py (``pip install ptcoupling[hdf5]``).
+    """
+    from ..response import Response
+    if not isinstance(response, Response):
+        raise InputError(f"response: expected a ptcoupling.Response, got {type(response).__name__}")
+    text, kind = _path(path)
+    labels = np.asarray(response.output_labels, dtype=np.int64).reshape(-1, 2)
+    arrays: Dict[str, np.ndarray] = {
+        "frequencies": response.frequencies, "powertrain": response.powertrain, "outputs": response.outputs,
+        "output_labels": labels, "mount_forces": response.mount_forces, "mount_axes": response._mount_axes}
+    optional = {"modal": response.modal, "converged": response.converged, "terms": response.terms,
+                "field": response.field, "spectral_radius": response._spectral_radius}
+    arrays.update({name: np.asarray(v) for name, v in optional.items() if v is not None})
+    if not isinstance(response.method, str):
+        raise InputError(f"response: method must be a str, got {type(response.method).__name__}")
+    _write(text, kind, RESPONSE_FORMAT, {"method": response.method}, arrays)
+
+
+def load_response(path: Any) -> Any:
+    """Load a response written by :func:`save_response` (or :meth:`Response.save`).
+
+    Without a saved spectral radius, ``.spectral_radius`` of the loaded response raises an
+    :class:`InputError` (the model is not saved with it).
+
+    Raises
+    ------
+    InputError
+        ``path`` missing, of an unknown suffix, not written by ptcoupling, of a newer format
+        version, corrupted, or holding pickled data (never loaded).
+    """
+    from ..response import Response
+    text, meta, arrays = _read(path, RESPONSE_FORMAT)
+    method = meta.get("method")
+    if not isinstance(method, str):
+        raise InputError(f"path: {text!r} has a corrupted ptcoupling header (method)")
+    f = _get(arrays, "frequencies", text, "f", 1)
+    pt = arrays.get("powertrain")
+    if pt is None:
+        raise InputError(f"path: {text!r} lacks 'powertrain'")
+    cases = pt.ndim == 3
+    extra = 1 if cases else 0
+    pt = _get(arrays, "powertrain", text, "c", 2 + extra)
+    out = _get(arrays, "outputs", text, "c", 2 + extra)
+    labels = _get(arrays, "output_labels", text, "i", 2)
+    forces = _get(arrays, "mount_forces", text, "c", 3 + extra)
+    axes = _get(arrays, "mount_axes", text, "f", 3)
+    modal = _get(arrays, "modal", text, "c", 2 + extra, required=False)
+    converged = _get(arrays, "converged", text, "b", 1, required=False)
+    terms = _get(arrays, "terms", text, "i", 1, required=False)
+    field = _get(arrays, "field", text, "c", 2, required=False)
+    radius = _get(arrays, "spectral_radius", text, "f", 1, required=False)
+    nf = f.size
+    n_cases = pt.shape[2] if cases else None
+    tail = (n_cases,) if cases else ()
+    k, nm = labels.shape[0], axes.shape[0]
+    expected = {"powertrain": (pt, (nf, 6) + tail), "outputs": (out, (nf, k) + tail),
+                "output_labels": (labels, (k, 2)), "mount_forces": (forces, (nf, nm, 3) + tail),
+                "mount_axes": (axes, (nm, 3, 3))}
+    if modal is not None:
+        expected["modal"] = (modal, (nf, modal.shape[1]) + tail)
+    for name, a in (("converged", converged), ("terms", terms), ("spectral_radius", radius)):
+        if a is not None:
+            expected[name] = (a, (nf,))
+    if field is not None:
+        expected["field"] = (field, (nf, field.shape[1]))
+    for name, (a, shape) in expected.items():
+        if a.shape != shape:
+            raise InputError(f"path: {text!r} member {name!r} has shape {a.shape}, expected {shape}")
+    label_list = [(int(a), int(b)) for a, b in labels]
+    response = Response(frequencies=f, powertrain=pt, modal=modal, outputs=out, output_labels=label_list,
+                        mount_forces=forces, mount_axes=axes, method=method, converged=converged,
+                        terms=None if terms is None else terms.astype(np.int64, copy=False),
+                        spectral_radius=_no_radius)
+    response._spectral_radius = radius
+    response.field = field
+    return response
+
+
+__all__ = ["save_basis", "load_basis", "save_response", "load_response", "BASIS_FORMAT", "RESPONSE_FORMAT",
+           "VERSION"]

@@ -1,0 +1,504 @@
+"""Figures of the coupling analysis (matplotlib, headless): the paper's Figs. 4, 5 and 6 and more.
+
+Every function builds a :class:`matplotlib.figure.Figure` directly on an Agg canvas and returns
+it; pyplot and its global state (current figure, backend, rcParams) are never touched, so the
+functions work headless, in threads (one figure per thread) and in notebooks (a returned
+Figure displays itself). Pass ``ax=`` to draw into an axes of your own figure instead; the
+function then returns that axes' figure. Save with :func:`save` or :func:`to_png_bytes`.
+
+matplotlib is imported on the first call of a plotting function, never by ``import
+ptcoupling`` nor by ``import ptcoupling.plots``; :func:`weak_coupling_bands` needs numpy only.
+
+SI units throughout: frequencies in Hz, displacements in m, rotations in rad, forces in N.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ._native import InputError
+
+if TYPE_CHECKING:       # pragma: no cover
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .response import Response
+
+__all__ = [
+    "amplitude_phase",
+    "method_bands",
+    "mount_forces",
+    "powertrain_response",
+    "response_comparison",
+    "save",
+    "spectral_radius",
+    "to_png_bytes",
+    "weak_coupling_bands",
+]
+
+#: Default figure size (inches) and resolution (dots per inch) of :func:`to_png_bytes`.
+FIGSIZE = (7.0, 4.2)
+DPI = 100
+
+#: Colours of the weak-coupling shading and of the ρ = 1 line.
+_BAND_COLOUR = "#2ca02c"
+_UNIT_COLOUR = "#444444"
+
+#: The ``gid`` of the artists a caller or a test may look for.
+GID_RHO_ONE = "rho=1"
+GID_WEAK_BAND = "weak-coupling-band"
+
+
+# --------------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------------
+
+def _frequencies(value: Any, name: str = "frequencies") -> np.ndarray:
+    """A 1-D, finite, strictly increasing array of frequencies (Hz), at least one point."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise InputError(f"{name}: expected a 1-D array of frequencies in Hz, got {type(value).__name__}")
+    try:
+        if np.iscomplexobj(value):
+            raise InputError(f"{name}: expected real frequencies in Hz, got a complex array")
+        f = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"{name}: expected a 1-D array of frequencies in Hz ({exc})") from None
+    if f.ndim != 1 or f.size == 0:
+        raise InputError(f"{name}: expected a non-empty 1-D array of frequencies in Hz, got shape {f.shape}")
+    if not np.isfinite(f).all():
+        raise InputError(f"{name}: contains NaN or infinite values")
+    if f.size > 1 and not (np.diff(f) > 0).all():
+        raise InputError(f"{name}: expected strictly increasing frequencies")
+    return f
+
+
+def _real_curve(value: Any, name: str, n: int) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or value is None:
+        raise InputError(f"{name}: expected a real array of shape ({n},), got {type(value).__name__}")
+    try:
+        if np.iscomplexobj(value):
+            raise InputError(f"{name}: expected real values, got a complex array")
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"{name}: expected a real array of shape ({n},) ({exc})") from None
+    if arr.shape != (n,):
+        raise InputError(f"{name}: expected shape ({n},) to match frequencies, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InputError(f"{name}: contains NaN or infinite values")
+    return arr
+
+
+def _complex_curve(value: Any, name: str, n: int) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or value is None:
+        raise InputError(f"{name}: expected a complex array of shape ({n},), got {type(value).__name__}")
+    try:
+        arr = np.asarray(value, dtype=np.complex128)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a complex array of shape ({n},) ({exc})") from None
+    if arr.shape != (n,):
+        raise InputError(f"{name}: expected shape ({n},) to match frequencies, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InputError(f"{name}: contains NaN or infinite values")
+    return arr
+
+
+def _labels(value: Any, name: str, count: int) -> List[str]:
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != count:
+        raise InputError(f"{name}: expected {count} label strings, got {value!r}")
+    if not all(isinstance(v, str) for v in value):
+        raise InputError(f"{name}: expected label strings, got {value!r}")
+    return list(value)
+
+
+def _case(array: np.ndarray, case: Optional[int], name: str) -> np.ndarray:
+    """One load case of a response array whose trailing axis may be the load case."""
+    if case is None:
+        return array
+    if isinstance(case, (bool, np.bool_)) or not isinstance(case, (int, np.integer)):
+        raise InputError(f"case: expected a load-case index, got {case!r}")
+    if not -array.shape[-1] <= case < array.shape[-1]:
+        raise InputError(f"case: {case} out of range for {array.shape[-1]} load cases of {name}")
+    return array[..., case]
+
+
+# --------------------------------------------------------------------------------------------
+# Weak-coupling bands (numpy only)
+# --------------------------------------------------------------------------------------------
+
+def weak_coupling_bands(frequencies: Any, rho: Any, threshold: float = 1.0) -> List[Tuple[float, float]]:
+    """The frequency intervals where ρ(D) < ``threshold`` (1: weak coupling, Neumann series converges).
+
+    ρ is taken as the piecewise-linear interpolant of its samples: each band starts and ends where
+    that interpolant crosses ``threshold``, i.e. between consecutive grid points ``f_i``, ``f_i+1``
+    with ``ρ_i`` and ``ρ_i+1`` on either side the crossing is
+    ``f_i + (threshold − ρ_i) / (ρ_i+1 − ρ_i) · (f_i+1 − f_i)``. A band that reaches the end of
+    the sweep is closed at the first or last frequency (it may extend beyond; nothing is known
+    there). A point where ρ equals the threshold exactly is not weak: it ends one band and may
+    start the next (the two share that frequency). A single frequency with ρ < threshold gives
+    a band around it (of width zero on a one-point sweep).
+
+    Parameters
+    ----------
+    frequencies : array (F,)
+        Strictly increasing, Hz.
+    rho : array (F,)
+        Spectral radius at each frequency (finite).
+    threshold : float, default 1
+
+    Returns
+    -------
+    list of (f_lo, f_hi)
+        In increasing order, Hz; empty when ρ ≥ threshold everywhere.
+
+    Examples
+    --------
+    >>> weak_coupling_bands([0.0, 5.0, 15.0, 20.0], [0.0, 0.5, 1.5, 2.0])
+    [(0.0, 10.0)]
+    """
+    f = _frequencies(frequencies)
+    r = _real_curve(rho, "rho", f.size)
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(threshold):
+        raise InputError(f"threshold: expected a finite real number, got {threshold!r}")
+    t = float(threshold)
+    weak = r < t
+    if not weak.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], weak.astype(np.int8), [0]])))
+    bands = []
+    for first, stop in zip(edges[::2], edges[1::2]):
+        last = stop - 1
+        lo = f[0] if first == 0 else _crossing(f, r, first - 1, t)
+        hi = f[-1] if last == f.size - 1 else _crossing(f, r, last, t)
+        bands.append((float(lo), float(hi)))
+    return bands
+
+
+def _crossing(f: np.ndarray, r: np.ndarray, i: int, t: float) -> float:
+    """Where the line through (f_i, ρ_i), (f_i+1, ρ_i+1) meets ρ = t (one side < t, the other ≥ t)."""
+    s = (t - r[i]) / (r[i + 1] - r[i])
+    return float(f[i] + min(max(s, 0.0), 1.0) * (f[i + 1] - f[i]))
+
+
+def method_bands(frequencies: Any, rho: Any, weak: str, strong: str,
+                 threshold: float = 1.0) -> List[Tuple[float, float, str]]:
+    """The sweep cut into bands by :func:`weak_coupling_bands`, each with the method used there.
+
+    Returns ``(f_lo, f_hi, weak)`` for the weak-coupling bands and ``(f_lo, f_hi, strong)`` for
+    the gaps between them, covering ``[frequencies[0], frequencies[-1]]`` in order — the rows of
+    the report's "method used per frequency band" table. ``weak`` and ``strong`` are free texts
+    (e.g. ``"second_order (ρ < 1)"`` and ``"exact"``).
+    """
+    if not isinstance(weak, str) or not isinstance(strong, str):
+        raise InputError(f"weak, strong: expected method names (strings), got {weak!r}, {strong!r}")
+    f = _frequencies(frequencies)
+    out: List[Tuple[float, float, str]] = []
+    start = float(f[0])
+    for lo, hi in weak_coupling_bands(f, rho, threshold):
+        if lo > start:
+            out.append((start, lo, strong))
+        out.append((lo, hi, weak))
+        start = hi
+    if start < f[-1] or not out:
+        out.append((start, float(f[-1]), strong))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+# --------------------------------------------------------------------------------------------
+
+def _new_figure(nrows: int = 1, ncols: int = 1, figsize: Optional[Tuple[float, float]] = None,
+                sharex: bool = True, sharey: bool = False) -> Tuple["Figure", np.ndarray]:
+    """A Figure on its own Agg canvas (no pyplot) and its axes, as a 2-D array."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize or FIGSIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, sharex=sharex, sharey=sharey, squeeze=False)
+    return fig, axes
+
+
+def _target(ax: Optional["Axes"], **figure: Any) -> Tuple["Figure", "Axes"]:
+    if ax is None:
+        fig, axes = _new_figure(**figure)
+        return fig, axes[0, 0]
+    if not hasattr(ax, "plot") or not hasattr(ax, "figure"):
+        raise InputError(f"ax: expected a matplotlib Axes, got {type(ax).__name__}")
+    return ax.figure, ax
+
+
+def _frequency_axis(ax: "Axes", f: np.ndarray, log: bool, label: bool = True) -> None:
+    if label:
+        ax.set_xlabel("frequency (Hz)")
+    if log and f[0] > 0:
+        ax.set_xscale("log")
+    if f.size > 1:
+        ax.set_xlim(f[0], f[-1])
+    _grid(ax)
+
+
+def _grid(ax: "Axes") -> None:
+    ax.grid(True, which="major", alpha=0.35)
+    ax.grid(True, which="minor", alpha=0.1)
+
+
+def _shade_bands(ax: "Axes", bands: Sequence[Tuple[float, float]], label: Optional[str]) -> None:
+    for i, (lo, hi) in enumerate(bands):
+        ax.axvspan(lo, hi, color=_BAND_COLOUR, alpha=0.12, lw=0, gid=GID_WEAK_BAND,
+                   label=label if i == 0 else None, zorder=0)
+
+
+def _positive(y: np.ndarray) -> np.ndarray:
+    """Amplitudes for a log axis: exact zeros become NaN (a gap) instead of a masked warning."""
+    return np.where(y > 0, y, np.nan)
+
+
+def spectral_radius(frequencies: Any, rho: Any, rho_condensed: Any = None, *,
+                    labels: Sequence[str] = ("full basis", "condensed basis"),
+                    title: Optional[str] = "Spectral radius of the coupling matrix",
+                    log: bool = True, log_frequency: bool = False,
+                    ax: Optional["Axes"] = None) -> "Figure":
+    """ρ(D) against frequency, the ρ = 1 line and the weak-coupling bands (ρ < 1) shaded (Fig. 4).
+
+    Parameters
+    ----------
+    frequencies : array (F,)
+        Hz, strictly increasing.
+    rho : array (F,)
+        ρ(D) on the full basis; its bands (:func:`weak_coupling_bands`) are shaded.
+    rho_condensed : array (F,), optional
+        ρ(D) on a condensed basis, drawn dashed for comparison.
+    labels : (str, str)
+        Legend entries of ``rho`` and ``rho_condensed``.
+    log : bool, default True
+        Logarithmic ρ axis. ``log_frequency`` makes the frequency axis logarithmic.
+    """
+    f = _frequencies(frequencies)
+    r = _real_curve(rho, "rho", f.size)
+    rc = None if rho_condensed is None else _real_curve(rho_condensed, "rho_condensed", f.size)
+    names = _labels(labels, "labels", 2)
+    fig, a = _target(ax)
+    _shade_bands(a, weak_coupling_bands(f, r), "weak coupling (ρ < 1)")
+    a.plot(f, _positive(r) if log else r, color="C0", lw=1.6, label=names[0])
+    if rc is not None:
+        a.plot(f, _positive(rc) if log else rc, color="C1", lw=1.3, ls="--", label=names[1])
+    a.axhline(1.0, color=_UNIT_COLOUR, lw=1.0, ls=":", gid=GID_RHO_ONE, label="ρ = 1")
+    if log:
+        a.set_yscale("log")
+    a.set_ylabel("spectral radius ρ(D) (–)")
+    _frequency_axis(a, f, log_frequency)
+    a.legend(loc="best", fontsize="small")
+    if title:
+        a.set_title(title)
+    return fig
+
+
+def response_comparison(frequencies: Any, curves: Mapping[str, Any], *, quantity: str = "acceleration",
+                        unit: str = "m/s²", title: Optional[str] = None,
+                        bands: Optional[Sequence[Tuple[float, float]]] = None, log: bool = True,
+                        log_frequency: bool = False, ax: Optional["Axes"] = None) -> "Figure":
+    """Amplitudes ``|z|`` of several solutions of one quantity against frequency (Fig. 5).
+
+    Parameters
+    ----------
+    frequencies : array (F,)
+    curves : dict label -> complex array (F,)
+        E.g. ``{"exact, full basis": a_full, "second order, condensed": a_cond}``; drawn in order
+        (the first solid, the others dashed).
+    quantity, unit : str
+        For the axis label, ``"|acceleration| (m/s²)"``.
+    bands : list of (f_lo, f_hi), optional
+        Weak-coupling bands to shade (from :func:`weak_coupling_bands`).
+    log : bool, default True
+        Logarithmic amplitude axis.
+    """
+    f = _frequencies(frequencies)
+    if not isinstance(curves, Mapping) or not curves:
+        raise InputError(f"curves: expected a non-empty dict of label -> complex array, got {type(curves).__name__}")
+    data = {}
+    for label, z in curves.items():
+        if not isinstance(label, str):
+            raise InputError(f"curves: labels must be strings, got {label!r}")
+        data[label] = _complex_curve(z, f"curves[{label!r}]", f.size)
+    fig, a = _target(ax)
+    if bands:
+        _shade_bands(a, _band_list(bands), "weak coupling (ρ < 1)")
+    for i, (label, z) in enumerate(data.items()):
+        y = np.abs(z)
+        a.plot(f, _positive(y) if log else y, lw=1.6 if i == 0 else 1.2, ls="-" if i == 0 else "--",
+               color=f"C{i}", label=label)
+    if log:
+        a.set_yscale("log")
+    a.set_ylabel(f"|{quantity}| ({unit})")
+    _frequency_axis(a, f, log_frequency)
+    a.legend(loc="best", fontsize="small")
+    if title:
+        a.set_title(title)
+    return fig
+
+
+def _band_list(bands: Any) -> List[Tuple[float, float]]:
+    try:
+        arr = np.asarray(bands, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"bands: expected a list of (f_lo, f_hi) pairs in Hz ({exc})") from None
+    if arr.ndim != 2 or arr.shape[1] != 2 or not np.isfinite(arr).all() or (arr[:, 1] < arr[:, 0]).any():
+        raise InputError(f"bands: expected (f_lo, f_hi) pairs with f_lo <= f_hi, in Hz; got {bands!r}")
+    return [(float(lo), float(hi)) for lo, hi in arr]
+
+
+def amplitude_phase(frequencies: Any, reference: Any, approximation: Any, *,
+                    labels: Sequence[str] = ("complete calculation", "diagonal approximation"),
+                    quantity: str = "acceleration", unit: str = "m/s²", title: Optional[str] = None,
+                    log: bool = True, log_frequency: bool = False, unwrap: bool = False) -> "Figure":
+    """Amplitude and phase (two stacked axes) of an approximation against a reference (Fig. 6).
+
+    The phase is ``angle(z)`` in degrees, in (−180°, 180°] (``unwrap=True``: continuous, by
+    :func:`numpy.unwrap`).
+    """
+    f = _frequencies(frequencies)
+    ref = _complex_curve(reference, "reference", f.size)
+    app = _complex_curve(approximation, "approximation", f.size)
+    names = _labels(labels, "labels", 2)
+    fig, axes = _new_figure(2, 1, figsize=(FIGSIZE[0], FIGSIZE[1] * 1.45))
+    amp, ph = axes[0, 0], axes[1, 0]
+    for z, name, style in ((ref, names[0], dict(color="C0", lw=1.6)),
+                           (app, names[1], dict(color="C3", lw=1.2, ls="--"))):
+        y = np.abs(z)
+        amp.plot(f, _positive(y) if log else y, label=name, **style)
+        angle = np.angle(z)
+        ph.plot(f, np.degrees(np.unwrap(angle) if unwrap else angle), label=name, **style)
+    if log:
+        amp.set_yscale("log")
+    amp.set_ylabel(f"|{quantity}| ({unit})")
+    ph.set_ylabel("phase (°)")
+    if not unwrap:
+        ph.set_ylim(-180, 180)
+        ph.set_yticks([-180, -90, 0, 90, 180])
+    _frequency_axis(ph, f, log_frequency)
+    _grid(amp)
+    amp.legend(loc="best", fontsize="small")
+    if title:
+        amp.set_title(title)
+    return fig
+
+
+def mount_forces(response: "Response", names: Optional[Sequence[str]] = None, *, local: bool = False,
+                 case: Optional[int] = None, title: Optional[str] = None, log: bool = True,
+                 log_frequency: bool = False) -> "Figure":
+    """Force amplitude of each mount on the chassis (N), one axes per mount, three directions.
+
+    ``local=False``: global x, y, z (:attr:`Response.mount_forces`); ``local=True``: the mount's
+    u, v, w axes (:meth:`Response.mount_forces_local`). ``names``: one title per mount (e.g.
+    ``[m.name for m in mounts]``), default "mount 1", "mount 2", ... ``case``: the load case of a
+    :meth:`CoupledModel.load_cases` response (required there).
+    """
+    f = _frequencies(getattr(response, "frequencies", None), "response.frequencies")
+    forces = np.asarray(response.mount_forces_local() if local else response.mount_forces)
+    forces = _case(forces, case, "response.mount_forces") if forces.ndim == 4 else forces
+    if forces.ndim != 3 or forces.shape[0] != f.size or forces.shape[2] != 3:
+        hint = "; pass case= to pick a load case" if forces.ndim == 4 else ""
+        raise InputError(f"response.mount_forces: expected shape ({f.size}, Nm, 3), got {forces.shape}{hint}")
+    n_mounts = forces.shape[1]
+    if n_mounts == 0:
+        raise InputError("response.mount_forces: the response has no mounts")
+    titles = [f"mount {i + 1}" for i in range(n_mounts)] if names is None else _labels(names, "names", n_mounts)
+    ncols = 1 if n_mounts == 1 else 2
+    nrows = (n_mounts + ncols - 1) // ncols
+    fig, axes = _new_figure(nrows, ncols, figsize=(FIGSIZE[0] * (1.0 if ncols == 1 else 1.35),
+                                                   2.6 * nrows + 0.6), sharey=True)
+    directions = ("u", "v", "w") if local else ("x", "y", "z")
+    for m in range(n_mounts):
+        a = axes[m // ncols, m % ncols]
+        for d in range(3):
+            y = np.abs(forces[:, m, d])
+            a.plot(f, _positive(y) if log else y, color=f"C{d}", lw=1.2, label=f"F{directions[d]}")
+        if log:
+            a.set_yscale("log")
+        a.set_title(titles[m], fontsize="medium")
+        if m % ncols == 0:
+            a.set_ylabel("|force| (N)")
+        _frequency_axis(a, f, log_frequency, label=m + ncols >= n_mounts)
+        a.legend(loc="best", fontsize="x-small")
+    for m in range(n_mounts, nrows * ncols):       # an odd count: the empty slot goes, the axes
+        axes[m // ncols, m % ncols].set_visible(False)      # above it shows its frequencies
+        axes[m // ncols - 1, m % ncols].xaxis.set_tick_params(labelbottom=True)
+    fig.suptitle(title or f"Mount forces on the chassis ({'local u, v, w' if local else 'global x, y, z'} axes)")
+    return fig
+
+
+def powertrain_response(response: "Response", *, case: Optional[int] = None, title: Optional[str] = None,
+                        log: bool = True, log_frequency: bool = False) -> "Figure":
+    """Amplitudes of the powertrain CG motion: translations x, y, z (m) and rotations (rad)."""
+    f = _frequencies(getattr(response, "frequencies", None), "response.frequencies")
+    q = np.asarray(response.powertrain)
+    q = _case(q, case, "response.powertrain") if q.ndim == 3 else q
+    if q.shape != (f.size, 6):
+        hint = "; pass case= to pick a load case" if q.ndim == 3 else ""
+        raise InputError(f"response.powertrain: expected shape ({f.size}, 6), got {q.shape}{hint}")
+    fig, axes = _new_figure(2, 1, figsize=(FIGSIZE[0], FIGSIZE[1] * 1.45))
+    for a, cols, names, unit, what in ((axes[0, 0], range(3), ("x", "y", "z"), "m", "translation"),
+                                       (axes[1, 0], range(3, 6), ("θx", "θy", "θz"), "rad", "rotation")):
+        for i, (c, name) in enumerate(zip(cols, names)):
+            y = np.abs(q[:, c])
+            a.plot(f, _positive(y) if log else y, color=f"C{i}", lw=1.2, label=name)
+        if log:
+            a.set_yscale("log")
+        a.set_ylabel(f"|{what}| ({unit})")
+        _grid(a)
+        a.legend(loc="best", fontsize="small")
+    _frequency_axis(axes[1, 0], f, log_frequency)
+    axes[0, 0].set_title(title or "Powertrain motion at the centre of gravity")
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+
+def _check_figure(fig: Any) -> None:
+    if not hasattr(fig, "savefig"):
+        raise InputError(f"fig: expected a matplotlib Figure, got {type(fig).__name__}")
+
+
+def _check_dpi(dpi: Any) -> float:
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(dpi) or dpi <= 0:
+        raise InputError(f"dpi: expected a positive number of dots per inch, got {dpi!r}")
+    return float(dpi)
+
+
+def save(fig: "Figure", path: Any, dpi: float = 150) -> Path:
+    """Write ``fig`` to ``path``; the format follows the suffix (.png, .svg, .pdf, ...). Returns the path.
+
+    The image is exactly ``fig.get_size_inches() * dpi`` pixels (no tight cropping).
+    """
+    _check_figure(fig)
+    dpi = _check_dpi(dpi)
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"path: expected a file path, got {type(path).__name__}")
+    out = Path(path)
+    if not out.suffix:
+        raise InputError(f"path: needs a suffix naming the format (.png, .svg, .pdf), got {str(out)!r}")
+    fig.savefig(out, dpi=dpi)
+    return out
+
+
+def to_png_bytes(fig: "Figure", dpi: float = DPI) -> bytes:
+    """``fig`` as PNG bytes, ``fig.get_size_inches() * dpi`` pixels (for embedding in a report)."""
+    _check_figure(fig)
+    dpi = _check_dpi(dpi)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    return buffer.getvalue()

@@ -1,0 +1,407 @@
+"""Run a case (:mod:`ptcoupling.case`): the sweeps, the agreement between methods, the files.
+
+:func:`run_case` loads the chassis basis, condenses it when the case asks, runs the exact
+solution on the full basis (the reference) and each requested method on the condensed one,
+computes ρ(D) on both, optionally checks against the full FE solution, and writes into the
+output folder:
+
+- ``results.npz``: frequencies, ρ, and every method's outputs, powertrain motion and mount
+  forces (complex arrays, no pickle);
+- ``outputs.csv``, ``spectral_radius.csv``, ``mount_forces.csv``: plain tables for other tools;
+- ``responses/<name>.npz``: each :class:`Response` (``Response.load``), and ``frf.uff``
+  (dataset 58) of the reference when pyuff is installed;
+- ``fig4_spectral_radius.png``, ``fig5_response.png``, ``fig6_diagonal.png``,
+  ``mount_forces.png``, ``powertrain.png``, and ``report.html`` with all of them.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+
+from . import _progress
+from ._native import InputError
+from .basis import ModalBasis
+from .case import Case, CaseError
+from .model import ConvergenceWarning, CoupledModel
+from .response import Response
+
+UNITS = {"displacement": ("m", "rad"), "velocity": ("m/s", "rad/s"), "acceleration": ("m/s²", "rad/s²")}
+
+
+@dataclass
+class StudyResult:
+    """What :func:`run_case` computed and wrote (all arrays over ``frequencies``, Hz)."""
+
+    case: Case
+    basis: ModalBasis
+    condensed: Optional[ModalBasis]
+    frequencies: np.ndarray
+    responses: Dict[str, Response]          # "exact (full basis)", "second_order (condensed)", ...
+    reference: str                          # the key of the reference response
+    rho_full: Optional[np.ndarray]
+    rho_condensed: Optional[np.ndarray]
+    agreement: List[Tuple[str, ...]]        # rows of the agreement table
+    bands: List[Tuple[float, float, str]]   # (f_lo, f_hi, method used there)
+    notes: List[str]
+    mounts: List[Any] = field(default_factory=list)
+    output_names: List[str] = field(default_factory=list)
+    files: Dict[str, Path] = field(default_factory=dict)
+    timings: Dict[str, float] = field(default_factory=dict)
+    direct: Optional[Response] = None
+
+
+def _quantity(response: Response, quantity: str) -> np.ndarray:
+    return {"displacement": response.outputs, "velocity": response.velocity,
+            "acceleration": response.acceleration}[quantity]
+
+
+def _with_damping(basis: ModalBasis, zeta: float) -> ModalBasis:
+    """The same basis with modal damping ratio ζ on every mode (replacing what it had)."""
+    out = basis._derived(basis.shapes, basis.frequencies, np.diag(2.0 * zeta * basis.omega))
+    out.residuals = basis.residuals
+    return out
+
+
+def _load_chassis(case: Case, progress: bool, needed_nodes: List[int]) -> Tuple[ModalBasis, Any]:
+    """(basis, example or None) for the case's chassis source."""
+    name = case.example
+    if name is not None:
+        from . import examples
+        example = examples.city_bus(progress=progress) if name == "city_bus" else examples.beam_validation()
+        return example.basis, example
+    suffix = Path(case.source).suffix.lower()
+    try:
+        if suffix == ".op2":
+            basis = ModalBasis.from_op2(case.source, subcase=case.subcase, nodes=sorted(set(needed_nodes)),
+                                        scale=case.scale)
+        elif suffix in (".uff", ".unv"):
+            basis = ModalBasis.from_uff(case.source)
+        else:
+            basis = ModalBasis.load(case.source)
+    except CaseError:
+        raise
+    except InputError as err:
+        raise CaseError(f"chassis.source: {err}") from None
+    return basis, None
+
+
+def _relative_error(approx: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    scale = np.abs(ref)
+    floor = 1e-300 + 1e-12 * scale.max(axis=0, keepdims=True)
+    return np.abs(approx - ref) / np.maximum(scale, floor)
+
+
+def _error_text(x: float) -> str:
+    """A relative error as a percentage; a diverged series as a plain factor."""
+    return f"{100 * x:.3g} %" if x < 10 else f"{x:.2g}x (diverged)"
+
+
+def _span_text(values: np.ndarray) -> Tuple[str, str]:
+    if values.size == 0:
+        return "-", "-"
+    return _error_text(float(np.median(values))), _error_text(float(values.max()))
+
+
+def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: bool = True) -> StudyResult:
+    """Run ``case`` and write its results, figures and report into ``out_dir`` (created).
+
+    Parameters
+    ----------
+    case : Case
+        From :func:`ptcoupling.case.read_case`.
+    out_dir : str or Path
+        Output folder; existing files of the same names are overwritten.
+    progress : bool, optional
+        Progress on stderr (default: when stderr is a terminal).
+    plots : bool, default True
+        Write the figures and ``report.html`` (needs matplotlib).
+
+    Returns
+    -------
+    StudyResult
+    """
+    show = _progress.enabled(progress)
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"out_dir: cannot create {str(out)!r} ({err.strerror})") from None
+    timings: Dict[str, float] = {}
+    notes: List[str] = []
+    t0 = time.perf_counter()
+
+    with _progress.Progress("chassis", enabled=show) as bar:
+        needed = [m.node for m in (case.mounts or [])] + [n for n, _ in (case.outputs or [])] + \
+                 [n for n, _ in case.chassis_load]
+        basis, example = _load_chassis(case, show, needed)
+        bar.stage(f"{basis!r}")
+    timings["chassis"] = time.perf_counter() - t0
+
+    powertrain = case.powertrain or (example.powertrain if example else None)
+    mounts = case.mounts or (example.mounts if example else None)
+    if case.powertrain_load is None and not case.chassis_load and example is not None:
+        load = example.powertrain_load
+    else:
+        load = case.powertrain_load
+    f = case.frequencies if case.frequencies is not None else example.frequencies
+    outputs = case.outputs or list(example.outputs)
+    names = case.output_names or (["driver seat, vertical"] if case.example == "city_bus" and not case.outputs
+                                  else [f"node {n} component {c}" for n, c in outputs])
+    if case.damping is not None:
+        basis = _with_damping(basis, case.damping)
+        notes.append(f"Modal damping ratio {case.damping:g} on every mode (chassis.damping).")
+    elif not np.any(basis.modal_damping_matrix()):
+        notes.append("The chassis basis has no damping: responses are unbounded at the coupled resonances "
+                     "(set chassis.damping).")
+    for key, value in basis.metadata.items():
+        if key in ("normalisation", "scale", "source"):
+            notes.append(f"Basis {key}: {value}")
+
+    model_of = {}
+
+    def model(b: ModalBasis) -> CoupledModel:
+        key = id(b)
+        if key not in model_of:
+            try:
+                model_of[key] = CoupledModel(powertrain, mounts, b)
+            except InputError as err:
+                raise CaseError(f"mounts: {err}") from None
+        return model_of[key]
+
+    condensed = None
+    if case.selection is not None:
+        s = case.selection
+        dofs = [(m.node, c) for m in mounts for c in (1, 2, 3)] + list(outputs)
+        try:
+            condensed = basis.select(band=s.band, dofs=dofs, threshold=s.threshold, count=s.count,
+                                     weighting=s.weighting)
+        except InputError as err:
+            raise CaseError(f"chassis.select: {err}") from None
+        notes.append(f"Condensed basis: {condensed.selection}.")
+
+    def sweep(b: ModalBasis, method: str) -> Response:
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ConvergenceWarning)
+                r = model(b).frequency_response(f, powertrain_load=load, chassis_load=case.chassis_load or None,
+                                                outputs=outputs, method=method)
+        except CaseError:
+            raise
+        except InputError as err:
+            raise CaseError(f"analysis: {method} failed: {err}") from None
+        for w in caught:
+            notes.append(f"{method}: {w.message}")
+        return r
+
+    responses: Dict[str, Response] = {}
+    t = time.perf_counter()
+    with _progress.Progress("sweeps", enabled=show) as bar:
+        reference = "exact (full basis)"
+        responses[reference] = sweep(basis, "exact")
+        target, tag = (condensed, "condensed") if condensed is not None else (basis, "full basis")
+        for method in case.methods:
+            key = f"{method} ({tag})"
+            if key in responses:
+                continue
+            b = target
+            if method == "diagonal" and not b.is_diagonal_damping:
+                b = b.with_diagonal_damping()
+                notes.append("diagonal: the off-diagonal modal damping terms were dropped (its eq. 40 needs a "
+                             "diagonal β); the other methods keep the full β.")
+            responses[key] = sweep(b, method)
+            bar.stage(key)
+        rho_full = rho_cond = None
+        if case.spectral_radius:
+            rho_full = model(basis).spectral_radius(f)
+            rho_cond = model(condensed).spectral_radius(f) if condensed is not None else None
+            bar.stage("spectral radius")
+    timings["sweeps"] = time.perf_counter() - t
+
+    direct = None
+    if case.direct_check:
+        t = time.perf_counter()
+        f_check = np.linspace(f[0], f[-1], case.direct_check)
+        direct = example.direct_response(f_check, progress=show) if case.example == "city_bus" else \
+            example.direct_response(f_check)
+        timings["direct"] = time.perf_counter() - t
+
+    # Agreement with the reference, split at rho = 1 (weak / strong coupling).
+    ref_q = _quantity(responses[reference], case.quantity)
+    rho = rho_cond if rho_cond is not None else rho_full
+    weak = rho < 1 if rho is not None else np.ones(f.size, dtype=bool)
+    agreement: List[Tuple[str, ...]] = []
+    for key, r in responses.items():
+        if key == reference:
+            continue
+        err = _relative_error(_quantity(r, case.quantity), ref_q)
+        for j, name in enumerate(names):
+            agreement.append((key, reference, name, *_span_text(err[weak, j]), *_span_text(err[~weak, j])))
+    if direct is not None:
+        check = model(basis).frequency_response(direct.frequencies, powertrain_load=load,
+                                                chassis_load=case.chassis_load or None, outputs=outputs)
+        err = _relative_error(check.outputs, direct.outputs)
+        weak_check = (model(basis).spectral_radius(direct.frequencies) < 1 if rho is not None
+                      else np.ones(direct.frequencies.size, dtype=bool))
+        for j, name in enumerate(names):
+            agreement.append((f"exact (full basis), {direct.frequencies.size} frequencies", "direct FE solution",
+                              name, *_span_text(err[weak_check, j]), *_span_text(err[~weak_check, j])))
+
+    bands: List[Tuple[float, float, str]] = []
+    if rho is not None:
+        from .plots import method_bands
+        bands = method_bands(f, rho,
+                             weak="weak coupling (ρ < 1): the Neumann series converges; the second-order and "
+                                  "diagonal approximations (eqs. 36-40) apply",
+                             strong="strong coupling (ρ ≥ 1): the exact solution (eq. 25); the series diverges")
+
+    result = StudyResult(case=case, basis=basis, condensed=condensed, frequencies=f, responses=responses,
+                         reference=reference, rho_full=rho_full, rho_condensed=rho_cond, agreement=agreement,
+                         bands=bands, notes=notes, mounts=list(mounts), output_names=names, timings=timings,
+                         direct=direct)
+    t = time.perf_counter()
+    _write_tables(result, out, names)
+    if plots:
+        with _progress.Progress("figures and report", enabled=show):
+            _write_figures(result, out, names)
+    timings["files"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    return result
+
+
+def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
+    f = result.frequencies
+    case = result.case
+    arrays: Dict[str, np.ndarray] = {"frequencies_hz": f}
+    if result.rho_full is not None:
+        arrays["spectral_radius_full"] = result.rho_full
+    if result.rho_condensed is not None:
+        arrays["spectral_radius_condensed"] = result.rho_condensed
+    (out / "responses").mkdir(exist_ok=True)
+    for i, (key, r) in enumerate(result.responses.items()):
+        slug = key.replace(" (", "_").replace(")", "").replace(" ", "_")
+        arrays[f"{slug}_outputs"] = r.outputs
+        arrays[f"{slug}_powertrain"] = r.powertrain
+        arrays[f"{slug}_mount_forces"] = r.mount_forces
+        path = out / "responses" / f"{slug}.npz"
+        r.save(path)
+        result.files[f"response {key}"] = path
+    np.savez(out / "results.npz", **arrays)
+    result.files["results"] = out / "results.npz"
+
+    unit = UNITS[case.quantity][0]
+    with open(out / "outputs.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        header = ["frequency_hz"]
+        for key in result.responses:
+            for name in names:
+                header += [f"{name} | {key} | |{case.quantity}| ({unit})", f"{name} | {key} | phase (deg)"]
+        w.writerow(header)
+        cols = []
+        for r in result.responses.values():
+            q = _quantity(r, case.quantity)
+            for j in range(len(names)):
+                cols += [np.abs(q[:, j]), np.degrees(np.angle(q[:, j]))]
+        for i in range(f.size):
+            w.writerow([f"{f[i]:.9g}"] + [f"{c[i]:.9g}" for c in cols])
+    result.files["outputs"] = out / "outputs.csv"
+
+    if result.rho_full is not None:
+        with open(out / "spectral_radius.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["frequency_hz", "rho_full"] + (["rho_condensed"] if result.rho_condensed is not None else []))
+            for i in range(f.size):
+                row = [f"{f[i]:.9g}", f"{result.rho_full[i]:.9g}"]
+                if result.rho_condensed is not None:
+                    row.append(f"{result.rho_condensed[i]:.9g}")
+                w.writerow(row)
+        result.files["spectral_radius"] = out / "spectral_radius.csv"
+
+    ref = result.responses[result.reference]
+    mounts = _mount_names(result)
+    with open(out / "mount_forces.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frequency_hz"] + [f"{m} | F{a} | {p}" for m in mounts for a in "xyz"
+                                       for p in ("|F| (N)", "phase (deg)")])
+        forces = ref.mount_forces
+        for i in range(f.size):
+            row = [f"{f[i]:.9g}"]
+            for m in range(forces.shape[1]):
+                for a in range(3):
+                    row += [f"{abs(forces[i, m, a]):.9g}", f"{np.degrees(np.angle(forces[i, m, a])):.9g}"]
+            w.writerow(row)
+    result.files["mount_forces"] = out / "mount_forces.csv"
+
+    try:
+        import pyuff  # noqa: F401
+    except ImportError:
+        result.notes.append("frf.uff not written: pyuff is not installed (pip install ptcoupling[uff]).")
+    else:
+        ref.to_uff(out / "frf.uff", quantity=case.quantity)
+        result.files["uff"] = out / "frf.uff"
+
+
+def _mount_names(result: StudyResult) -> List[str]:
+    return [m.name or f"mount {i + 1}" for i, m in enumerate(result.mounts)]
+
+
+def _write_figures(result: StudyResult, out: Path, names: List[str]) -> None:
+    from . import plots
+    from .report import write_report
+
+    case, f = result.case, result.frequencies
+    unit = UNITS[case.quantity][0 if result.responses[result.reference].output_labels[0][1] <= 3 else 1]
+    figures = []
+
+    def add(caption: str, fig: Any, filename: str) -> None:
+        # Rendered once: the same PNG goes to its file and into the report.
+        png = plots.to_png_bytes(fig)
+        path = out / filename
+        path.write_bytes(png)
+        result.files[filename] = path
+        figures.append((caption, png))
+
+    if result.rho_full is not None:
+        add("Spectral radius ρ(D) of the coupling matrix (the paper's Fig. 4): weak coupling where ρ < 1 "
+            "(shaded), full against condensed basis.",
+            plots.spectral_radius(f, result.rho_full, result.rho_condensed), "fig4_spectral_radius.png")
+    ref = result.responses[result.reference]
+    curves = {result.reference: _quantity(ref, case.quantity)[:, 0]}
+    for key, r in result.responses.items():
+        if key != result.reference and not key.startswith("neumann"):
+            curves[key] = _quantity(r, case.quantity)[:, 0]
+    add(f"{names[0]}: {case.quantity} of each method (the paper's Fig. 5).",
+        plots.response_comparison(f, curves, quantity=case.quantity, unit=unit, title=names[0]), "fig5_response.png")
+    diag = next((k for k in result.responses if k.startswith("diagonal")), None)
+    if diag is not None:
+        add(f"{names[0]}: amplitude and phase of the diagonal approximation against the complete calculation "
+            "(the paper's Fig. 6).",
+            plots.amplitude_phase(f, curves[result.reference], _quantity(result.responses[diag], case.quantity)[:, 0],
+                                  labels=(result.reference, diag)), "fig6_diagonal.png")
+    mount_names = _mount_names(result)
+    add("Force of each mount on the chassis (reference solution), global axes.",
+        plots.mount_forces(ref, names=mount_names), "mount_forces.png")
+    add("Powertrain motion at its centre of gravity (reference solution).",
+        plots.powertrain_response(ref), "powertrain.png")
+
+    settings = dict(case.settings)
+    settings["chassis basis"] = repr(result.basis)
+    if result.condensed is not None:
+        settings["condensed basis"] = repr(result.condensed)
+    settings["frequencies"] = f"{f.size} from {f[0]:g} to {f[-1]:g} Hz"
+    for key, value in result.timings.items():
+        settings[f"time: {key}"] = f"{value:.2f} s"
+    header = ("method", "against", "output", "median error, ρ < 1", "max error, ρ < 1",
+              "median error, ρ ≥ 1", "max error, ρ ≥ 1")
+    notes = list(result.notes) + [f"Agreement: relative error of the outputs' {case.quantity} against the "
+                                  f"reference, split where ρ(D) of the basis used is below or above 1."]
+    path = write_report(out / "report.html", case.title, settings=settings, figures=figures,
+                        agreement=(list(header), [list(r) for r in result.agreement]), bands=result.bands,
+                        notes=notes)
+    result.files["report"] = Path(path)

@@ -1,0 +1,242 @@
+"""Case files (ptcoupling.case) and the command line (ptcoupling.cli).
+
+The case errors: each wrong or missing field gives a CaseError naming the field and what was
+expected. The whole path TOML -> model -> results.npz is checked against the full physical FE
+solution (fe.direct_response) on the full modal basis, where the modal solution is exact.
+"""
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ptcoupling as ptc
+from ptcoupling import cli
+from ptcoupling.case import CaseError, read_case
+
+GOOD = """
+title = "t"
+[chassis]
+source = "basis.npz"
+[powertrain]
+mass = 150.0
+cg = [1.5, 0.05, 0.25]
+inertia = [[6, 0.3, 0], [0.3, 8, 0.2], [0, 0.2, 9]]
+[[mounts]]
+position = [1.0, -0.4, 0.0]
+node = 5
+stiffness = [1.5e5, 1.5e5, 3e5]
+damping = [60, 60, 120]
+[loads]
+powertrain = [0, 0, 100, 20, 0, 0]
+[frequencies]
+start = 1.0
+stop = 100.0
+count = 5
+[[outputs]]
+node = 232
+component = 3
+"""
+
+
+@pytest.fixture
+def folder(tmp_path):
+    """A folder with a basis file the case can point at."""
+    basis = ptc.ModalBasis(np.eye(6 * 300)[:, :3], [1.0, 2.0, 3.0], damping=0.01)
+    basis.save(tmp_path / "basis.npz")
+    return tmp_path
+
+
+def case_error(folder, text):
+    path = folder / "case.toml"
+    path.write_text(textwrap.dedent(text))
+    with pytest.raises(CaseError) as err:
+        read_case(path)
+    return str(err.value)
+
+
+def edit(old, new, text=GOOD):
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('mass = 150.0', 'mass = "heavy"', "powertrain.mass: expected a number in kg, got the string 'heavy'"),
+    ('mass = 150.0', 'mass = -1.0', "powertrain.mass: expected a number > 0 in kg"),
+    ('mass = 150.0\n', '', "powertrain.mass: missing (required)"),
+    ('cg = [1.5, 0.05, 0.25]', 'cg = [1.5, 0.05]', "powertrain.cg: expected a list of 3 numbers in m, got a list of 2"),
+    ('inertia = [[6, 0.3, 0], [0.3, 8, 0.2], [0, 0.2, 9]]', 'inertia = [[6, 0, 0], [0, 8, 0], [0, 0, "x"]]',
+     "powertrain.inertia[2][2]: expected a number in kg m²"),
+    ('inertia = [[6, 0.3, 0], [0.3, 8, 0.2], [0, 0.2, 9]]', 'inertia = [[6, 0, 0], [0, 8, 0], [0, 0, -9]]',
+     "powertrain: inertia"),
+    ('stiffness = [1.5e5, 1.5e5, 3e5]', 'stiffness = [1.5e5, 3e5]',
+     "mounts[0].stiffness: expected a list of 3 numbers in N/m"),
+    ('stiffness = [1.5e5, 1.5e5, 3e5]', 'stiffness = [1.5e5, -1, 3e5]',
+     "mounts[0].stiffness[1]: expected a number >= 0 in N/m, got -1"),
+    ('stiffness = [1.5e5, 1.5e5, 3e5]\n', '', "mounts[0].stiffness: missing (required), in N/m"),
+    ('stiffness = [1.5e5, 1.5e5, 3e5]', 'stiffness = { frequencies = [0, 10], values = [[1, 2, 3]] }',
+     "mounts[0].stiffness.values: expected 2 entries (one per frequency)"),
+    ('node = 5\n', 'node = 5.5\n', "mounts[0].node: expected an integer, got the number 5.5"),
+    ('damping = [60, 60, 120]', 'damping = [60, 60, 120]\naxes = [[1, 0, 0], [0, 1, 0], [0, 1, 0]]',
+     "mounts[0]: axes"),
+    ('damping = [60, 60, 120]', 'dampng = [60, 60, 120]', "mounts[0].dampng: unknown field; did you mean 'damping'?"),
+    ('[[outputs]]', '[analysis]\nmethod = ["exact"]\n[[outputs]]',
+     "analysis.method: unknown field; did you mean 'methods'?"),
+    ('[[outputs]]', '[analysis]\nmethods = ["exact", "fast"]\n[[outputs]]', "analysis.methods: unknown method 'fast'"),
+    ('[[outputs]]', '[analysis]\nquantity = "jerk"\n[[outputs]]',
+     "analysis.quantity: expected one of 'displacement', 'velocity', 'acceleration', got 'jerk'"),
+    ('[[outputs]]', '[analysis]\ndirect_check = 4\n[[outputs]]', "analysis.direct_check: the full FE solution needs"),
+    ('component = 3', 'component = 7', "outputs[0].component: expected 1..6"),
+    ('stop = 100.0', 'stop = 0.5', "frequencies.stop: expected stop >= start (1 Hz), got 0.5 Hz"),
+    ('count = 5', 'count = 5\nvalues = [1, 2]', "give either frequencies.values or start/stop/count"),
+    ('count = 5', 'count = 0', "frequencies.count: expected an integer >= 1, got 0"),
+    ('start = 1.0', 'start = 0.0\nspacing = "log"', "frequencies.start: expected a number > 0 in Hz with spacing = 'log'"),
+    ('powertrain = [0, 0, 100, 20, 0, 0]', 'powertrain = [0, 0, 100]',
+     "loads.powertrain: expected a list of 6 numbers in N and N m"),
+    ('powertrain = [0, 0, 100, 20, 0, 0]', 'powertrain = { imag = [0, 0, 1, 0, 0, 0] }',
+     "loads.powertrain.real: missing (required)"),
+    ('powertrain = [0, 0, 100, 20, 0, 0]', '', "loads: expected loads.powertrain and/or [[loads.chassis]]"),
+    ('source = "basis.npz"', 'source = "missing.npz"', "chassis.source: file"),
+    ('source = "basis.npz"', 'source = "basis.txt"', "chassis.source: expected a modal basis file"),
+    ('source = "basis.npz"', 'source = "example:truck"', "chassis.source: unknown example 'truck'"),
+    ('source = "basis.npz"', 'source = "basis.npz"\nsubcase = 2', "chassis.subcase: only for OP2 sources"),
+    ('source = "basis.npz"', 'source = "basis.npz"\n[chassis.select]\nthreshold = 2.0',
+     "chassis.select.threshold: expected a participation in 0..1"),
+    ('[powertrain]', 'extra = 1\n[powertrain]', "chassis.extra: unknown field"),
+    ('title = "t"', 'title = "t"\ncolour = "red"', "colour: unknown field"),
+    ('[powertrain]\nmass = 150.0\ncg = [1.5, 0.05, 0.25]\ninertia = [[6, 0.3, 0], [0.3, 8, 0.2], [0, 0.2, 9]]\n', '',
+     "powertrain: missing (required)"),
+])
+def test_case_errors_name_the_field(folder, old, new, message):
+    assert message in case_error(folder, edit(old, new))
+
+
+def test_invalid_toml_says_where(folder):
+    message = case_error(folder, GOOD.replace("mass = 150.0", "mass = = 150.0"))
+    assert "not valid TOML" in message and "line" in message
+
+
+def test_missing_case_file(tmp_path):
+    with pytest.raises(CaseError, match="case file: .* does not exist"):
+        read_case(tmp_path / "none.toml")
+
+
+def test_case_values_reach_the_objects(folder):
+    """Table-valued stiffness, complex loads, chassis loads and a log grid, against the same
+    objects built directly in Python."""
+    text = edit('stiffness = [1.5e5, 1.5e5, 3e5]',
+                'stiffness = { frequencies = [0, 50, 100], values = [[1e5, 1e5, 2e5], [2e5, 2e5, 3e5], 4e5] }')
+    text = edit('powertrain = [0, 0, 100, 20, 0, 0]',
+                'powertrain = { real = [0, 0, 100, 20, 0, 0], imag = [0, 5, 0, 0, 0, 1] }\n'
+                '[[loads.chassis]]\nnode = 3\ncomponent = 2\nvalue = { real = 1.0, imag = -2.0 }', text)
+    text = edit('count = 5', 'count = 5\nspacing = "log"', text)
+    path = folder / "case.toml"
+    path.write_text(text)
+    case = read_case(path)
+    table = ptc.Table([0, 50, 100], [[1e5, 1e5, 2e5], [2e5, 2e5, 3e5], [4e5, 4e5, 4e5]])
+    want = ptc.Mount([1.0, -0.4, 0.0], table, damping=[60, 60, 120], node=5)
+    f = np.array([3.0, 25.0, 75.0])
+    np.testing.assert_array_equal(case.mounts[0].complex_stiffness(f), want.complex_stiffness(f))
+    np.testing.assert_array_equal(case.powertrain_load, [0, 5j, 100, 20, 0, 1j])
+    assert case.chassis_load == {(3, 2): 1 - 2j}
+    np.testing.assert_allclose(case.frequencies, np.geomspace(1, 100, 5), rtol=1e-15)
+    assert case.frequencies[0] == 1.0 and case.frequencies[-1] == 100.0
+
+
+def _beam_case_text(example, source):
+    """The beam_validation example written out as a case file of its own (no example defaults)."""
+    pt = example.powertrain
+    lines = [f'title = "beam as a case file"', "[chassis]", f'source = "{source}"', "[powertrain]",
+             f"mass = {pt.mass!r}", f"cg = {pt.cg.tolist()!r}", f"inertia = {pt.inertia.tolist()!r}"]
+    for m in example.mounts:
+        lines += ["[[mounts]]", f'name = "{m.name}"', f"position = {m.position.tolist()!r}", f"node = {m.node}",
+                  f"stiffness = {np.asarray(m.stiffness).tolist()!r}", f"damping = {np.asarray(m.damping).tolist()!r}",
+                  f"axes = {m.axes.tolist()!r}"]
+    load = example.powertrain_load
+    lines += ["[loads]", f"powertrain = {{ real = {load.real.tolist()!r}, imag = {load.imag.tolist()!r} }}",
+              "[frequencies]", "values = [3.0, 17.5, 42.0, 88.0]"]
+    for node, comp in example.outputs:
+        lines += ["[[outputs]]", f"node = {node}", f"component = {comp}"]
+    lines += ["[analysis]", 'methods = ["exact", "second_order"]', 'quantity = "displacement"']
+    return "\n".join(lines) + "\n"
+
+
+def test_case_run_equals_the_full_fe_solution(tmp_path):
+    """TOML -> basis file -> model -> results.npz, on the full modal basis (228 modes), against
+    the physical solution of the whole FE model: exact to round-off."""
+    example = ptc.examples.beam_validation(max_frequency=None)
+    example.basis.save(tmp_path / "beam.npz")
+    (tmp_path / "case.toml").write_text(_beam_case_text(example, "beam.npz"))
+    from ptcoupling.study import run_case
+    result = run_case(read_case(tmp_path / "case.toml"), tmp_path / "out", progress=False, plots=False)
+    direct = example.direct_response([3.0, 17.5, 42.0, 88.0])
+    with np.load(tmp_path / "out" / "results.npz", allow_pickle=False) as data:
+        got = data["exact_full_basis_outputs"]
+        np.testing.assert_array_equal(data["frequencies_hz"], [3.0, 17.5, 42.0, 88.0])
+    err = np.abs(got - direct.outputs).max() / np.abs(direct.outputs).max()
+    assert err < 1e-8
+    np.testing.assert_allclose(result.responses["exact (full basis)"].mount_forces, direct.mount_forces,
+                               rtol=1e-7, atol=1e-8 * np.abs(direct.mount_forces).max())
+    rows = (tmp_path / "out" / "outputs.csv").read_text().splitlines()
+    assert len(rows) == 5 and rows[0].startswith("frequency_hz")
+    amp = np.array([float(r.split(",")[1]) for r in rows[1:]])
+    np.testing.assert_allclose(amp, np.abs(direct.outputs[:, 0]), rtol=1e-7)
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "ptcoupling", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+
+
+def test_cli_error_is_one_line_naming_the_field(folder):
+    path = folder / "case.toml"
+    path.write_text(edit('mass = 150.0', 'mass = "heavy"'))
+    done = run_cli("run", str(path), "-o", str(folder / "out"))
+    assert done.returncode == 2
+    assert done.stderr.strip() == ("ptcoupling: error: powertrain.mass: expected a number in kg, "
+                                   "got the string 'heavy'")
+    done = run_cli("check", str(path))
+    assert done.returncode == 2 and "powertrain.mass" in done.stderr
+
+
+def test_cli_check_and_print_case(folder):
+    path = folder / "case.toml"
+    path.write_text(GOOD)
+    done = run_cli("check", str(path))
+    assert done.returncode == 0 and "ok" in done.stdout
+    done = run_cli("demo", "--print-case")
+    assert done.returncode == 0
+    case = read_case("demo.toml", text=done.stdout)
+    assert case.example == "city_bus" and case.selection.count == 50 and case.direct_check == 12
+
+
+def test_cli_info_on_a_saved_basis(folder):
+    done = run_cli("info", str(folder / "basis.npz"))
+    assert done.returncode == 0, done.stderr
+    assert "nodes: 300" in done.stdout and "modes: 3, 1-3 Hz" in done.stdout
+    done = run_cli("info", str(folder / "nothing.op2"))
+    assert done.returncode == 2 and "does not exist" in done.stderr
+
+
+def test_cli_demo_beam_writes_everything(tmp_path):
+    """The small demo end to end: every file, and its agreement figures equal a recomputation."""
+    done = run_cli("demo", "--example", "beam_validation", "-o", str(tmp_path / "out"), "--quiet")
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "out"
+    for name in ("results.npz", "outputs.csv", "spectral_radius.csv", "mount_forces.csv", "report.html",
+                 "fig4_spectral_radius.png", "fig5_response.png", "fig6_diagonal.png", "mount_forces.png",
+                 "powertrain.png", "responses/exact_full_basis.npz"):
+        assert (out / name).is_file(), name
+    example = ptc.examples.beam_validation()
+    with np.load(out / "results.npz", allow_pickle=False) as data:
+        f = data["frequencies_hz"]
+        rho = data["spectral_radius_full"]
+        exact = data["exact_full_basis_outputs"]
+    np.testing.assert_array_equal(f, example.frequencies)
+    np.testing.assert_allclose(rho, example.model().spectral_radius(f), rtol=1e-12)
+    loaded = ptc.Response.load(out / "responses" / "exact_full_basis.npz")
+    np.testing.assert_array_equal(loaded.outputs, exact)
+    assert "rho(D) full basis: max" in done.stdout
