@@ -240,3 +240,14 @@ def test_cli_demo_beam_writes_everything(tmp_path):
     loaded = ptc.Response.load(out / "responses" / "exact_full_basis.npz")
     np.testing.assert_array_equal(loaded.outputs, exact)
     assert "rho(D) full basis: max" in done.stdout
+
+
+def test_readme_case_file_is_valid(folder):
+    """The README's case-file example, pointed at a basis file that exists, reads without error."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    start = text.index("```toml") + len("```toml")
+    block = text[start:text.index("```", start)].replace('"chassis.op2"', '"basis.npz"')
+    (folder / "readme.toml").write_text(block)
+    case = read_case(folder / "readme.toml")
+    assert case.mounts[0].node == 1201 and case.outputs == [(4401, 3)] and case.frequencies.size == 400
+    assert case.selection.count == 60 and case.damping == 0.02

@@ -193,14 +193,15 @@ class ModalBasis:
 
     @classmethod
     def from_uff(cls, path: Any, **options: Any) -> "ModalBasis":
-        """Read a Universal File (datasets 15/2411 nodes, 55 modes; needs the ``uff`` extra);
-        see :func:`ptcoupling.io.uff.read_uff_basis`."""
+        """Read a Universal File (datasets 15/2411 nodes, 55 modes, 164 units; needs the ``uff``
+        extra); see :func:`ptcoupling.io.uff.read_uff_basis` for the options."""
         from .io.uff import read_uff_basis
         return read_uff_basis(path, **options)
 
     def to_uff(self, path: Any, **options: Any) -> None:
-        """Write the basis as Universal File datasets 2411 and 55; see
-        :func:`ptcoupling.io.uff.write_uff_basis`."""
+        """Write the basis as Universal File datasets 164, 2411 and 55; see
+        :func:`ptcoupling.io.uff.write_uff_basis`. Dataset 55's fixed E13.5 fields hold 6
+        significant digits: use :meth:`save` for a lossless copy."""
         from .io.uff import write_uff_basis
         write_uff_basis(self, path, **options)
 

@@ -89,8 +89,10 @@ class Response:
         return np.einsum("mdk,fmd...->fmk...", self._mount_axes, self.mount_forces)
 
     def to_uff(self, path: Any, **options: Any) -> None:
-        """Write the output FRFs as Universal File dataset 58 (double precision; needs the
-        ``uff`` extra); see :func:`ptcoupling.io.uff.write_uff_response`."""
+        """Write the outputs as Universal File dataset 58b (binary, IEEE double precision), one
+        dataset per output (and load case); see :func:`ptcoupling.io.uff.write_uff_response` for
+        ``quantity``, ``function`` ("spectrum" or "frf") and ``reference``. Reading it back
+        needs the ``uff`` extra; writing does not."""
         from .io.uff import write_uff_response
         write_uff_response(self, path, **options)
 

@@ -1,0 +1,79 @@
+"""`ptcoupling demo -o out/` (the README's main job): the city bus end to end.
+
+Runs the command as a user would, then checks its files against independent computations:
+ρ(D) against the eigenvalues of the dense coupling matrix D, the exact outputs against the
+dense solve of eq. 25 (tests/reference.py style: numpy on the paper's blocks), the CSV against
+the npz, and the report rendered by headless chromium with every figure.
+"""
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ptcoupling as ptc
+from test_report import rendered_count
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    run = subprocess.run([sys.executable, "-m", "ptcoupling", "demo", "-o", str(out), "--quiet"],
+                         capture_output=True, text=True, timeout=1800)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return out, run.stdout
+
+
+def test_demo_writes_every_file(demo):
+    out, stdout = demo
+    for name in ("results.npz", "outputs.csv", "spectral_radius.csv", "mount_forces.csv", "report.html",
+                 "fig4_spectral_radius.png", "fig5_response.png", "fig6_diagonal.png", "mount_forces.png",
+                 "powertrain.png", "responses/exact_full_basis.npz", "responses/second_order_condensed.npz",
+                 "responses/diagonal_condensed.npz"):
+        assert (out / name).is_file(), name
+    assert "64146 DOF" in stdout and "vs direct FE solution" in stdout
+
+
+def test_demo_results_against_the_dense_coupling_matrix(demo):
+    out, _ = demo
+    bus = ptc.examples.city_bus(progress=False)
+    model = bus.model()
+    with np.load(out / "results.npz", allow_pickle=False) as data:
+        f = data["frequencies_hz"]
+        rho = data["spectral_radius_full"]
+        exact = data["exact_full_basis_outputs"]
+    np.testing.assert_array_equal(f, bus.frequencies)
+    row = bus.basis.row(*bus.outputs[0])
+    phi_out = bus.basis.shapes[row]
+    for i in (0, 150, 400, 590):
+        cm = model.coupling_matrix(f[i])
+        assert abs(rho[i] - np.abs(np.linalg.eigvals(cm.D)).max()) <= 1e-9 * rho[i]
+        # The exact solution by a dense solve of (I - D) x = x0, x0 = [Z^p F; 0] (eqs. 29-31).
+        n = cm.Zc.shape[0]
+        x0 = np.concatenate([cm.Zp @ bus.powertrain_load, np.zeros(n)])
+        q = np.linalg.solve(np.eye(6 + n) - cm.D, x0)[6:]
+        want = phi_out @ q
+        assert abs(exact[i, 0] - want) <= 1e-8 * abs(want)
+
+
+def test_demo_csv_matches_the_npz(demo):
+    out, _ = demo
+    with open(out / "outputs.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], np.array(rows[1:], dtype=float)
+    with np.load(out / "results.npz", allow_pickle=False) as data:
+        exact = data["exact_full_basis_outputs"][:, 0]
+        f = data["frequencies_hz"]
+    col = header.index("driver seat, vertical | exact (full basis) | |acceleration| (m/s²)")
+    np.testing.assert_allclose(body[:, 0], f, rtol=1e-8)
+    np.testing.assert_allclose(body[:, col], (2 * np.pi * f) ** 2 * np.abs(exact), rtol=1e-8)
+
+
+def test_demo_report_renders_every_figure(demo, tmp_path):
+    out, _ = demo
+    rendered, total = rendered_count(tmp_path, out / "report.html")
+    assert total == 5 and rendered == total
