@@ -6,3 +6,7 @@
 
 Each module imports its library on first use, so ``import ptcoupling`` needs numpy and scipy only.
 """
+
+from .op2 import NonSIUnitsWarning  # noqa: E402  (numpy only; pyNastran loads on first read)
+
+__all__ = ["NonSIUnitsWarning"]
