@@ -34,19 +34,29 @@ def main(argv=None):
         print(line)
     print("F = %d frequencies, 1 output DOF, best of %d repeats x %d rounds"
           % (args.freqs, args.repeat, args.rounds))
-    rows, checks = [], []
+    rows, checks, mem = [], [], []
     for n in args.n:
         inp = sweep.build_inputs(n, args.freqs)
         model = sweep.setup_ptc(inp)
         freqs, outs = inp["freqs"], [inp["output"]]
         eye = np.eye(6)
 
+        calls = {"1 case, frequency_response": lambda: model.frequency_response(freqs, powertrain_load=sweep.LOAD,
+                                                                                   outputs=outs),
+                 "6 cases, load_cases": lambda: model.load_cases(freqs, eye, outputs=outs),
+                 "1 case, outputs only": lambda: model.load_cases(freqs, sweep.LOAD[:, None], outputs=outs,
+                                                                  modal=False),
+                 "6 cases, outputs only": lambda: model.load_cases(freqs, eye, outputs=outs, modal=False)}
+        for label, call in calls.items():
+            mem.append(sweep.memory_target("n = %d, %s" % (n, label), call,
+                                           [inp["phi"], inp["modal_hz"], freqs, eye], args.freqs))
+
         def one():
-            r = model.frequency_response(freqs, powertrain_load=sweep.LOAD, outputs=outs)
+            r = calls["1 case, frequency_response"]()
             return r.modal, r.outputs
 
         def six():
-            r = model.load_cases(freqs, eye, outputs=outs)
+            r = calls["6 cases, load_cases"]()
             return r.modal, r.outputs
 
         def separate():
@@ -54,12 +64,10 @@ def main(argv=None):
             return np.stack([r.modal for r in rs], axis=-1), np.stack([r.outputs for r in rs], axis=-1)
 
         def one_outputs():
-            r = model.load_cases(freqs, sweep.LOAD[:, None], outputs=outs, modal=False)
-            return None, r.outputs
+            return None, calls["1 case, outputs only"]().outputs
 
         def six_outputs():
-            r = model.load_cases(freqs, eye, outputs=outs, modal=False)
-            return None, r.outputs
+            return None, calls["6 cases, outputs only"]().outputs
 
         fns = {"one": one, "six": six, "separate": separate, "one_outputs": one_outputs, "six_outputs": six_outputs}
         best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
@@ -84,6 +92,9 @@ def main(argv=None):
     for r in rows:
         print("| " + " | ".join(r) + " |")
     print()
+    for line, _ in mem:
+        print("- " + line)
+    print("- " + sweep.MEMORY_NOTE)
     ok = True
     for n, ratio, ratio_out, diff in checks:
         if diff > 1e-10:

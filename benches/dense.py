@@ -64,7 +64,7 @@ def main(argv=None):
     print("Full β, dense (6+n) LU per frequency; best of %d repeats x %d rounds; numpy: %d Python threads, %s"
           % (args.repeat, args.rounds, threads, blas))
     pool = sweep.ChunkPool(threads)
-    rows, checks = [], []
+    rows, checks, mem = [], [], []
     for n in args.n:
         nf = args.freqs or (2000 if n <= 150 else 400 if n <= 400 else 24)
         inp = sweep.build_inputs(n, nf)
@@ -76,10 +76,14 @@ def main(argv=None):
         freqs = inp["freqs"]
         chunk = sweep.default_dense_chunk(n, nf, threads)
 
-        def ptc_run():
-            r = model.frequency_response(freqs, powertrain_load=sweep.LOAD, outputs=[inp["output"]])
-            return r.modal
+        def ptc_response():
+            return model.frequency_response(freqs, powertrain_load=sweep.LOAD, outputs=[inp["output"]])
 
+        def ptc_run():
+            return ptc_response().modal
+
+        mem.append(sweep.memory_target("n = %d, ptcoupling dense" % n, ptc_response,
+                                       [inp["phi"], inp["modal_hz"], beta, freqs], nf))
         fns = {"ptc": ptc_run, "numpy": lambda: sweep.run_dense(mm, dm, freqs, chunk, pool)[1]}
         best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
         diff = sweep.rel_diff(result["numpy"], result["ptc"])
@@ -94,6 +98,9 @@ def main(argv=None):
     for r in rows:
         print("| " + " | ".join(r) + " |")
     print()
+    for line, _ in mem:
+        print("- " + line)
+    print("- " + sweep.MEMORY_NOTE)
     ok = True
     for n, ratio, diff in checks:
         if diff > 1e-10:

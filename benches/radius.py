@@ -129,7 +129,7 @@ def main(argv=None):
     print("ρ(D) over F = %d frequencies %.1f-%.1f Hz, N = %d, 3 mounts; best of %d repeats x %d rounds; "
           "numpy: %d Python threads, %s" % (nf, sweep.F_MIN, sweep.F_MAX, sweep.N_DOF, repeat, rounds, threads, blas))
     pool = sweep.ChunkPool(threads)
-    rows, checks = [], []
+    rows, checks, mem = [], [], []
     for n in args.n:
         inp = sweep.build_inputs(n, nf)
         mm = sweep.model_matrices(inp)
@@ -142,6 +142,8 @@ def main(argv=None):
                "woodbury": lambda: run_woodbury(mm, cm, freqs, chunk, pool)}
         if n <= args.dense_max_n:
             fns["dense"] = lambda: run_dense_b(mm, freqs, dchunk, pool)
+        mem.append(sweep.memory_target("n = %d, %s" % (n, NAMES["ptc"]), fns["ptc"],
+                                       [inp["phi"], inp["modal_hz"], freqs], nf))
         best, result = sweep.best_of_rounds(fns, rounds, repeat)
         ref = result["ptc"]
         for v in ("ptc", "dense", "woodbury"):
@@ -162,6 +164,9 @@ def main(argv=None):
     for r in rows:
         print("| " + " | ".join(r) + " |")
     print()
+    for line, _ in mem:
+        print("- " + line)
+    print("- " + sweep.MEMORY_NOTE)
     ok = True
     for n, v, ratio, diff in checks:
         if diff > 1e-10:

@@ -35,6 +35,7 @@ Memory: each worker builds its inputs, resets the kernel's peak-RSS counter (/pr
 """
 
 import argparse
+import gc
 import json
 import os
 import platform
@@ -471,6 +472,102 @@ def best_of_rounds(fns, rounds, repeat):
                 best[name] = min(best.get(name, float("inf")), time.perf_counter() - t0)
                 result[name] = res
     return best, result
+
+
+# --------------------------------------------------------------------------------------------
+# Peak memory of one ptcoupling call, for the in-process benchmarks (issue 5, target 6)
+# --------------------------------------------------------------------------------------------
+def peak_rss_kib():
+    """VmHWM (KiB): peak resident set since the last reset_peak(); ru_maxrss where it is absent.
+    (The in-process scripts use VmHWM, not ru_maxrss: ru_maxrss also keeps the peak recorded when
+    any thread of the process exited, which /proc/self/clear_refs cannot reset.)"""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def release_free_memory():
+    """Collect garbage and hand free heap pages back to the OS (glibc malloc_trim), so that a
+    call cannot reuse resident-but-free pages of earlier variants unseen by the RSS counters."""
+    gc.collect()
+    try:
+        import ctypes
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+def held_nbytes(obj, exclude=()):
+    """Bytes of the distinct ndarrays in obj (an array, a tuple/list of them, or an object's
+    attributes such as a Response's), not counting arrays that may share memory with `exclude`."""
+    if obj is None:
+        items = []
+    elif isinstance(obj, np.ndarray):
+        items = [obj]
+    elif isinstance(obj, (tuple, list)):
+        items = list(obj)
+    else:
+        items = list(vars(obj).values())
+    seen, total = set(), 0
+    for a in items:
+        if not isinstance(a, np.ndarray) or any(np.may_share_memory(a, x) for x in exclude):
+            continue
+        key = a.__array_interface__["data"][0]
+        if key not in seen:
+            seen.add(key)
+            total += a.nbytes
+    return total
+
+
+def measure_peak(fn, warmup=True):
+    """(result, MB) of one call of fn: VmHWM during the call minus VmRSS just before it, the peak
+    counter reset through /proc/self/clear_refs ("5"); MB is None where that reset is refused.
+    One warm-up call first (default): one-time costs such as starting the thread pool are not the
+    sweep's."""
+    if warmup:
+        fn()
+    release_free_memory()
+    base = rss_kib()
+    if not reset_peak():
+        return fn(), None
+    res = fn()
+    return res, (peak_rss_kib() - base) / KIB
+
+
+MEMORY_NOTE = ("peak extra = VmHWM during one call (after a warm-up call) minus VmRSS just before it, peak "
+               "counter reset via /proc/self/clear_refs, free heap trimmed first; the inputs are resident "
+               "before the call, so a sweep's peak is inputs + peak extra. Target 6: peak <= inputs + outputs + "
+               "O(F (3Nm)^2), taken here with constant 1: F complex128 3Nm x 3Nm matrices (16 B each entry).")
+
+
+def memory_target(label, fn, inputs, n_freq, n_mounts=len(MOUNT_POSITIONS), warmup=True):
+    """Measure fn's peak extra memory (measure_peak) and compare it with target 6.
+
+    inputs: the arrays the call reads (Phi, frequencies, ...), resident before it; outputs are the
+    arrays of fn's result that are not inputs. Returns (one report line in MB, within: bool or None).
+    """
+    res, extra = measure_peak(fn, warmup)
+    in_b = held_nbytes(list(inputs))
+    out_b = held_nbytes(res, exclude=inputs)
+    res = None
+    allow_b = 16.0 * n_freq * (3 * n_mounts) ** 2
+    io_mb, bound_mb = (in_b + out_b) / MB, (in_b + out_b + allow_b) / MB
+
+    def mb(x):
+        return "%.2f" % x if abs(x) >= 0.1 else "%.2g" % x
+    if extra is None:
+        measured, within = "peak extra n/a (/proc/self/clear_refs not writable)", None
+    else:
+        within = in_b / MB + extra <= bound_mb
+        measured = ("peak extra %s MB (inputs + peak extra = %s MB; beyond the outputs %.2f x F (3Nm)^2 x 16 B)"
+                    % (mb(extra), mb(in_b / MB + extra), (extra * MB - out_b) / allow_b))
+    line = ("memory (target 6), %s: %s; inputs + outputs %s + %s = %s MB; bound inputs + outputs + "
+            "F (3Nm)^2 x 16 B (F = %d, 3Nm = %d: %s MB) = %s MB: %s"
+            % (label, measured, mb(in_b / MB), mb(out_b / MB), mb(io_mb), n_freq, 3 * n_mounts, mb(allow_b / MB),
+               mb(bound_mb), "n/a" if within is None else "within" if within else "NOT within"))
+    return line, within
 
 
 def fmt_rate(r):
