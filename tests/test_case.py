@@ -78,7 +78,7 @@ def edit(old, new, text=GOOD):
      "mounts[0].stiffness[1]: expected a number >= 0 in N/m, got -1"),
     ('stiffness = [1.5e5, 1.5e5, 3e5]\n', '', "mounts[0].stiffness: missing (required), in N/m"),
     ('stiffness = [1.5e5, 1.5e5, 3e5]', 'stiffness = { frequencies = [0, 10], values = [[1, 2, 3]] }',
-     "mounts[0].stiffness.values: expected 2 entries (one per frequency)"),
+     "mounts[0].stiffness.values: expected a list of 2 entries (one per frequency) in N/m, got a list of 1"),
     ('node = 5\n', 'node = 5.5\n', "mounts[0].node: expected an integer, got the number 5.5"),
     ('damping = [60, 60, 120]', 'damping = [60, 60, 120]\naxes = [[1, 0, 0], [0, 1, 0], [0, 1, 0]]',
      "mounts[0]: axes"),
@@ -106,6 +106,18 @@ def edit(old, new, text=GOOD):
     ('source = "basis.npz"', 'source = "basis.npz"\n[chassis.select]\nthreshold = 2.0',
      "chassis.select.threshold: expected a participation in 0..1"),
     ('[powertrain]', 'extra = 1\n[powertrain]', "chassis.extra: unknown field"),
+    ('count = 5', 'count = 100000000', "frequencies.count: expected at most 10000000 frequencies"),
+    ('count = 5', 'step = 1e-9', "frequencies.step: 1e-09 Hz gives 99000000001 frequencies"),
+    ('start = 1.0\nstop = 100.0\ncount = 5', 'values = [30.0, 10.0, 20.0]',
+     "frequencies.values[1]: expected strictly increasing frequencies, got 10 Hz after 30 Hz"),
+    ('stop = 100.0', 'stop = 1.0', "frequencies.stop: expected stop > start (1 Hz) for 5 frequencies"),
+    ('damping = [60, 60, 120]', 'damping = [60, 60, 120]\nloss_factor = { frequencies = 5, values = [0.1] }',
+     "mounts[0].loss_factor.frequencies: expected a list of frequencies in Hz, got the number 5"),
+    ('damping = [60, 60, 120]', 'damping = [60, 60, 120]\nloss_factor = { frequencies = [5], values = 0.1 }',
+     "mounts[0].loss_factor.values: expected a list of 1 entries (one per frequency), got the number 0.1"),
+    ('powertrain = [0, 0, 100, 20, 0, 0]', 'powertrain = [0, 0, 100, 20, 0, 0]\n'
+     '[[loads.chassis]]\nnode = 6\ncomponent = 3\nvalue = 10.0\n[[loads.chassis]]\nnode = 6\ncomponent = 3\nvalue = 5.0',
+     "loads.chassis[1]: a second load on node 6 component 3"),
     ('title = "t"', 'title = "t"\ncolour = "red"', "colour: unknown field"),
     ('[powertrain]\nmass = 150.0\ncg = [1.5, 0.05, 0.25]\ninertia = [[6, 0.3, 0], [0.3, 8, 0.2], [0, 0.2, 9]]\n', '',
      "powertrain: missing (required)"),
@@ -239,7 +251,7 @@ def test_cli_demo_beam_writes_everything(tmp_path):
     np.testing.assert_allclose(rho, example.model().spectral_radius(f), rtol=1e-12)
     loaded = ptc.Response.load(out / "responses" / "exact_full_basis.npz")
     np.testing.assert_array_equal(loaded.outputs, exact)
-    assert "rho(D) full basis: max" in done.stdout
+    assert "rho(D): max" in done.stdout and "on the full basis" in done.stdout
 
 
 def test_readme_case_file_is_valid(folder):
@@ -251,3 +263,82 @@ def test_readme_case_file_is_valid(folder):
     case = read_case(folder / "readme.toml")
     assert case.mounts[0].node == 1201 and case.outputs == [(4401, 3)] and case.frequencies.size == 400
     assert case.selection.count == 60 and case.damping == 0.02
+
+
+def op2_case(folder, *, mounts_node=3, output=(11, 3), extra=""):
+    """A case on the real beam_modes OP2 (MSC, MAX-normalised with generalised masses)."""
+    op2 = Path(__file__).resolve().parent / "data" / "nastran" / "beam_modes" / "beam_modes_m1.op2"
+    text = GOOD.replace('source = "basis.npz"', f'source = "{op2.as_posix()}"\ndamping = 0.02' + extra)
+    text = text.replace("node = 5\n", f"node = {mounts_node}\n").replace("node = 232\ncomponent = 3",
+                                                                       f"node = {output[0]}\ncomponent = {output[1]}")
+    (folder / "op2.toml").write_text(text)
+    return folder / "op2.toml"
+
+
+def test_op2_scale_checked_when_the_case_is_read(folder):
+    pytest.importorskip("pyNastran")
+    with pytest.raises(CaseError, match="chassis.scale: unknown unit system 'furlong'"):
+        read_case(op2_case(folder, extra='\nscale = "furlong"'))
+    with pytest.raises(CaseError, match=r"chassis.scale: unknown keys \['extra'\]"):
+        read_case(op2_case(folder, extra="\nscale = { length = 0.001, mass = 1000.0, extra = 2.0 }"))
+
+
+def test_op2_unknown_node_names_the_case_field(folder):
+    pytest.importorskip("pyNastran")
+    from ptcoupling.study import run_case
+    with pytest.raises(CaseError, match=r"mounts\[0\].node: node 999 is not in"):
+        run_case(read_case(op2_case(folder, mounts_node=999)), folder / "out", progress=False, plots=False)
+
+
+def test_rotation_output_units_and_zero_reference(folder):
+    """A rotational output gets rad/s² in the CSV; an output DOF with zero modal amplitude
+    (grid 12 of beam_modes is not connected) is reported as n/a, not as 0 % error."""
+    pytest.importorskip("pyNastran")
+    from ptcoupling.study import run_case
+    result = run_case(read_case(op2_case(folder, output=(11, 5))), folder / "out", progress=False, plots=False)
+    header = (folder / "out" / "outputs.csv").read_text(encoding="utf-8").splitlines()[0]
+    assert "|acceleration| (rad/s²)" in header and "(m/s²)" not in header
+    result = run_case(read_case(op2_case(folder, output=(12, 3))), folder / "out2", progress=False, plots=False)
+    assert np.all(result.responses["exact (full basis)"].outputs == 0)
+    assert all(row[3] == "n/a (zero reference)" for row in result.agreement)
+
+
+def test_zero_hertz_sweep_is_a_case_error(folder):
+    path = folder / "case.toml"
+    path.write_text(GOOD.replace("start = 1.0", "start = 0.0").replace(
+        'source = "basis.npz"', 'source = "basis.npz"'))
+    basis = ptc.ModalBasis(np.eye(6 * 300)[:, :3], [0.0, 0.0, 3.0], damping=0.01)
+    basis.save(folder / "basis.npz")
+    done = run_cli("run", str(path), "-o", str(folder / "out"), "--no-plots")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith("ptcoupling: error: frequencies:") and "0 Hz" in done.stderr
+
+
+def test_direct_check_uses_the_case_values(tmp_path):
+    """An example case whose load and outputs are overridden is checked against the full FE
+    solution with that load and those outputs."""
+    from ptcoupling.study import run_case
+    text = textwrap.dedent("""
+        [chassis]
+        source = "example:beam_validation"
+        [loads]
+        powertrain = [0, 0, 0, 0, 50, 0]
+        [frequencies]
+        values = [4.0, 30.0, 70.0]
+        [[outputs]]
+        node = 232
+        component = 3
+        [[outputs]]
+        node = 232
+        component = 1
+        [analysis]
+        methods = ["exact"]
+        direct_check = 3
+        """)
+    (tmp_path / "case.toml").write_text(text)
+    result = run_case(read_case(tmp_path / "case.toml"), tmp_path / "out", progress=False, plots=False)
+    example = ptc.examples.beam_validation()
+    np.testing.assert_array_equal(result.direct.frequencies, [4.0, 37.0, 70.0])   # spread over the sweep
+    want = ptc.fe.direct_response(example.frame, example.powertrain, example.mounts, [4.0, 37.0, 70.0],
+                                  powertrain_load=[0, 0, 0, 0, 50, 0], outputs=[(232, 3), (232, 1)])
+    np.testing.assert_array_equal(result.direct.outputs, want.outputs)

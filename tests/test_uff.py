@@ -410,3 +410,15 @@ def test_pyuff_missing(monkeypatch, tmp_path, beam):
     with pytest.raises(ImportError, match=r"pip install ptcoupling\[uff\]"):
         read_uff_basis(tmp_path / "x.unv")
     write_uff_basis(beam.basis, tmp_path / "ok.unv")            # the writers do not need pyuff
+
+
+def test_truncated_file_is_refused_not_shortened(tmp_path):
+    """pyuff alone reads a file cut inside its last dataset as one mode fewer."""
+    basis = ptc.ModalBasis(np.linalg.qr(np.random.default_rng(3).standard_normal((24, 3)))[0], [3.0, 7.0, 11.0],
+                           damping=0.01, coordinates=np.arange(12.0).reshape(4, 3))
+    write_uff_basis(basis, tmp_path / "b.uff")
+    data = (tmp_path / "b.uff").read_bytes()
+    (tmp_path / "cut.uff").write_bytes(data[: len(data) - 300])
+    with pytest.raises(InputError, match="path: .*truncated"):
+        read_uff_basis(tmp_path / "cut.uff")
+    assert read_uff_basis(tmp_path / "b.uff").n_modes == 3

@@ -78,6 +78,7 @@ METHODS = ("exact", "neumann", "second_order", "diagonal")
 QUANTITIES = ("displacement", "velocity", "acceleration")
 EXAMPLES = ("city_bus", "beam_validation")
 BASIS_SUFFIXES = (".op2", ".uff", ".unv", ".npz", ".h5", ".hdf5")
+MAX_FREQUENCIES = 10_000_000   # a typo guard: 10 M frequencies already need GBs per output array
 
 
 class CaseError(InputError):
@@ -266,6 +267,28 @@ def _wrap(name: str, build: Any) -> Any:
         raise CaseError(f"{name}: {err}") from None
 
 
+def _table(value: Dict[str, Any], name: str, unit: str, per_axis: bool) -> Table:
+    """``{frequencies = [...], values = [...]}``: a :class:`Table`. With ``per_axis`` each value
+    is 3 numbers (u, v, w) or one number for all three; else one number."""
+    t = _Fields(value, name)
+    f = t.raw("frequencies", required=True)
+    v = t.raw("values", required=True)
+    t.finish()
+    if not isinstance(f, list) or not f:
+        raise CaseError(f"{name}.frequencies: expected a list of frequencies in Hz, got {_type_name(f)}")
+    freqs = [_number(x, f"{name}.frequencies[{i}]", "Hz", minimum=0) for i, x in enumerate(f)]
+    if not isinstance(v, list) or len(v) != len(freqs):
+        raise CaseError(f"{name}.values: expected a list of {len(freqs)} entries (one per frequency)"
+                        f"{' in ' + unit if unit else ''}, got {_type_name(v)}")
+    if per_axis:
+        rows: Any = np.array([(_vector(r, f"{name}.values[{i}]", 3, unit, 0) if isinstance(r, list)
+                               else np.full(3, _number(r, f"{name}.values[{i}]", unit, 0)))
+                              for i, r in enumerate(v)])
+    else:
+        rows = [_number(r, f"{name}.values[{i}]", unit, 0) for i, r in enumerate(v)]
+    return _wrap(name, lambda: Table(freqs, rows))
+
+
 def _axis_property(fields: _Fields, key: str, unit: str, default: Any) -> Any:
     """A mount property: a number, 3 numbers (u, v, w), or {frequencies, values} (a Table)."""
     value = fields.raw(key)
@@ -273,19 +296,7 @@ def _axis_property(fields: _Fields, key: str, unit: str, default: Any) -> Any:
     if value is None:
         return default
     if isinstance(value, dict):
-        t = _Fields(value, name)
-        f = t.raw("frequencies", required=True)
-        v = t.raw("values", required=True)
-        t.finish()
-        if not isinstance(f, list) or not f:
-            raise CaseError(f"{name}.frequencies: expected a list of frequencies in Hz, got {_type_name(f)}")
-        freqs = [_number(x, f"{name}.frequencies[{i}]", "Hz", minimum=0) for i, x in enumerate(f)]
-        if not isinstance(v, list) or len(v) != len(freqs):
-            raise CaseError(f"{name}.values: expected {len(freqs)} entries (one per frequency), got {_type_name(v)}")
-        # Each entry: 3 numbers (u, v, w) or one number for all three.
-        rows = [(_vector(r, f"{name}.values[{i}]", 3, unit, 0) if isinstance(r, list)
-                 else np.full(3, _number(r, f"{name}.values[{i}]", unit, 0))) for i, r in enumerate(v)]
-        return _wrap(name, lambda: Table(freqs, np.array(rows)))
+        return _table(value, name, unit, per_axis=True)
     if isinstance(value, list):
         return _vector(value, name, 3, unit, 0)
     return _number(value, name, unit, minimum=0)
@@ -321,6 +332,11 @@ def _frequencies(t: _Fields) -> np.ndarray:
         if not isinstance(v, list) or not v:
             raise CaseError(f"{t.name('values')}: expected a list of frequencies in Hz, got {_type_name(v)}")
         f = np.array([_number(x, f"{t.name('values')}[{i}]", "Hz", minimum=0) for i, x in enumerate(v)])
+        bad = np.flatnonzero(np.diff(f) <= 0)
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise CaseError(f"{t.name('values')}[{i}]: expected strictly increasing frequencies, got {f[i]:g} Hz "
+                            f"after {f[i - 1]:g} Hz")
     else:
         start = t.number("start", "Hz", required=True, minimum=0)
         stop = t.number("stop", "Hz", required=True, minimum=0)
@@ -334,9 +350,16 @@ def _frequencies(t: _Fields) -> np.ndarray:
                 raise CaseError(f"{t.name('step')}: only with spacing = 'linear'")
             step = t.number("step", "Hz", positive=True)
             count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            if count > MAX_FREQUENCIES:
+                raise CaseError(f"{t.name('step')}: {step:g} Hz gives {count} frequencies, more than "
+                                f"{MAX_FREQUENCIES}")
             f = start + step * np.arange(count)
         else:
             count = t.integer("count", required=True, minimum=1)
+            if count > MAX_FREQUENCIES:
+                raise CaseError(f"{t.name('count')}: expected at most {MAX_FREQUENCIES} frequencies, got {count}")
+            if count > 1 and stop == start:
+                raise CaseError(f"{t.name('stop')}: expected stop > start ({start:g} Hz) for {count} frequencies")
             if spacing == "log":
                 if start <= 0:
                     raise CaseError(f"{t.name('start')}: expected a number > 0 in Hz with spacing = 'log', got {start:g}")
@@ -348,17 +371,18 @@ def _frequencies(t: _Fields) -> np.ndarray:
 
 
 def _scale(value: Any, name: str) -> Any:
-    """OP2 unit scaling: a preset name or {length = m per unit, mass = kg per unit}."""
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, dict):
-        t = _Fields(value, name)
-        out = {}
-        for key in list(value):
-            out[key] = t.number(key, "", positive=True)
-        t.finish()
-        return out
-    raise CaseError(f"{name}: expected a preset name (string) or a table of factors, got {_type_name(value)}")
+    """OP2 unit scaling: a preset name or {length = m per unit, mass | force | input_mass = ...},
+    checked by the OP2 reader's own rules (numpy only; pyNastran is not imported)."""
+    if value is None:
+        return None
+    if not isinstance(value, (str, dict)):
+        raise CaseError(f"{name}: expected a preset name (string) or a table of factors, got {_type_name(value)}")
+    from .io.op2 import check_scale
+    try:
+        check_scale(value)
+    except InputError as err:
+        raise CaseError(str(err).replace("scale", name, 1)) from None
+    return value
 
 
 def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
@@ -454,13 +478,7 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
             damping = _axis_property(m, "damping", "N s/m", (0.0, 0.0, 0.0))
             loss = m.raw("loss_factor")
             if isinstance(loss, dict):
-                lt = _Fields(loss, m.name("loss_factor"))
-                lf = [_number(x, f"{lt.name('frequencies')}[{i}]", "Hz", 0)
-                      for i, x in enumerate(lt.raw("frequencies", required=True) or [])]
-                lv = [_number(x, f"{lt.name('values')}[{i}]", "", 0)
-                      for i, x in enumerate(lt.raw("values", required=True) or [])]
-                lt.finish()
-                loss = _wrap(m.name("loss_factor"), lambda: Table(lf, lv))
+                loss = _table(loss, m.name("loss_factor"), "", per_axis=False)
             elif loss is None:
                 loss = 0.0
             else:
@@ -482,6 +500,8 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
             comp = c.integer("component", required=True, minimum=1)
             if comp > 6:
                 raise CaseError(f"{c.name('component')}: expected 1..6 (T1 T2 T3 R1 R2 R3), got {comp}")
+            if (node, comp) in case.chassis_load:
+                raise CaseError(f"{c.path}: a second load on node {node} component {comp}; give one entry per DOF")
             case.chassis_load[(node, comp)] = _complex_number(c.raw("value", required=True), c.name("value"), "N or N m")
             c.finish()
         loads.finish()

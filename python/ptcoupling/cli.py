@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import List, Optional
@@ -69,7 +70,11 @@ def _summary(result) -> List[str]:
     if result.rho_full is not None:
         weak = [(lo, hi) for lo, hi, text in result.bands if text.startswith("weak")]
         spans = ", ".join(f"{lo:.1f}-{hi:.1f}" for lo, hi in weak) or "none"
-        lines.append(f"  rho(D) full basis: max {result.rho_full.max():.3g}; weak coupling (rho < 1) at {spans} Hz")
+        which = "condensed" if result.rho_condensed is not None else "full"
+        line = f"  rho(D): max {result.rho_full.max():.3g} on the full basis"
+        if result.rho_condensed is not None:
+            line += f", {result.rho_condensed.max():.3g} condensed"
+        lines.append(f"{line}; weak coupling (rho < 1, {which} basis) at {spans} Hz")
     for row in result.agreement:
         lines.append(f"  {row[0]} vs {row[1]}, {row[2]}: median error {row[3]} (rho < 1), {row[5]} (rho >= 1)")
     for note in result.notes:
@@ -93,6 +98,8 @@ def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
     if not path.is_file():
         raise InputError(f"file: {str(path)!r} does not exist")
     suffix = path.suffix.lower()
+    if suffix != ".op2" and (subcase is not None or scale is not None):
+        raise InputError(f"--{'subcase' if subcase is not None else 'scale'}: only for OP2 files, not {path.name!r}")
     if suffix == ".op2":
         basis = ModalBasis.from_op2(path, subcase=subcase, scale=scale)
     elif suffix in (".uff", ".unv"):
@@ -116,10 +123,16 @@ def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
     return 0
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one line, without the source line of the library that raised them."""
+    print(f"ptcoupling: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the ``ptcoupling`` command; returns the exit status."""
     args = _parser().parse_args(argv)
     from .case import read_case
+    shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         if args.command == "run":
             return _run(read_case(args.case), args.output, args.quiet, plots=not args.no_plots)
@@ -144,6 +157,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     except KeyboardInterrupt:
         print("ptcoupling: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

@@ -8,8 +8,8 @@ output folder:
 - ``results.npz``: frequencies, ρ, and every method's outputs, powertrain motion and mount
   forces (complex arrays, no pickle);
 - ``outputs.csv``, ``spectral_radius.csv``, ``mount_forces.csv``: plain tables for other tools;
-- ``responses/<name>.npz``: each :class:`Response` (``Response.load``), and ``frf.uff``
-  (dataset 58) of the reference when pyuff is installed;
+- ``responses/<name>.npz``: each :class:`Response` (``Response.load``), and ``response.uff``
+  (dataset 58b spectra of the outputs) of the reference;
 - ``fig4_spectral_radius.png``, ``fig5_response.png``, ``fig6_diagonal.png``,
   ``mount_forces.png``, ``powertrain.png``, and ``report.html`` with all of them.
 """
@@ -26,7 +26,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from . import _progress
-from ._native import InputError
+from ._native import InputError, SingularSystemError
 from .basis import ModalBasis
 from .case import Case, CaseError
 from .model import ConvergenceWarning, CoupledModel
@@ -57,6 +57,11 @@ class StudyResult:
     direct: Optional[Response] = None
 
 
+def _unit(quantity: str, component: int) -> str:
+    """SI unit of an output: translations (components 1-3) in m..., rotations (4-6) in rad..."""
+    return UNITS[quantity][int(component) > 3]
+
+
 def _quantity(response: Response, quantity: str) -> np.ndarray:
     return {"displacement": response.outputs, "velocity": response.velocity,
             "acceleration": response.acceleration}[quantity]
@@ -67,6 +72,18 @@ def _with_damping(basis: ModalBasis, zeta: float) -> ModalBasis:
     out = basis._derived(basis.shapes, basis.frequencies, np.diag(2.0 * zeta * basis.omega))
     out.residuals = basis.residuals
     return out
+
+
+def _node_fields(case: Case) -> Dict[int, str]:
+    """Chassis node id -> the first case field that names it (for error messages)."""
+    fields: Dict[int, str] = {}
+    for i, m in enumerate(case.mounts or []):
+        fields.setdefault(m.node, f"mounts[{i}].node")
+    for i, (node, _) in enumerate(case.outputs or []):
+        fields.setdefault(node, f"outputs[{i}].node")
+    for i, (node, _) in enumerate(case.chassis_load):
+        fields.setdefault(node, f"loads.chassis[{i}].node")
+    return fields
 
 
 def _load_chassis(case: Case, progress: bool, needed_nodes: List[int]) -> Tuple[ModalBasis, Any]:
@@ -88,14 +105,25 @@ def _load_chassis(case: Case, progress: bool, needed_nodes: List[int]) -> Tuple[
     except CaseError:
         raise
     except InputError as err:
+        unknown = getattr(err, "unknown_nodes", None)
+        if unknown:
+            fields = _node_fields(case)
+            named = ", ".join(f"{fields.get(n, 'node')} = {n}" for n in unknown[:5])
+            raise CaseError(f"{fields.get(unknown[0], 'nodes')}: node {unknown[0]} is not in {case.source!r} "
+                            f"(unknown: {named})") from None
         raise CaseError(f"chassis.source: {err}") from None
     return basis, None
 
 
 def _relative_error(approx: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """|approx - ref| / |ref| per entry (floored at 1e-12 of the output's peak); NaN for an
+    output whose reference is zero at every frequency (nothing to compare against)."""
     scale = np.abs(ref)
-    floor = 1e-300 + 1e-12 * scale.max(axis=0, keepdims=True)
-    return np.abs(approx - ref) / np.maximum(scale, floor)
+    peak = scale.max(axis=0, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        err = np.abs(approx - ref) / np.maximum(scale, 1e-12 * peak)
+    err[:, (peak == 0).reshape(-1)] = np.nan
+    return err
 
 
 def _error_text(x: float) -> str:
@@ -106,6 +134,8 @@ def _error_text(x: float) -> str:
 def _span_text(values: np.ndarray) -> Tuple[str, str]:
     if values.size == 0:
         return "-", "-"
+    if np.isnan(values).any():
+        return "n/a (zero reference)", "n/a (zero reference)"
     return _error_text(float(np.median(values))), _error_text(float(values.max()))
 
 
@@ -194,6 +224,9 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
                                                 outputs=outputs, method=method)
         except CaseError:
             raise
+        except SingularSystemError as err:
+            raise CaseError(f"frequencies: {err} (a free chassis or powertrain has rigid-body modes at 0 Hz: "
+                            f"start the sweep above 0)") from None
         except InputError as err:
             raise CaseError(f"analysis: {method} failed: {err}") from None
         for w in caught:
@@ -219,17 +252,22 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
             bar.stage(key)
         rho_full = rho_cond = None
         if case.spectral_radius:
-            rho_full = model(basis).spectral_radius(f)
-            rho_cond = model(condensed).spectral_radius(f) if condensed is not None else None
+            try:
+                rho_full = model(basis).spectral_radius(f)
+                rho_cond = model(condensed).spectral_radius(f) if condensed is not None else None
+            except SingularSystemError as err:
+                raise CaseError(f"frequencies: {err}") from None
             bar.stage("spectral radius")
     timings["sweeps"] = time.perf_counter() - t
 
     direct = None
     if case.direct_check:
         t = time.perf_counter()
+        from .fe import direct_response
         f_check = np.linspace(f[0], f[-1], case.direct_check)
-        direct = example.direct_response(f_check, progress=show) if case.example == "city_bus" else \
-            example.direct_response(f_check)
+        # The whole FE model with the powertrain, mounts, loads and outputs this study uses.
+        direct = direct_response(example.frame, powertrain, mounts, f_check, powertrain_load=load,
+                                 chassis_load=case.chassis_load or None, outputs=outputs, progress=show)
         timings["direct"] = time.perf_counter() - t
 
     # Agreement with the reference, split at rho = 1 (weak / strong coupling).
@@ -295,13 +333,14 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
     np.savez(out / "results.npz", **arrays)
     result.files["results"] = out / "results.npz"
 
-    unit = UNITS[case.quantity][0]
-    with open(out / "outputs.csv", "w", newline="") as fh:
+    labels = result.responses[result.reference].output_labels
+    with open(out / "outputs.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         header = ["frequency_hz"]
         for key in result.responses:
-            for name in names:
-                header += [f"{name} | {key} | |{case.quantity}| ({unit})", f"{name} | {key} | phase (deg)"]
+            for name, (_, comp) in zip(names, labels):
+                header += [f"{name} | {key} | |{case.quantity}| ({_unit(case.quantity, comp)})",
+                           f"{name} | {key} | phase (deg)"]
         w.writerow(header)
         cols = []
         for r in result.responses.values():
@@ -313,7 +352,7 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
     result.files["outputs"] = out / "outputs.csv"
 
     if result.rho_full is not None:
-        with open(out / "spectral_radius.csv", "w", newline="") as fh:
+        with open(out / "spectral_radius.csv", "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
             w.writerow(["frequency_hz", "rho_full"] + (["rho_condensed"] if result.rho_condensed is not None else []))
             for i in range(f.size):
@@ -325,7 +364,7 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
 
     ref = result.responses[result.reference]
     mounts = _mount_names(result)
-    with open(out / "mount_forces.csv", "w", newline="") as fh:
+    with open(out / "mount_forces.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(["frequency_hz"] + [f"{m} | F{a} | {p}" for m in mounts for a in "xyz"
                                        for p in ("|F| (N)", "phase (deg)")])
@@ -338,13 +377,9 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
             w.writerow(row)
     result.files["mount_forces"] = out / "mount_forces.csv"
 
-    try:
-        import pyuff  # noqa: F401
-    except ImportError:
-        result.notes.append("frf.uff not written: pyuff is not installed (pip install ptcoupling[uff]).")
-    else:
-        ref.to_uff(out / "frf.uff", quantity=case.quantity)
-        result.files["uff"] = out / "frf.uff"
+    # Dataset 58b is written by our own code; reading it back elsewhere needs pyuff or any UFF tool.
+    ref.to_uff(out / "response.uff", quantity=case.quantity)
+    result.files["uff"] = out / "response.uff"
 
 
 def _mount_names(result: StudyResult) -> List[str]:
@@ -356,7 +391,7 @@ def _write_figures(result: StudyResult, out: Path, names: List[str]) -> None:
     from .report import write_report
 
     case, f = result.case, result.frequencies
-    unit = UNITS[case.quantity][0 if result.responses[result.reference].output_labels[0][1] <= 3 else 1]
+    unit = _unit(case.quantity, result.responses[result.reference].output_labels[0][1])
     figures = []
 
     def add(caption: str, fig: Any, filename: str) -> None:

@@ -139,7 +139,7 @@ def read_op2(path: Any, subcase: Optional[int] = None, nodes: Any = None,
     if subcase is not None:
         subcase = _check_int(subcase, "subcase")
     node_list = None if nodes is None else _check_nodes(nodes)
-    length_scale, mass_key, mass_value, preset = _check_scale(scale)
+    length_scale, mass_key, mass_value, preset = check_scale(scale)
     op2 = _read_pynastran(path_s, with_eigenvectors=node_list is None)
 
     # -- eigenvectors: which subcase, which table ---------------------------------------------
@@ -296,7 +296,7 @@ def _positive(value: Any, name: str) -> float:
     return v
 
 
-def _check_scale(scale: Any) -> Tuple[float, Optional[str], float, Optional[str]]:
+def check_scale(scale: Any) -> Tuple[float, Optional[str], float, Optional[str]]:
     """(length factor, mass key or None, its value, preset name)."""
     if scale is None:
         return 1.0, None, 1.0, None
@@ -924,9 +924,11 @@ def _memmap_rows(path: str, vec: Dict[str, Any], node_list: List[int]) -> Tuple[
                 found = sorted_ids[loc] == want
                 if not found.all():
                     unknown = want[~found]
-                    raise InputError(f"nodes: {unknown.size} ids are not in the eigenvectors of subcase "
+                    err = InputError(f"nodes: {unknown.size} ids are not in the eigenvector table "
                                      f"(e.g. {unknown[:5].tolist()}); the file has {all_ids.size} points "
                                      f"({all_ids.min()}..{all_ids.max()})")
+                    err.unknown_nodes = unknown.tolist()   # for callers that map ids back to their inputs
+                    raise err
                 positions = order[loc].astype(np.int64)
                 del all_ids, order, sorted_ids
             base = positions * nw

@@ -73,6 +73,14 @@ def _read_sets(path: str) -> List[Dict[str, Any]]:
     pyuff = _pyuff()
     if not os.path.isfile(path):
         raise InputError(f"path: no such file {path!r}")
+    # pyuff drops a last dataset that lacks its closing "-1" line without a word: a truncated
+    # file would lose modes silently.
+    with open(path, "rb") as fh:
+        fh.seek(max(os.path.getsize(path) - 256, 0))
+        tail = fh.read().rstrip()
+    if not tail.endswith(b"-1") or tail.splitlines()[-1].strip() != b"-1":
+        raise InputError(f"path: {path!r} does not end with a dataset delimiter line '    -1' "
+                         "(truncated Universal File?)")
     wanted = (15, 55, 164, 2411, 2420)
     try:
         with warnings.catch_warnings():
