@@ -267,3 +267,37 @@ def test_h5py_missing(monkeypatch, tmp_path, beam):
         save_basis(beam.basis, tmp_path / "b.h5")
     save_basis(beam.basis, tmp_path / "b.npz")                 # .npz needs numpy only
     assert load_basis(tmp_path / "b.npz").n_modes == beam.basis.n_modes
+
+
+def _edit_npz(path, **changes):
+    with np.load(path, allow_pickle=False) as d:
+        members = {k: d[k] for k in d.files}
+    members.update(changes)
+    with open(path, "wb") as fh:
+        np.savez(fh, **members)
+
+
+def test_non_finite_members_refused(tmp_path, beam):
+    """Hand-edited values that the constructor would not see: residuals, kept_modes, a
+    response's frequencies and mount axes."""
+    basis = beam.basis.select(count=5, dofs=[(m.node, 3) for m in beam.mounts])
+    basis.residuals = np.full(5, 1e-12)
+    path = tmp_path / "b.npz"
+    save_basis(basis, path)
+    _edit_npz(path, residuals=np.array([1e-12, np.nan, 0, 0, 0]))
+    with pytest.raises(InputError, match="path: .*residuals"):
+        load_basis(path)
+    save_basis(basis, path)
+    _edit_npz(path, kept_modes=np.array([0, 1, 2, 3, -5]))
+    with pytest.raises(InputError, match="path: .*kept_modes"):
+        load_basis(path)
+    r = beam.frequency_response([5.0, 10.0])
+    path = tmp_path / "r.npz"
+    save_response(r, path)
+    _edit_npz(path, frequencies=np.array([5.0, np.inf]))
+    with pytest.raises(InputError, match="path: .*'frequencies'"):
+        load_response(path)
+    save_response(r, path)
+    _edit_npz(path, mount_axes=np.full((4, 3, 3), np.nan))
+    with pytest.raises(InputError, match="path: .*'mount_axes'"):
+        load_response(path)

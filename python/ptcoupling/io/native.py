@@ -281,8 +281,10 @@ def load_basis(path: Any) -> Any:
         basis._beta_full, basis._beta_diag = full, None
     else:
         basis._beta_full, basis._beta_diag = None, diag
-    if residuals is not None and residuals.shape != (n,):
-        raise InputError(f"path: {text!r} has residuals of shape {residuals.shape}, expected ({n},)")
+    if residuals is not None and (residuals.shape != (n,) or not np.isfinite(residuals).all()):
+        raise InputError(f"path: {text!r} has residuals of shape {residuals.shape} (expected ({n},), finite)")
+    if kept is not None and (kept.shape != (n,) or (kept < 0).any()):
+        raise InputError(f"path: {text!r} has kept_modes of shape {kept.shape} (expected ({n},), indices >= 0)")
     basis.residuals = residuals
     basis.kept_modes = None if kept is None else kept.astype(np.int64, copy=False)
     basis.selection = selection
@@ -377,6 +379,11 @@ def load_response(path: Any) -> Any:
     for name, (a, shape) in expected.items():
         if a.shape != shape:
             raise InputError(f"path: {text!r} member {name!r} has shape {a.shape}, expected {shape}")
+    # What derives from them (velocity, acceleration, local forces) would be silently wrong.
+    if not np.isfinite(f).all() or (f < 0).any():
+        raise InputError(f"path: {text!r} member 'frequencies' holds negative or non-finite values")
+    if not np.isfinite(axes).all():
+        raise InputError(f"path: {text!r} member 'mount_axes' holds non-finite values")
     label_list = [(int(a), int(b)) for a, b in labels]
     response = Response(frequencies=f, powertrain=pt, modal=modal, outputs=out, output_labels=label_list,
                         mount_forces=forces, mount_axes=axes, method=method, converged=converged,
