@@ -164,9 +164,7 @@ def main(argv=None):
     for r in rows:
         print("| " + " | ".join(r) + " |")
     print()
-    for line, _ in mem:
-        print("- " + line)
-    print("- " + sweep.MEMORY_NOTE)
+    sweep.print_memory(mem)
     ok = True
     for n, v, ratio, diff in checks:
         if diff > 1e-10:

@@ -542,6 +542,13 @@ MEMORY_NOTE = ("peak extra = VmHWM during one call (after a warm-up call) minus 
                "O(F (3Nm)^2), taken here with constant 1: F complex128 3Nm x 3Nm matrices (16 B each entry).")
 
 
+def print_memory(mem) -> None:
+    """The memory lines of ``memory_target`` results, then the method note, as a list."""
+    for line, _ in mem:
+        print("- " + line)
+    print("- " + MEMORY_NOTE)
+
+
 def memory_target(label, fn, inputs, n_freq, n_mounts=len(MOUNT_POSITIONS), warmup=True):
     """Measure fn's peak extra memory (measure_peak) and compare it with target 6.
 
