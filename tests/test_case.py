@@ -346,3 +346,20 @@ def test_direct_check_uses_the_case_values(tmp_path):
     want = ptc.fe.direct_response(example.frame, example.powertrain, example.mounts, [4.0, 37.0, 70.0],
                                   powertrain_load=[0, 0, 0, 0, 50, 0], outputs=[(232, 3), (232, 1)])
     np.testing.assert_array_equal(result.direct.outputs, want.outputs)
+
+
+def test_csv_header_cells_are_not_formulas(folder):
+    """A name starting with '=' reaches the CSV as text, not as a spreadsheet formula."""
+    from ptcoupling.study import run_case
+    path = folder / "case.toml"
+    path.write_text(GOOD.replace("node = 232\ncomponent = 3", 'node = 232\ncomponent = 3\nname = "=HYPERLINK(1)"')
+                    .replace("damping = [60, 60, 120]", 'damping = [60, 60, 120]\nname = "@mount"'))
+    ptc.ModalBasis(np.eye(6 * 300)[:, :3], [1.0, 2.0, 3.0], damping=0.01).save(folder / "basis.npz")
+    run_case(read_case(path), folder / "out", progress=False, plots=False)
+    import csv as csv_module
+    with open(folder / "out" / "outputs.csv", newline="", encoding="utf-8") as fh:
+        header = next(csv_module.reader(fh))
+    assert header[1].startswith("'=HYPERLINK(1) | exact (full basis)")
+    with open(folder / "out" / "mount_forces.csv", newline="", encoding="utf-8") as fh:
+        header = next(csv_module.reader(fh))
+    assert header[1] == "'@mount | Fx | |F| (N)"

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from ._native import InputError
+from ._validate import complex_array, real_array
 
 if TYPE_CHECKING:       # pragma: no cover
     from matplotlib.axes import Axes
@@ -60,55 +61,20 @@ GID_WEAK_BAND = "weak-coupling-band"
 
 def _frequencies(value: Any, name: str = "frequencies") -> np.ndarray:
     """A 1-D, finite, strictly increasing array of frequencies (Hz), at least one point."""
-    if isinstance(value, (str, bytes)) or value is None:
-        raise InputError(f"{name}: expected a 1-D array of frequencies in Hz, got {type(value).__name__}")
-    try:
-        if np.iscomplexobj(value):
-            raise InputError(f"{name}: expected real frequencies in Hz, got a complex array")
-        f = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, InputError):
-            raise
-        raise InputError(f"{name}: expected a 1-D array of frequencies in Hz ({exc})") from None
+    f = real_array(value, name, unit="Hz")
     if f.ndim != 1 or f.size == 0:
         raise InputError(f"{name}: expected a non-empty 1-D array of frequencies in Hz, got shape {f.shape}")
-    if not np.isfinite(f).all():
-        raise InputError(f"{name}: contains NaN or infinite values")
     if f.size > 1 and not (np.diff(f) > 0).all():
         raise InputError(f"{name}: expected strictly increasing frequencies")
     return f
 
 
 def _real_curve(value: Any, name: str, n: int) -> np.ndarray:
-    if isinstance(value, (str, bytes)) or value is None:
-        raise InputError(f"{name}: expected a real array of shape ({n},), got {type(value).__name__}")
-    try:
-        if np.iscomplexobj(value):
-            raise InputError(f"{name}: expected real values, got a complex array")
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, InputError):
-            raise
-        raise InputError(f"{name}: expected a real array of shape ({n},) ({exc})") from None
-    if arr.shape != (n,):
-        raise InputError(f"{name}: expected shape ({n},) to match frequencies, got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise InputError(f"{name}: contains NaN or infinite values")
-    return arr
+    return real_array(value, name, (n,))
 
 
 def _complex_curve(value: Any, name: str, n: int) -> np.ndarray:
-    if isinstance(value, (str, bytes)) or value is None:
-        raise InputError(f"{name}: expected a complex array of shape ({n},), got {type(value).__name__}")
-    try:
-        arr = np.asarray(value, dtype=np.complex128)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected a complex array of shape ({n},) ({exc})") from None
-    if arr.shape != (n,):
-        raise InputError(f"{name}: expected shape ({n},) to match frequencies, got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise InputError(f"{name}: contains NaN or infinite values")
-    return arr
+    return complex_array(value, name, (n,))
 
 
 def _labels(value: Any, name: str, count: int) -> List[str]:

@@ -313,6 +313,11 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
     return result
 
 
+def _csv_text(text: str) -> str:
+    """A header cell from user text: a leading = + - @ would make a spreadsheet evaluate it."""
+    return "'" + text if text[:1] in ("=", "+", "-", "@") else text
+
+
 def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
     f = result.frequencies
     case = result.case
@@ -341,7 +346,7 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
             for name, (_, comp) in zip(names, labels):
                 header += [f"{name} | {key} | |{case.quantity}| ({_unit(case.quantity, comp)})",
                            f"{name} | {key} | phase (deg)"]
-        w.writerow(header)
+        w.writerow([_csv_text(h) for h in header])
         cols = []
         for r in result.responses.values():
             q = _quantity(r, case.quantity)
@@ -366,7 +371,7 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
     mounts = _mount_names(result)
     with open(out / "mount_forces.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(["frequency_hz"] + [f"{m} | F{a} | {p}" for m in mounts for a in "xyz"
+        w.writerow(["frequency_hz"] + [_csv_text(f"{m} | F{a} | {p}") for m in mounts for a in "xyz"
                                        for p in ("|F| (N)", "phase (deg)")])
         forces = ref.mount_forces
         for i in range(f.size):
