@@ -119,7 +119,9 @@ def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
           f"max ζ {np.max(np.diag(basis.modal_damping_matrix()) / np.maximum(2 * basis.omega, 1e-300)):.3g}")
     print(f"  coordinates: {'yes' if basis.coordinates is not None else 'none in file'}")
     for key, value in basis.metadata.items():
-        print(f"  {key}: {value}")
+        text = " ".join(str(value).split())      # Nastran titles are padded with blanks
+        if text:
+            print(f"  {key}: {text}")
     return 0
 
 
