@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 import ptcoupling as ptc
-from ptcoupling import cli
 from ptcoupling.case import CaseError, read_case
 
 GOOD = """
@@ -161,7 +160,7 @@ def test_case_values_reach_the_objects(folder):
 def _beam_case_text(example, source):
     """The beam_validation example written out as a case file of its own (no example defaults)."""
     pt = example.powertrain
-    lines = [f'title = "beam as a case file"', "[chassis]", f'source = "{source}"', "[powertrain]",
+    lines = ['title = "beam as a case file"', "[chassis]", f'source = "{source}"', "[powertrain]",
              f"mass = {pt.mass!r}", f"cg = {pt.cg.tolist()!r}", f"inertia = {pt.inertia.tolist()!r}"]
     for m in example.mounts:
         lines += ["[[mounts]]", f'name = "{m.name}"', f"position = {m.position.tolist()!r}", f"node = {m.node}",

@@ -79,7 +79,7 @@ def _summary(result) -> List[str]:
         lines.append(f"  {row[0]} vs {row[1]}, {row[2]}: median error {row[3]} (rho < 1), {row[5]} (rho >= 1)")
     for note in result.notes:
         lines.append(f"  note: {note}")
-    lines.append(f"  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items()))
+    lines.append("  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items()))
     report = result.files.get("report")
     lines.append(f"  wrote {len(result.files)} files to {Path(result.files['results']).parent}"
                  + (f"; open {report}" if report else ""))

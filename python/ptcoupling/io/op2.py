@@ -22,11 +22,14 @@ import numbers
 import os
 import warnings
 from collections.abc import Iterable, Mapping
-from typing import Any, Dict, List, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
 from .._native import InputError
+
+if TYPE_CHECKING:
+    from ..basis import ModalBasis
 
 __all__ = ["read_op2", "NonSIUnitsWarning", "SCALE_PRESETS"]
 
@@ -902,9 +905,7 @@ def _memmap_rows(path: str, vec: Dict[str, Any], node_list: List[int]) -> Tuple[
     data = np.empty((n_modes, want.size, 6))
     gtypes = None
     cols = np.arange(2, 8)
-    index_of = None
     positions = None
-    peaks = np.empty(n_modes)
     try:
         for m, pieces in enumerate(vec["pieces"]):
             total = int(rec.lens[pieces].sum() // rec.ws)
