@@ -56,7 +56,8 @@ pub struct SweepInput<'a> {
     /// F × Nm mount properties.
     pub mount_properties: &'a [MountProperties],
     /// F × 6 × cases load at the CG (N, N·m): `cases` load cases solved together (the exact
-    /// method shares each frequency's factorisation between them).
+    /// method shares each frequency's factorisation between them). A 6 × cases load (no
+    /// frequency axis) is the same at every frequency.
     pub powertrain_load: &'a [C64],
     /// F × L amplitudes at the loaded chassis DOFs (N, N·m).
     pub chassis_load: &'a [C64],
@@ -175,8 +176,9 @@ impl Problem {
         if input.cases == 0 {
             return Err(invalid("powertrain_load: at least one load case is needed"));
         }
-        if input.powertrain_load.len() != f * 6 * input.cases {
-            return Err(invalid("powertrain_load: expected (F, 6, load cases)"));
+        let per_frequency = 6 * input.cases;
+        if input.powertrain_load.len() != f * per_frequency && input.powertrain_load.len() != per_frequency {
+            return Err(invalid("powertrain_load: expected (F, 6, load cases) or (6, load cases)"));
         }
         if input.cases > 1 && self.n_loads() > 0 {
             return Err(invalid("chassis_load: not supported with several load cases"));
@@ -210,7 +212,10 @@ impl<'a> SweepInput<'a> {
 
     /// The load at frequency j, 6 × cases row-major.
     pub fn powertrain_load_at(&self, j: usize) -> &'a [C64] {
-        &self.powertrain_load[j * 6 * self.cases..(j + 1) * 6 * self.cases]
+        let width = 6 * self.cases;
+        // A load without a frequency axis holds for every frequency.
+        let j = if self.powertrain_load.len() == width { 0 } else { j };
+        &self.powertrain_load[j * width..(j + 1) * width]
     }
 
     pub fn chassis_load_at(&self, j: usize, n_loads: usize) -> &'a [C64] {

@@ -244,9 +244,12 @@ class CoupledModel:
         """
         f = _frequencies(frequencies)
         loads = complex_array(powertrain_loads, "powertrain_loads", unit="N and N m")
-        if loads.ndim == 2 and loads.shape[0] == 6:
-            loads = np.broadcast_to(loads, (f.size,) + loads.shape)
-        if loads.ndim != 3 or loads.shape[:2] != (f.size, 6):
+        constant = loads.ndim == 2 and loads.shape[0] == 6
+        if constant:
+            # The same loads at every frequency: the core takes them once as (1, 6, L), no
+            # (F, 6, L) copy.
+            loads = loads[None]
+        if loads.ndim != 3 or loads.shape[:2] != (1 if constant else f.size, 6):
             raise InputError(f"powertrain_loads: expected shape (6, L) or ({f.size}, 6, L) (one column per load "
                              f"case: Fx, Fy, Fz, Mx, My, Mz at the CG), got {np.shape(powertrain_loads)}")
         cases = loads.shape[2]
@@ -258,7 +261,7 @@ class CoupledModel:
         stiffness, damping, loss = self._mount_arrays(f)
         pt, q, out, forces, _, _ = self._core.frequency_response(
             self.chassis.shapes, out_rows, np.zeros(0, dtype=np.int64), f, stiffness, damping, loss,
-            np.ascontiguousarray(loads), np.zeros((f.size, 0), dtype=complex), "exact", None, NEUMANN_TOLERANCE,
+            loads, np.zeros((f.size, 0), dtype=complex), "exact", None, NEUMANN_TOLERANCE,
             NEUMANN_MAX_TERMS, bool(modal))
         nf, n = f.size, self.chassis.n_modes
         return Response(

@@ -168,8 +168,9 @@ impl CoupledCore {
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, problem.n_mounts())?;
         let fp_view = powertrain_load.as_array();
         let cases = fp_view.dim().2;
-        if fp_view.dim() != (f, 6, cases) || cases == 0 {
-            return Err(input_err(format!("powertrain_load: expected ({f}, 6, load cases)")));
+        // (1, 6, L): the same loads at every frequency (kept as 6 × L, not copied F times).
+        if (fp_view.dim() != (f, 6, cases) && fp_view.dim() != (1, 6, cases)) || cases == 0 {
+            return Err(input_err(format!("powertrain_load: expected ({f}, 6, load cases) or (1, 6, load cases)")));
         }
         let fp: Vec<Complex64> = fp_view.iter().copied().collect();
         let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;

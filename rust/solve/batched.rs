@@ -445,6 +445,12 @@ pub(crate) fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &im
 /// |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0.
 #[inline(always)]
 pub(crate) fn inverse_impedances(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv]) -> bool {
+    !resonant_lanes(problem, beta, omega, scale, inv).iter().any(|&r| r)
+}
+
+/// As [`inverse_impedances`], returning which lanes have a mode near resonance.
+#[inline(always)]
+pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv]) -> [bool; LANES] {
     let w2 = lanes(|l| omega[l] * omega[l]);
     let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
     let mut resonant = [false; LANES];
@@ -457,7 +463,7 @@ pub(crate) fn inverse_impedances(problem: &Problem, beta: &[f64], omega: &V, sca
         }
         inv[k] = delta.inv();
     }
-    !resonant.iter().any(|&r| r)
+    resonant
 }
 
 /// The (6 + 3Nm) interface system of every lane into `a` (row-major):

@@ -21,7 +21,7 @@ use crate::coupling::spectral_radius_of_product;
 use crate::error::{Error, Result};
 use crate::kernels::dispatch;
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::batched::{assemble_system, inverse_impedances, lanes, lu_solve, mount_blocks, pair_sums, Cv, LaneMounts, LANES, V, Z};
+use crate::solve::batched::{assemble_system, resonant_lanes, lanes, lu_solve, mount_blocks, pair_sums, Cv, LaneMounts, LANES, V, Z};
 use crate::solve::interface;
 
 /// Buffers reused across the batches of a chunk.
@@ -67,9 +67,12 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
     while first < out.len() {
         let count = LANES.min(out.len() - first);
         let batch = &mut out[first..first + count];
-        if !radius_batch(problem, beta, input, start + first, batch, &mut ws)? {
-            let sws = scalar.get_or_insert_with(|| interface::Workspace::new(problem));
-            for (l, rho) in batch.iter_mut().enumerate() {
+        // The lanes the batch could not take (all of them, or those with a mode near resonance)
+        // go to the scalar route one by one.
+        let scalar_lanes = radius_batch(problem, beta, input, start + first, batch, &mut ws)?.unwrap_or([true; LANES]);
+        for (l, rho) in batch.iter_mut().enumerate() {
+            if scalar_lanes[l] {
+                let sws = scalar.get_or_insert_with(|| interface::Workspace::new(problem));
                 *rho = interface::spectral_radius_at(problem, beta, input, start + first + l, sws)?;
             }
         }
@@ -79,17 +82,37 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
 }
 
 /// ρ(D) at frequencies `first .. first + out.len()` (≤ LANES; spare lanes repeat the last).
-/// `Ok(false)`, with nothing written, when the batch needs the scalar route.
+/// `Ok(None)`, with nothing written, when the batch needs the scalar route; `Ok(Some(mask))`
+/// when every lane but those of `mask` (a mode near resonance there) is written: those lanes
+/// ran with another lane's frequency and are left to the scalar route.
 #[inline(always)]
-fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: usize, out: &mut [f64], ws: &mut Workspace) -> Result<bool> {
+fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: usize, out: &mut [f64], ws: &mut Workspace) -> Result<Option<[bool; LANES]>> {
     let count = out.len();
     let m = problem.n_interface();
     let size = 6 + m;
-    let indices: [usize; LANES] = std::array::from_fn(|l| first + l.min(count - 1));
-    let omega = lanes(|l| input.omega(indices[l]));
-    let mount_scale = mount_blocks(problem, input, &|l| indices[l], &omega, &mut ws.mounts);
-    if !inverse_impedances(problem, beta, &omega, &mount_scale, &mut ws.inv) {
-        return Ok(false);
+    let mut indices: [usize; LANES] = std::array::from_fn(|l| first + l.min(count - 1));
+    let mut omega = lanes(|l| input.omega(indices[l]));
+    let mut mount_scale = mount_blocks(problem, input, &|l| indices[l], &omega, &mut ws.mounts);
+    let mut resonant = resonant_lanes(problem, beta, &omega, &mount_scale, &mut ws.inv);
+    // Spare lanes repeat the last frequency: they never need the scalar route themselves.
+    for r in resonant.iter_mut().skip(count) {
+        *r = false;
+    }
+    let any_resonant = resonant.iter().any(|&r| r);
+    if any_resonant {
+        // Resonant lanes borrow a clean lane's frequency, the batch runs, the scalar route
+        // takes them afterwards.
+        let Some(clean) = (0..count).find(|&l| !resonant[l]) else { return Ok(None) };
+        for l in 0..LANES {
+            if resonant[l] || l >= count {
+                indices[l] = indices[clean];
+            }
+        }
+        omega = lanes(|l| input.omega(indices[l]));
+        mount_scale = mount_blocks(problem, input, &|l| indices[l], &omega, &mut ws.mounts);
+        if resonant_lanes(problem, beta, &omega, &mount_scale, &mut ws.inv).iter().any(|&r| r) {
+            return Ok(None);
+        }
     }
     pair_sums(problem, &ws.inv, &mut ws.h);
     let w2 = lanes(|l| omega[l] * omega[l]);
@@ -105,7 +128,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         }
     }
     if !lu_solve(&mut ws.interface, &mut ws.rhs, m, 6, &mut ws.inv_scale) {
-        return Ok(false);
+        return Ok(None);
     }
     // (K^p − ω² M^p) AB = K̂^pc Y, the upper blocks (the upper-right one is −K̂^pc).
     for r in 0..6 {
@@ -119,7 +142,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         }
     }
     if !lu_solve(&mut ws.powertrain, &mut ws.product, 6, 6, &mut ws.inv_scale) {
-        return Ok(false);
+        return Ok(None);
     }
     // ρ(AB) per lane, AB scaled to a unit largest entry (keeps the QR iteration's squares away
     // from overflow and underflow); a non-finite AB or a stalled iteration takes the scalar route.
@@ -133,7 +156,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         }
     }
     if !finite {
-        return Ok(false);
+        return Ok(None);
     }
     let amax = lanes(|l| amax[l].sqrt());
     let inv_amax = lanes(|l| if amax[l] > 0.0 { 1.0 / amax[l] } else { 0.0 });
@@ -141,21 +164,26 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
     match lane_spectral_radius(&mut ab) {
         Some(rho_ab) => {
             for (l, rho) in out.iter_mut().enumerate() {
-                *rho = (rho_ab[l] * amax[l]).sqrt();
+                if !resonant[l] {
+                    *rho = (rho_ab[l] * amax[l]).sqrt();
+                }
             }
         }
         None => {
             for (l, rho) in out.iter_mut().enumerate() {
+                if resonant[l] {
+                    continue;
+                }
                 let ab = Matrix6::from_fn(|r, c| ws.product[r * 6 + c].lane(l));
                 match spectral_radius_of_product(&ab, input.frequencies_hz[indices[l]]) {
                     Ok(v) if v.is_finite() => *rho = v,
-                    Ok(_) | Err(Error::NonFinite { .. }) => return Ok(false),
+                    Ok(_) | Err(Error::NonFinite { .. }) => return Ok(None),
                     Err(e) => return Err(e),
                 }
             }
         }
     }
-    Ok(true)
+    Ok(Some(resonant))
 }
 
 #[inline(always)]
@@ -193,9 +221,11 @@ fn select_v(mask: &[bool; LANES], a: V, b: V) -> V {
 fn csqrt(z: Cv) -> Cv {
     let r = lanes(|l| (z.re[l] * z.re[l] + z.im[l] * z.im[l]).sqrt());
     let t = lanes(|l| (0.5 * (z.re[l].abs() + r[l])).sqrt());
+    // One division for both parts (t > 0 whenever r > 0).
+    let half_inv = lanes(|l| 0.5 / t[l]);
     Cv {
-        re: lanes(|l| if r[l] == 0.0 { 0.0 } else if z.re[l] >= 0.0 { t[l] } else { 0.5 * z.im[l].abs() / t[l] }),
-        im: lanes(|l| if r[l] == 0.0 { 0.0 } else if z.re[l] >= 0.0 { 0.5 * z.im[l] / t[l] } else { t[l].copysign(z.im[l]) }),
+        re: lanes(|l| if r[l] == 0.0 { 0.0 } else if z.re[l] >= 0.0 { t[l] } else { z.im[l].abs() * half_inv[l] }),
+        im: lanes(|l| if r[l] == 0.0 { 0.0 } else if z.re[l] >= 0.0 { z.im[l] * half_inv[l] } else { t[l].copysign(z.im[l]) }),
     }
 }
 
@@ -311,17 +341,25 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             };
             let (x2, y2) = (norm_sqr(x), norm_sqr(y));
             let r2 = lanes(|l| x2[l] + y2[l]);
-            let xn = lanes(|l| x2[l].sqrt());
-            let rn = lanes(|l| r2[l].sqrt());
             // c real, s complex with [c s; −s̄ c] [x; y] = [r; 0]; the identity when x = y = 0.
-            let c = lanes(|l| if r2[l] == 0.0 { 1.0 } else { xn[l] / rn[l] });
-            let phase = Cv {
-                re: lanes(|l| if xn[l] > 0.0 { x.re[l] / xn[l] } else { 1.0 }),
-                im: lanes(|l| if xn[l] > 0.0 { x.im[l] / xn[l] } else { 0.0 }),
+            // With t = 1/(|x| |r|): c = |x|² t, s = x ȳ t, one square root and one division
+            // (the sqrt and four divisions of c = |x|/|r|, x/|x|, 1/|r| dominated the sweep).
+            // Tiny or huge |x|² (where |x|² |r|² would leave the range) take the long form.
+            let (c, s) = if x2.iter().all(|&v| v > 1e-140) && r2.iter().all(|&v| v < 1e140) {
+                let t = lanes(|l| 1.0 / (x2[l] * r2[l]).sqrt());
+                (lanes(|l| x2[l] * t[l]), scale(x.mul(conj(y)), t))
+            } else {
+                let xn = lanes(|l| x2[l].sqrt());
+                let rn = lanes(|l| r2[l].sqrt());
+                let c = lanes(|l| if r2[l] == 0.0 { 1.0 } else { xn[l] / rn[l] });
+                let phase = Cv {
+                    re: lanes(|l| if xn[l] > 0.0 { x.re[l] / xn[l] } else { 1.0 }),
+                    im: lanes(|l| if xn[l] > 0.0 { x.im[l] / xn[l] } else { 0.0 }),
+                };
+                let sn = phase.mul(conj(y));
+                let inv_rn = lanes(|l| if r2[l] == 0.0 { 0.0 } else { 1.0 / rn[l] });
+                (c, scale(sn, inv_rn))
             };
-            let sn = phase.mul(conj(y));
-            let inv_rn = lanes(|l| if r2[l] == 0.0 { 0.0 } else { 1.0 / rn[l] });
-            let s = scale(sn, inv_rn);
             if k > 0 {
                 let new_sub = add(scale(x, c), s.mul(y));
                 h[k][k - 1] = Cv::select(&restart, Z, new_sub);
