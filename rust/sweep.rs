@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use crate::error::{invalid, Result};
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::{batched, dense, radius, series, ChunkOut, Method};
+use crate::solve::{batched, compliance, dense, radius, series, ChunkOut, Method};
 use crate::C64;
 
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
@@ -62,6 +62,12 @@ fn chunk_lengths(total: usize, chunk: usize) -> Vec<usize> {
 
 /// The coupled response at every frequency of `input` by `method`.
 pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Method) -> Result<SweepOutput> {
+    frequency_response_with(problem, input, method, compliance::enabled())
+}
+
+/// As [`frequency_response`], choosing whether the batched exact solve tries the compliance form
+/// before the general one (both give the same solution; tests compare them).
+pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>, method: Method, try_compliance: bool) -> Result<SweepOutput> {
     problem.check_input(input)?;
     let full_damping = matches!(problem.damping, ModalDamping::Full(_));
     if method == Method::Diagonal && full_damping {
@@ -116,7 +122,7 @@ pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Met
         .into_par_iter()
         .map(|mut chunk| {
             if interface_path {
-                return batched::solve_chunk(problem, input, &mut chunk);
+                return batched::solve_chunk(problem, input, &mut chunk, try_compliance);
             }
             if dense_path {
                 return dense::solve_chunk(problem, input, &mut chunk);

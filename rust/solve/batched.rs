@@ -12,7 +12,7 @@ use crate::error::Result;
 use crate::kernels::dispatch;
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::chassis::NEAR_RESONANCE;
-use crate::solve::{interface, ChunkOut};
+use crate::solve::{compliance, interface, ChunkOut};
 use crate::C64;
 
 /// Frequencies per batch: one AVX-512 register of f64 (two AVX2 registers).
@@ -304,27 +304,30 @@ impl LaneMounts {
     }
 }
 
-/// Buffers reused across the batches of a chunk.
-struct Workspace {
-    mounts: LaneMounts,
-    inv: Vec<Cv>,
-    h: Vec<Cv>,
-    g: Vec<Cv>,
-    t: Vec<Cv>,
-    a: Vec<Cv>,
-    b: Vec<Cv>,
-    inv_scale: Vec<V>,
-    load: Vec<C64>,
-    forces: Vec<Cv>,
-    outputs: Vec<Cv>,
+/// Buffers reused across the batches of a chunk (this path's and [`compliance`]'s).
+pub(crate) struct Workspace {
+    pub(crate) mounts: LaneMounts,
+    pub(crate) inv: Vec<Cv>,
+    pub(crate) h: Vec<Cv>,
+    pub(crate) g: Vec<Cv>,
+    /// `u0 = Φ_a Δ⁻¹ g`, the interface motion the chassis load alone would give (3Nm).
+    pub(crate) u0: Vec<Cv>,
+    pub(crate) t: Vec<Cv>,
+    pub(crate) a: Vec<Cv>,
+    pub(crate) b: Vec<Cv>,
+    pub(crate) inv_scale: Vec<V>,
+    pub(crate) load: Vec<C64>,
+    pub(crate) forces: Vec<Cv>,
+    pub(crate) outputs: Vec<Cv>,
     /// `Φ_o Δ⁻¹ Φ_aᵀ` (k × 3Nm), when the modal coordinates are not returned.
-    output_receptance: Vec<Cv>,
+    pub(crate) output_receptance: Vec<Cv>,
+    pub(crate) compliance: compliance::Workspace,
 }
 
-dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
+dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool) -> Result<()> => solve_chunk_body);
 
 #[inline(always)]
-fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool) -> Result<()> {
     let ModalDamping::Diagonal(beta) = &problem.damping else {
         return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
     };
@@ -336,6 +339,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
         inv: vec![Z; n],
         h: vec![Z; np],
         g: vec![Z; n],
+        u0: vec![Z; m],
         t: vec![Z; n * cases],
         a: vec![Z; size * size],
         b: vec![Z; size * cases],
@@ -344,29 +348,51 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
         forces: vec![Z; m * cases],
         outputs: vec![Z; problem.n_outputs() * cases],
         output_receptance: vec![Z; problem.n_outputs() * m],
+        compliance: compliance::Workspace::new(problem),
     };
     let mut first = 0;
     while first < chunk.len {
         let count = LANES.min(chunk.len - first);
-        if !solve_batch(problem, beta, input, chunk, first, count, &mut ws) {
-            // A mode near resonance or a vanishing pivot: the scalar kernel handles (or names) it.
-            let q = if chunk.modal.is_empty() { 0 } else { n * cases };
-            let (p, k, f) = (6 * cases, problem.n_outputs() * cases, m * cases);
-            let mut sub = ChunkOut {
-                start: chunk.start + first,
-                len: count,
-                powertrain: &mut chunk.powertrain[p * first..p * (first + count)],
-                modal: &mut chunk.modal[q * first..q * (first + count)],
-                outputs: &mut chunk.outputs[k * first..k * (first + count)],
-                forces: &mut chunk.forces[f * first..f * (first + count)],
-                converged: &mut [],
-                terms: &mut [],
-            };
-            interface::solve_chunk(problem, input, &mut sub)?;
+        // The compliance form first; the general form for what it declines (a mount without
+        // stiffness, a pivot that would grow); the scalar kernel for resonances and the rest.
+        let outcome = if try_compliance { compliance::solve_batch(problem, beta, input, chunk, first, count, &mut ws) } else { compliance::Batch::General };
+        match outcome {
+            compliance::Batch::Solved { resonant } => {
+                // The lanes near a resonance were solved as copies of another lane; the scalar
+                // kernel overwrites them with their own solution.
+                for l in (0..count).filter(|&l| resonant[l]) {
+                    solve_scalar(problem, input, chunk, first + l, 1)?;
+                }
+            }
+            compliance::Batch::General => {
+                if !solve_batch(problem, beta, input, chunk, first, count, &mut ws) {
+                    solve_scalar(problem, input, chunk, first, count)?;
+                }
+            }
+            compliance::Batch::Scalar => solve_scalar(problem, input, chunk, first, count)?,
         }
         first += count;
     }
     Ok(())
+}
+
+/// Frequencies `first .. first + count` of the chunk by the scalar kernel, which treats modes
+/// near resonance and vanishing pivots exactly, and names the frequency on error.
+fn solve_scalar(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize) -> Result<()> {
+    let cases = input.cases;
+    let q = if chunk.modal.is_empty() { 0 } else { problem.n_modes() * cases };
+    let (p, k, f) = (6 * cases, problem.n_outputs() * cases, problem.n_interface() * cases);
+    let mut sub = ChunkOut {
+        start: chunk.start + first,
+        len: count,
+        powertrain: &mut chunk.powertrain[p * first..p * (first + count)],
+        modal: &mut chunk.modal[q * first..q * (first + count)],
+        outputs: &mut chunk.outputs[k * first..k * (first + count)],
+        forces: &mut chunk.forces[f * first..f * (first + count)],
+        converged: &mut [],
+        terms: &mut [],
+    };
+    interface::solve_chunk(problem, input, &mut sub)
 }
 
 /// The mount blocks of eqs. 8, 10, 17 for every lane, into `ws` (k_i, T_iᵀ k_i, K^p)
@@ -536,11 +562,32 @@ pub(crate) fn assemble_system(problem: &Problem, w2: &V, h: &[Cv], mounts: &Lane
     }
 }
 
+/// The modal chassis load g of every lane into `ws.g`, and `u0 = Φ_a Δ⁻¹ g` into `ws.u0`
+/// (`ws.inv` holds Δ⁻¹).
+#[inline(always)]
+pub(crate) fn chassis_load(problem: &Problem, input: &SweepInput<'_>, index: &impl Fn(usize) -> usize, ws: &mut Workspace) {
+    let (n, m, n_loads) = (problem.n_modes(), problem.n_interface(), problem.n_loads());
+    for l in 0..LANES {
+        modal_load(problem, input.chassis_load_at(index(l), n_loads), &mut ws.load);
+        for k in 0..n {
+            ws.g[k].re[l] = ws.load[k].re;
+            ws.g[k].im[l] = ws.load[k].im;
+        }
+    }
+    ws.u0.iter_mut().for_each(|v| *v = Z);
+    for k in 0..n {
+        let y = ws.inv[k].mul(ws.g[k]);
+        for row_a in 0..m {
+            ws.u0[row_a].axpy(y, problem.phi_attach_rows[row_a * n + k]);
+        }
+    }
+}
+
 /// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
 /// repeat the last frequency). `false`, with nothing written, when the batch needs the scalar path.
 #[inline(always)]
 fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut Workspace) -> bool {
-    let (n, m) = (problem.n_modes(), problem.n_interface());
+    let m = problem.n_interface();
     let (n_loads, nm) = (problem.n_loads(), problem.n_mounts());
     let size = 6 + m;
     let cases = input.cases;
@@ -556,6 +603,10 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
 
     // H = Φ_a Δ⁻¹ Φ_aᵀ (packed pairs): the O(n (3Nm)²) heart of the method.
     pair_sums(problem, &ws.inv, &mut ws.h);
+    if n_loads > 0 {
+        // check_input allows a chassis load with one load case only.
+        chassis_load(problem, input, &index, ws);
+    }
 
     assemble_system(problem, &w2, &ws.h, &ws.mounts, &mut ws.a);
     let (kk, kpc) = (&ws.mounts.kk, &ws.mounts.kpc);
@@ -570,20 +621,7 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
     }
     b[6 * cases..size * cases].iter_mut().for_each(|v| *v = Z);
     if n_loads > 0 {
-        // check_input allows a chassis load with one load case only.
-        for l in 0..LANES {
-            modal_load(problem, input.chassis_load_at(index(l), n_loads), &mut ws.load);
-            for k in 0..n {
-                ws.g[k].re[l] = ws.load[k].re;
-                ws.g[k].im[l] = ws.load[k].im;
-            }
-        }
-        for k in 0..n {
-            let y = ws.inv[k].mul(ws.g[k]);
-            for row_a in 0..m {
-                b[6 + row_a].axpy(y, problem.phi_attach_rows[row_a * n + k]);
-            }
-        }
+        b[6..size].copy_from_slice(&ws.u0);
     }
     // One load case is the common case: a constant right-hand-side count lets the solve unroll.
     let solved = if cases == 1 { lu_solve(a, b, size, 1, &mut ws.inv_scale) } else { lu_solve(a, b, size, cases, &mut ws.inv_scale) };
@@ -607,6 +645,17 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             }
         }
     }
+    finish_batch(problem, chunk, first, count, cases, ws)
+}
+
+/// From the powertrain motion (`ws.b`, 6 × cases) and the mount forces on the chassis
+/// (`ws.forces`, 3Nm × cases) of a batch: the modal coordinates and outputs, the finiteness
+/// check, and the write-back of every lane. `false`, with nothing written, if a lane is not finite.
+#[inline(always)]
+pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: usize, count: usize, cases: usize, ws: &mut Workspace) -> bool {
+    let (n, m, n_loads) = (problem.n_modes(), problem.n_interface(), problem.n_loads());
+    let b = &ws.b;
+    let forces = &ws.forces;
     let outputs = &mut ws.outputs;
     let k_out = problem.n_outputs();
     let with_modal = !chunk.modal.is_empty();
@@ -676,24 +725,100 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
 }
 
 /// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,
-/// `src.len()` values per frequency). The values are read once, in order, and each lane's row is
-/// written front to back: eight sequential write streams, instead of eight strided passes over
-/// `src` (which outgrows L1 with several load cases).
+/// `src.len()` values per frequency): a transpose of 8 lanes × `src.len()` complex values. With
+/// AVX-512 four values at a time go through an 8 × 8 register transpose and leave as one 64-byte
+/// store per lane (the scalar version, two 8-byte stores per value and lane, took about a
+/// quarter of the exact sweep at n = 105).
 #[inline(always)]
 fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
     let width = src.len();
     let rows = &mut dst[first * width..(first + count) * width];
-    for (i, v) in src.iter().enumerate() {
-        for l in 0..count {
-            rows[l * width + i] = C64::new(v.re[l], v.im[l]);
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        // SAFETY: simd_level() only reports features the CPU has; bounds are checked inside.
+        done = unsafe { scatter_lanes_avx512(src, rows, count) };
+    }
+    for l in 0..count {
+        let row = &mut rows[l * width..(l + 1) * width];
+        for (d, v) in row[done..].iter_mut().zip(&src[done..]) {
+            *d = C64::new(v.re[l], v.im[l]);
         }
     }
+}
+
+/// The whole blocks of four values of [`scatter_lanes`]; returns how many values it wrote.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> usize {
+    use core::arch::x86_64::*;
+    let width = src.len();
+    assert!(count <= LANES && rows.len() >= count * width);
+    let blocks = width / 4;
+    // Stage 2 and 3 index vectors of _mm512_permutex2var_pd (0-7: first operand, 8-15: second).
+    let pick_even = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13);
+    let pick_odd = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+    let low_halves = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11);
+    let high_halves = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+    for blk in 0..blocks {
+        let v = &src[4 * blk..4 * blk + 4];
+        // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im.
+        let r: [__m512d; 8] = std::array::from_fn(|x| {
+            let lanes = if x % 2 == 0 { &v[x / 2].re } else { &v[x / 2].im };
+            _mm512_loadu_pd(lanes.as_ptr())
+        });
+        let t: [__m512d; 8] = std::array::from_fn(|x| {
+            let (a, b) = (r[2 * (x / 2)], r[2 * (x / 2) + 1]);
+            if x % 2 == 0 { _mm512_unpacklo_pd(a, b) } else { _mm512_unpackhi_pd(a, b) }
+        });
+        // t[0] = a0 b0 a2 b2 a4 b4 a6 b6, t[1] = a1 b1 a3 b3 ..., t[2], t[3] from (c, d), ...
+        let u = [
+            _mm512_permutex2var_pd(t[0], pick_even, t[2]), // a0 b0 c0 d0 a4 b4 c4 d4
+            _mm512_permutex2var_pd(t[1], pick_even, t[3]), // lanes 1, 5
+            _mm512_permutex2var_pd(t[0], pick_odd, t[2]),  // lanes 2, 6
+            _mm512_permutex2var_pd(t[1], pick_odd, t[3]),  // lanes 3, 7
+            _mm512_permutex2var_pd(t[4], pick_even, t[6]), // e0 f0 g0 h0 e4 f4 g4 h4
+            _mm512_permutex2var_pd(t[5], pick_even, t[7]),
+            _mm512_permutex2var_pd(t[4], pick_odd, t[6]),
+            _mm512_permutex2var_pd(t[5], pick_odd, t[7]),
+        ];
+        for l in 0..count {
+            let (j, hi) = (l % 4, l >= 4);
+            let out = _mm512_permutex2var_pd(u[j], if hi { high_halves } else { low_halves }, u[4 + j]);
+            _mm512_storeu_pd(rows.as_mut_ptr().add(l * width + 4 * blk).cast::<f64>(), out);
+        }
+    }
+    4 * blocks
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::solve::test_support::{random_problem, Lcg};
+
+    /// The lane write-back puts lane l of value i at row l, column i, for every width and count.
+    #[test]
+    fn scatter_lanes_transposes() {
+        for width in 0..14 {
+            let src: Vec<Cv> = (0..width).map(|i| Cv { re: lanes(|l| (100 * i + l) as f64), im: lanes(|l| -((100 * i + l) as f64)) }).collect();
+            for count in 1..=LANES {
+                for first in [0, 3] {
+                    let mut dst = vec![C64::new(f64::NAN, 0.0); (first + LANES) * width];
+                    scatter_lanes(&src, &mut dst, first, count);
+                    for l in 0..LANES {
+                        for i in 0..width {
+                            let got = dst[(first + l) * width + i];
+                            if l < count {
+                                assert_eq!(got, C64::new((100 * i + l) as f64, -((100 * i + l) as f64)), "width {width} count {count} lane {l} value {i}");
+                            } else {
+                                assert!(got.re.is_nan(), "lane {l} beyond count {count} written");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 
     /// The AVX-512 and AVX2 pair sums equal the portable loop (on CPUs that have them).
     #[test]

@@ -2,6 +2,9 @@
 //!
 //! - [`batched`]: the exact solution by elimination through the 3·Nm interface DOFs (β
 //!   diagonal), eight frequencies at a time, one per SIMD lane;
+//! - [`compliance`]: the same solution in the mount-compliance form `(K⁻¹ + H) f = T Q − u0`,
+//!   symmetric and unpivoted, tried first by [`batched`] (which keeps the general form for the
+//!   batches it declines);
 //! - [`interface`]: the same elimination one frequency at a time, keeping modes near resonance
 //!   as unknowns (the batched kernel hands such frequencies to it);
 //! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full);
@@ -12,6 +15,7 @@
 
 pub mod batched;
 pub mod chassis;
+pub mod compliance;
 pub mod dense;
 pub mod interface;
 pub mod radius;

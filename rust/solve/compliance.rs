@@ -1,0 +1,485 @@
+//! The batched exact solve in the mount-compliance form: the same solution as
+//! [`super::batched`]'s interface system, with fewer operations and no pivot search.
+//!
+//! With f the forces of the mounts on the chassis (3Nm), `f_i = k_i (T_i Q − u_i)` and the
+//! chassis interface motion `u = H f + u0` (`H = Φ_a Δ⁻¹ Φ_aᵀ`, `u0 = Φ_a Δ⁻¹ g` from the chassis
+//! load) give
+//!
+//! ```text
+//! A f = T Q − u0,   A = K⁻¹ + H   (K = diag(k_i), 3Nm × 3Nm, complex symmetric)
+//! (−ω² M^p + Tᵀ A⁻¹ T) Q = F^p + Tᵀ A⁻¹ u0
+//! ```
+//!
+//! (the powertrain feels −Tᵀ f). A is factorised as L D Lᵀ without pivoting, Y = L⁻¹ [T | u0],
+//! so that `Tᵀ A⁻¹ T = Y_Tᵀ D⁻¹ Y_T` is a 6 × 6 product, then the 6 × 6 system is solved with
+//! partial pivoting and `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)`. For 3 mounts that is a 9 × 9 symmetric
+//! factorisation (~120 complex multiply-adds) and a 6 × 6 one, against the 15 × 15 pivoted LU
+//! of the general form (~1 100 and a per-lane pivot search).
+//!
+//! Without pivoting the factorisation must be watched: a lane whose factors grow
+//! (`Σ_k |L_ik|² |d_k| > GROWTH_LIMIT · |A_ii|`, which bounds every entry of |L||D||Lᵀ|
+//! relative to the diagonal of A) or a mount with a zero local stiffness (no K⁻¹) sends the batch
+//! back to the general form, which pivots; a mode near resonance sends it to the scalar kernel.
+
+use crate::problem::{Problem, SweepInput};
+use crate::solve::batched::{chassis_load, finish_batch, inverse_impedances, lanes, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
+use crate::solve::ChunkOut;
+
+/// The largest growth of the factors of A allowed, relative to its diagonal: beyond it the
+/// general (pivoted) form solves the batch. Rounding errors grow at most by this factor.
+const GROWTH_LIMIT: f64 = 1e3;
+
+/// What [`solve_batch`] did with a batch.
+pub(crate) enum Batch {
+    /// Written; the lanes marked resonant (a mode near resonance) hold another lane's solution
+    /// and must be solved by the scalar kernel.
+    Solved { resonant: [bool; LANES] },
+    /// Declined: a mount without stiffness along an axis, or a pivot that would grow.
+    General,
+    /// A mode near resonance in every lane, or a singular 6 × 6 system: the scalar kernel's case.
+    Scalar,
+}
+
+/// Whether the compliance form is tried first (default). `PTCOUPLING_INTERFACE=general` turns
+/// it off, to compare the two forms in a benchmark. Read once per process.
+pub(crate) fn enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("PTCOUPLING_INTERFACE").as_deref() != Ok("general"))
+}
+
+/// Buffers of the compliance form, reused across the batches of a chunk.
+pub(crate) struct Workspace {
+    /// K_i⁻¹ per mount (3 × 3, global axes).
+    compliance: Vec<[[Cv; 3]; 3]>,
+    /// A and then its factors, lower triangle row-major (3Nm × 3Nm): L below the diagonal.
+    factors: Vec<Cv>,
+    /// |A_ii|₁ before the factorisation, and |d_k|₁.
+    diagonal: Vec<V>,
+    pivot_size: Vec<V>,
+    /// D⁻¹.
+    inv_pivots: Vec<Cv>,
+    /// Y = L⁻¹ [T | u0], row-major 3Nm × 7.
+    y: Vec<Cv>,
+    /// The 6 × 6 system, a copy for the pivoted solve, D⁻¹ of its factors, and the
+    /// back-substitution vector.
+    system: Vec<Cv>,
+    system_copy: Vec<Cv>,
+    system_inv_pivots: Vec<Cv>,
+    v: Vec<Cv>,
+    inv_scale: Vec<V>,
+}
+
+/// Columns of Y: the 6 of T, then u0.
+const W: usize = 7;
+
+impl Workspace {
+    pub(crate) fn new(problem: &Problem) -> Self {
+        let m = problem.n_interface();
+        Workspace {
+            compliance: vec![[[Z; 3]; 3]; problem.n_mounts()],
+            factors: vec![Z; m * m],
+            diagonal: vec![[0.0; LANES]; m.max(6)],
+            pivot_size: vec![[0.0; LANES]; m.max(6)],
+            inv_pivots: vec![Z; m],
+            y: vec![Z; m * W],
+            system: vec![Z; 36],
+            system_copy: vec![Z; 36],
+            system_inv_pivots: vec![Z; 6],
+            v: vec![Z; m],
+            inv_scale: vec![[0.0; LANES]; 6],
+        }
+    }
+}
+
+/// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
+/// repeat the last frequency) and writes them, or declines with nothing written.
+#[inline(always)]
+pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
+    let m = problem.n_interface();
+    let cases = input.cases;
+    let mut indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
+    let mut omega = lanes(|l| input.omega(indices[l]));
+    let Some(mut scale) = compliances(problem, input, &indices, &omega, &mut ws.compliance.compliance) else {
+        return Batch::General;
+    };
+    let resonant = resonant_lanes(problem, beta, &omega, &scale, &mut ws.inv);
+    if resonant.iter().any(|&r| r) {
+        // Lanes near a resonance take the frequency of a lane that is not (the caller solves
+        // them again one by one), so that the others still run batched.
+        let Some(good) = (0..count).find(|&l| !resonant[l]) else {
+            return Batch::Scalar;
+        };
+        for l in 0..LANES {
+            if resonant[l] || l >= count {
+                indices[l] = indices[good];
+            }
+        }
+        omega = lanes(|l| input.omega(indices[l]));
+        let Some(again) = compliances(problem, input, &indices, &omega, &mut ws.compliance.compliance) else {
+            return Batch::General;
+        };
+        scale = again;
+        if !inverse_impedances(problem, beta, &omega, &scale, &mut ws.inv) {
+            return Batch::Scalar;
+        }
+    }
+    let index = |l: usize| indices[l];
+    let w2 = lanes(|l| omega[l] * omega[l]);
+    pair_sums(problem, &ws.inv, &mut ws.h);
+    let with_u0 = problem.n_loads() > 0;
+    if with_u0 {
+        chassis_load(problem, input, &index, ws);
+    }
+    let cw = &mut ws.compliance;
+    if !factorise(problem, &ws.h, cw) {
+        return Batch::General;
+    }
+    forward_substitute(problem, &ws.u0, with_u0, cw);
+
+    // Z = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
+    // F^p + Y_Tᵀ D⁻¹ Y_u0.
+    let mass = &problem.mass_matrix;
+    let z = &mut cw.system;
+    for r in 0..6 {
+        for c in 0..=r {
+            let mrc = mass[(r, c)];
+            z[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
+        }
+    }
+    let b = &mut ws.b;
+    for r in 0..6 {
+        for c in 0..cases {
+            let mut v = Z;
+            for l in 0..LANES {
+                let x = input.powertrain_load_at(indices[l])[r * cases + c];
+                v.re[l] = x.re;
+                v.im[l] = x.im;
+            }
+            b[r * cases + c] = v;
+        }
+    }
+    for k in 0..m {
+        let row = &cw.y[k * W..(k + 1) * W];
+        let inv_d = cw.inv_pivots[k];
+        let mut scaled = [Z; W];
+        for c in 0..W {
+            scaled[c] = row[c].mul(inv_d);
+        }
+        for r in 0..6 {
+            for c in 0..=r {
+                z[r * 6 + c].fma(scaled[r], row[c]);
+            }
+            if with_u0 {
+                b[r].fma(row[r], scaled[6]);
+            }
+        }
+    }
+    // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
+    // rigid-body resonances of the powertrain on its mounts).
+    cw.system_copy.copy_from_slice(z);
+    if ldl_in_place(z, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
+        ldl_solve(z, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
+    } else {
+        let z = &mut cw.system_copy;
+        for r in 0..6 {
+            for c in r + 1..6 {
+                z[r * 6 + c] = z[c * 6 + r];
+            }
+        }
+        let solved = if cases == 1 { lu_solve(z, b, 6, 1, &mut cw.inv_scale) } else { lu_solve(z, b, 6, cases, &mut cw.inv_scale) };
+        if !solved {
+            return Batch::Scalar;
+        }
+    }
+
+    // f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case.
+    for c in 0..cases {
+        for k in 0..m {
+            let row = &cw.y[k * W..(k + 1) * W];
+            let mut s = if with_u0 { row[6].neg() } else { Z };
+            for r in 0..6 {
+                s.fma(row[r], b[r * cases + c]);
+            }
+            cw.v[k] = s.mul(cw.inv_pivots[k]);
+        }
+        for k in (0..m).rev() {
+            let mut s = cw.v[k];
+            for i in k + 1..m {
+                s.fms(cw.factors[i * m + k], cw.v[i]);
+            }
+            cw.v[k] = s;
+            ws.forces[k * cases + c] = s;
+        }
+    }
+    if finish_batch(problem, chunk, first, count, cases, ws) {
+        Batch::Solved { resonant }
+    } else {
+        Batch::General
+    }
+}
+
+/// K_i⁻¹ = Σ_d a_d a_dᵀ / k_d per mount (k_d = k(1 + jη) + jωc along local axis d) into `out`;
+/// the largest ‖k_i‖ per lane (as [`super::batched::mount_blocks`] gives it), or `None` if a
+/// local stiffness is zero or not finite in some lane.
+#[inline(always)]
+fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANES], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
+    let nm = problem.n_mounts();
+    let mut scale: V = [0.0; LANES];
+    for (i, geo) in problem.mounts.iter().enumerate() {
+        let props: [_; LANES] = std::array::from_fn(|l| input.mount_properties_at(indices[l], nm)[i]);
+        let mut kinv = [[Z; 3]; 3];
+        let mut norm2: V = [0.0; LANES];
+        for d in 0..3 {
+            let local = Cv {
+                re: lanes(|l| props[l].stiffness[d]),
+                im: lanes(|l| props[l].stiffness[d] * props[l].loss_factor + omega[l] * props[l].damping[d]),
+            };
+            let size2 = lanes(|l| local.re[l] * local.re[l] + local.im[l] * local.im[l]);
+            if size2.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
+                return None;
+            }
+            // The axes are orthonormal: ‖k_i‖_F² = Σ_d |k_d|².
+            for l in 0..LANES {
+                norm2[l] += size2[l];
+            }
+            let inv_local = local.inv();
+            let axis = geo.axes.column(d);
+            for r in 0..3 {
+                for c in 0..3 {
+                    kinv[r][c].axpy(inv_local, axis[r] * axis[c]);
+                }
+            }
+        }
+        for l in 0..LANES {
+            scale[l] = scale[l].max(norm2[l].sqrt());
+        }
+        out[i] = kinv;
+    }
+    Some(scale)
+}
+
+/// A = K⁻¹ + H (H from its packed pairs) factorised in place as L D Lᵀ; `false` if a pivot
+/// vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some lane.
+#[inline(always)]
+fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
+    let m = problem.n_interface();
+    let a = &mut ws.factors;
+    // Packed pairs of H: (lo, hi) with lo ≤ hi at lo·m − lo(lo+1)/2 + hi.
+    let mut p = 0;
+    for lo in 0..m {
+        for hi in lo..m {
+            a[hi * m + lo] = h[p];
+            p += 1;
+        }
+    }
+    for (i, block) in ws.compliance.iter().enumerate() {
+        for r in 0..3 {
+            for c in 0..=r {
+                let cell = &mut a[(3 * i + r) * m + 3 * i + c];
+                for l in 0..LANES {
+                    cell.re[l] += block[r][c].re[l];
+                    cell.im[l] += block[r][c].im[l];
+                }
+            }
+        }
+    }
+    ldl_in_place(a, m, &mut ws.inv_pivots, &mut ws.pivot_size, &mut ws.diagonal)
+}
+
+/// The lower triangle of the complex symmetric `a` (row-major m × m, every lane) factorised in
+/// place as L D Lᵀ without pivoting (L below the diagonal, D⁻¹ into `inv_pivots`); `false` if a
+/// pivot vanishes or the factors grow beyond [`GROWTH_LIMIT`] relative to the diagonal of a in
+/// some lane. `pivot_size` and `diagonal` are m-long scratch.
+#[inline(always)]
+fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
+    for i in 0..m {
+        diagonal[i] = a[i * m + i].norm1();
+    }
+    for k in 0..m {
+        let d = a[k * m + k];
+        let size = d.norm1();
+        if size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
+            return false;
+        }
+        pivot_size[k] = size;
+        let inv_d = d.inv();
+        inv_pivots[k] = inv_d;
+        // Rows from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
+        // i's update needs are still in place when it runs.
+        for i in (k + 1..m).rev() {
+            let w = a[i * m + k];
+            let l_ik = w.mul(inv_d);
+            let (upper, row_i) = a.split_at_mut(i * m);
+            for j in k + 1..i {
+                row_i[j].fms(l_ik, upper[j * m + k]);
+            }
+            row_i[i].fms(l_ik, w);
+            row_i[k] = l_ik;
+        }
+    }
+    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against |A_ii|: it bounds row i of |L||D||Lᵀ|.
+    for i in 0..m {
+        let mut s = pivot_size[i];
+        for k in 0..i {
+            let x = a[i * m + k].norm1();
+            for l in 0..LANES {
+                s[l] += x[l] * x[l] * pivot_size[k][l];
+            }
+        }
+        let limit = diagonal[i];
+        if (0..LANES).any(|l| !(s[l] <= GROWTH_LIMIT * limit[l])) {
+            return false;
+        }
+    }
+    true
+}
+
+/// Solves `L D Lᵀ x = b` in place for `nrhs` right-hand sides (`b` row-major m × nrhs), from
+/// the factors of [`ldl_in_place`].
+#[inline(always)]
+fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
+    for k in 0..m {
+        let (done, rest) = b.split_at_mut((k + 1) * nrhs);
+        let bk = &done[k * nrhs..];
+        for (i, bi) in (k + 1..m).zip(rest.chunks_exact_mut(nrhs)) {
+            let l_ik = a[i * m + k];
+            for (x, &y) in bi.iter_mut().zip(bk) {
+                x.fms(l_ik, y);
+            }
+        }
+    }
+    for k in 0..m {
+        for x in &mut b[k * nrhs..(k + 1) * nrhs] {
+            *x = x.mul(inv_pivots[k]);
+        }
+    }
+    for k in (0..m).rev() {
+        let (head, tail) = b.split_at_mut((k + 1) * nrhs);
+        let bk = &mut head[k * nrhs..];
+        for (i, bi) in (k + 1..m).zip(tail.chunks_exact(nrhs)) {
+            let l_ik = a[i * m + k];
+            for (x, &y) in bk.iter_mut().zip(bi) {
+                x.fms(l_ik, y);
+            }
+        }
+    }
+}
+
+/// Y = L⁻¹ [T | u0] (T_i = [I | −S_i], S_i θ = r_i × θ; u0 only if `with_u0`).
+#[inline(always)]
+fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Workspace) {
+    let m = problem.n_interface();
+    let y = &mut ws.y;
+    y.iter_mut().for_each(|v| *v = Z);
+    for (i, geo) in problem.mounts.iter().enumerate() {
+        let o = geo.offset;
+        let minus_skew = [[0.0, o.z, -o.y], [-o.z, 0.0, o.x], [o.y, -o.x, 0.0]];
+        for d in 0..3 {
+            let row = &mut y[(3 * i + d) * W..(3 * i + d + 1) * W];
+            row[d].re = [1.0; LANES];
+            for c in 0..3 {
+                row[3 + c].re = [minus_skew[d][c]; LANES];
+            }
+            if with_u0 {
+                row[6] = u0[3 * i + d];
+            }
+        }
+    }
+    let columns = if with_u0 { W } else { 6 };
+    let l = &ws.factors;
+    for k in 0..m {
+        let (done, rest) = y.split_at_mut((k + 1) * W);
+        let yk = &done[k * W..(k + 1) * W];
+        for (i, yi) in (k + 1..m).zip(rest.chunks_exact_mut(W)) {
+            let l_ik = l[i * m + k];
+            for c in 0..columns {
+                yi[c].fms(l_ik, yk[c]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::mount::MountProperties;
+    use crate::problem::SweepInput;
+    use crate::solve::test_support::random_problem;
+    use crate::solve::Method;
+    use crate::sweep::{frequency_response_with, SweepOutput};
+    use crate::C64;
+
+    fn max_rel(a: &[C64], b: &[C64]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        if b.is_empty() {
+            return 0.0;
+        }
+        let scale = b.iter().map(|z| z.norm()).fold(0.0, f64::max);
+        a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max) / scale
+    }
+
+    fn both(problem: &crate::problem::Problem, input: &SweepInput<'_>) -> (SweepOutput, SweepOutput) {
+        let fast = frequency_response_with(problem, input, Method::Exact, true).unwrap();
+        let general = frequency_response_with(problem, input, Method::Exact, false).unwrap();
+        (fast, general)
+    }
+
+    fn assert_same(fast: &SweepOutput, general: &SweepOutput, what: &str) {
+        for (name, a, b) in [
+            ("powertrain", &fast.powertrain, &general.powertrain),
+            ("modal", &fast.modal, &general.modal),
+            ("outputs", &fast.outputs, &general.outputs),
+            ("forces", &fast.mount_forces, &general.mount_forces),
+        ] {
+            let e = max_rel(a, b);
+            assert!(e < 1e-11, "{what}: {name} differs from the general form by {e:e}");
+        }
+    }
+
+    /// The compliance form gives the general (pivoted 6 + 3Nm) form's solution: with a chassis
+    /// load, with several load cases, at and next to resonances, for 1 to 5 mounts.
+    #[test]
+    fn compliance_form_matches_general_form() {
+        for (seed, mounts, zeta) in [(3, 1, 0.02), (4, 3, 0.02), (5, 3, 1e-4), (6, 5, 0.05)] {
+            let (problem, props1) = random_problem(seed, 40, mounts, false, zeta);
+            let mut freqs: Vec<f64> = (0..61).map(|i| 0.5 + 1.3 * i as f64).collect();
+            freqs.push(problem.omega_modes[7] / (2.0 * std::f64::consts::PI));
+            freqs.push(problem.omega_modes[20] / (2.0 * std::f64::consts::PI) * (1.0 + 1e-10));
+            let f = freqs.len();
+            let props: Vec<MountProperties> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+            let fp: Vec<C64> = (0..f).flat_map(|_| [10.0, -3.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.5 * v))).collect();
+            let fc: Vec<C64> = (0..f).map(|j| C64::new(100.0, j as f64)).collect();
+            let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases: 1, modal: true };
+            let (fast, general) = both(&problem, &input);
+            assert_same(&fast, &general, &format!("{mounts} mounts, zeta {zeta}, chassis load"));
+            // A different sequence of operations ran (results agree to rounding, not bitwise).
+            assert!(fast.modal.iter().zip(&general.modal).any(|(a, b)| a != b), "the compliance form did not run");
+
+            // Three powertrain load cases, no chassis load, with and without the modal coordinates.
+            let unloaded = problem.with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 40)).unwrap();
+            let fp3: Vec<C64> = (0..f * 18).map(|i| C64::new((i % 7) as f64 - 3.0, (i % 5) as f64)).collect();
+            for modal in [true, false] {
+                let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp3, chassis_load: &[], cases: 3, modal };
+                let (fast, general) = both(&unloaded, &input);
+                assert_same(&fast, &general, &format!("{mounts} mounts, 3 cases, modal {modal}"));
+            }
+        }
+    }
+
+    /// A mount with no stiffness along one axis has no compliance matrix: the batch goes to the
+    /// general form, with the same result as forcing it there.
+    #[test]
+    fn mount_without_stiffness_along_an_axis_uses_the_general_form() {
+        let (problem, mut props1) = random_problem(8, 30, 3, false, 0.02);
+        props1[1].stiffness[2] = 0.0;
+        props1[1].damping[2] = 0.0;
+        let freqs: Vec<f64> = (0..37).map(|i| 1.0 + 1.7 * i as f64).collect();
+        let f = freqs.len();
+        let props: Vec<MountProperties> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+        let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 100.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
+        let fc = vec![C64::new(0.0, 0.0); f];
+        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases: 1, modal: true };
+        let (fast, general) = both(&problem, &input);
+        assert_eq!(fast.modal, general.modal);
+        assert_eq!(fast.mount_forces, general.mount_forces);
+    }
+}
