@@ -136,6 +136,13 @@ def run_ptc(model, inp):
     return r.powertrain, r.modal, r.outputs[:, 0]
 
 
+def run_ptc_outputs(model, inp):
+    # The response at the one output DOF only (modal=False): no F x n modal array is written.
+    r = model.frequency_response(inp["freqs"], powertrain_load=LOAD, outputs=[inp["output"]],
+                                 method="exact", modal=False)
+    return r.powertrain, np.zeros((r.outputs.shape[0], 0), dtype=complex), r.outputs[:, 0]
+
+
 # --------------------------------------------------------------------------------------------
 # Variant 2: dense eq. 25, batched np.linalg.solve
 # --------------------------------------------------------------------------------------------
@@ -360,13 +367,14 @@ def worker(args):
     info = dict(variant=args.worker, n=n, F=nf, inputs_mb=inp["phi"].nbytes / MB, blas=blas_note)
     freqs = inp["freqs"]
     sel = np.arange(nf)
-    if args.worker == "ptc":
+    if args.worker in ("ptc", "ptc_out"):
         import ptcoupling
         info["ptc_version"] = getattr(ptcoupling, "__version__", "?")
         rss0 = rss_kib()
         model = setup_ptc(inp)
         info["setup_mb"] = (rss_kib() - rss0) / KIB  # model construction (e.g. copies of Phi)
-        fn = lambda: run_ptc(model, inp)
+        run = run_ptc if args.worker == "ptc" else run_ptc_outputs
+        fn = lambda: run(model, inp)
     elif args.worker == "dense":
         k = args.dense_freqs or default_dense_freqs(n, nf)
         sel = np.unique(np.round(np.linspace(0, nf - 1, k)).astype(int))
@@ -616,8 +624,8 @@ def run_variant(variant, n, args, tmpdir):
     return r
 
 
-NAMES = {"ptc": 'ptcoupling "exact"', "dense": "numpy dense eq. 25 (batched solve)",
-         "iface": "numpy interface elimination (vectorised)"}
+NAMES = {"ptc": 'ptcoupling "exact"', "ptc_out": 'ptcoupling "exact", output DOF only (modal=False)',
+         "dense": "numpy dense eq. 25 (batched solve)", "iface": "numpy interface elimination (vectorised)"}
 
 
 def driver(args):
@@ -631,6 +639,7 @@ def driver(args):
           % (args.threads, os.environ.get("RAYON_NUM_THREADS", "unset")))
     sys.stdout.flush()
     rows, notes, checks = [], [], []
+    rates, rates_out, rates_iface = {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="ptc_sweep_") as tmp:
         for n in args.n:
             res = {}
@@ -655,9 +664,13 @@ def driver(args):
                     label += " [%d of %d freqs, extrapolated]" % (info["n_computed"], info["F"])
                 if ref is not None and v != "ptc":
                     sel = r["sel"]
-                    dq = rel_diff(r["q"], ref["q"][sel])
                     do = rel_diff(r["out"], ref["out"][sel])
-                    diff = "%.1e / %.1e" % (dq, do)
+                    if v == "ptc_out":
+                        dq = rel_diff(r["qp"], ref["qp"][sel])  # no modal array: Q^p instead
+                        diff = "- / %.1e (Q^p %.1e)" % (do, dq)
+                    else:
+                        dq = rel_diff(r["q"], ref["q"][sel])
+                        diff = "%.1e / %.1e" % (dq, do)
                     ratio = "%.1fx" % (ref["info"]["rate"] / info["rate"])
                     checks.append((n, v, ref["info"]["rate"] / info["rate"], max(dq, do)))
                 elif v == "ptc":
@@ -666,6 +679,12 @@ def driver(args):
                     diff, ratio = "n/a", "n/a"
                 rows.append([str(n), label, fmt_rate(info["rate"]), ratio,
                              "%.1f" % info["peak_extra_mb"], "%.0f" % info["peak_total_mb"], diff])
+                if v == "ptc":
+                    rates[n] = info["rate"]
+                if v == "ptc_out":
+                    rates_out[n] = info["rate"]
+                if v == "iface":
+                    rates_iface[n] = info["rate"]
                 if v == "ptc":
                     notes.append("n = %d: building the ptcoupling model (not timed, not in peak extra) added "
                                  "%.0f MB RSS (inputs %.0f MB); peak RSS up to then %.0f MB"
@@ -701,10 +720,18 @@ def driver(args):
         if diff > 1e-10:
             ok = False
             print("- FAIL n = %d %s: max rel diff %.1e > 1e-10" % (n, v, diff))
-        if n == 105:
+        if n == 105 and v in ("dense", "iface"):
             target = 100.0 if v == "dense" else 3.0
             status = "met" if ratio >= target else "NOT met"
-            print("- target at n = 105 vs %s: >= %gx, measured %.1fx: %s" % (NAMES[v], target, ratio, status))
+            print("- core-engine target at n = 105 vs %s: >= %gx, measured %.1fx: %s" % (NAMES[v], target, ratio, status))
+    # Issue 5, target 1: >= 1e6 frequencies/s and >= 10x the vectorised interface numpy at n = 105.
+    for label, table in (('"exact"', rates), ('"exact", output DOF only', rates_out)):
+        if 105 in table:
+            r = table[105]
+            vs = ("%.1fx the interface numpy" % (r / rates_iface[105])) if 105 in rates_iface else "no interface run"
+            met = r >= 1e6 and 105 in rates_iface and r / rates_iface[105] >= 10.0
+            print("- target 1 (issue 5) at n = 105, ptcoupling %s: %s frequencies/s (>= 1,000,000), %s (>= 10x): %s"
+                  % (label, fmt_rate(r), vs, "met" if met else "NOT met"))
     return 0 if ok else 1
 
 
@@ -716,7 +743,7 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=None,
                     help="rounds of all variants in turn, best per variant kept (default 3, 1 with --quick)")
     ap.add_argument("--quick", action="store_true", help="smoke run: F = 200, 2 repeats")
-    ap.add_argument("--variants", nargs="+", default=["ptc", "dense", "iface"],
+    ap.add_argument("--variants", nargs="+", default=["ptc", "ptc_out", "dense", "iface"],
                     choices=["ptc", "dense", "iface"])
     ap.add_argument("--dense-freqs", type=int, default=None,
                     help="frequencies for the dense baseline (default: all for n <= 150, 400 for n <= 400, else 48)")

@@ -87,6 +87,29 @@ def test_outputs_without_modal_coordinates(ptc, full_beta):
         pm.load_cases(freqs, np.eye(6), modal="no")
 
 
+@pytest.mark.parametrize("full_beta", [False, True])
+def test_frequency_response_without_modal_coordinates(ptc, full_beta):
+    # frequency_response(modal=False) with powertrain and chassis loads, at a resonance too.
+    model = ref.random_model(49, full_beta=full_beta, zeta=0.0 if not full_beta else 0.02)
+    pm = ref.to_package(model, ptc)
+    outs = outputs_for(model)
+    fk = np.asarray(model.frequencies)
+    freqs = np.sort(np.concatenate([SWEEP, fk[[1, 4]]])) if not full_beta else SWEEP
+    load = np.array([10.0, -5.0, 3.0, 220.0, 1.0, -2.0], dtype=complex)
+    chassis = {(int(model.nodes[2]), 2): 150.0 + 20.0j}
+    r = pm.frequency_response(freqs, powertrain_load=load, chassis_load=chassis, outputs=outs, modal=False)
+    assert r.modal is None and r.outputs.shape == (freqs.size, len(outs))
+    Q, q = ref.solve_dense(model, freqs, load, chassis)
+    ref.assert_close(r.powertrain, Q, RTOL, "Q")
+    ref.assert_close(r.outputs, ref.outputs(model, q, outs), RTOL, "outputs")
+    ref.assert_close(r.mount_forces, ref.mount_forces(model, freqs, Q, q), RTOL, "mount forces")
+    for bad, what in [("no", "modal"), (None, "modal")]:
+        with pytest.raises(ptc.InputError, match=what):
+            pm.frequency_response(freqs, powertrain_load=load, modal=bad)
+    with pytest.raises(ptc.InputError, match="modal: only method='exact'"):
+        pm.frequency_response(freqs, powertrain_load=load, method="second_order", modal=False)
+
+
 def test_one_case_equals_frequency_response(ptc):
     model = ref.random_model(42)
     pm = ref.to_package(model, ptc)

@@ -115,7 +115,7 @@ class CoupledModel:
     def frequency_response(self, frequencies: Any, powertrain_load: Any = None,
                            chassis_load: Optional[Mapping[Tuple[int, int], Any]] = None,
                            outputs: Sequence[Tuple[int, int]] = (), method: str = "exact",
-                           order: Optional[int] = None) -> Response:
+                           order: Optional[int] = None, modal: bool = True) -> Response:
         """The coupled response over a sweep.
 
         Parameters
@@ -138,6 +138,11 @@ class CoupledModel:
             ``"neumann"`` only: the highest power K of D (order 2 is ``"second_order"``). By
             default the series runs until the increment is below 1e-12 of the sum, at most 200
             terms, and a :class:`ConvergenceWarning` names the frequencies where it did not.
+        modal : bool, default True
+            Return the modal coordinates q^c (F × n). With False (``method="exact"`` only),
+            ``modal`` is None and the outputs come from the k × 3Nm receptance
+            ``Φ_o Δ⁻¹ Φ_aᵀ``: no F × n array is written, which is much of the cost of a sweep
+            with few outputs.
 
         Returns
         -------
@@ -159,15 +164,19 @@ class CoupledModel:
             order = integer(order, "order")
             if order < 0:
                 raise InputError(f"order: expected an integer >= 0, got {order}")
+        if not isinstance(modal, (bool, np.bool_)):
+            raise InputError(f"modal: expected True or False, got {modal!r}")
+        if not modal and method != "exact":
+            raise InputError(f"modal: only method='exact' can skip the modal coordinates, not {method!r}")
         if method == "diagonal" and not self.chassis.is_diagonal_damping:
             raise InputError("method: 'diagonal' (eq. 40) needs a diagonal modal damping; the basis has a full damping_matrix")
         fp = self._powertrain_load(powertrain_load, f.size)
         load_rows, load_amps = self._chassis_load(chassis_load, f.size)
         out_rows, labels = self._output_rows(outputs)
         stiffness, damping, loss = self._mount_arrays(f)
-        pt, modal, out, forces, converged, terms = self._core.frequency_response(
+        pt, q, out, forces, converged, terms = self._core.frequency_response(
             self.chassis.shapes, out_rows, load_rows, f, stiffness, damping, loss, fp[:, :, None], load_amps, method,
-            order, NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS)
+            order, NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS, modal=bool(modal))
         nf, n = f.size, self.chassis.n_modes
         series = method == "neumann"
         if series and order is None and not converged.all():
@@ -176,7 +185,7 @@ class CoupledModel:
                 f"the Neumann series did not converge at {bad.size} of {nf} frequencies "
                 f"({bad.min():g}-{bad.max():g} Hz); check response.spectral_radius (>= 1 there?)"), stacklevel=2)
         return Response(
-            frequencies=f, powertrain=pt.reshape(nf, 6), modal=modal.reshape(nf, n),
+            frequencies=f, powertrain=pt.reshape(nf, 6), modal=q.reshape(nf, n) if modal else None,
             outputs=out.reshape(nf, len(labels)), output_labels=labels,
             mount_forces=forces.reshape(nf, len(self.mounts), 3), mount_axes=self._axes, method=method,
             converged=converged if series else None, terms=terms.astype(np.int64) if series else None,

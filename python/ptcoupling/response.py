@@ -17,7 +17,7 @@ class Response:
     powertrain : ndarray, shape (F, 6), complex
         ``Q^p``: CG translations (m) and rotations (rad) in global axes.
     modal : ndarray, shape (F, n), complex, or None
-        ``q^c``, the chassis modal coordinates (None from ``load_cases(..., modal=False)``). The physical chassis motion at any rows of Φ is
+        ``q^c``, the chassis modal coordinates (None from ``frequency_response`` or ``load_cases`` with ``modal=False``). The physical chassis motion at any rows of Φ is
         ``modal @ basis.shapes[rows].T``.
     outputs : ndarray, shape (F, k), complex
         Displacements at the requested output DOFs (m or rad), in the order requested.
