@@ -118,6 +118,16 @@ impl Cv {
     }
 }
 
+/// Called at the top of a loop over lane structs (modes, rows, columns): LLVM unrolls the loops
+/// over the lanes first and would then vectorise such a loop across its iterations, with gathers
+/// and scatters over 128-byte strides. An empty `black_box` keeps it from vectorising that loop,
+/// so the SLP vectoriser packs the lanes instead (measured: the 6 × 6 product of the compliance
+/// form 508 → 310 cycles per frequency, the Δ⁻¹ loop 450 → 357).
+#[inline(always)]
+pub(crate) fn lane_loop() {
+    std::hint::black_box(());
+}
+
 /// `h[p] = Σ_k P[k, p] Δ_k⁻¹` for every pair p, all lanes: a real (n × pairs)ᵀ by complex
 /// (n × LANES) product. LLVM vectorises this loop nest the wrong way round (gathers over k), so
 /// the AVX-512 build gets it written with intrinsics, blocks of 8 pairs held in registers.
@@ -484,6 +494,7 @@ pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: 
     let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
     let mut resonant = [false; LANES];
     for k in 0..problem.n_modes() {
+        lane_loop();
         let (wk2, bk, weight) = (problem.omega_modes[k] * problem.omega_modes[k], beta[k], problem.attach_weight[k]);
         let delta = Cv { re: lanes(|l| wk2 - w2[l]), im: lanes(|l| omega[l] * bk) };
         let size1 = delta.norm1();
@@ -581,6 +592,7 @@ pub(crate) fn chassis_load(problem: &Problem, input: &SweepInput<'_>, index: &im
     for k in 0..n {
         let y = ws.inv[k].mul(ws.g[k]);
         for row_a in 0..m {
+            lane_loop();
             ws.u0[row_a].axpy(y, problem.phi_attach_rows[row_a * n + k]);
         }
     }
@@ -668,6 +680,7 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
             for c in 0..cases {
                 let mut t = if n_loads > 0 { ws.g[k] } else { Z };
                 for row_a in 0..m {
+                    lane_loop();
                     t.axpy(forces[row_a * cases + c], problem.phi_attach_rows[row_a * n + k]);
                 }
                 ws.t[k * cases + c] = ws.inv[k].mul(t);
@@ -679,6 +692,7 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
             for c in 0..cases {
                 let mut y = Z;
                 for k in 0..n {
+                    lane_loop();
                     y.axpy(q[k * cases + c], phi[k]);
                 }
                 outputs[r * cases + c] = y;
@@ -694,6 +708,7 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
                 let phi_a = &problem.phi_attach_rows[row_a * n..(row_a + 1) * n];
                 let mut acc = Z;
                 for k in 0..n {
+                    lane_loop();
                     acc.axpy(ws.inv[k], phi_o[k] * phi_a[k]);
                 }
                 receptance[r * m + row_a] = acc;
@@ -701,6 +716,7 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
             for c in 0..cases {
                 let mut y = Z;
                 for row_a in 0..m {
+                    lane_loop();
                     y.fma(receptance[r * m + row_a], forces[row_a * cases + c]);
                 }
                 outputs[r * cases + c] = y;

@@ -22,7 +22,7 @@
 //! back to the general form, which pivots; a mode near resonance sends it to the scalar kernel.
 
 use crate::problem::{Problem, SweepInput};
-use crate::solve::batched::{chassis_load, finish_batch, inverse_impedances, lanes, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
+use crate::solve::batched::{chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
 use crate::solve::ChunkOut;
 
 /// The largest growth of the factors of A allowed, relative to its diagonal: beyond it the
@@ -163,10 +163,12 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         let inv_d = cw.inv_pivots[k];
         let mut scaled = [Z; W];
         for c in 0..W {
+            lane_loop();
             scaled[c] = row[c].mul(inv_d);
         }
         for r in 0..6 {
             for c in 0..=r {
+                lane_loop();
                 z[r * 6 + c].fma(scaled[r], row[c]);
             }
             if with_u0 {
@@ -198,6 +200,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             let row = &cw.y[k * W..(k + 1) * W];
             let mut s = if with_u0 { row[6].neg() } else { Z };
             for r in 0..6 {
+                lane_loop();
                 s.fma(row[r], b[r * cases + c]);
             }
             cw.v[k] = s.mul(cw.inv_pivots[k]);
@@ -205,6 +208,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         for k in (0..m).rev() {
             let mut s = cw.v[k];
             for i in k + 1..m {
+                lane_loop();
                 s.fms(cw.factors[i * m + k], cw.v[i]);
             }
             cw.v[k] = s;
@@ -311,6 +315,7 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
             let l_ik = w.mul(inv_d);
             let (upper, row_i) = a.split_at_mut(i * m);
             for j in k + 1..i {
+                lane_loop();
                 row_i[j].fms(l_ik, upper[j * m + k]);
             }
             row_i[i].fms(l_ik, w);
@@ -342,6 +347,7 @@ fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
         let (done, rest) = b.split_at_mut((k + 1) * nrhs);
         let bk = &done[k * nrhs..];
         for (i, bi) in (k + 1..m).zip(rest.chunks_exact_mut(nrhs)) {
+            lane_loop();
             let l_ik = a[i * m + k];
             for (x, &y) in bi.iter_mut().zip(bk) {
                 x.fms(l_ik, y);
@@ -357,6 +363,7 @@ fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
         let (head, tail) = b.split_at_mut((k + 1) * nrhs);
         let bk = &mut head[k * nrhs..];
         for (i, bi) in (k + 1..m).zip(tail.chunks_exact(nrhs)) {
+            lane_loop();
             let l_ik = a[i * m + k];
             for (x, &y) in bk.iter_mut().zip(bi) {
                 x.fms(l_ik, y);
@@ -393,6 +400,7 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
         for (i, yi) in (k + 1..m).zip(rest.chunks_exact_mut(W)) {
             let l_ik = l[i * m + k];
             for c in 0..columns {
+                lane_loop();
                 yi[c].fms(l_ik, yk[c]);
             }
         }
