@@ -634,9 +634,15 @@ def driver(args):
     print("Model: N = %d chassis DOF, 3 mounts, F = %d frequencies %.1f-%.1f Hz, 1 output DOF, "
           "best of %d repeats x %d rounds; powertrain load 220 N m about x"
           % (N_DOF, args.freqs, F_MIN, F_MAX, args.repeat, args.rounds))
-    print("Threads: numpy variants split the frequencies over %d Python threads, BLAS limited to 1 thread in "
-          "every worker; ptcoupling uses its own thread pool (RAYON_NUM_THREADS=%s)"
-          % (args.threads, os.environ.get("RAYON_NUM_THREADS", "unset")))
+    try:
+        import threadpoolctl  # noqa: F401
+        blas = "BLAS limited to 1 thread in every worker"
+    except ImportError:
+        # Without the limit each numpy thread's BLAS calls spawn more threads: the baselines
+        # then oversubscribe the cores and run slower than they can (seen: 2-4x).
+        blas = "WARNING: threadpoolctl not installed, BLAS threads NOT limited (numpy baselines oversubscribed)"
+    print("Threads: numpy variants split the frequencies over %d Python threads, %s; ptcoupling uses its "
+          "own thread pool (RAYON_NUM_THREADS=%s)" % (args.threads, blas, os.environ.get("RAYON_NUM_THREADS", "unset")))
     sys.stdout.flush()
     rows, notes, checks = [], [], []
     rates, rates_out, rates_iface = {}, {}, {}
