@@ -54,14 +54,11 @@ impl Cv {
         C64::new(self.re[l], self.im[l])
     }
 
-    // The lane operations are written with mul_add: Rust never fuses `a * b + c` itself, and
-    // with FMA in the target features of the dispatched kernels each is one instruction.
-
     #[inline(always)]
     pub(crate) fn mul(self, b: Cv) -> Cv {
         Cv {
-            re: lanes(|l| self.re[l].mul_add(b.re[l], -(self.im[l] * b.im[l]))),
-            im: lanes(|l| self.re[l].mul_add(b.im[l], self.im[l] * b.re[l])),
+            re: lanes(|l| self.re[l] * b.re[l] - self.im[l] * b.im[l]),
+            im: lanes(|l| self.re[l] * b.im[l] + self.im[l] * b.re[l]),
         }
     }
 
@@ -69,8 +66,8 @@ impl Cv {
     #[inline(always)]
     pub(crate) fn fma(&mut self, a: Cv, b: Cv) {
         for l in 0..LANES {
-            self.re[l] = a.re[l].mul_add(b.re[l], (-a.im[l]).mul_add(b.im[l], self.re[l]));
-            self.im[l] = a.re[l].mul_add(b.im[l], a.im[l].mul_add(b.re[l], self.im[l]));
+            self.re[l] += a.re[l] * b.re[l] - a.im[l] * b.im[l];
+            self.im[l] += a.re[l] * b.im[l] + a.im[l] * b.re[l];
         }
     }
 
@@ -78,8 +75,8 @@ impl Cv {
     #[inline(always)]
     pub(crate) fn fms(&mut self, a: Cv, b: Cv) {
         for l in 0..LANES {
-            self.re[l] = (-a.re[l]).mul_add(b.re[l], a.im[l].mul_add(b.im[l], self.re[l]));
-            self.im[l] = (-a.re[l]).mul_add(b.im[l], (-a.im[l]).mul_add(b.re[l], self.im[l]));
+            self.re[l] -= a.re[l] * b.re[l] - a.im[l] * b.im[l];
+            self.im[l] -= a.re[l] * b.im[l] + a.im[l] * b.re[l];
         }
     }
 
@@ -87,14 +84,14 @@ impl Cv {
     #[inline(always)]
     pub(crate) fn axpy(&mut self, a: Cv, x: f64) {
         for l in 0..LANES {
-            self.re[l] = a.re[l].mul_add(x, self.re[l]);
-            self.im[l] = a.im[l].mul_add(x, self.im[l]);
+            self.re[l] += a.re[l] * x;
+            self.im[l] += a.im[l] * x;
         }
     }
 
     #[inline(always)]
     pub(crate) fn inv(self) -> Cv {
-        let d = lanes(|l| 1.0 / self.re[l].mul_add(self.re[l], self.im[l] * self.im[l]));
+        let d = lanes(|l| 1.0 / (self.re[l] * self.re[l] + self.im[l] * self.im[l]));
         Cv { re: lanes(|l| self.re[l] * d[l]), im: lanes(|l| -self.im[l] * d[l]) }
     }
 
