@@ -10,6 +10,7 @@
 use crate::coupling::modal_load;
 use crate::error::Result;
 use crate::kernels::dispatch;
+use crate::mount::MountProperties;
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::chassis::NEAR_RESONANCE;
 use crate::solve::{compliance, interface, ChunkOut};
@@ -418,10 +419,7 @@ pub(crate) fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &im
         let mut k = [[Z; 3]; 3];
         for d in 0..3 {
             // k(1 + jη) + jωc along local axis d, times a_d a_dᵀ.
-            let local = Cv {
-                re: lanes(|l| props[l].stiffness[d]),
-                im: lanes(|l| props[l].stiffness[d] * props[l].loss_factor + omega[l] * props[l].damping[d]),
-            };
+            let local = local_stiffness(&props, omega, d);
             let axis = geo.axes.column(d);
             for r in 0..3 {
                 for c in 0..3 {
@@ -474,6 +472,15 @@ pub(crate) fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &im
         ws.kk[i] = k;
     }
     scale
+}
+
+/// The complex stiffness `k(1 + jη) + jωc` of one mount along its local axis d, every lane.
+#[inline(always)]
+pub(crate) fn local_stiffness(props: &[MountProperties; LANES], omega: &V, d: usize) -> Cv {
+    Cv {
+        re: lanes(|l| props[l].stiffness[d]),
+        im: lanes(|l| props[l].stiffness[d] * props[l].loss_factor + omega[l] * props[l].damping[d]),
+    }
 }
 
 /// `inv[k] = Δ_k⁻¹` per mode and lane; `false` if a mode is near resonance in any lane (the

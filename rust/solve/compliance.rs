@@ -22,7 +22,7 @@
 //! back to the general form, which pivots; a mode near resonance sends it to the scalar kernel.
 
 use crate::problem::{Problem, SweepInput};
-use crate::solve::batched::{chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
+use crate::solve::batched::{chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, local_stiffness, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
 use crate::solve::ChunkOut;
 
 /// The largest growth of the factors of A allowed, relative to its diagonal: beyond it the
@@ -234,10 +234,7 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
         let mut kinv = [[Z; 3]; 3];
         let mut norm2: V = [0.0; LANES];
         for d in 0..3 {
-            let local = Cv {
-                re: lanes(|l| props[l].stiffness[d]),
-                im: lanes(|l| props[l].stiffness[d] * props[l].loss_factor + omega[l] * props[l].damping[d]),
-            };
+            let local = local_stiffness(&props, omega, d);
             let size2 = lanes(|l| local.re[l] * local.re[l] + local.im[l] * local.im[l]);
             if size2.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
                 return None;
