@@ -226,17 +226,20 @@ mod timing {
         let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
         let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 0.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
         let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
-        for _ in 0..3 {
+        let threads = rayon::current_num_threads();
+        // Best of 10: the machine is shared.
+        let best = |run: &dyn Fn() -> f64| (0..10).map(|_| run()).fold(f64::INFINITY, f64::min);
+        let time = |run: &dyn Fn()| {
             let t = std::time::Instant::now();
-            let rho = spectral_radius(&problem, &input).unwrap();
-            let dt = t.elapsed().as_secs_f64();
-            println!("rho: {:.3} us per frequency ({} threads), {:.0} frequencies/s, check {:e}", dt / f as f64 * 1e6, rayon::current_num_threads(), f as f64 / dt, rho[3]);
-        }
-        for _ in 0..3 {
-            let t = std::time::Instant::now();
-            let out = frequency_response(&problem, &input, Method::Exact).unwrap();
-            let dt = t.elapsed().as_secs_f64();
-            println!("{:.3} us per frequency ({} threads), {:.0} frequencies/s, check {:e}", dt / f as f64 * 1e6, rayon::current_num_threads(), f as f64 / dt, out.outputs[3].norm());
+            run();
+            t.elapsed().as_secs_f64() / f as f64 * 1e6
+        };
+        let rho = best(&|| time(&|| drop(std::hint::black_box(spectral_radius(&problem, &input).unwrap()))));
+        println!("rho: {rho:.3} us per frequency ({threads} threads)");
+        for modal in [true, false] {
+            let input = SweepInput { modal, ..input };
+            let us = best(&|| time(&|| drop(std::hint::black_box(frequency_response(&problem, &input, Method::Exact).unwrap()))));
+            println!("exact, modal {modal}: {us:.3} us per frequency ({threads} threads), {:.0} frequencies/s", 1e6 / us);
         }
     }
 }
