@@ -34,19 +34,56 @@ pub struct Problem {
     /// Natural angular frequencies ω_k (rad/s).
     pub omega_modes: Vec<f64>,
     pub damping: ModalDamping,
-    /// Products Φ_a[a,k]·Φ_a[b,k] for a ≤ b, mode-major (n × pairs): `H_aa = Φ_a Δ⁻¹ Φ_aᵀ`
-    /// is then n contiguous real-by-complex AXPYs of length `pairs`.
-    pub(crate) pair_products: Vec<f64>,
-    pub(crate) n_pairs: usize,
-    /// Row length of `pair_products`: `n_pairs` padded with zeros to a multiple of 8, so the
-    /// batched kernel runs whole register blocks.
-    pub(crate) pair_stride: usize,
+    /// Products Φ_a[a,k]·Φ_a[b,k] for a ≤ b: `H = Φ_a Δ⁻¹ Φ_aᵀ` (packed pairs) is then n
+    /// contiguous real-by-complex AXPYs.
+    pub(crate) pairs: ModeProducts,
+    /// Products Φ_o[r,k]·Φ_a[a,k] (column r·3Nm + a), for the output receptance
+    /// `Φ_o Δ⁻¹ Φ_aᵀ` of the outputs-only sweep; empty beyond [`OUTPUT_PAIRS_MAX`] outputs.
+    pub(crate) output_pairs: ModeProducts,
     /// Φ_a row-major (3·Nm × n), for AXPYs over the modes.
     pub(crate) phi_attach_rows: Vec<f64>,
     /// Φ_o row-major (k × n).
     pub(crate) phi_output_rows: Vec<f64>,
     /// Σ_a Φ_a[a,k]², the attachment weight of each mode (near-resonance detection).
     pub(crate) attach_weight: Vec<f64>,
+}
+
+/// Real weights per mode and column, mode-major (n × `stride`): the sums `Σ_k w[k, p] Δ_k⁻¹`
+/// over the modes are then contiguous real-by-complex AXPYs.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ModeProducts {
+    pub(crate) values: Vec<f64>,
+    /// Columns in use.
+    pub(crate) count: usize,
+    /// Row length: `count` padded with zeros to a multiple of 8 (whole register blocks).
+    pub(crate) stride: usize,
+}
+
+impl ModeProducts {
+    /// `n` rows of `count` columns, column p of row k being `weight(k, p)`.
+    fn new(n: usize, count: usize, weight: impl Fn(usize, usize) -> f64) -> Self {
+        let stride = count.div_ceil(8) * 8;
+        let mut values = vec![0.0; n * stride];
+        for k in 0..n {
+            for p in 0..count {
+                values[k * stride + p] = weight(k, p);
+            }
+        }
+        Self { values, count, stride }
+    }
+}
+
+/// Up to this many output DOFs the outputs-only sweep forms the output receptance from
+/// precomputed products (k·3Nm more pair sums); beyond it, Φ_o q costs less.
+pub(crate) const OUTPUT_PAIRS_MAX: usize = 8;
+
+/// The output-receptance products of `phi_output` (k × n) and `phi_attach` (3Nm × n).
+fn output_pairs(phi_output: &Mat<f64>, phi_attach: &Mat<f64>) -> ModeProducts {
+    let (k, m) = (phi_output.nrows(), phi_attach.nrows());
+    if k > OUTPUT_PAIRS_MAX {
+        return ModeProducts::default();
+    }
+    ModeProducts::new(phi_attach.ncols(), k * m, |mode, p| phi_output[(p / m, mode)] * phi_attach[(p % m, mode)])
 }
 
 /// The frequency-dependent inputs of a sweep (row-major, frequency first).
@@ -101,21 +138,11 @@ impl Problem {
             }
             _ => {}
         }
-        let pairs = m * (m + 1) / 2;
-        let pair_stride = pairs.div_ceil(8) * 8;
-        let mut pair_products = vec![0.0; n * pair_stride];
-        let mut attach_weight = vec![0.0; n];
-        for k in 0..n {
-            let mut p = 0;
-            for a in 0..m {
-                let pa = phi_attach[(a, k)];
-                attach_weight[k] += pa * pa;
-                for b in a..m {
-                    pair_products[k * pair_stride + p] = pa * phi_attach[(b, k)];
-                    p += 1;
-                }
-            }
-        }
+        // Pair p ↔ (a, b), a ≤ b, in the order a = 0, b = 0..m; a = 1, b = 1..m; ...
+        let pair_index: Vec<(usize, usize)> = (0..m).flat_map(|a| (a..m).map(move |b| (a, b))).collect();
+        let pairs = ModeProducts::new(n, pair_index.len(), |k, p| phi_attach[(pair_index[p].0, k)] * phi_attach[(pair_index[p].1, k)]);
+        let attach_weight = (0..n).map(|k| (0..m).map(|a| phi_attach[(a, k)] * phi_attach[(a, k)]).sum()).collect();
+        let output_pairs = output_pairs(&phi_output, &phi_attach);
         let row_major = |a: &Mat<f64>| (0..a.nrows()).flat_map(|r| (0..a.ncols()).map(move |c| (r, c))).map(|(r, c)| a[(r, c)]).collect();
         let phi_attach_rows = row_major(&phi_attach);
         let phi_output_rows = row_major(&phi_output);
@@ -127,9 +154,8 @@ impl Problem {
             phi_load,
             omega_modes,
             damping,
-            pair_products,
-            n_pairs: pairs,
-            pair_stride,
+            pairs,
+            output_pairs,
             phi_attach_rows,
             phi_output_rows,
             attach_weight,
@@ -143,7 +169,8 @@ impl Problem {
             return Err(invalid("output and load rows must have one column per mode"));
         }
         let phi_output_rows = (0..phi_output.nrows()).flat_map(|r| (0..n).map(move |c| (r, c))).map(|(r, c)| phi_output[(r, c)]).collect();
-        Ok(Self { phi_output, phi_load, phi_output_rows, ..self.clone() })
+        let output_pairs = output_pairs(&phi_output, &self.phi_attach);
+        Ok(Self { phi_output, phi_load, phi_output_rows, output_pairs, ..self.clone() })
     }
 
     pub fn n_modes(&self) -> usize {

@@ -42,7 +42,30 @@ fn zeroed(len: usize) -> Vec<C64> {
     // initialised f64s (all zero) are len valid C64s, and the allocation's layout (capacity f64s,
     // align 8) is that of capacity / 2 C64s, as dealloc will see it.
     const _: () = assert!(std::mem::size_of::<C64>() == 16 && std::mem::align_of::<C64>() == 8);
-    unsafe { Vec::from_raw_parts(ptr.cast::<C64>(), length / 2, capacity / 2) }
+    let v = unsafe { Vec::from_raw_parts(ptr.cast::<C64>(), length / 2, capacity / 2) };
+    advise_huge_pages(&v);
+    v
+}
+
+/// Asks Linux for transparent huge pages on the 2 MiB-aligned interior of a large output (as
+/// numpy does for its arrays above 4 MiB): the sweep then takes one page fault per 2 MiB
+/// instead of one per 4 KiB when it first writes the output.
+fn advise_huge_pages(v: &[C64]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let bytes = std::mem::size_of_val(v);
+        if bytes < HUGE {
+            return;
+        }
+        let start = (v.as_ptr() as usize).next_multiple_of(HUGE);
+        let end = (v.as_ptr() as usize + bytes) / HUGE * HUGE;
+        if end > start {
+            // SAFETY: the range lies inside the allocation of v; madvise only changes how the
+            // kernel backs those pages (an error leaves them as they were).
+            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
+        }
+    }
 }
 
 /// Splits `v` into consecutive pieces of `per_item * len` for the given chunk lengths.

@@ -11,7 +11,7 @@ use crate::coupling::modal_load;
 use crate::error::Result;
 use crate::kernels::dispatch;
 use crate::mount::MountProperties;
-use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::problem::{ModalDamping, ModeProducts, Problem, SweepInput};
 use crate::solve::chassis::NEAR_RESONANCE;
 use crate::solve::{compliance, interface, ChunkOut};
 use crate::C64;
@@ -22,6 +22,7 @@ pub(crate) type V = [f64; LANES];
 
 /// A complex number per lane.
 #[derive(Clone, Copy, Default)]
+#[repr(C, align(64))]
 pub(crate) struct Cv {
     pub(crate) re: V,
     pub(crate) im: V,
@@ -128,70 +129,104 @@ pub(crate) fn lane_loop() {
 
 /// `h[p] = Σ_k P[k, p] Δ_k⁻¹` for every pair p, all lanes: a real (n × pairs)ᵀ by complex
 /// (n × LANES) product. LLVM vectorises this loop nest the wrong way round (gathers over k), so
-/// the AVX-512 build gets it written with intrinsics, blocks of 8 pairs held in registers.
+/// the AVX builds get it written with intrinsics.
 #[inline(always)]
 pub(crate) fn pair_sums(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
+    mode_sums(&problem.pairs, inv, h);
+}
+
+/// `h[p] = Σ_k w[k, p] Δ_k⁻¹` for the `w.count` columns of `w`, all lanes.
+#[inline(always)]
+pub(crate) fn mode_sums(w: &ModeProducts, inv: &[Cv], h: &mut [Cv]) {
+    let n = w.values.len() / w.stride.max(1);
+    assert!(inv.len() >= n && h.len() >= w.count && w.values.len() == n * w.stride && w.count <= w.stride);
     #[cfg(target_arch = "x86_64")]
     match crate::kernels::simd_level() {
-        // SAFETY: simd_level() only reports features the CPU has; slices are checked inside.
-        crate::kernels::SimdLevel::Avx512 => return unsafe { pair_sums_avx512(problem, inv, h) },
-        crate::kernels::SimdLevel::Avx2 => return unsafe { pair_sums_avx2(problem, inv, h) },
+        // SAFETY: simd_level() only reports features the CPU has; the slices were checked above.
+        crate::kernels::SimdLevel::Avx512 => return unsafe { mode_sums_avx512(w, n, inv, h) },
+        crate::kernels::SimdLevel::Avx2 => return unsafe { mode_sums_avx2(w, n, inv, h) },
         crate::kernels::SimdLevel::Baseline => {}
     }
-    pair_sums_portable(problem, inv, h);
+    mode_sums_portable(w, n, inv, h);
 }
 
 #[inline(always)]
-fn pair_sums_portable(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
-    let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
-    h[..np].iter_mut().for_each(|v| *v = Z);
+fn mode_sums_portable(w: &ModeProducts, n: usize, inv: &[Cv], h: &mut [Cv]) {
+    h[..w.count].iter_mut().for_each(|v| *v = Z);
     for k in 0..n {
-        let row = &problem.pair_products[k * stride..k * stride + np];
+        let row = &w.values[k * w.stride..k * w.stride + w.count];
         for (acc, &x) in h.iter_mut().zip(row) {
             acc.axpy(inv[k], x);
         }
     }
 }
 
+/// Columns per register block of the AVX-512 sums: 2·12 accumulators and the two loaded Δ⁻¹
+/// vectors fit in the 32 registers.
+const BLOCK_512: usize = 12;
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn pair_sums_avx512(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
-    use core::arch::x86_64::*;
-    let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
-    assert!(inv.len() >= n && h.len() >= np && problem.pair_products.len() >= n * stride && LANES == 8);
-    let pp = problem.pair_products.as_ptr();
-    for p0 in (0..stride).step_by(8) {
-        let mut acc_re = [_mm512_setzero_pd(); 8];
-        let mut acc_im = [_mm512_setzero_pd(); 8];
-        for k in 0..n {
-            let d_re = _mm512_loadu_pd(inv[k].re.as_ptr());
-            let d_im = _mm512_loadu_pd(inv[k].im.as_ptr());
-            let row = pp.add(k * stride + p0);
-            for c in 0..8 {
-                let x = _mm512_set1_pd(*row.add(c));
-                acc_re[c] = _mm512_fmadd_pd(d_re, x, acc_re[c]);
-                acc_im[c] = _mm512_fmadd_pd(d_im, x, acc_im[c]);
-            }
+unsafe fn mode_sums_avx512(w: &ModeProducts, n: usize, inv: &[Cv], h: &mut [Cv]) {
+    // Blocks of 12 columns, then one of the remainder: no work on the padding columns.
+    let mut p0 = 0;
+    while p0 < w.count {
+        let width = BLOCK_512.min(w.count - p0);
+        let (values, stride, out) = (w.values.as_ptr().add(p0), w.stride, &mut h[p0..p0 + width]);
+        match width {
+            1 => mode_sums_block_avx512::<1>(values, stride, n, inv, out),
+            2 => mode_sums_block_avx512::<2>(values, stride, n, inv, out),
+            3 => mode_sums_block_avx512::<3>(values, stride, n, inv, out),
+            4 => mode_sums_block_avx512::<4>(values, stride, n, inv, out),
+            5 => mode_sums_block_avx512::<5>(values, stride, n, inv, out),
+            6 => mode_sums_block_avx512::<6>(values, stride, n, inv, out),
+            7 => mode_sums_block_avx512::<7>(values, stride, n, inv, out),
+            8 => mode_sums_block_avx512::<8>(values, stride, n, inv, out),
+            9 => mode_sums_block_avx512::<9>(values, stride, n, inv, out),
+            10 => mode_sums_block_avx512::<10>(values, stride, n, inv, out),
+            11 => mode_sums_block_avx512::<11>(values, stride, n, inv, out),
+            _ => mode_sums_block_avx512::<BLOCK_512>(values, stride, n, inv, out),
         }
-        for c in 0..8.min(np.saturating_sub(p0)) {
-            _mm512_storeu_pd(h[p0 + c].re.as_mut_ptr(), acc_re[c]);
-            _mm512_storeu_pd(h[p0 + c].im.as_mut_ptr(), acc_im[c]);
-        }
+        p0 += width;
     }
 }
 
-/// As [`pair_sums_avx512`] with 4-wide registers: two per lane set, blocks of 2 pairs so that
+/// `out[c] = Σ_k values[k·stride + c] Δ_k⁻¹` for c < W, the accumulators in registers.
+/// Callers guarantee W ≤ out.len() and n rows of `stride` values from `values`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn mode_sums_block_avx512<const W: usize>(values: *const f64, stride: usize, n: usize, inv: &[Cv], out: &mut [Cv]) {
+    use core::arch::x86_64::*;
+    let mut acc_re = [_mm512_setzero_pd(); W];
+    let mut acc_im = [_mm512_setzero_pd(); W];
+    for (k, d) in inv[..n].iter().enumerate() {
+        let d_re = _mm512_loadu_pd(d.re.as_ptr());
+        let d_im = _mm512_loadu_pd(d.im.as_ptr());
+        let row = values.add(k * stride);
+        for c in 0..W {
+            let x = _mm512_set1_pd(*row.add(c));
+            acc_re[c] = _mm512_fmadd_pd(d_re, x, acc_re[c]);
+            acc_im[c] = _mm512_fmadd_pd(d_im, x, acc_im[c]);
+        }
+    }
+    for c in 0..W {
+        _mm512_storeu_pd(out[c].re.as_mut_ptr(), acc_re[c]);
+        _mm512_storeu_pd(out[c].im.as_mut_ptr(), acc_im[c]);
+    }
+}
+
+/// As [`mode_sums_avx512`] with 4-wide registers: two per lane set, blocks of 2 columns so that
 /// the 8 accumulators and the loaded Δ⁻¹ fit in the 16 AVX2 registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn pair_sums_avx2(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
+unsafe fn mode_sums_avx2(w: &ModeProducts, n: usize, inv: &[Cv], h: &mut [Cv]) {
     use core::arch::x86_64::*;
-    let (n, np, stride) = (problem.n_modes(), problem.n_pairs, problem.pair_stride);
-    assert!(inv.len() >= n && h.len() >= np && problem.pair_products.len() >= n * stride && LANES == 8);
-    let pp = problem.pair_products.as_ptr();
-    for p0 in (0..np).step_by(2) {
-        let width = 2.min(np - p0);
-        let mut acc = [_mm256_setzero_pd(); 8]; // [pair][re lo, re hi, im lo, im hi]
+    let (count, stride) = (w.count, w.stride);
+    let pp = w.values.as_ptr();
+    for p0 in (0..count).step_by(2) {
+        let width = 2.min(count - p0);
+        let mut acc = [_mm256_setzero_pd(); 8]; // [column][re lo, re hi, im lo, im hi]
         for k in 0..n {
             let d = [
                 _mm256_loadu_pd(inv[k].re.as_ptr()),
@@ -199,6 +234,7 @@ unsafe fn pair_sums_avx2(problem: &Problem, inv: &[Cv], h: &mut [Cv]) {
                 _mm256_loadu_pd(inv[k].im.as_ptr()),
                 _mm256_loadu_pd(inv[k].im.as_ptr().add(4)),
             ];
+            // Column p0 + 1 exists in the padded row even when width is 1 (count < stride).
             let row = pp.add(k * stride + p0);
             for c in 0..2 {
                 let x = _mm256_set1_pd(*row.add(c));
@@ -330,7 +366,7 @@ pub(crate) struct Workspace {
     pub(crate) load: Vec<C64>,
     pub(crate) forces: Vec<Cv>,
     pub(crate) outputs: Vec<Cv>,
-    /// `Φ_o Δ⁻¹ Φ_aᵀ` (k × 3Nm), when the modal coordinates are not returned.
+    /// `Φ_o Δ⁻¹ Φ_aᵀ` (k × 3Nm), when the modal coordinates are not returned and k is small.
     pub(crate) output_receptance: Vec<Cv>,
     pub(crate) compliance: compliance::Workspace,
 }
@@ -342,7 +378,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
     let ModalDamping::Diagonal(beta) = &problem.damping else {
         return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
     };
-    let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
+    let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.pairs.count);
     let size = 6 + m;
     let cases = input.cases;
     let mut ws = Workspace {
@@ -678,7 +714,24 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
     let outputs = &mut ws.outputs;
     let k_out = problem.n_outputs();
     let with_modal = !chunk.modal.is_empty();
-    if with_modal || n_loads > 0 {
+    // Outputs only: Φ_o q = (Φ_o Δ⁻¹ Φ_aᵀ)(−f), the k × 3Nm receptance formed once for all the
+    // load cases by the pair-sum kernel (k·3Nm sums over the modes, FMAs in registers), when that
+    // costs less than q itself (3Nm·n AXPYs per case through memory, then k·n).
+    let receptance_route = !with_modal && n_loads == 0 && problem.output_pairs.count == k_out * m && k_out * m <= 2 * cases * (m + k_out);
+    if receptance_route {
+        let receptance = &mut ws.output_receptance;
+        mode_sums(&problem.output_pairs, &ws.inv, receptance);
+        for r in 0..k_out {
+            for c in 0..cases {
+                let mut y = Z;
+                for row_a in 0..m {
+                    lane_loop();
+                    y.fma(receptance[r * m + row_a], forces[row_a * cases + c]);
+                }
+                outputs[r * cases + c] = y;
+            }
+        }
+    } else {
         // q = Δ⁻¹ (g + Φ_aᵀ(−f)), then the outputs Φ_o q.
         for k in 0..n {
             for c in 0..cases {
@@ -698,30 +751,6 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
                 for k in 0..n {
                     lane_loop();
                     y.axpy(q[k * cases + c], phi[k]);
-                }
-                outputs[r * cases + c] = y;
-            }
-        }
-    } else {
-        // Outputs only: Φ_o q = (Φ_o Δ⁻¹ Φ_aᵀ)(−f), the k × 3Nm receptance formed once for all
-        // the load cases (the cost of one case's q), then k·3Nm per case.
-        let receptance = &mut ws.output_receptance;
-        for r in 0..k_out {
-            let phi_o = &problem.phi_output_rows[r * n..(r + 1) * n];
-            for row_a in 0..m {
-                let phi_a = &problem.phi_attach_rows[row_a * n..(row_a + 1) * n];
-                let mut acc = Z;
-                for k in 0..n {
-                    lane_loop();
-                    acc.axpy(ws.inv[k], phi_o[k] * phi_a[k]);
-                }
-                receptance[r * m + row_a] = acc;
-            }
-            for c in 0..cases {
-                let mut y = Z;
-                for row_a in 0..m {
-                    lane_loop();
-                    y.fma(receptance[r * m + row_a], forces[row_a * cases + c]);
                 }
                 outputs[r * cases + c] = y;
             }
@@ -817,7 +846,7 @@ unsafe fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> us
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::solve::test_support::{random_problem, Lcg};
+    use crate::solve::test_support::Lcg;
 
     /// The lane write-back puts lane l of value i at row l, column i, for every width and count.
     #[test]
@@ -843,36 +872,47 @@ mod tests {
         }
     }
 
-    /// The AVX-512 and AVX2 pair sums equal the portable loop (on CPUs that have them).
+    /// The AVX-512 and AVX2 sums over the modes equal the portable loop (on CPUs that have
+    /// them), for every block width and remainder.
     #[test]
-    fn pair_sum_kernels_agree() {
-        for mounts in [1, 3, 5] {
-            let (problem, _) = random_problem(3, 37, mounts, false, 0.02);
-            let mut rng = Lcg(9);
-            let mut random_lanes = || -> V { std::array::from_fn(|_| rng.range(-1.0, 1.0)) };
-            let inv: Vec<Cv> = (0..37).map(|_| Cv { re: random_lanes(), im: random_lanes() }).collect();
-            let np = problem.n_pairs;
-            let mut expected = vec![Z; problem.pair_stride];
-            pair_sums_portable(&problem, &inv, &mut expected);
-            let check = |got: &[Cv]| {
-                for p in 0..np {
+    fn mode_sum_kernels_agree() {
+        let n = 37;
+        let mut rng = Lcg(9);
+        let inv: Vec<Cv> = (0..n).map(|_| Cv { re: std::array::from_fn(|_| rng.range(-1.0, 1.0)), im: std::array::from_fn(|_| rng.range(-1.0, 1.0)) }).collect();
+        for count in 1..=30_usize {
+            let stride = count.div_ceil(8) * 8;
+            let values: Vec<f64> = (0..n * stride).map(|i| if i % stride < count { rng.range(-2.0, 2.0) } else { 0.0 }).collect();
+            let w = ModeProducts { values, count, stride };
+            let mut expected = vec![Z; count];
+            // The sums written out, independently of the kernels.
+            for (p, e) in expected.iter_mut().enumerate() {
+                for l in 0..LANES {
+                    e.re[l] = (0..n).map(|k| w.values[k * stride + p] * inv[k].re[l]).sum();
+                    e.im[l] = (0..n).map(|k| w.values[k * stride + p] * inv[k].im[l]).sum();
+                }
+            }
+            let check = |got: &[Cv], what: &str| {
+                for p in 0..count {
                     for l in 0..LANES {
-                        assert!((got[p].re[l] - expected[p].re[l]).abs() < 1e-12);
-                        assert!((got[p].im[l] - expected[p].im[l]).abs() < 1e-12);
+                        assert!((got[p].re[l] - expected[p].re[l]).abs() < 1e-12, "{what}, {count} columns: column {p}");
+                        assert!((got[p].im[l] - expected[p].im[l]).abs() < 1e-12, "{what}, {count} columns: column {p}");
                     }
                 }
             };
+            let mut got = vec![Z; count];
+            mode_sums_portable(&w, n, &inv, &mut got);
+            check(&got, "portable");
             #[cfg(target_arch = "x86_64")]
             {
                 if std::is_x86_feature_detected!("avx512f") {
-                    let mut got = vec![Z; problem.pair_stride];
-                    unsafe { pair_sums_avx512(&problem, &inv, &mut got) };
-                    check(&got);
+                    let mut got = vec![Z; count];
+                    unsafe { mode_sums_avx512(&w, n, &inv, &mut got) };
+                    check(&got, "avx512");
                 }
                 if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                    let mut got = vec![Z; problem.pair_stride];
-                    unsafe { pair_sums_avx2(&problem, &inv, &mut got) };
-                    check(&got);
+                    let mut got = vec![Z; count];
+                    unsafe { mode_sums_avx2(&w, n, &inv, &mut got) };
+                    check(&got, "avx2");
                 }
             }
         }

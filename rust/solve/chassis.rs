@@ -31,10 +31,10 @@ pub fn near_resonance(delta: C64, mount_scale: f64, attach_weight: f64) -> bool 
 /// `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` (m × m, row-major, symmetric) from the pair products.
 pub fn interface_receptance(problem: &Problem, inv_delta: &[C64], out: &mut [C64]) {
     let m = problem.n_interface();
-    let np = problem.n_pairs;
+    let np = problem.pairs.count;
     let mut packed = vec![ZERO; np];
     for (k, &d) in inv_delta.iter().enumerate() {
-        let col = &problem.pair_products[k * problem.pair_stride..k * problem.pair_stride + np];
+        let col = &problem.pairs.values[k * problem.pairs.stride..k * problem.pairs.stride + np];
         for (p, &v) in col.iter().enumerate() {
             packed[p] += d * v;
         }

@@ -58,7 +58,7 @@ pub(crate) struct Workspace {
 
 impl Workspace {
     pub(crate) fn new(problem: &Problem) -> Self {
-        let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.n_pairs);
+        let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.pairs.count);
         let z = |len| vec![0.0; len];
         Self {
             blocks: MountBlocks::new(problem.n_mounts()),
@@ -106,7 +106,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
 fn assemble(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, ws: &mut Workspace) {
     let n = problem.n_modes();
     let m = problem.n_interface();
-    let np = problem.n_pairs;
+    let np = problem.pairs.count;
     let omega = input.omega(j);
     ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
     let b = &ws.blocks;
@@ -130,7 +130,7 @@ fn assemble(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, w
     ws.h_re.fill(0.0);
     ws.h_im.fill(0.0);
     for k in 0..n {
-        axpy_complex(&problem.pair_products[k * problem.pair_stride..k * problem.pair_stride + np], ws.inv_re[k], ws.inv_im[k], &mut ws.h_re, &mut ws.h_im);
+        axpy_complex(&problem.pairs.values[k * problem.pairs.stride..k * problem.pairs.stride + np], ws.inv_re[k], ws.inv_im[k], &mut ws.h_re, &mut ws.h_im);
     }
     let mut p = 0;
     for a in 0..m {

@@ -53,7 +53,7 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
     let mut ws = Workspace {
         mounts: LaneMounts::new(problem.n_mounts()),
         inv: vec![Z; n],
-        h: vec![Z; problem.pair_stride],
+        h: vec![Z; problem.pairs.stride],
         system: vec![Z; size * size],
         interface: vec![Z; m * m],
         rhs: vec![Z; m * 6],
