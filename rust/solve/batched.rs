@@ -532,6 +532,11 @@ pub(crate) fn inverse_impedances(problem: &Problem, beta: &[f64], omega: &V, sca
 pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv]) -> [bool; LANES] {
     let w2 = lanes(|l| omega[l] * omega[l]);
     let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
+        return unsafe { resonant_lanes_avx512(problem, beta, omega, &tau_scale, inv) };
+    }
     let mut resonant = [false; LANES];
     for k in 0..problem.n_modes() {
         lane_loop();
@@ -544,6 +549,43 @@ pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: 
         inv[k] = delta.inv();
     }
     resonant
+}
+
+/// [`resonant_lanes`] with AVX-512: `1/|Δ|²` from the 14-bit reciprocal estimate refined by
+/// two Newton steps (relative error ≈ 2⁻⁵⁶ before rounding, i.e. within an ulp or two of the
+/// division) instead of a division, whose 16-cycle throughput per register was most of this
+/// loop. A lane with Δ = 0 gets a NaN here, but it is marked resonant and solved elsewhere.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn resonant_lanes_avx512(problem: &Problem, beta: &[f64], omega: &V, tau_scale: &V, inv: &mut [Cv]) -> [bool; LANES] {
+    use core::arch::x86_64::*;
+    let n = problem.n_modes();
+    assert!(beta.len() >= n && inv.len() >= n && problem.attach_weight.len() >= n);
+    let w = _mm512_loadu_pd(omega.as_ptr());
+    let w2 = _mm512_mul_pd(w, w);
+    let tau = _mm512_loadu_pd(tau_scale.as_ptr());
+    let one = _mm512_set1_pd(1.0);
+    let zero = _mm512_setzero_pd();
+    let mut resonant: __mmask8 = 0;
+    for (k, out) in inv[..n].iter_mut().enumerate() {
+        let wk = problem.omega_modes[k];
+        let re = _mm512_sub_pd(_mm512_set1_pd(wk * wk), w2);
+        let im = _mm512_mul_pd(w, _mm512_set1_pd(beta[k]));
+        // |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0 (as chassis::near_resonance).
+        let size1 = _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
+        let limit = _mm512_mul_pd(tau, _mm512_set1_pd(problem.attach_weight[k]));
+        resonant |= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(size1, limit) | _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(size1, zero);
+        let d = _mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im));
+        let mut r = _mm512_rcp14_pd(d);
+        for _ in 0..2 {
+            // r ← r + r(1 − d r)
+            r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
+        }
+        _mm512_storeu_pd(out.re.as_mut_ptr(), _mm512_mul_pd(re, r));
+        _mm512_storeu_pd(out.im.as_mut_ptr(), _mm512_mul_pd(_mm512_sub_pd(zero, im), r));
+    }
+    std::array::from_fn(|l| resonant & (1 << l) != 0)
 }
 
 /// The (6 + 3Nm) interface system of every lane into `a` (row-major):
