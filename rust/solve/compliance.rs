@@ -92,7 +92,8 @@ impl Workspace {
 }
 
 /// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
-/// repeat the last frequency) and writes them, or declines with nothing written.
+/// repeat the last frequency) and writes them, or declines (the fallback then solves the whole
+/// batch again, over any modal rows written here).
 #[inline(always)]
 pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
     let m = problem.n_interface();
