@@ -750,7 +750,7 @@ def main(argv=None):
                     help="rounds of all variants in turn, best per variant kept (default 3, 1 with --quick)")
     ap.add_argument("--quick", action="store_true", help="smoke run: F = 200, 2 repeats")
     ap.add_argument("--variants", nargs="+", default=["ptc", "ptc_out", "dense", "iface"],
-                    choices=["ptc", "dense", "iface"])
+                    choices=["ptc", "ptc_out", "dense", "iface"])
     ap.add_argument("--dense-freqs", type=int, default=None,
                     help="frequencies for the dense baseline (default: all for n <= 150, 400 for n <= 400, else 48)")
     ap.add_argument("--dense-chunk", type=int, default=None, help="systems per np.linalg.solve call (dense)")

@@ -117,6 +117,25 @@ impl Cv {
     }
 }
 
+/// Whether every lane of `v` is > 0 and finite (NaN fails): a branch-free reduction, which
+/// LLVM turns into one vector compare, where a short-circuiting `any` is a branch per lane.
+#[inline(always)]
+pub(crate) fn all_positive_finite(v: &V) -> bool {
+    v.iter().fold(true, |ok, &x| ok & (x > 0.0) & (x < f64::INFINITY))
+}
+
+/// Whether every lane of `v` is > `floor` (NaN fails), branch-free as [`all_positive_finite`].
+#[inline(always)]
+pub(crate) fn all_above(v: &V, floor: f64) -> bool {
+    v.iter().fold(true, |ok, &x| ok & (x > floor))
+}
+
+/// Whether `a[l] ≤ b[l]` in every lane (NaN fails), branch-free as [`all_positive_finite`].
+#[inline(always)]
+pub(crate) fn all_at_most(a: &V, b: &V) -> bool {
+    a.iter().zip(b).fold(true, |ok, (&x, &y)| ok & (x <= y))
+}
+
 /// Called at the top of a loop over lane structs (modes, rows, columns): LLVM unrolls the loops
 /// over the lanes first and would then vectorise such a loop across its iterations, with gathers
 /// and scatters over 128-byte strides. An empty `black_box` keeps it from vectorising that loop,
@@ -269,7 +288,7 @@ pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv
                 s[l] = if m[l] > s[l] { m[l] } else { s[l] };
             }
         }
-        if s.iter().any(|&v| !(v > 0.0 && v.is_finite())) || a[i * size..(i + 1) * size].iter().any(|z| z.norm1().iter().any(|v| v.is_nan())) {
+        if !all_positive_finite(&s) || a[i * size..(i + 1) * size].iter().any(|z| z.norm1().iter().any(|v| v.is_nan())) {
             return false;
         }
         inv_scale[i] = lanes(|l| 1.0 / s[l]);
@@ -287,7 +306,7 @@ pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv
                 }
             }
         }
-        if best.iter().any(|&v| !(v > RELATIVE_PIVOT_TOLERANCE)) {
+        if !all_above(&best, RELATIVE_PIVOT_TOLERANCE) {
             return false;
         }
         // Per-lane row swaps, only for the rows some lane picked.

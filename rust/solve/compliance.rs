@@ -22,7 +22,7 @@
 //! back to the general form, which pivots; a mode near resonance sends it to the scalar kernel.
 
 use crate::problem::{Problem, SweepInput};
-use crate::solve::batched::{chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, local_stiffness, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
+use crate::solve::batched::{all_at_most, all_positive_finite, chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, local_stiffness, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
 use crate::solve::ChunkOut;
 
 /// The largest growth of the factors of A allowed, relative to its diagonal: beyond it the
@@ -237,7 +237,7 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
         for d in 0..3 {
             let local = local_stiffness(&props, omega, d);
             let size2 = lanes(|l| local.re[l] * local.re[l] + local.im[l] * local.im[l]);
-            if size2.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
+            if !all_positive_finite(&size2) {
                 return None;
             }
             // The axes are orthonormal: ‖k_i‖_F² = Σ_d |k_d|².
@@ -300,7 +300,7 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
     for k in 0..m {
         let d = a[k * m + k];
         let size = d.norm1();
-        if size.iter().any(|&s| !(s > 0.0 && s.is_finite())) {
+        if !all_positive_finite(&size) {
             return false;
         }
         pivot_size[k] = size;
@@ -329,8 +329,8 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
                 s[l] += x[l] * x[l] * pivot_size[k][l];
             }
         }
-        let limit = diagonal[i];
-        if (0..LANES).any(|l| !(s[l] <= GROWTH_LIMIT * limit[l])) {
+        let limit = lanes(|l| GROWTH_LIMIT * diagonal[i][l]);
+        if !all_at_most(&s, &limit) {
             return false;
         }
     }
