@@ -90,7 +90,7 @@ fn output_pairs(phi_output: &Mat<f64>, phi_attach: &Mat<f64>) -> ModeProducts {
 #[derive(Debug, Clone, Copy)]
 pub struct SweepInput<'a> {
     pub frequencies_hz: &'a [f64],
-    /// F × Nm mount properties.
+    /// F × Nm mount properties, or Nm (frequency-independent).
     pub mount_properties: &'a [MountProperties],
     /// F × 6 × cases load at the CG (N, N·m): `cases` load cases solved together (the exact
     /// method shares each frequency's factorisation between them). A 6 × cases load (no
@@ -197,8 +197,8 @@ impl Problem {
     /// Checks a sweep's array lengths against the problem (the kernels index without checks).
     pub fn check_input(&self, input: &SweepInput<'_>) -> Result<()> {
         let f = input.frequencies_hz.len();
-        if input.mount_properties.len() != f * self.n_mounts() {
-            return Err(invalid("mount properties: expected one set per frequency and mount"));
+        if input.mount_properties.len() != f * self.n_mounts() && input.mount_properties.len() != self.n_mounts() {
+            return Err(invalid("mount properties: expected one set per frequency and mount, or one per mount"));
         }
         if input.cases == 0 {
             return Err(invalid("powertrain_load: at least one load case is needed"));
@@ -233,7 +233,9 @@ impl<'a> SweepInput<'a> {
         2.0 * std::f64::consts::PI * self.frequencies_hz[j]
     }
 
+    /// The properties of every mount at frequency j (one set per mount: the same at every j).
     pub fn mount_properties_at(&self, j: usize, n_mounts: usize) -> &'a [MountProperties] {
+        let j = if self.mount_properties.len() == n_mounts { 0 } else { j };
         &self.mount_properties[j * n_mounts..(j + 1) * n_mounts]
     }
 

@@ -198,6 +198,29 @@ mod tests {
         (num / den).sqrt()
     }
 
+    /// Mount properties given once per mount (frequency-independent) give the same sweep as the
+    /// same properties repeated at every frequency, for every method.
+    #[test]
+    fn constant_mount_properties_broadcast() {
+        let (problem, props1) = random_problem(13, 20, 3, false, 0.02);
+        let freqs: Vec<f64> = (0..29).map(|i| 0.5 + 1.9 * i as f64).collect();
+        let f = freqs.len();
+        let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+        let fp: Vec<C64> = (0..f).flat_map(|_| [10.0, 0.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.0))).collect();
+        let fc = vec![C64::new(100.0, 0.0); f];
+        for method in [Method::Exact, Method::Neumann { order: Some(3), tolerance: 0.0, max_terms: 10 }] {
+            let repeated = frequency_response(&problem, &sweep_input(&freqs, &props, &fp, &fc), method).unwrap();
+            let once = frequency_response(&problem, &sweep_input(&freqs, &props1, &fp, &fc), method).unwrap();
+            assert_eq!(repeated.modal, once.modal);
+            assert_eq!(repeated.mount_forces, once.mount_forces);
+        }
+        let rho_repeated = spectral_radius(&problem, &sweep_input(&freqs, &props, &fp, &fc)).unwrap();
+        let rho_once = spectral_radius(&problem, &sweep_input(&freqs, &props1, &fp, &fc)).unwrap();
+        assert_eq!(rho_repeated, rho_once);
+        // Neither F nor 1 sets per mount: refused.
+        assert!(frequency_response(&problem, &sweep_input(&freqs, &props[..6], &fp, &fc), Method::Exact).is_err());
+    }
+
     /// The interface elimination equals the dense factorisation of eq. 25, near resonance too.
     #[test]
     fn interface_elimination_matches_dense_solution() {

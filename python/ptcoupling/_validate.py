@@ -135,13 +135,18 @@ def _unit(unit: str) -> str:
     return f" in {unit.strip()}" if unit else ""
 
 
-def powertrain_load(value: Any, n_freq: int) -> np.ndarray:
-    """``(Fx, Fy, Fz, Mx, My, Mz)`` at the CG: (6,) or (F, 6) → C-contiguous (F, 6) complex; None → 0."""
+def powertrain_load(value: Any, n_freq: int, constant_rows: int = -1) -> np.ndarray:
+    """``(Fx, Fy, Fz, Mx, My, Mz)`` at the CG: (6,) or (F, 6) → C-contiguous (F, 6) complex; None → 0.
+
+    A load that does not depend on frequency (None or shape (6,)) comes back with ``constant_rows``
+    rows when that is given (1: the core broadcasts it), else with F rows.
+    """
+    rows = n_freq if constant_rows < 0 else constant_rows
     if value is None:
-        return np.zeros((n_freq, 6), dtype=complex)
+        return np.zeros((rows, 6), dtype=complex)
     load = complex_array(value, "powertrain_load", unit="N and N m")
     if load.shape == (6,):
-        return np.ascontiguousarray(np.broadcast_to(load, (n_freq, 6)))
+        return np.ascontiguousarray(np.broadcast_to(load, (rows, 6)))
     if load.shape != (n_freq, 6):
         raise InputError(f"powertrain_load: expected shape (6,) or ({n_freq}, 6) (Fx, Fy, Fz, Mx, My, Mz at the CG), "
                          f"got {load.shape}")

@@ -78,15 +78,13 @@ class CoupledModel:
 
     # -- helpers -----------------------------------------------------------------------------
     def _mount_arrays(self, f: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Stiffness, damping (F, Nm, 3) and loss factor (F, Nm) of every mount at ``f``."""
+        """Stiffness, damping (F, Nm, 3) and loss factor (F, Nm) of every mount at ``f``; a
+        leading axis of 1 when they do not depend on frequency (the core broadcasts them)."""
         if self._constant_mounts:
-            nm = len(self.mounts)
-            k = np.array([m.stiffness for m in self.mounts], dtype=np.float64)
-            c = np.array([m.damping for m in self.mounts], dtype=np.float64)
-            eta = np.array([m.loss_factor for m in self.mounts], dtype=np.float64)
-            return (np.ascontiguousarray(np.broadcast_to(k, (f.size, nm, 3))),
-                    np.ascontiguousarray(np.broadcast_to(c, (f.size, nm, 3))),
-                    np.ascontiguousarray(np.broadcast_to(eta, (f.size, nm))))
+            k = np.array([[m.stiffness for m in self.mounts]], dtype=np.float64)
+            c = np.array([[m.damping for m in self.mounts]], dtype=np.float64)
+            eta = np.array([[m.loss_factor for m in self.mounts]], dtype=np.float64)
+            return k, c, eta
         props = [m.local_properties(f) for m in self.mounts]
         stiffness = np.ascontiguousarray(np.stack([p[0] for p in props], axis=1), dtype=np.float64)
         damping = np.ascontiguousarray(np.stack([p[1] for p in props], axis=1), dtype=np.float64)
@@ -94,7 +92,8 @@ class CoupledModel:
         return stiffness, damping, loss
 
     def _powertrain_load(self, value: Any, f: int) -> np.ndarray:
-        return powertrain_load_array(value, f)
+        # A constant load goes to the core as one row (it broadcasts it), not F copies.
+        return powertrain_load_array(value, f, constant_rows=1)
 
     def _chassis_load(self, value: Any, f: int) -> Tuple[np.ndarray, np.ndarray]:
         loads = chassis_loads(value, f)

@@ -238,11 +238,13 @@ fn mount_properties(
     n_mounts: usize,
 ) -> PyResult<Vec<MountProperties>> {
     let (k, c, eta) = (stiffness.as_array(), damping.as_array(), loss_factor.as_array());
-    if k.dim() != (n_freq, n_mounts, 3) || c.dim() != (n_freq, n_mounts, 3) || eta.dim() != (n_freq, n_mounts) {
-        return Err(input_err("mount properties: expected (F, Nm, 3) stiffness and damping and (F, Nm) loss factors"));
+    // A leading axis of 1: the same properties at every frequency (kept once, not F times).
+    let rows = k.dim().0;
+    if (rows != n_freq && rows != 1) || k.dim() != (rows, n_mounts, 3) || c.dim() != (rows, n_mounts, 3) || eta.dim() != (rows, n_mounts) {
+        return Err(input_err("mount properties: expected (F, Nm, 3) or (1, Nm, 3) stiffness and damping and (F, Nm) or (1, Nm) loss factors"));
     }
-    let mut props = Vec::with_capacity(n_freq * n_mounts);
-    for f in 0..n_freq {
+    let mut props = Vec::with_capacity(rows * n_mounts);
+    for f in 0..rows {
         for i in 0..n_mounts {
             props.push(MountProperties {
                 stiffness: [k[[f, i, 0]], k[[f, i, 1]], k[[f, i, 2]]],

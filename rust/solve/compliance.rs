@@ -58,8 +58,9 @@ pub(crate) struct Workspace {
     pivot_size: Vec<V>,
     /// D⁻¹.
     inv_pivots: Vec<Cv>,
-    /// Y = L⁻¹ [T | u0], row-major 3Nm × 7.
+    /// Y = L⁻¹ [T | u0], row-major 3Nm × 7, and D⁻¹ Y.
     y: Vec<Cv>,
+    scaled: Vec<Cv>,
     /// The 6 × 6 system, a copy for the pivoted solve, D⁻¹ of its factors, and the
     /// back-substitution vector.
     system: Vec<Cv>,
@@ -82,6 +83,7 @@ impl Workspace {
             pivot_size: vec![[0.0; LANES]; m.max(6)],
             inv_pivots: vec![Z; m],
             y: vec![Z; m * W],
+            scaled: vec![Z; m * W],
             system: vec![Z; 36],
             system_copy: vec![Z; 36],
             system_inv_pivots: vec![Z; 6],
@@ -96,7 +98,19 @@ impl Workspace {
 /// batch again, over any modal rows written here).
 #[inline(always)]
 pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
-    let m = problem.n_interface();
+    // The small loops unrolled for the common mount counts (3 and 4 mounts): with m known at
+    // compile time they lose their loop branches, which at m = 9 cost more than the arithmetic.
+    match problem.n_interface() {
+        9 => solve_batch_sized::<9>(problem, beta, input, chunk, first, count, ws),
+        12 => solve_batch_sized::<12>(problem, beta, input, chunk, first, count, ws),
+        _ => solve_batch_sized::<0>(problem, beta, input, chunk, first, count, ws),
+    }
+}
+
+/// [`solve_batch`] for `M` interface DOFs (3Nm), or any number when `M` is 0.
+#[inline(always)]
+fn solve_batch_sized<const M: usize>(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
+    let m = interface_size::<M>(problem);
     let cases = input.cases;
     let mut indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
     let mut omega = lanes(|l| input.omega(indices[l]));
@@ -132,10 +146,10 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         chassis_load(problem, input, &index, ws);
     }
     let cw = &mut ws.compliance;
-    if !factorise(problem, &ws.h, cw) {
+    if !factorise::<M>(problem, &ws.h, cw) {
         return Batch::General;
     }
-    forward_substitute(problem, &ws.u0, with_u0, cw);
+    forward_substitute::<M>(problem, &ws.u0, with_u0, cw);
 
     // Z = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
     // F^p + Y_Tᵀ D⁻¹ Y_u0.
@@ -159,24 +173,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             b[r * cases + c] = v;
         }
     }
-    for k in 0..m {
-        let row = &cw.y[k * W..(k + 1) * W];
-        let inv_d = cw.inv_pivots[k];
-        let mut scaled = [Z; W];
-        for c in 0..W {
-            lane_loop();
-            scaled[c] = row[c].mul(inv_d);
-        }
-        for r in 0..6 {
-            for c in 0..=r {
-                lane_loop();
-                z[r * 6 + c].fma(scaled[r], row[c]);
-            }
-            if with_u0 {
-                b[r].fma(row[r], scaled[6]);
-            }
-        }
-    }
+    schur_product(&cw.y, &cw.inv_pivots, m, with_u0, &mut cw.scaled, z, b);
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
     cw.system_copy.copy_from_slice(z);
@@ -223,6 +220,93 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     }
 }
 
+/// `z += Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6) and, with u0 (one load case only),
+/// `b[..6] += Y_Tᵀ D⁻¹ Y_u0`;
+/// `scaled` (m × W) is scratch for D⁻¹ Y.
+#[inline(always)]
+fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, scaled: &mut [Cv], z: &mut [Cv], b: &mut [Cv]) {
+    assert!(y.len() >= m * W && inv_pivots.len() >= m && scaled.len() >= m * W && z.len() >= 36 && b.len() >= 6);
+    for k in 0..m {
+        for c in 0..W {
+            lane_loop();
+            scaled[k * W + c] = y[k * W + c].mul(inv_pivots[k]);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
+        unsafe {
+            schur_row_avx512::<0>(y, scaled, m, with_u0, z, b);
+            schur_row_avx512::<1>(y, scaled, m, with_u0, z, b);
+            schur_row_avx512::<2>(y, scaled, m, with_u0, z, b);
+            schur_row_avx512::<3>(y, scaled, m, with_u0, z, b);
+            schur_row_avx512::<4>(y, scaled, m, with_u0, z, b);
+            schur_row_avx512::<5>(y, scaled, m, with_u0, z, b);
+        }
+        return;
+    }
+    for k in 0..m {
+        let (row, scaled) = (&y[k * W..(k + 1) * W], &scaled[k * W..(k + 1) * W]);
+        for r in 0..6 {
+            for c in 0..=r {
+                lane_loop();
+                z[r * 6 + c].fma(scaled[r], row[c]);
+            }
+            if with_u0 {
+                b[r].fma(row[r], scaled[6]);
+            }
+        }
+    }
+}
+
+/// Row R of [`schur_product`] with AVX-512: the R + 1 sums of the row (and b's) in registers
+/// over k, with fused multiply-adds (the lane code, which Rust never fuses, kept them in memory).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], scaled: &[Cv], m: usize, with_u0: bool, z: &mut [Cv], b: &mut [Cv]) {
+    use core::arch::x86_64::*;
+    let load = |v: &Cv| (_mm512_loadu_pd(v.re.as_ptr()), _mm512_loadu_pd(v.im.as_ptr()));
+    // acc[c] for c ≤ R; acc[R + 1] is b[R].
+    let mut acc_re = [_mm512_setzero_pd(); 7];
+    let mut acc_im = [_mm512_setzero_pd(); 7];
+    for c in 0..=R {
+        (acc_re[c], acc_im[c]) = load(&z[R * 6 + c]);
+    }
+    if with_u0 {
+        (acc_re[R + 1], acc_im[R + 1]) = load(&b[R]);
+    }
+    for k in 0..m {
+        let (s_re, s_im) = load(&scaled[k * W + R]);
+        for c in 0..=R {
+            let (y_re, y_im) = load(&y[k * W + c]);
+            acc_re[c] = _mm512_fnmadd_pd(s_im, y_im, _mm512_fmadd_pd(s_re, y_re, acc_re[c]));
+            acc_im[c] = _mm512_fmadd_pd(s_im, y_re, _mm512_fmadd_pd(s_re, y_im, acc_im[c]));
+        }
+        if with_u0 {
+            let (y_re, y_im) = load(&y[k * W + R]);
+            let (u_re, u_im) = load(&scaled[k * W + 6]);
+            acc_re[R + 1] = _mm512_fnmadd_pd(y_im, u_im, _mm512_fmadd_pd(y_re, u_re, acc_re[R + 1]));
+            acc_im[R + 1] = _mm512_fmadd_pd(y_im, u_re, _mm512_fmadd_pd(y_re, u_im, acc_im[R + 1]));
+        }
+    }
+    for c in 0..=R {
+        _mm512_storeu_pd(z[R * 6 + c].re.as_mut_ptr(), acc_re[c]);
+        _mm512_storeu_pd(z[R * 6 + c].im.as_mut_ptr(), acc_im[c]);
+    }
+    if with_u0 {
+        _mm512_storeu_pd(b[R].re.as_mut_ptr(), acc_re[R + 1]);
+        _mm512_storeu_pd(b[R].im.as_mut_ptr(), acc_im[R + 1]);
+    }
+}
+
+/// 3Nm: `M` when it is not 0 (a compile-time constant, so that the loops over it unroll).
+#[inline(always)]
+fn interface_size<const M: usize>(problem: &Problem) -> usize {
+    debug_assert!(M == 0 || M == problem.n_interface());
+    if M == 0 { problem.n_interface() } else { M }
+}
+
 /// K_i⁻¹ = Σ_d a_d a_dᵀ / k_d per mount (k_d = k(1 + jη) + jωc along local axis d) into `out`;
 /// the largest ‖k_i‖ per lane (as [`super::batched::mount_blocks`] gives it), or `None` if a
 /// local stiffness is zero or not finite in some lane.
@@ -263,8 +347,8 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
 /// A = K⁻¹ + H (H from its packed pairs) factorised in place as L D Lᵀ; `false` if a pivot
 /// vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some lane.
 #[inline(always)]
-fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
-    let m = problem.n_interface();
+fn factorise<const M: usize>(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
+    let m = interface_size::<M>(problem);
     let a = &mut ws.factors;
     // Packed pairs of H: (lo, hi) with lo ≤ hi at lo·m − lo(lo+1)/2 + hi.
     let mut p = 0;
@@ -372,8 +456,8 @@ fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
 
 /// Y = L⁻¹ [T | u0] (T_i = [I | −S_i], S_i θ = r_i × θ; u0 only if `with_u0`).
 #[inline(always)]
-fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Workspace) {
-    let m = problem.n_interface();
+fn forward_substitute<const M: usize>(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Workspace) {
+    let m = interface_size::<M>(problem);
     let y = &mut ws.y;
     y.iter_mut().for_each(|v| *v = Z);
     for (i, geo) in problem.mounts.iter().enumerate() {
@@ -392,6 +476,13 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
     }
     let columns = if with_u0 { W } else { 6 };
     let l = &ws.factors;
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        assert!(l.len() >= m * m && y.len() >= m * W);
+        // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
+        unsafe { forward_substitute_avx512(l, m, y) };
+        return;
+    }
     for k in 0..m {
         let (done, rest) = y.split_at_mut((k + 1) * W);
         let yk = &done[k * W..(k + 1) * W];
@@ -401,6 +492,37 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
                 lane_loop();
                 yi[c].fms(l_ik, yk[c]);
             }
+        }
+    }
+}
+
+/// The substitution of [`forward_substitute`] with AVX-512, row by row ("left-looking":
+/// `y_i = y_i − Σ_{k<i} L_ik y_k`, the 7 columns of row i in registers, fused multiply-adds).
+/// The u0 column is carried along even when it is zero. Callers check the lengths.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn forward_substitute_avx512(l: &[Cv], m: usize, y: &mut [Cv]) {
+    use core::arch::x86_64::*;
+    let load = |v: &Cv| (_mm512_loadu_pd(v.re.as_ptr()), _mm512_loadu_pd(v.im.as_ptr()));
+    for i in 1..m {
+        let mut acc_re = [_mm512_setzero_pd(); W];
+        let mut acc_im = [_mm512_setzero_pd(); W];
+        for c in 0..W {
+            (acc_re[c], acc_im[c]) = load(&y[i * W + c]);
+        }
+        for k in 0..i {
+            let (l_re, l_im) = load(&l[i * m + k]);
+            for c in 0..W {
+                let (y_re, y_im) = load(&y[k * W + c]);
+                // acc −= l·y
+                acc_re[c] = _mm512_fnmadd_pd(l_re, y_re, _mm512_fmadd_pd(l_im, y_im, acc_re[c]));
+                acc_im[c] = _mm512_fnmadd_pd(l_re, y_im, _mm512_fnmadd_pd(l_im, y_re, acc_im[c]));
+            }
+        }
+        for c in 0..W {
+            _mm512_storeu_pd(y[i * W + c].re.as_mut_ptr(), acc_re[c]);
+            _mm512_storeu_pd(y[i * W + c].im.as_mut_ptr(), acc_im[c]);
         }
     }
 }
