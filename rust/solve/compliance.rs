@@ -390,6 +390,13 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
         pivot_size[k] = size;
         let inv_d = d.inv();
         inv_pivots[k] = inv_d;
+        #[cfg(target_arch = "x86_64")]
+        if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+            assert!(a.len() >= m * m);
+            // SAFETY: simd_level() only reports features the CPU has; length checked above.
+            unsafe { ldl_step_avx512(a, m, k, inv_d) };
+            continue;
+        }
         // Rows from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
         // i's update needs are still in place when it runs.
         for i in (k + 1..m).rev() {
@@ -419,6 +426,37 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
         }
     }
     true
+}
+
+/// Step k of [`ldl_in_place`] with AVX-512 (fused multiply-adds): column k scaled into L and
+/// the trailing lower triangle updated, rows from the bottom up as there. `a.len() ≥ m²`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) {
+    use core::arch::x86_64::*;
+    let base = a.as_mut_ptr();
+    let load = |p: *const Cv| (_mm512_loadu_pd((*p).re.as_ptr()), _mm512_loadu_pd((*p).im.as_ptr()));
+    let store = |p: *mut Cv, (re, im): (__m512d, __m512d)| {
+        _mm512_storeu_pd((*p).re.as_mut_ptr(), re);
+        _mm512_storeu_pd((*p).im.as_mut_ptr(), im);
+    };
+    // c − l·x
+    let minus = |(c_re, c_im): (__m512d, __m512d), (l_re, l_im): (__m512d, __m512d), (x_re, x_im): (__m512d, __m512d)| {
+        (_mm512_fnmadd_pd(l_re, x_re, _mm512_fmadd_pd(l_im, x_im, c_re)), _mm512_fnmadd_pd(l_re, x_im, _mm512_fnmadd_pd(l_im, x_re, c_im)))
+    };
+    let (d_re, d_im) = load(&inv_d);
+    for i in (k + 1..m).rev() {
+        let w = load(base.add(i * m + k));
+        let l = (_mm512_fmsub_pd(w.0, d_re, _mm512_mul_pd(w.1, d_im)), _mm512_fmadd_pd(w.0, d_im, _mm512_mul_pd(w.1, d_re)));
+        for j in k + 1..i {
+            let cell = base.add(i * m + j);
+            store(cell, minus(load(cell), l, load(base.add(j * m + k))));
+        }
+        let diagonal = base.add(i * m + i);
+        store(diagonal, minus(load(diagonal), l, w));
+        store(base.add(i * m + k), l);
+    }
 }
 
 /// Solves `L D Lᵀ x = b` in place for `nrhs` right-hand sides (`b` row-major m × nrhs), from
