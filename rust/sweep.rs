@@ -269,7 +269,8 @@ mod timing {
         let problem = with_load.with_rows(with_load.phi_output.subrows(0, 1).to_owned(), faer::Mat::zeros(0, 105)).unwrap();
         let f = 20000;
         let freqs: Vec<f64> = (0..f).map(|i| 0.5 + 60.0 * i as f64 / f as f64).collect();
-        let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+        // Frequency-independent mount properties, given once (as the Python layer passes them).
+        let props = props1.clone();
         let fp: Vec<C64> = (0..f).flat_map(|_| [0.0, 0.0, 0.0, 220.0, 0.0, 0.0].map(|v| C64::new(v, 0.0))).collect();
         let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
         let threads = rayon::current_num_threads();

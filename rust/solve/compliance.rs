@@ -49,7 +49,7 @@ pub(crate) fn enabled() -> bool {
 
 /// Buffers of the compliance form, reused across the batches of a chunk.
 pub(crate) struct Workspace {
-    /// K_i⁻¹ per mount (3 × 3, global axes).
+    /// K_i⁻¹ per mount (3 × 3, global axes; lower triangle).
     compliance: Vec<[[Cv; 3]; 3]>,
     /// A and then its factors, lower triangle row-major (3Nm × 3Nm): L below the diagonal.
     factors: Vec<Cv>,
@@ -313,13 +313,22 @@ fn interface_size<const M: usize>(problem: &Problem) -> usize {
 #[inline(always)]
 fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANES], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
     let nm = problem.n_mounts();
+    // Properties given once for all frequencies: every lane has the same, so only the ωc term
+    // varies across the lanes (no gather of eight copies).
+    let constant = input.mount_properties.len() == nm;
     let mut scale: V = [0.0; LANES];
     for (i, geo) in problem.mounts.iter().enumerate() {
-        let props: [_; LANES] = std::array::from_fn(|l| input.mount_properties_at(indices[l], nm)[i]);
+        let props: [_; LANES] = if constant { [input.mount_properties[i]; LANES] } else { std::array::from_fn(|l| input.mount_properties_at(indices[l], nm)[i]) };
         let mut kinv = [[Z; 3]; 3];
         let mut norm2: V = [0.0; LANES];
         for d in 0..3 {
-            let local = local_stiffness(&props, omega, d);
+            let local = if constant {
+                let p = &input.mount_properties[i];
+                let (k, c) = (p.stiffness[d], p.damping[d]);
+                Cv { re: [k; LANES], im: lanes(|l| k * p.loss_factor + omega[l] * c) }
+            } else {
+                local_stiffness(&props, omega, d)
+            };
             let size2 = lanes(|l| local.re[l] * local.re[l] + local.im[l] * local.im[l]);
             if !all_positive_finite(&size2) {
                 return None;
@@ -330,8 +339,9 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
             }
             let inv_local = local.inv();
             let axis = geo.axes.column(d);
+            // The lower triangle only: factorise reads no more of the symmetric K_i⁻¹.
             for r in 0..3 {
-                for c in 0..3 {
+                for c in 0..=r {
                     kinv[r][c].axpy(inv_local, axis[r] * axis[c]);
                 }
             }
