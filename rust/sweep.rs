@@ -143,9 +143,11 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         .collect();
     let outcomes: Vec<Result<()>> = chunks
         .into_par_iter()
-        .map(|mut chunk| {
+        // One interface workspace per rayon job, not per chunk: its buffers (~100 KB at n = 105)
+        // were zeroed for every chunk of 128 frequencies.
+        .map_init(|| None, |ws, mut chunk| {
             if interface_path {
-                return batched::solve_chunk(problem, input, &mut chunk, try_compliance);
+                return batched::solve_chunk(problem, input, &mut chunk, try_compliance, ws);
             }
             if dense_path {
                 return dense::solve_chunk(problem, input, &mut chunk);

@@ -390,38 +390,47 @@ pub(crate) struct Workspace {
     pub(crate) compliance: compliance::Workspace,
 }
 
-dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool) -> Result<()> => solve_chunk_body);
+impl Workspace {
+    /// Buffers for `problem` with `cases` load cases (zeroed once; every batch overwrites what
+    /// it reads).
+    pub(crate) fn new(problem: &Problem, cases: usize) -> Self {
+        let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.pairs.count);
+        let size = 6 + m;
+        Workspace {
+            mounts: LaneMounts::new(problem.n_mounts()),
+            inv: vec![Z; n],
+            h: vec![Z; np],
+            g: vec![Z; n],
+            u0: vec![Z; m],
+            t: vec![Z; n * cases],
+            a: vec![Z; size * size],
+            b: vec![Z; size * cases],
+            inv_scale: vec![[0.0; LANES]; size],
+            load: vec![C64::default(); n],
+            forces: vec![Z; m * cases],
+            outputs: vec![Z; problem.n_outputs() * cases],
+            output_receptance: vec![Z; problem.n_outputs() * m],
+            compliance: compliance::Workspace::new(problem),
+        }
+    }
+}
 
+dispatch!(pub(crate) fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool, ws: &mut Option<Workspace>) -> Result<()> => solve_chunk_body);
+
+/// Solves a chunk of frequencies; `ws` is the workspace of the calling thread, made on its
+/// first chunk and reused for the next (the sweep's threads each solve several chunks).
 #[inline(always)]
-fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool) -> Result<()> {
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool, ws: &mut Option<Workspace>) -> Result<()> {
     let ModalDamping::Diagonal(beta) = &problem.damping else {
         return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
     };
-    let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.pairs.count);
-    let size = 6 + m;
-    let cases = input.cases;
-    let mut ws = Workspace {
-        mounts: LaneMounts::new(problem.n_mounts()),
-        inv: vec![Z; n],
-        h: vec![Z; np],
-        g: vec![Z; n],
-        u0: vec![Z; m],
-        t: vec![Z; n * cases],
-        a: vec![Z; size * size],
-        b: vec![Z; size * cases],
-        inv_scale: vec![[0.0; LANES]; size],
-        load: vec![C64::default(); n],
-        forces: vec![Z; m * cases],
-        outputs: vec![Z; problem.n_outputs() * cases],
-        output_receptance: vec![Z; problem.n_outputs() * m],
-        compliance: compliance::Workspace::new(problem),
-    };
+    let ws = ws.get_or_insert_with(|| Workspace::new(problem, input.cases));
     let mut first = 0;
     while first < chunk.len {
         let count = LANES.min(chunk.len - first);
         // The compliance form first; the general form for what it declines (a mount without
         // stiffness, a pivot that would grow); the scalar kernel for resonances and the rest.
-        let outcome = if try_compliance { compliance::solve_batch(problem, beta, input, chunk, first, count, &mut ws) } else { compliance::Batch::General };
+        let outcome = if try_compliance { compliance::solve_batch(problem, beta, input, chunk, first, count, ws) } else { compliance::Batch::General };
         match outcome {
             compliance::Batch::Solved { resonant } => {
                 // The lanes near a resonance were solved as copies of another lane; the scalar
@@ -431,7 +440,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
                 }
             }
             compliance::Batch::General => {
-                if !solve_batch(problem, beta, input, chunk, first, count, &mut ws) {
+                if !solve_batch(problem, beta, input, chunk, first, count, ws) {
                     solve_scalar(problem, input, chunk, first, count)?;
                 }
             }
