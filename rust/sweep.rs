@@ -200,8 +200,8 @@ mod tests {
         (num / den).sqrt()
     }
 
-    /// Mount properties given once per mount (frequency-independent) give the same sweep as the
-    /// same properties repeated at every frequency, for every method.
+    /// Mount properties given once per mount and a powertrain load given once (both
+    /// frequency-independent) give the same sweep as the same values repeated at every frequency.
     #[test]
     fn constant_mount_properties_broadcast() {
         let (problem, props1) = random_problem(13, 20, 3, false, 0.02);
@@ -215,6 +215,10 @@ mod tests {
             let once = frequency_response(&problem, &sweep_input(&freqs, &props1, &fp, &fc), method).unwrap();
             assert_eq!(repeated.modal, once.modal);
             assert_eq!(repeated.mount_forces, once.mount_forces);
+            // The powertrain load given once (6 values) too.
+            let load_once = frequency_response(&problem, &sweep_input(&freqs, &props1, &fp[..6], &fc), method).unwrap();
+            assert_eq!(repeated.modal, load_once.modal);
+            assert_eq!(repeated.powertrain, load_once.powertrain);
         }
         let rho_repeated = spectral_radius(&problem, &sweep_input(&freqs, &props, &fp, &fc)).unwrap();
         let rho_once = spectral_radius(&problem, &sweep_input(&freqs, &props1, &fp, &fc)).unwrap();

@@ -110,6 +110,25 @@ def test_frequency_response_without_modal_coordinates(ptc, full_beta):
         pm.frequency_response(freqs, powertrain_load=load, method="second_order", modal=False)
 
 
+@pytest.mark.parametrize("n_outputs", [1, 8, 12])
+def test_outputs_only_receptance_and_modal_routes(ptc, n_outputs):
+    # modal=False without a chassis load: up to 8 outputs come from the output receptance
+    # Phi_o Delta^-1 Phi_a^T (precomputed products, pair-sum kernel) when that is cheaper,
+    # otherwise from Phi_o q; one and six load cases, against the dense solve of eq. 25.
+    model = ref.random_model(51, n_nodes=5, n_modes=23)
+    pm = ref.to_package(model, ptc)
+    outs = [(int(node), comp) for node in model.nodes for comp in range(1, 7)][:n_outputs]
+    load = np.array([10.0, -5.0, 3.0, 220.0, 1.0, -2.0], dtype=complex)
+    r = pm.frequency_response(SWEEP, powertrain_load=load, outputs=outs, modal=False)
+    Q, q = ref.solve_dense(model, SWEEP, load)
+    ref.assert_close(r.outputs, ref.outputs(model, q, outs), RTOL, f"{n_outputs} outputs")
+    ref.assert_close(r.powertrain, Q, RTOL, "Q")
+    cases = pm.load_cases(SWEEP, np.eye(6), outputs=outs, modal=False)
+    for c in range(6):
+        Q, q = ref.solve_dense(model, SWEEP, np.eye(6)[c])
+        ref.assert_close(cases.outputs[..., c], ref.outputs(model, q, outs), RTOL, f"{n_outputs} outputs, case {c}")
+
+
 def test_one_case_equals_frequency_response(ptc):
     model = ref.random_model(42)
     pm = ref.to_package(model, ptc)

@@ -27,6 +27,16 @@ for case in ("diag_beta", "large_basis", "four_mounts"):
     freqs = np.linspace(0.5, 80.0, 203)  # not a multiple of the 8-frequency batches
     Fp, cl = ref.random_loads(7, model, freqs.size)
     te.check_against_dense(ptc, model, freqs, Fp, cl, te.outputs_for(model), method="exact")
+# The outputs without the modal array, through the output receptance (1 output) and Phi_o q (12).
+model = ref.random_model(**te.CASES["large_basis"])
+pm = ref.to_package(model, ptc)
+freqs = np.linspace(0.5, 80.0, 203)
+load = np.array([10.0, -5.0, 3.0, 220.0, 1.0, -2.0], dtype=complex)
+Q, q = ref.solve_dense(model, freqs, load)
+for k in (1, 12):
+    outs = [(int(node), comp) for node in model.nodes for comp in range(1, 7)][:k]
+    r = pm.frequency_response(freqs, powertrain_load=load, outputs=outs, modal=False)
+    ref.assert_close(r.outputs, ref.outputs(model, q, outs), 1e-10, f"{k} outputs, modal=False")
 """
 
 

@@ -162,13 +162,20 @@ fn solve_batch_sized<const M: usize>(problem: &Problem, beta: &[f64], input: &Sw
         }
     }
     let b = &mut ws.b;
+    // A load given once for all frequencies is the same in every lane: broadcast, no gather.
+    let constant_load = input.powertrain_load.len() == 6 * cases;
     for r in 0..6 {
         for c in 0..cases {
             let mut v = Z;
-            for l in 0..LANES {
-                let x = input.powertrain_load_at(indices[l])[r * cases + c];
-                v.re[l] = x.re;
-                v.im[l] = x.im;
+            if constant_load {
+                let x = input.powertrain_load[r * cases + c];
+                v = Cv { re: [x.re; LANES], im: [x.im; LANES] };
+            } else {
+                for l in 0..LANES {
+                    let x = input.powertrain_load_at(indices[l])[r * cases + c];
+                    v.re[l] = x.re;
+                    v.im[l] = x.im;
+                }
             }
             b[r * cases + c] = v;
         }
@@ -193,24 +200,36 @@ fn solve_batch_sized<const M: usize>(problem: &Problem, beta: &[f64], input: &Sw
     }
 
     // f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case.
-    for c in 0..cases {
-        for k in 0..m {
-            let row = &cw.y[k * W..(k + 1) * W];
-            let mut s = if with_u0 { row[6].neg() } else { Z };
-            for r in 0..6 {
-                lane_loop();
-                s.fma(row[r], b[r * cases + c]);
+    if cfg!(target_arch = "x86_64") && crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            assert!(cw.y.len() >= m * W && cw.factors.len() >= m * m && cw.inv_pivots.len() >= m && cw.v.len() >= m);
+            assert!(b.len() >= 6 * cases && ws.forces.len() >= m * cases);
+            for c in 0..cases {
+                // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
+                unsafe { mount_forces_avx512(&cw.y, &cw.factors, &cw.inv_pivots, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces) };
             }
-            cw.v[k] = s.mul(cw.inv_pivots[k]);
         }
-        for k in (0..m).rev() {
-            let mut s = cw.v[k];
-            for i in k + 1..m {
-                lane_loop();
-                s.fms(cw.factors[i * m + k], cw.v[i]);
+    } else {
+        for c in 0..cases {
+            for k in 0..m {
+                let row = &cw.y[k * W..(k + 1) * W];
+                let mut s = if with_u0 { row[6].neg() } else { Z };
+                for r in 0..6 {
+                    lane_loop();
+                    s.fma(row[r], b[r * cases + c]);
+                }
+                cw.v[k] = s.mul(cw.inv_pivots[k]);
             }
-            cw.v[k] = s;
-            ws.forces[k * cases + c] = s;
+            for k in (0..m).rev() {
+                let mut s = cw.v[k];
+                for i in k + 1..m {
+                    lane_loop();
+                    s.fms(cw.factors[i * m + k], cw.v[i]);
+                }
+                cw.v[k] = s;
+                ws.forces[k * cases + c] = s;
+            }
         }
     }
     if finish_batch(problem, chunk, first, count, cases, ws) {
@@ -541,6 +560,50 @@ fn forward_substitute<const M: usize>(problem: &Problem, u0: &[Cv], with_u0: boo
                 yi[c].fms(l_ik, yk[c]);
             }
         }
+    }
+}
+
+/// Load case c of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` with AVX-512 (Q = column c of `b`, 6 × cases):
+/// Q held in registers, fused multiply-adds; f into column c of `forces` (3Nm × cases), `v` is
+/// m-long scratch. Callers check the lengths.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn mount_forces_avx512(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, b: &[Cv], cases: usize, c: usize, v: &mut [Cv], forces: &mut [Cv]) {
+    use core::arch::x86_64::*;
+    let load = |z: &Cv| (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()));
+    let store = |z: &mut Cv, (re, im): (__m512d, __m512d)| {
+        _mm512_storeu_pd(z.re.as_mut_ptr(), re);
+        _mm512_storeu_pd(z.im.as_mut_ptr(), im);
+    };
+    let q: [(__m512d, __m512d); 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    for k in 0..m {
+        let row = &y[k * W..(k + 1) * W];
+        let (mut s_re, mut s_im) = if with_u0 {
+            let (u_re, u_im) = load(&row[6]);
+            (_mm512_sub_pd(_mm512_setzero_pd(), u_re), _mm512_sub_pd(_mm512_setzero_pd(), u_im))
+        } else {
+            (_mm512_setzero_pd(), _mm512_setzero_pd())
+        };
+        for (r, &(q_re, q_im)) in q.iter().enumerate() {
+            let (y_re, y_im) = load(&row[r]);
+            s_re = _mm512_fnmadd_pd(y_im, q_im, _mm512_fmadd_pd(y_re, q_re, s_re));
+            s_im = _mm512_fmadd_pd(y_im, q_re, _mm512_fmadd_pd(y_re, q_im, s_im));
+        }
+        let (d_re, d_im) = load(&inv_pivots[k]);
+        store(&mut v[k], (_mm512_fmsub_pd(s_re, d_re, _mm512_mul_pd(s_im, d_im)), _mm512_fmadd_pd(s_re, d_im, _mm512_mul_pd(s_im, d_re))));
+    }
+    for k in (0..m).rev() {
+        let (mut s_re, mut s_im) = load(&v[k]);
+        for i in k + 1..m {
+            let (l_re, l_im) = load(&l[i * m + k]);
+            let (x_re, x_im) = load(&v[i]);
+            s_re = _mm512_fnmadd_pd(l_re, x_re, _mm512_fmadd_pd(l_im, x_im, s_re));
+            s_im = _mm512_fnmadd_pd(l_re, x_im, _mm512_fnmadd_pd(l_im, x_re, s_im));
+        }
+        store(&mut v[k], (s_re, s_im));
+        store(&mut forces[k * cases + c], (s_re, s_im));
     }
 }
 
