@@ -36,7 +36,7 @@ Q, q = ref.solve_dense(model, freqs, load)
 for k in (1, 12):
     outs = [(int(node), comp) for node in model.nodes for comp in range(1, 7)][:k]
     r = pm.frequency_response(freqs, powertrain_load=load, outputs=outs, modal=False)
-    ref.assert_close(r.outputs, ref.outputs(model, q, outs), 1e-10, f"{k} outputs, modal=False")
+    ref.assert_close(r.outputs, ref.outputs(model, q, outs), 1e-10, "%d outputs, modal=False" % k)
 """
 
 
