@@ -185,7 +185,18 @@ fn solve_batch_sized<const M: usize>(problem: &Problem, beta: &[f64], input: &Sw
     // rigid-body resonances of the powertrain on its mounts).
     cw.system_copy.copy_from_slice(z);
     if ldl_in_place(z, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
-        ldl_solve(z, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
+        if cfg!(target_arch = "x86_64") && crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+            #[cfg(target_arch = "x86_64")]
+            {
+                assert!(z.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
+                for c in 0..cases {
+                    // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
+                    unsafe { ldl_solve6_avx512(z, &cw.system_inv_pivots, b, cases, c) };
+                }
+            }
+        } else {
+            ldl_solve(z, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
+        }
     } else {
         let z = &mut cw.system_copy;
         for r in 0..6 {
@@ -604,6 +615,39 @@ unsafe fn mount_forces_avx512(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, w
         }
         store(&mut v[k], (s_re, s_im));
         store(&mut forces[k * cases + c], (s_re, s_im));
+    }
+}
+
+/// [`ldl_solve`] of the 6 × 6 system for column c of `b` (6 × cases) with AVX-512: the column
+/// in registers, fused multiply-adds. Callers check the lengths.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn ldl_solve6_avx512(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c: usize) {
+    use core::arch::x86_64::*;
+    let load = |z: &Cv| (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()));
+    // x − l·y
+    let minus = |(x_re, x_im): (__m512d, __m512d), (l_re, l_im): (__m512d, __m512d), (y_re, y_im): (__m512d, __m512d)| {
+        (_mm512_fnmadd_pd(l_re, y_re, _mm512_fmadd_pd(l_im, y_im, x_re)), _mm512_fnmadd_pd(l_re, y_im, _mm512_fnmadd_pd(l_im, y_re, x_im)))
+    };
+    let mut x: [(__m512d, __m512d); 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    for k in 0..6 {
+        for i in k + 1..6 {
+            x[i] = minus(x[i], load(&a[i * 6 + k]), x[k]);
+        }
+    }
+    for (k, xk) in x.iter_mut().enumerate() {
+        let (d_re, d_im) = load(&inv_pivots[k]);
+        *xk = (_mm512_fmsub_pd(xk.0, d_re, _mm512_mul_pd(xk.1, d_im)), _mm512_fmadd_pd(xk.0, d_im, _mm512_mul_pd(xk.1, d_re)));
+    }
+    for k in (0..6).rev() {
+        for i in k + 1..6 {
+            x[k] = minus(x[k], load(&a[i * 6 + k]), x[i]);
+        }
+    }
+    for (r, &(re, im)) in x.iter().enumerate() {
+        _mm512_storeu_pd(b[r * cases + c].re.as_mut_ptr(), re);
+        _mm512_storeu_pd(b[r * cases + c].im.as_mut_ptr(), im);
     }
 }
 
