@@ -98,19 +98,7 @@ impl Workspace {
 /// batch again, over any modal rows written here).
 #[inline(always)]
 pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
-    // The small loops unrolled for the common mount counts (3 and 4 mounts): with m known at
-    // compile time they lose their loop branches, which at m = 9 cost more than the arithmetic.
-    match problem.n_interface() {
-        9 => solve_batch_sized::<9>(problem, beta, input, chunk, first, count, ws),
-        12 => solve_batch_sized::<12>(problem, beta, input, chunk, first, count, ws),
-        _ => solve_batch_sized::<0>(problem, beta, input, chunk, first, count, ws),
-    }
-}
-
-/// [`solve_batch`] for `M` interface DOFs (3Nm), or any number when `M` is 0.
-#[inline(always)]
-fn solve_batch_sized<const M: usize>(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
-    let m = interface_size::<M>(problem);
+    let m = problem.n_interface();
     let cases = input.cases;
     let mut indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
     let mut omega = lanes(|l| input.omega(indices[l]));
@@ -146,10 +134,10 @@ fn solve_batch_sized<const M: usize>(problem: &Problem, beta: &[f64], input: &Sw
         chassis_load(problem, input, &index, ws);
     }
     let cw = &mut ws.compliance;
-    if !factorise::<M>(problem, &ws.h, cw) {
+    if !factorise(problem, &ws.h, cw) {
         return Batch::General;
     }
-    forward_substitute::<M>(problem, &ws.u0, with_u0, cw);
+    forward_substitute(problem, &ws.u0, with_u0, cw);
 
     // Z = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
     // F^p + Y_Tᵀ D⁻¹ Y_u0.
@@ -330,13 +318,6 @@ unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], scaled: &[Cv], m: usize, wi
     }
 }
 
-/// 3Nm: `M` when it is not 0 (a compile-time constant, so that the loops over it unroll).
-#[inline(always)]
-fn interface_size<const M: usize>(problem: &Problem) -> usize {
-    debug_assert!(M == 0 || M == problem.n_interface());
-    if M == 0 { problem.n_interface() } else { M }
-}
-
 /// K_i⁻¹ = Σ_d a_d a_dᵀ / k_d per mount (k_d = k(1 + jη) + jωc along local axis d) into `out`;
 /// the largest ‖k_i‖ per lane (as [`super::batched::mount_blocks`] gives it), or `None` if a
 /// local stiffness is zero or not finite in some lane.
@@ -387,8 +368,8 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
 /// A = K⁻¹ + H (H from its packed pairs) factorised in place as L D Lᵀ; `false` if a pivot
 /// vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some lane.
 #[inline(always)]
-fn factorise<const M: usize>(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
-    let m = interface_size::<M>(problem);
+fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
+    let m = problem.n_interface();
     let a = &mut ws.factors;
     // Packed pairs of H: (lo, hi) with lo ≤ hi at lo·m − lo(lo+1)/2 + hi.
     let mut p = 0;
@@ -534,8 +515,8 @@ fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
 
 /// Y = L⁻¹ [T | u0] (T_i = [I | −S_i], S_i θ = r_i × θ; u0 only if `with_u0`).
 #[inline(always)]
-fn forward_substitute<const M: usize>(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Workspace) {
-    let m = interface_size::<M>(problem);
+fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Workspace) {
+    let m = problem.n_interface();
     let y = &mut ws.y;
     y.iter_mut().for_each(|v| *v = Z);
     for (i, geo) in problem.mounts.iter().enumerate() {
