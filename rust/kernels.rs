@@ -72,6 +72,13 @@ pub fn simd_level() -> SimdLevel {
     })
 }
 
+/// Whether the AVX-512 kernels run (x86-64 only), for the hand-written kernels that exist
+/// only at that level.
+#[inline(always)]
+pub(crate) fn avx512() -> bool {
+    cfg!(target_arch = "x86_64") && simd_level() == SimdLevel::Avx512
+}
+
 pub fn simd_level_name() -> &'static str {
     match simd_level() {
         SimdLevel::Avx512 => "avx512",

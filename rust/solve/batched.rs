@@ -409,7 +409,7 @@ impl Workspace {
             load: vec![C64::default(); n],
             forces: vec![Z; m * cases],
             outputs: vec![Z; problem.n_outputs() * cases],
-            output_receptance: vec![Z; problem.n_outputs() * m],
+            output_receptance: vec![Z; problem.output_pairs.count],
             compliance: compliance::Workspace::new(problem),
         }
     }
@@ -561,7 +561,7 @@ pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: 
     let w2 = lanes(|l| omega[l] * omega[l]);
     let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+    if crate::kernels::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
         return unsafe { resonant_lanes_avx512(problem, beta, omega, &tau_scale, inv) };
     }
@@ -791,7 +791,7 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
     // costs less than q itself (3Nm·n AXPYs per case through memory, then k·n).
     let receptance_route = !with_modal && n_loads == 0 && problem.output_pairs.count == k_out * m && k_out * m <= 2 * cases * (m + k_out);
     // With AVX-512, one case's q is written to the output as it is formed (see the kernel).
-    let fused_modal = with_modal && cases == 1 && cfg!(target_arch = "x86_64") && crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512;
+    let fused_modal = with_modal && cases == 1 && crate::kernels::avx512();
     let mut modal_check: V = [0.0; LANES];
     if receptance_route {
         let receptance = &mut ws.output_receptance;
@@ -871,7 +871,7 @@ fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
     let rows = &mut dst[first * width..(first + count) * width];
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+    if crate::kernels::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; bounds are checked inside.
         done = unsafe { scatter_lanes_avx512(src, rows, count) };
     }

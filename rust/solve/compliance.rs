@@ -173,7 +173,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     // rigid-body resonances of the powertrain on its mounts).
     cw.system_copy.copy_from_slice(z);
     if ldl_in_place(z, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
-        if cfg!(target_arch = "x86_64") && crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        if crate::kernels::avx512() {
             #[cfg(target_arch = "x86_64")]
             {
                 assert!(z.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
@@ -199,7 +199,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     }
 
     // f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case.
-    if cfg!(target_arch = "x86_64") && crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+    if crate::kernels::avx512() {
         #[cfg(target_arch = "x86_64")]
         {
             assert!(cw.y.len() >= m * W && cw.factors.len() >= m * m && cw.inv_pivots.len() >= m && cw.v.len() >= m);
@@ -251,7 +251,7 @@ fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, scaled: &
         }
     }
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+    if crate::kernels::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
         unsafe {
             schur_row_avx512::<0>(y, scaled, m, with_u0, z, b);
@@ -412,7 +412,7 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
         let inv_d = d.inv();
         inv_pivots[k] = inv_d;
         #[cfg(target_arch = "x86_64")]
-        if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+        if crate::kernels::avx512() {
             assert!(a.len() >= m * m);
             // SAFETY: simd_level() only reports features the CPU has; length checked above.
             unsafe { ldl_step_avx512(a, m, k, inv_d) };
@@ -536,7 +536,7 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
     let columns = if with_u0 { W } else { 6 };
     let l = &ws.factors;
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::simd_level() == crate::kernels::SimdLevel::Avx512 {
+    if crate::kernels::avx512() {
         assert!(l.len() >= m * m && y.len() >= m * W);
         // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
         unsafe { forward_substitute_avx512(l, m, y) };
