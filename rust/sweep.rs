@@ -47,9 +47,10 @@ fn zeroed(len: usize) -> Vec<C64> {
     v
 }
 
-/// Asks Linux for transparent huge pages on the 2 MiB-aligned interior of a large output (as
-/// numpy does for its arrays above 4 MiB): the sweep then takes one page fault per 2 MiB
-/// instead of one per 4 KiB when it first writes the output.
+/// Asks Linux for transparent huge pages on the 2 MiB-aligned interior of an output of 2 MiB or
+/// more (numpy does the same for its arrays above 4 MiB): the sweep then takes one page fault
+/// per 2 MiB instead of one per 4 KiB when it first writes the output.
+#[cfg_attr(not(target_os = "linux"), allow(unused_variables))]
 fn advise_huge_pages(v: &[C64]) {
     #[cfg(target_os = "linux")]
     {
