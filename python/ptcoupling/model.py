@@ -139,9 +139,9 @@ class CoupledModel:
             terms, and a :class:`ConvergenceWarning` names the frequencies where it did not.
         modal : bool, default True
             Return the modal coordinates q^c (F × n). With False (``method="exact"`` only),
-            ``modal`` is None and the outputs come from the k × 3Nm receptance
-            ``Φ_o Δ⁻¹ Φ_aᵀ``: no F × n array is written, which is much of the cost of a sweep
-            with few outputs.
+            ``modal`` is None and, for up to 8 outputs without a chassis load, the outputs come
+            from the k × 3Nm receptance ``Φ_o Δ⁻¹ Φ_aᵀ`` (else from q, not returned): no F × n
+            array is written, which is much of the cost of a sweep with few outputs.
 
         Returns
         -------
@@ -208,10 +208,10 @@ class CoupledModel:
         outputs : sequence of (node, component)
             Chassis DOFs whose response is returned.
         modal : bool, default True
-            Return the modal coordinates. With False, ``modal`` is None and the outputs come
-            from the k × 3Nm receptance ``Φ_o Δ⁻¹ Φ_aᵀ`` formed once per frequency for all the
-            cases (β diagonal), so each further case costs O(k·Nm) instead of O(n·Nm), and no
-            F × n × L array is written.
+            Return the modal coordinates. With False, ``modal`` is None and no F × n × L array
+            is written; for up to 8 outputs (β diagonal) the outputs come from the k × 3Nm
+            receptance ``Φ_o Δ⁻¹ Φ_aᵀ`` formed once per frequency for all the cases, so each
+            further case costs O(k·Nm) instead of O(n·Nm) (beyond that, from q, when cheaper).
 
         Returns
         -------
