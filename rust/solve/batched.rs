@@ -117,6 +117,51 @@ impl Cv {
     }
 }
 
+/// A lane complex number as two AVX-512 registers, and the complex operations the hand-written
+/// kernels share (fused multiply-adds; the formulas of [`Cv::mul`], [`Cv::fma`], [`Cv::fms`]).
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod lane512 {
+    use super::Cv;
+    use core::arch::x86_64::*;
+
+    /// (Re over the 8 lanes, Im over the 8 lanes).
+    pub(crate) type C = (__m512d, __m512d);
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn load(z: &Cv) -> C {
+        (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn store(z: &mut Cv, (re, im): C) {
+        _mm512_storeu_pd(z.re.as_mut_ptr(), re);
+        _mm512_storeu_pd(z.im.as_mut_ptr(), im);
+    }
+
+    /// a·b
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn mul((a_re, a_im): C, (b_re, b_im): C) -> C {
+        (_mm512_fmsub_pd(a_re, b_re, _mm512_mul_pd(a_im, b_im)), _mm512_fmadd_pd(a_re, b_im, _mm512_mul_pd(a_im, b_re)))
+    }
+
+    /// x + a·b
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn add_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
+        (_mm512_fnmadd_pd(a_im, b_im, _mm512_fmadd_pd(a_re, b_re, x_re)), _mm512_fmadd_pd(a_im, b_re, _mm512_fmadd_pd(a_re, b_im, x_im)))
+    }
+
+    /// x − a·b
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn sub_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
+        (_mm512_fnmadd_pd(a_re, b_re, _mm512_fmadd_pd(a_im, b_im, x_re)), _mm512_fnmadd_pd(a_re, b_im, _mm512_fnmadd_pd(a_im, b_re, x_im)))
+    }
+}
+
 /// Whether every lane of `v` is > 0 and finite (NaN fails): a branch-free reduction, which
 /// LLVM turns into one vector compare, where a short-circuiting `any` is a branch per lane.
 #[inline(always)]
@@ -946,7 +991,7 @@ unsafe fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]
 unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
     use core::arch::x86_64::*;
     let (n, m) = (problem.n_modes(), problem.n_interface());
-    let load = |z: &Cv| (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()));
+    use lane512::load;
     let (mut t_re, mut t_im) = ([_mm512_setzero_pd(); W], [_mm512_setzero_pd(); W]);
     if let Some(g) = g {
         for c in 0..W {
@@ -968,9 +1013,7 @@ unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g
     let mut q = [_mm512_setzero_pd(); 16];
     let mut check = _mm512_setzero_pd();
     for c in 0..W {
-        let (d_re, d_im) = load(&inv[k0 + c]);
-        let re = _mm512_fmsub_pd(d_re, t_re[c], _mm512_mul_pd(d_im, t_im[c]));
-        let im = _mm512_fmadd_pd(d_re, t_im[c], _mm512_mul_pd(d_im, t_re[c]));
+        let (re, im) = lane512::mul(load(&inv[k0 + c]), (t_re[c], t_im[c]));
         check = _mm512_add_pd(check, _mm512_add_pd(re, im));
         (q[2 * c], q[2 * c + 1]) = (re, im);
     }

@@ -22,6 +22,8 @@
 //! back to the general form, which pivots; a mode near resonance sends it to the scalar kernel.
 
 use crate::problem::{Problem, SweepInput};
+#[cfg(target_arch = "x86_64")]
+use crate::solve::batched::lane512;
 use crate::solve::batched::{all_at_most, all_positive_finite, chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, local_stiffness, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
 use crate::solve::ChunkOut;
 
@@ -283,38 +285,30 @@ fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, scaled: &
 #[target_feature(enable = "avx512f")]
 #[inline]
 unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], scaled: &[Cv], m: usize, with_u0: bool, z: &mut [Cv], b: &mut [Cv]) {
-    use core::arch::x86_64::*;
-    let load = |v: &Cv| (_mm512_loadu_pd(v.re.as_ptr()), _mm512_loadu_pd(v.im.as_ptr()));
+    use lane512::{add_mul, load, store, C};
     // acc[c] for c ≤ R; acc[R + 1] is b[R].
-    let mut acc_re = [_mm512_setzero_pd(); 7];
-    let mut acc_im = [_mm512_setzero_pd(); 7];
+    let zero = core::arch::x86_64::_mm512_setzero_pd();
+    let mut acc: [C; 7] = [(zero, zero); 7];
     for c in 0..=R {
-        (acc_re[c], acc_im[c]) = load(&z[R * 6 + c]);
+        acc[c] = load(&z[R * 6 + c]);
     }
     if with_u0 {
-        (acc_re[R + 1], acc_im[R + 1]) = load(&b[R]);
+        acc[R + 1] = load(&b[R]);
     }
     for k in 0..m {
-        let (s_re, s_im) = load(&scaled[k * W + R]);
+        let s = load(&scaled[k * W + R]);
         for c in 0..=R {
-            let (y_re, y_im) = load(&y[k * W + c]);
-            acc_re[c] = _mm512_fnmadd_pd(s_im, y_im, _mm512_fmadd_pd(s_re, y_re, acc_re[c]));
-            acc_im[c] = _mm512_fmadd_pd(s_im, y_re, _mm512_fmadd_pd(s_re, y_im, acc_im[c]));
+            acc[c] = add_mul(acc[c], s, load(&y[k * W + c]));
         }
         if with_u0 {
-            let (y_re, y_im) = load(&y[k * W + R]);
-            let (u_re, u_im) = load(&scaled[k * W + 6]);
-            acc_re[R + 1] = _mm512_fnmadd_pd(y_im, u_im, _mm512_fmadd_pd(y_re, u_re, acc_re[R + 1]));
-            acc_im[R + 1] = _mm512_fmadd_pd(y_im, u_re, _mm512_fmadd_pd(y_re, u_im, acc_im[R + 1]));
+            acc[R + 1] = add_mul(acc[R + 1], load(&y[k * W + R]), load(&scaled[k * W + 6]));
         }
     }
     for c in 0..=R {
-        _mm512_storeu_pd(z[R * 6 + c].re.as_mut_ptr(), acc_re[c]);
-        _mm512_storeu_pd(z[R * 6 + c].im.as_mut_ptr(), acc_im[c]);
+        store(&mut z[R * 6 + c], acc[c]);
     }
     if with_u0 {
-        _mm512_storeu_pd(b[R].re.as_mut_ptr(), acc_re[R + 1]);
-        _mm512_storeu_pd(b[R].im.as_mut_ptr(), acc_im[R + 1]);
+        store(&mut b[R], acc[R + 1]);
     }
 }
 
@@ -455,28 +449,20 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
 #[target_feature(enable = "avx512f")]
 #[inline]
 unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) {
-    use core::arch::x86_64::*;
-    let base = a.as_mut_ptr();
-    let load = |p: *const Cv| (_mm512_loadu_pd((*p).re.as_ptr()), _mm512_loadu_pd((*p).im.as_ptr()));
-    let store = |p: *mut Cv, (re, im): (__m512d, __m512d)| {
-        _mm512_storeu_pd((*p).re.as_mut_ptr(), re);
-        _mm512_storeu_pd((*p).im.as_mut_ptr(), im);
-    };
-    // c − l·x
-    let minus = |(c_re, c_im): (__m512d, __m512d), (l_re, l_im): (__m512d, __m512d), (x_re, x_im): (__m512d, __m512d)| {
-        (_mm512_fnmadd_pd(l_re, x_re, _mm512_fmadd_pd(l_im, x_im, c_re)), _mm512_fnmadd_pd(l_re, x_im, _mm512_fnmadd_pd(l_im, x_re, c_im)))
-    };
-    let (d_re, d_im) = load(&inv_d);
+    use lane512::{load, mul, store, sub_mul};
+    let d = load(&inv_d);
     for i in (k + 1..m).rev() {
-        let w = load(base.add(i * m + k));
-        let l = (_mm512_fmsub_pd(w.0, d_re, _mm512_mul_pd(w.1, d_im)), _mm512_fmadd_pd(w.0, d_im, _mm512_mul_pd(w.1, d_re)));
+        // Row i (j ≤ i) and the rows above it (j < i) are disjoint parts of a.
+        let (upper, row_i) = a.split_at_mut(i * m);
+        let w = load(&row_i[k]);
+        let l = mul(w, d);
         for j in k + 1..i {
-            let cell = base.add(i * m + j);
-            store(cell, minus(load(cell), l, load(base.add(j * m + k))));
+            let cell = sub_mul(load(&row_i[j]), l, load(&upper[j * m + k]));
+            store(&mut row_i[j], cell);
         }
-        let diagonal = base.add(i * m + i);
-        store(diagonal, minus(load(diagonal), l, w));
-        store(base.add(i * m + k), l);
+        let diagonal = sub_mul(load(&row_i[i]), l, w);
+        store(&mut row_i[i], diagonal);
+        store(&mut row_i[k], l);
     }
 }
 
@@ -563,39 +549,30 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
 #[inline]
 #[allow(clippy::too_many_arguments)]
 unsafe fn mount_forces_avx512(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, b: &[Cv], cases: usize, c: usize, v: &mut [Cv], forces: &mut [Cv]) {
-    use core::arch::x86_64::*;
-    let load = |z: &Cv| (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()));
-    let store = |z: &mut Cv, (re, im): (__m512d, __m512d)| {
-        _mm512_storeu_pd(z.re.as_mut_ptr(), re);
-        _mm512_storeu_pd(z.im.as_mut_ptr(), im);
-    };
-    let q: [(__m512d, __m512d); 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    use core::arch::x86_64::{_mm512_setzero_pd, _mm512_sub_pd};
+    use lane512::{add_mul, load, mul, store, sub_mul};
+    let q: [lane512::C; 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    let zero = _mm512_setzero_pd();
     for k in 0..m {
         let row = &y[k * W..(k + 1) * W];
-        let (mut s_re, mut s_im) = if with_u0 {
+        let mut s = if with_u0 {
             let (u_re, u_im) = load(&row[6]);
-            (_mm512_sub_pd(_mm512_setzero_pd(), u_re), _mm512_sub_pd(_mm512_setzero_pd(), u_im))
+            (_mm512_sub_pd(zero, u_re), _mm512_sub_pd(zero, u_im))
         } else {
-            (_mm512_setzero_pd(), _mm512_setzero_pd())
+            (zero, zero)
         };
-        for (r, &(q_re, q_im)) in q.iter().enumerate() {
-            let (y_re, y_im) = load(&row[r]);
-            s_re = _mm512_fnmadd_pd(y_im, q_im, _mm512_fmadd_pd(y_re, q_re, s_re));
-            s_im = _mm512_fmadd_pd(y_im, q_re, _mm512_fmadd_pd(y_re, q_im, s_im));
+        for (r, &q_r) in q.iter().enumerate() {
+            s = add_mul(s, load(&row[r]), q_r);
         }
-        let (d_re, d_im) = load(&inv_pivots[k]);
-        store(&mut v[k], (_mm512_fmsub_pd(s_re, d_re, _mm512_mul_pd(s_im, d_im)), _mm512_fmadd_pd(s_re, d_im, _mm512_mul_pd(s_im, d_re))));
+        store(&mut v[k], mul(s, load(&inv_pivots[k])));
     }
     for k in (0..m).rev() {
-        let (mut s_re, mut s_im) = load(&v[k]);
+        let mut s = load(&v[k]);
         for i in k + 1..m {
-            let (l_re, l_im) = load(&l[i * m + k]);
-            let (x_re, x_im) = load(&v[i]);
-            s_re = _mm512_fnmadd_pd(l_re, x_re, _mm512_fmadd_pd(l_im, x_im, s_re));
-            s_im = _mm512_fnmadd_pd(l_re, x_im, _mm512_fnmadd_pd(l_im, x_re, s_im));
+            s = sub_mul(s, load(&l[i * m + k]), load(&v[i]));
         }
-        store(&mut v[k], (s_re, s_im));
-        store(&mut forces[k * cases + c], (s_re, s_im));
+        store(&mut v[k], s);
+        store(&mut forces[k * cases + c], s);
     }
 }
 
@@ -605,30 +582,23 @@ unsafe fn mount_forces_avx512(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, w
 #[target_feature(enable = "avx512f")]
 #[inline]
 unsafe fn ldl_solve6_avx512(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c: usize) {
-    use core::arch::x86_64::*;
-    let load = |z: &Cv| (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()));
-    // x − l·y
-    let minus = |(x_re, x_im): (__m512d, __m512d), (l_re, l_im): (__m512d, __m512d), (y_re, y_im): (__m512d, __m512d)| {
-        (_mm512_fnmadd_pd(l_re, y_re, _mm512_fmadd_pd(l_im, y_im, x_re)), _mm512_fnmadd_pd(l_re, y_im, _mm512_fnmadd_pd(l_im, y_re, x_im)))
-    };
-    let mut x: [(__m512d, __m512d); 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    use lane512::{load, mul, store, sub_mul};
+    let mut x: [lane512::C; 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
     for k in 0..6 {
         for i in k + 1..6 {
-            x[i] = minus(x[i], load(&a[i * 6 + k]), x[k]);
+            x[i] = sub_mul(x[i], load(&a[i * 6 + k]), x[k]);
         }
     }
     for (k, xk) in x.iter_mut().enumerate() {
-        let (d_re, d_im) = load(&inv_pivots[k]);
-        *xk = (_mm512_fmsub_pd(xk.0, d_re, _mm512_mul_pd(xk.1, d_im)), _mm512_fmadd_pd(xk.0, d_im, _mm512_mul_pd(xk.1, d_re)));
+        *xk = mul(*xk, load(&inv_pivots[k]));
     }
     for k in (0..6).rev() {
         for i in k + 1..6 {
-            x[k] = minus(x[k], load(&a[i * 6 + k]), x[i]);
+            x[k] = sub_mul(x[k], load(&a[i * 6 + k]), x[i]);
         }
     }
-    for (r, &(re, im)) in x.iter().enumerate() {
-        _mm512_storeu_pd(b[r * cases + c].re.as_mut_ptr(), re);
-        _mm512_storeu_pd(b[r * cases + c].im.as_mut_ptr(), im);
+    for (r, &xr) in x.iter().enumerate() {
+        store(&mut b[r * cases + c], xr);
     }
 }
 
@@ -639,26 +609,17 @@ unsafe fn ldl_solve6_avx512(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: us
 #[target_feature(enable = "avx512f")]
 #[inline]
 unsafe fn forward_substitute_avx512(l: &[Cv], m: usize, y: &mut [Cv]) {
-    use core::arch::x86_64::*;
-    let load = |v: &Cv| (_mm512_loadu_pd(v.re.as_ptr()), _mm512_loadu_pd(v.im.as_ptr()));
+    use lane512::{load, store, sub_mul};
     for i in 1..m {
-        let mut acc_re = [_mm512_setzero_pd(); W];
-        let mut acc_im = [_mm512_setzero_pd(); W];
-        for c in 0..W {
-            (acc_re[c], acc_im[c]) = load(&y[i * W + c]);
-        }
+        let mut acc: [lane512::C; W] = std::array::from_fn(|c| load(&y[i * W + c]));
         for k in 0..i {
-            let (l_re, l_im) = load(&l[i * m + k]);
-            for c in 0..W {
-                let (y_re, y_im) = load(&y[k * W + c]);
-                // acc −= l·y
-                acc_re[c] = _mm512_fnmadd_pd(l_re, y_re, _mm512_fmadd_pd(l_im, y_im, acc_re[c]));
-                acc_im[c] = _mm512_fnmadd_pd(l_re, y_im, _mm512_fnmadd_pd(l_im, y_re, acc_im[c]));
+            let l_ik = load(&l[i * m + k]);
+            for (c, acc_c) in acc.iter_mut().enumerate() {
+                *acc_c = sub_mul(*acc_c, l_ik, load(&y[k * W + c]));
             }
         }
-        for c in 0..W {
-            _mm512_storeu_pd(y[i * W + c].re.as_mut_ptr(), acc_re[c]);
-            _mm512_storeu_pd(y[i * W + c].im.as_mut_ptr(), acc_im[c]);
+        for (c, &acc_c) in acc.iter().enumerate() {
+            store(&mut y[i * W + c], acc_c);
         }
     }
 }
