@@ -90,7 +90,8 @@ pub fn simd_level_name() -> &'static str {
 /// Defines `$name` calling `$body` (an `#[inline(always)]` function) compiled for AVX-512,
 /// AVX2+FMA or the baseline, as [`simd_level`] says.
 macro_rules! dispatch {
-    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty => $body:path) => {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty => $body:path) => {
+        $(#[$meta])*
         $vis fn $name($($arg: $ty),*) -> $ret {
             #[cfg(target_arch = "x86_64")]
             {

@@ -1,9 +1,11 @@
-//! Eq. 25 solved by one dense LU of the (6 + n) system per frequency: the general path for a
-//! full modal damping matrix β.
+//! Eq. 25 solved by one dense factorisation of the (6 + n) system per frequency: the general
+//! path for a full modal damping matrix β.
 //!
-//! Each chunk of frequencies owns a [`Workspace`]: the system, the right-hand sides, the
-//! permutation and faer's scratch memory are allocated once per chunk and reused, and the LU is
-//! faer's in-place partial-pivoting factorisation run sequentially (the frequencies are already
+//! The system is complex symmetric, so it is factored as `L D Lᵀ` without pivoting
+//! ([`ldlt`], half the work of an LU), with faer's partial-pivoting LU for the frequencies where
+//! that declines (a negligible pivot or growth). Each chunk of frequencies owns a [`Workspace`]:
+//! the system, the right-hand sides, the permutation and faer's scratch memory are allocated once
+//! per chunk and reused, and both factorisations run sequentially (the frequencies are already
 //! spread over the threads: one level of parallelism). Several load cases share the
 //! factorisation.
 
@@ -17,7 +19,7 @@ use crate::error::{Error, Result};
 use crate::kernels::{axpy_complex, dispatch};
 use crate::linalg::{all_finite, norm1};
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::{ChunkOut, FrequencyOut};
+use crate::solve::{ldlt, ChunkOut, FrequencyOut};
 use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
@@ -81,7 +83,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
 /// The chassis block, the O(n²·3Nm) part, is built a column at a time from real-by-complex
 /// products (Φ_a stays real), vectorised by the caller's target features.
 #[inline(always)]
-fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace) {
+fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace, lower_only: bool) {
     let (n, m) = (problem.n_modes(), problem.n_interface());
     let phi = &problem.phi_attach_rows;
     let b = &ws.blocks;
@@ -127,9 +129,11 @@ fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace) {
             ModalDamping::Diagonal(_) => None,
         };
         let col = &mut s.col_mut(6 + j).try_as_col_major_mut().expect("faer matrices are column-major").as_slice_mut()[6..];
-        // Full blocks with a constant width (accumulators stay in registers), then the tail.
+        // Full blocks with a constant width (accumulators stay in registers), then the tail. For
+        // L D Lᵀ only the lower triangle is read: the blocks from the one holding the diagonal.
         let full = n / B * B;
-        for i0 in (0..full).step_by(B) {
+        let first = if lower_only { (j / B * B).min(full) } else { 0 };
+        for i0 in (first..full).step_by(B) {
             let mut re = [0.0; B];
             let mut im = [0.0; B];
             if let Some(bc) = beta_col {
@@ -166,13 +170,14 @@ fn assemble(problem: &Problem, omega: f64, ws: &mut Workspace) {
     }
 }
 
-/// The largest |re| + |im| of a matrix and whether it holds a NaN, in one vectorisable pass.
+/// The largest |re| + |im| of a symmetric matrix and whether it holds a NaN, in one vectorisable
+/// pass over its lower triangle (the only part `assemble(.., lower_only)` writes).
 #[inline(always)]
 fn max_norm1_and_nan(a: faer::MatRef<'_, C64>) -> (f64, bool) {
     let mut acc = [0.0_f64; 8];
     let mut nan = false;
     for c in 0..a.ncols() {
-        let col = a.col(c).try_as_col_major().expect("faer matrices are column-major").as_slice();
+        let col = &a.col(c).try_as_col_major().expect("faer matrices are column-major").as_slice()[c..];
         for chunk in col.chunks(8) {
             for (l, z) in chunk.iter().enumerate() {
                 let v = z.re.abs() + z.im.abs();
@@ -191,7 +196,7 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     let frequency_hz = input.frequencies_hz[j];
     let singular = Error::Singular { what: "the coupled system (eq. 25)", frequency_hz };
     ws.blocks.evaluate(problem, input.mount_properties_at(j, problem.n_mounts()), omega);
-    assemble(problem, omega, ws);
+    assemble(problem, omega, ws, true);
     let load = input.powertrain_load_at(j);
     for c in 0..cases {
         for r in 0..6 {
@@ -217,12 +222,20 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     if nan || !(scale > 0.0) || !scale.is_finite() {
         return Err(singular);
     }
-    let stack = MemStack::new(&mut ws.scratch);
-    let (_, perm) = factor::lu_in_place(ws.system.as_mut(), &mut ws.perm, &mut ws.perm_inv, Par::Seq, stack, Default::default());
-    if (0..6 + n).any(|i| !(norm1(ws.system[(i, i)]) > 1e-15 * scale)) {
-        return Err(singular);
+    // The system is complex symmetric: L D Lᵀ first (half the work of LU), the pivoted LU when it
+    // declines (growth) or a pivot is negligible against the largest entry.
+    let negligible = |system: &Mat<C64>| (0..6 + n).any(|i| !(norm1(system[(i, i)]) > 1e-15 * scale));
+    if ldlt::factor_in_place(ws.system.as_mut()) && !negligible(&ws.system) {
+        ldlt::solve_in_place(ws.system.as_ref(), ws.rhs.as_mut());
+    } else {
+        assemble(problem, omega, ws, false);
+        let stack = MemStack::new(&mut ws.scratch);
+        let (_, perm) = factor::lu_in_place(ws.system.as_mut(), &mut ws.perm, &mut ws.perm_inv, Par::Seq, stack, Default::default());
+        if negligible(&ws.system) {
+            return Err(singular);
+        }
+        solve::solve_in_place(ws.system.as_ref(), ws.system.as_ref(), perm, ws.rhs.as_mut(), Par::Seq, stack);
     }
-    solve::solve_in_place(ws.system.as_ref(), ws.system.as_ref(), perm, ws.rhs.as_mut(), Par::Seq, stack);
 
     for c in 0..cases {
         let x = ws.rhs.col(c).try_as_col_major().expect("faer matrices are column-major").as_slice();
@@ -250,5 +263,51 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
         Ok(())
     } else {
         Err(Error::NonFinite { what: "the coupled response", frequency_hz })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::SweepInput;
+    use crate::solve::test_support::random_problem;
+    use crate::solve::Method;
+    use crate::sweep::frequency_response;
+
+    /// Where L D Lᵀ declines, the pivoted LU solves the same system: an undamped model (no modal,
+    /// viscous or hysteretic damping, so no positive definite imaginary part) at the frequency
+    /// where the first pivot K^p_00 − ω² M^p_00 vanishes, against the interface elimination.
+    #[test]
+    fn pivoted_lu_takes_over_where_ldlt_declines() {
+        let (problem, mut props) = random_problem(3, 12, 3, false, 0.0);
+        for p in &mut props {
+            p.damping = [0.0; 3];
+            p.loss_factor = 0.0;
+        }
+        let mut blocks = MountBlocks::new(problem.n_mounts());
+        blocks.evaluate(&problem, &props, 0.0);
+        let omega = (blocks.kp[(0, 0)].re / problem.mass_matrix[(0, 0)]).sqrt();
+        let freqs = [omega / (2.0 * std::f64::consts::PI), 7.3];
+        let fp: Vec<C64> = [10.0, 0.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.0)).to_vec();
+        let fc = [C64::new(100.0, 0.0); 2];
+        let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases: 1, modal: true };
+
+        let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
+        let full = Problem { damping: ModalDamping::Full(faer::Mat::from_fn(12, 12, |i, j| if i == j { beta[i] } else { 0.0 })), ..problem.clone() };
+        // The first frequency's system is one L D Lᵀ declines, the second one it factors.
+        let mut ws = Workspace::new(&full, 1);
+        for (f, declined) in [(freqs[0], true), (freqs[1], false)] {
+            let w = 2.0 * std::f64::consts::PI * f;
+            ws.blocks.evaluate(&full, &props, w);
+            assemble(&full, w, &mut ws, true);
+            assert_eq!(!ldlt::factor_in_place(ws.system.as_mut()), declined, "at {f} Hz");
+        }
+        let dense = frequency_response(&full, &input, Method::Exact).unwrap();
+        let interface = frequency_response(&problem, &input, Method::Exact).unwrap();
+        for (name, a, b) in [("modal", &dense.modal, &interface.modal), ("powertrain", &dense.powertrain, &interface.powertrain)] {
+            let num: f64 = a.iter().zip(b.iter()).map(|(x, y)| (x - y).norm_sqr()).sum();
+            let den: f64 = b.iter().map(|y| y.norm_sqr()).sum();
+            assert!((num / den).sqrt() < 1e-11, "{name}: {:e}", (num / den).sqrt());
+        }
     }
 }

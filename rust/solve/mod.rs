@@ -7,7 +7,8 @@
 //!   batches it declines);
 //! - [`interface`]: the same elimination one frequency at a time, keeping modes near resonance
 //!   as unknowns (the batched kernel hands such frequencies to it);
-//! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full);
+//! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full), through
+//!   [`ldlt`]'s unpivoted `L D Lᵀ` of the complex symmetric system where it holds;
 //! - [`series`]: the coupling-matrix approximations — Neumann series (eq. 33), second order
 //!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D) one frequency at a time, through the chassis
 //!   impedance of [`chassis`];
@@ -18,6 +19,7 @@ pub mod chassis;
 pub mod compliance;
 pub mod dense;
 pub mod interface;
+pub mod ldlt;
 pub mod radius;
 pub mod series;
 
