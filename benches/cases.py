@@ -10,7 +10,8 @@ Variants: one case = frequency_response(powertrain_load = 220 N m about x); 6 ca
 load_cases(np.eye(6)); 6 separate calls = frequency_response once per unit load; and the same one
 and six cases with load_cases(..., modal=False) (outputs, powertrain and mount forces only: no
 F × n × L modal array). Rounds of all in turn, best kept. Agreement: each case of load_cases against its separate call (target <= 1e-10)
-and the 220 N m case against 220 × the unit-Mx case.
+and the 220 N m case against 220 × the unit-Mx case. Floor: numpy allocating and filling an
+F × n × 6 complex array (fresh memory), what writing the 6-case modal output alone costs.
 """
 
 import argparse
@@ -69,7 +70,15 @@ def main(argv=None):
         def six_outputs():
             return None, calls["6 cases, outputs only"]().outputs
 
-        fns = {"one": one, "six": six, "separate": separate, "one_outputs": one_outputs, "six_outputs": six_outputs}
+        def write_six():
+            # The floor of "6 cases" with the modal array: only allocating and writing an array of
+            # its size (F x n x 6 complex, fresh memory, as the sweep's output is).
+            a = np.empty((args.freqs, n, 6), dtype=complex)
+            a.fill(0.5)
+            return None, None
+
+        fns = {"one": one, "six": six, "separate": separate, "one_outputs": one_outputs, "six_outputs": six_outputs,
+               "write_six": write_six}
         best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
         d_sep = max(sweep.rel_diff(result["six"][0].reshape(args.freqs, -1), result["separate"][0].reshape(args.freqs, -1)),
                     sweep.rel_diff(result["six"][1].reshape(args.freqs, -1), result["separate"][1].reshape(args.freqs, -1)))
@@ -79,28 +88,31 @@ def main(argv=None):
         diff = max(d_sep, d_one, d_out)
         ratio = best["six"] / best["one"]
         ratio_out = best["six_outputs"] / best["one_outputs"]
-        checks.append((n, ratio, ratio_out, diff))
+        floor = best["write_six"] / best["one"]
+        checks.append((n, ratio, ratio_out, diff, floor))
         rows.append([str(n), "%.2f" % (1e3 * best["one"]), "%.2f" % (1e3 * best["six"]),
                      "%.2f" % (1e3 * best["separate"]), "%.2fx" % ratio, "%.2fx" % (best["separate"] / best["one"]),
                      "%.2f" % (1e3 * best["one_outputs"]), "%.2f" % (1e3 * best["six_outputs"]), "%.2fx" % ratio_out,
-                     "%.1e" % diff])
+                     "%.2f (%.2fx)" % (1e3 * best["write_six"], floor), "%.1e" % diff])
     print()
     print("| n | 1 case (ms) | 6 cases, load_cases (ms) | 6 separate calls (ms) | 6 cases / 1 case "
           "| 6 separate / 1 case | 1 case, outputs only (ms) | 6 cases, outputs only (ms) "
-          "| 6 / 1, outputs only | max rel diff |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| 6 / 1, outputs only | writing an F x n x 6 array alone, numpy (ms; / 1 case) | max rel diff |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print("| " + " | ".join(r) + " |")
     print()
     sweep.print_memory(mem)
     ok = True
-    for n, ratio, ratio_out, diff in checks:
+    for n, ratio, ratio_out, diff, floor in checks:
         if diff > 1e-10:
             ok = False
             print("- FAIL n = %d: max rel diff %.1e > 1e-10" % (n, diff))
         print("- target 4 at n = %d: cost of 6 load cases <= 1.5x one: with the F x n x L modal array %.2fx "
               "(%s); outputs only (modal=False, both sides) %.2fx (%s)"
               % (n, ratio, "met" if ratio <= 1.5 else "NOT met", ratio_out, "met" if ratio_out <= 1.5 else "NOT met"))
+        print("  (allocating and filling an array the size of the 6-case modal output alone takes %.2fx the one-case "
+              "sweep)" % floor)
     if hasattr(os, "getloadavg"):
         print("- load average at end: %s" % " ".join("%.2f" % x for x in os.getloadavg()))
     return 0 if ok else 1

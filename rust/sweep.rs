@@ -144,14 +144,14 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         .collect();
     let outcomes: Vec<Result<()>> = chunks
         .into_par_iter()
-        // One interface workspace per rayon job, not per chunk: its buffers (~100 KB at n = 105)
-        // were zeroed for every chunk of 128 frequencies.
-        .map_init(|| None, |ws, mut chunk| {
+        // One workspace per rayon job, not per chunk: the interface one (~100 KB at n = 105) was
+        // zeroed for every chunk of 128 frequencies; the dense one holds a (6 + n)² system.
+        .map_init(|| (None, None), |(interface_ws, dense_ws), mut chunk| {
             if interface_path {
-                return batched::solve_chunk(problem, input, &mut chunk, try_compliance, ws);
+                return batched::solve_chunk(problem, input, &mut chunk, try_compliance, interface_ws);
             }
             if dense_path {
-                return dense::solve_chunk(problem, input, &mut chunk);
+                return dense::solve_chunk(problem, input, &mut chunk, dense_ws);
             }
             series::solve_chunk(problem, input, method, &mut chunk)
         })

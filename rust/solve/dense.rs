@@ -66,14 +66,17 @@ impl Workspace {
     }
 }
 
-dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
+dispatch!(
+    /// Solves every frequency of `chunk` by the dense factorisation, in the workspace `ws` (made
+    /// on first use; the caller keeps one per thread's job: at n = 1000 it is 16 MB).
+    pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Option<Workspace>) -> Result<()> => solve_chunk_body
+);
 
-/// Solves every frequency of `chunk` by the dense factorisation.
 #[inline(always)]
-fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
-    let mut ws = Workspace::new(problem, input.cases);
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Option<Workspace>) -> Result<()> {
+    let ws = ws.get_or_insert_with(|| Workspace::new(problem, input.cases));
     for i in 0..chunk.len {
-        solve_frequency(problem, input, chunk.start + i, &mut ws, &mut chunk.at(i))?;
+        solve_frequency(problem, input, chunk.start + i, ws, &mut chunk.at(i))?;
     }
     Ok(())
 }
