@@ -248,14 +248,38 @@ mod tests {
                 ..problem.clone()
             };
             let dense = frequency_response(&full, &input, Method::Exact).unwrap();
+            // Outputs only: the receptance routes, batched and (next to the resonances) scalar.
+            let outputs_only = frequency_response(&problem, &SweepInput { modal: false, ..input }, Method::Exact).unwrap();
             for (name, a, b) in [
                 ("powertrain", &fast.powertrain, &dense.powertrain),
                 ("modal", &fast.modal, &dense.modal),
                 ("outputs", &fast.outputs, &dense.outputs),
                 ("forces", &fast.mount_forces, &dense.mount_forces),
+                ("outputs, modal = false", &outputs_only.outputs, &dense.outputs),
+                ("forces, modal = false", &outputs_only.mount_forces, &dense.mount_forces),
             ] {
                 let e = rel_err(a, b);
                 assert!(e < 1e-11, "zeta {zeta}: {name} differs by {e:e}");
+            }
+            // One output with the chassis load: the scalar kernel's receptance route with Φ_o Δ⁻¹ g.
+            let one_output = problem.with_rows(problem.phi_output.subrows(0, 1).to_owned(), problem.phi_load.clone()).unwrap();
+            let full_one = Problem { damping: full.damping.clone(), ..one_output.clone() };
+            let dense1 = frequency_response(&full_one, &input, Method::Exact).unwrap();
+            let r = frequency_response(&one_output, &SweepInput { modal: false, ..input }, Method::Exact).unwrap();
+            let e = rel_err(&r.outputs, &dense1.outputs);
+            assert!(e < 1e-11, "zeta {zeta}, one output, modal = false: outputs differ by {e:e}");
+            // Six load cases without a chassis load, with and without q, against the dense path.
+            let unloaded = problem.with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 12)).unwrap();
+            let full_unloaded = Problem { damping: full.damping.clone(), ..unloaded.clone() };
+            let fp6: Vec<C64> = (0..f * 36).map(|i| C64::new((i % 7) as f64 - 3.0, (i % 5) as f64)).collect();
+            let six = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp6, chassis_load: &[], cases: 6, modal: true };
+            let dense6 = frequency_response(&full_unloaded, &six, Method::Exact).unwrap();
+            for modal in [true, false] {
+                let r = frequency_response(&unloaded, &SweepInput { modal, ..six }, Method::Exact).unwrap();
+                for (name, a, b) in [("powertrain", &r.powertrain, &dense6.powertrain), ("outputs", &r.outputs, &dense6.outputs), ("forces", &r.mount_forces, &dense6.mount_forces)] {
+                    let e = rel_err(a, b);
+                    assert!(e < 1e-11, "zeta {zeta}, 6 cases, modal {modal}: {name} differs by {e:e}");
+                }
             }
         }
     }

@@ -433,6 +433,8 @@ pub(crate) struct Workspace {
     /// `Φ_o Δ⁻¹ Φ_aᵀ` (k × 3Nm), when the modal coordinates are not returned and k is small.
     pub(crate) output_receptance: Vec<Cv>,
     pub(crate) compliance: compliance::Workspace,
+    /// The scalar kernel's buffers, for the frequencies next to a resonance (made on first use).
+    pub(crate) scalar: Option<interface::Workspace>,
 }
 
 impl Workspace {
@@ -456,6 +458,7 @@ impl Workspace {
             outputs: vec![Z; problem.n_outputs() * cases],
             output_receptance: vec![Z; problem.output_pairs.count],
             compliance: compliance::Workspace::new(problem),
+            scalar: None,
         }
     }
 }
@@ -481,15 +484,15 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
                 // The lanes near a resonance were solved as copies of another lane; the scalar
                 // kernel overwrites them with their own solution.
                 for l in (0..count).filter(|&l| resonant[l]) {
-                    solve_scalar(problem, input, chunk, first + l, 1)?;
+                    solve_scalar(problem, input, chunk, first + l, 1, &mut ws.scalar)?;
                 }
             }
             compliance::Batch::General => {
                 if !solve_batch(problem, beta, input, chunk, first, count, ws) {
-                    solve_scalar(problem, input, chunk, first, count)?;
+                    solve_scalar(problem, input, chunk, first, count, &mut ws.scalar)?;
                 }
             }
-            compliance::Batch::Scalar => solve_scalar(problem, input, chunk, first, count)?,
+            compliance::Batch::Scalar => solve_scalar(problem, input, chunk, first, count, &mut ws.scalar)?,
         }
         first += count;
     }
@@ -497,8 +500,9 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
 }
 
 /// Frequencies `first .. first + count` of the chunk by the scalar kernel, which treats modes
-/// near resonance and vanishing pivots exactly, and names the frequency on error.
-fn solve_scalar(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize) -> Result<()> {
+/// near resonance and vanishing pivots exactly, and names the frequency on error; `scalar` is
+/// its workspace, kept for the next such frequency.
+fn solve_scalar(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, scalar: &mut Option<interface::Workspace>) -> Result<()> {
     let cases = input.cases;
     let q = if chunk.modal.is_empty() { 0 } else { problem.n_modes() * cases };
     let (p, k, f) = (6 * cases, problem.n_outputs() * cases, problem.n_interface() * cases);
@@ -512,7 +516,7 @@ fn solve_scalar(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<
         converged: &mut [],
         terms: &mut [],
     };
-    interface::solve_chunk(problem, input, &mut sub)
+    interface::solve_chunk(problem, input, &mut sub, scalar.get_or_insert_with(|| interface::Workspace::new(problem)))
 }
 
 /// The mount blocks of eqs. 8, 10, 17 for every lane, into `ws` (k_i, T_iᵀ k_i, K^p)

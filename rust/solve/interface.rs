@@ -46,6 +46,9 @@ pub(crate) struct Workspace {
     t_im: Vec<f64>,
     q_re: Vec<f64>,
     q_im: Vec<f64>,
+    /// `Φ_o Δ_R⁻¹ Φ_aᵀ` (k × 3Nm, real and imaginary parts apart) for outputs without q.
+    output_re: Vec<f64>,
+    output_im: Vec<f64>,
     resonant: Vec<(usize, C64)>,
     lu: SmallLu,
     rhs: Vec<C64>,
@@ -74,6 +77,8 @@ impl Workspace {
             t_im: z(n),
             q_re: z(n),
             q_im: z(n),
+            output_re: z(problem.output_pairs.count),
+            output_im: z(problem.output_pairs.count),
             resonant: Vec::new(),
             lu: SmallLu::default(),
             rhs: Vec::new(),
@@ -84,18 +89,20 @@ impl Workspace {
     }
 }
 
-dispatch!(pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> => solve_chunk_body);
+dispatch!(
+    /// Solves every frequency of `chunk` (β must be diagonal) in the workspace `ws` (made for
+    /// `problem`), which the caller keeps between calls.
+    pub(crate) fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Workspace) -> Result<()> => solve_chunk_body
+);
 
-/// Solves every frequency of `chunk` (β must be diagonal).
 #[inline(always)]
-fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>) -> Result<()> {
+fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Workspace) -> Result<()> {
     let ModalDamping::Diagonal(beta) = &problem.damping else {
         return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
     };
-    let mut ws = Workspace::new(problem);
     for i in 0..chunk.len {
         let j = chunk.start + i;
-        solve_frequency(problem, beta, input, j, &mut ws, chunk.at(i))?;
+        solve_frequency(problem, beta, input, j, ws, chunk.at(i))?;
     }
     Ok(())
 }
@@ -230,6 +237,20 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
         forces_heap.resize(m, ZERO);
         &mut forces_heap
     };
+    // Outputs without q (modal coordinates not returned, few outputs): from the receptance
+    // Φ_o Δ_R⁻¹ Φ_aᵀ, formed once for all the cases (k·3Nm·n), instead of q per case
+    // ((3Nm + 1 + k)·n each), plus the near-resonant modes' own terms.
+    let k_out = problem.n_outputs();
+    let pairs = &problem.output_pairs;
+    let by_receptance = out.modal.is_empty() && k_out > 0 && pairs.count == k_out * m && k_out * m < cases * (m + 1 + k_out);
+    if by_receptance {
+        ws.output_re.fill(0.0);
+        ws.output_im.fill(0.0);
+        for k in 0..n {
+            let products = &pairs.values[k * pairs.stride..k * pairs.stride + pairs.count];
+            axpy_complex(products, ws.inv_re[k], ws.inv_im[k], &mut ws.output_re, &mut ws.output_im);
+        }
+    }
     // One factorisation, one solve per load case.
     for c in 0..cases {
         let rhs = &mut ws.rhs;
@@ -262,6 +283,26 @@ fn solve_frequency(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: u
             out.forces[a * cases + c] = *f;
         }
 
+        if by_receptance {
+            // x_o = Φ_o Δ_R⁻¹ g + (Φ_o Δ_R⁻¹ Φ_aᵀ)(−f) + Φ_oS q_S (t = Δ_R⁻¹ g from above).
+            for r in 0..k_out {
+                let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+                let mut v = if n_loads > 0 {
+                    let (re, im) = dot_complex(phi, &ws.t_re, &ws.t_im);
+                    C64::new(re, im)
+                } else {
+                    ZERO
+                };
+                for (a, &f) in forces.iter().enumerate() {
+                    v += C64::new(ws.output_re[r * m + a], ws.output_im[r * m + a]) * f;
+                }
+                for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
+                    v += ws.rhs[6 + m + s_idx] * phi[k];
+                }
+                out.outputs[r * cases + c] = v;
+            }
+            continue;
+        }
         // q_k = Δ_k⁻¹ (g_k − φ_kᵀ f) = Δ_k⁻¹ (g_k + Φ_aᵀ(−f))_k.
         ws.t_re.copy_from_slice(&ws.g_re);
         ws.t_im.copy_from_slice(&ws.g_im);
