@@ -89,7 +89,8 @@ impl Workspace {
             system: vec![Z; 36],
             system_copy: vec![Z; 36],
             system_inv_pivots: vec![Z; 6],
-            v: vec![Z; m],
+            // Two load cases at a time (the AVX-512 mount-force kernel interleaves them).
+            v: vec![Z; 2 * m],
             inv_scale: vec![[0.0; LANES]; 6],
         }
     }
@@ -179,9 +180,15 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             #[cfg(target_arch = "x86_64")]
             {
                 assert!(z.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
-                for c in 0..cases {
+                for c in (0..cases).step_by(2) {
                     // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-                    unsafe { ldl_solve6_avx512(z, &cw.system_inv_pivots, b, cases, c) };
+                    unsafe {
+                        if c + 1 < cases {
+                            ldl_solve6_avx512::<2>(z, &cw.system_inv_pivots, b, cases, c);
+                        } else {
+                            ldl_solve6_avx512::<1>(z, &cw.system_inv_pivots, b, cases, c);
+                        }
+                    }
                 }
             }
         } else {
@@ -204,11 +211,17 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     if crate::kernels::avx512() {
         #[cfg(target_arch = "x86_64")]
         {
-            assert!(cw.y.len() >= m * W && cw.factors.len() >= m * m && cw.inv_pivots.len() >= m && cw.v.len() >= m);
+            assert!(cw.y.len() >= m * W && cw.factors.len() >= m * m && cw.inv_pivots.len() >= m && cw.v.len() >= 2 * m);
             assert!(b.len() >= 6 * cases && ws.forces.len() >= m * cases);
-            for c in 0..cases {
+            for c in (0..cases).step_by(2) {
                 // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-                unsafe { mount_forces_avx512(&cw.y, &cw.factors, &cw.inv_pivots, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces) };
+                unsafe {
+                    if c + 1 < cases {
+                        mount_forces_avx512::<2>(&cw.y, &cw.factors, &cw.inv_pivots, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces);
+                    } else {
+                        mount_forces_avx512::<1>(&cw.y, &cw.factors, &cw.inv_pivots, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces);
+                    }
+                }
             }
         }
     } else {
@@ -541,64 +554,88 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
     }
 }
 
-/// Load case c of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` with AVX-512 (Q = column c of `b`, 6 × cases):
-/// Q held in registers, fused multiply-adds; f into column c of `forces` (3Nm × cases), `v` is
-/// m-long scratch. Callers check the lengths.
+/// Load cases `c0 .. c0 + NC` of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` with AVX-512 (Q = those columns of
+/// `b`, 6 × cases): fused multiply-adds, the cases interleaved so that their independent chains
+/// hide each other's FMA latency (the substitution is a chain per case); f into those columns
+/// of `forces` (3Nm × cases), `v` is NC·m-long scratch. Callers check the lengths.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
-unsafe fn mount_forces_avx512(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, b: &[Cv], cases: usize, c: usize, v: &mut [Cv], forces: &mut [Cv]) {
+unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv]) {
     use core::arch::x86_64::{_mm512_setzero_pd, _mm512_sub_pd};
     use lane512::{add_mul, load, mul, store, sub_mul};
-    let q: [lane512::C; 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    let q: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
     let zero = _mm512_setzero_pd();
     for k in 0..m {
         let row = &y[k * W..(k + 1) * W];
-        let mut s = if with_u0 {
+        let start = if with_u0 {
             let (u_re, u_im) = load(&row[6]);
             (_mm512_sub_pd(zero, u_re), _mm512_sub_pd(zero, u_im))
         } else {
             (zero, zero)
         };
-        for (r, &q_r) in q.iter().enumerate() {
-            s = add_mul(s, load(&row[r]), q_r);
+        let mut s = [start; NC];
+        for r in 0..6 {
+            let y_kr = load(&row[r]);
+            for j in 0..NC {
+                s[j] = add_mul(s[j], y_kr, q[j][r]);
+            }
         }
-        store(&mut v[k], mul(s, load(&inv_pivots[k])));
+        let inv = load(&inv_pivots[k]);
+        for j in 0..NC {
+            store(&mut v[k * NC + j], mul(s[j], inv));
+        }
     }
     for k in (0..m).rev() {
-        let mut s = load(&v[k]);
+        let mut s: [lane512::C; NC] = std::array::from_fn(|j| load(&v[k * NC + j]));
         for i in k + 1..m {
-            s = sub_mul(s, load(&l[i * m + k]), load(&v[i]));
+            let l_ik = load(&l[i * m + k]);
+            for j in 0..NC {
+                s[j] = sub_mul(s[j], l_ik, load(&v[i * NC + j]));
+            }
         }
-        store(&mut v[k], s);
-        store(&mut forces[k * cases + c], s);
+        for j in 0..NC {
+            store(&mut v[k * NC + j], s[j]);
+            store(&mut forces[k * cases + c0 + j], s[j]);
+        }
     }
 }
 
-/// [`ldl_solve`] of the 6 × 6 system for column c of `b` (6 × cases) with AVX-512: the column
-/// in registers, fused multiply-adds. Callers check the lengths.
+/// [`ldl_solve`] of the 6 × 6 system for columns `c0 .. c0 + NC` of `b` (6 × cases) with
+/// AVX-512: the columns in registers, interleaved, fused multiply-adds. Callers check the lengths.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn ldl_solve6_avx512(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c: usize) {
+unsafe fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c0: usize) {
     use lane512::{load, mul, store, sub_mul};
-    let mut x: [lane512::C; 6] = std::array::from_fn(|r| load(&b[r * cases + c]));
+    let mut x: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
     for k in 0..6 {
         for i in k + 1..6 {
-            x[i] = sub_mul(x[i], load(&a[i * 6 + k]), x[k]);
+            let a_ik = load(&a[i * 6 + k]);
+            for xj in x.iter_mut() {
+                xj[i] = sub_mul(xj[i], a_ik, xj[k]);
+            }
         }
     }
-    for (k, xk) in x.iter_mut().enumerate() {
-        *xk = mul(*xk, load(&inv_pivots[k]));
+    for k in 0..6 {
+        let inv = load(&inv_pivots[k]);
+        for xj in x.iter_mut() {
+            xj[k] = mul(xj[k], inv);
+        }
     }
     for k in (0..6).rev() {
         for i in k + 1..6 {
-            x[k] = sub_mul(x[k], load(&a[i * 6 + k]), x[i]);
+            let a_ik = load(&a[i * 6 + k]);
+            for xj in x.iter_mut() {
+                xj[k] = sub_mul(xj[k], a_ik, xj[i]);
+            }
         }
     }
-    for (r, &xr) in x.iter().enumerate() {
-        store(&mut b[r * cases + c], xr);
+    for (j, xj) in x.iter().enumerate() {
+        for (r, &xr) in xj.iter().enumerate() {
+            store(&mut b[r * cases + c0 + j], xr);
+        }
     }
 }
 
