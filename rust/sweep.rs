@@ -7,6 +7,7 @@ use crate::error::{invalid, Result};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{batched, compliance, dense, radius, series, ChunkOut, Method};
 use crate::C64;
+use std::mem::MaybeUninit;
 
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
 /// balance), whole SIMD batches, and at most 128 so that a chunk's outputs stay in cache.
@@ -31,36 +32,49 @@ pub struct SweepOutput {
     pub terms: Vec<u32>,
 }
 
-/// `len` zeros, allocated zeroed (calloc: fresh pages come zeroed from the OS) instead of
-/// written: `vec![C64::default(); len]` would memset the whole output once before the kernels
-/// write it again.
-fn zeroed(len: usize) -> Vec<C64> {
-    let mut v = std::mem::ManuallyDrop::new(vec![0.0_f64; 2 * len]);
-    let (ptr, length, capacity) = (v.as_mut_ptr(), v.len(), v.capacity());
-    assert!(length == 2 * len && capacity % 2 == 0);
-    // SAFETY: C64 is `#[repr(C)] { re: f64, im: f64 }`: size 16 and alignment 8, so 2·len
-    // initialised f64s (all zero) are len valid C64s, and the allocation's layout (capacity f64s,
-    // align 8) is that of capacity / 2 C64s, as dealloc will see it.
-    const _: () = assert!(std::mem::size_of::<C64>() == 16 && std::mem::align_of::<C64>() == 8);
-    let v = unsafe { Vec::from_raw_parts(ptr.cast::<C64>(), length / 2, capacity / 2) };
-    advise_huge_pages(&v);
+/// An output of `len` values left uninitialised here: each worker zeroes its chunk
+/// ([`init_chunk`]) just before the kernels write it, while the chunk is in cache. (Allocating it
+/// zeroed made the allocator memset the whole output up front whenever it recycled memory: 5 % of
+/// a six-case sweep, and the kernels' stores then missed the cache.)
+fn uninit_output(len: usize) -> Vec<MaybeUninit<C64>> {
+    let mut v = Vec::with_capacity(len);
+    // SAFETY: MaybeUninit values need no initialisation.
+    unsafe { v.set_len(len) };
+    advise_huge_pages(v.as_ptr() as usize, std::mem::size_of_val(v.as_slice()));
     v
+}
+
+/// Zeroes a chunk of an [`uninit_output`] and hands it out initialised.
+fn init_chunk(part: &mut [MaybeUninit<C64>]) -> &mut [C64] {
+    // SAFETY: all-zero bytes are a valid C64 (0 + 0j), so after write_bytes every element is
+    // initialised and the slice may be viewed as C64 (same size and alignment).
+    unsafe {
+        std::ptr::write_bytes(part.as_mut_ptr(), 0, part.len());
+        std::slice::from_raw_parts_mut(part.as_mut_ptr().cast::<C64>(), part.len())
+    }
+}
+
+/// # Safety
+/// Every element of `v` must have been initialised (by [`init_chunk`]).
+unsafe fn assume_init(v: Vec<MaybeUninit<C64>>) -> Vec<C64> {
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: MaybeUninit<C64> has C64's layout; the caller guarantees initialisation.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<C64>(), v.len(), v.capacity()) }
 }
 
 /// Asks Linux for transparent huge pages on the 2 MiB-aligned interior of an output of 2 MiB or
 /// more (numpy does the same for its arrays above 4 MiB): the sweep then takes one page fault
 /// per 2 MiB instead of one per 4 KiB when it first writes the output.
 #[cfg_attr(not(target_os = "linux"), allow(unused_variables))]
-fn advise_huge_pages(v: &[C64]) {
+fn advise_huge_pages(address: usize, bytes: usize) {
     #[cfg(target_os = "linux")]
     {
         const HUGE: usize = 2 << 20;
-        let bytes = std::mem::size_of_val(v);
         if bytes < HUGE {
             return;
         }
-        let start = (v.as_ptr() as usize).next_multiple_of(HUGE);
-        let end = (v.as_ptr() as usize + bytes) / HUGE * HUGE;
+        let start = address.next_multiple_of(HUGE);
+        let end = (address + bytes) / HUGE * HUGE;
         if end > start {
             // SAFETY: the range lies inside the allocation of v; madvise only changes how the
             // kernel backs those pages (an error leaves them as they were).
@@ -107,17 +121,12 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
     let cases = input.cases;
     let (n, k, m) = (problem.n_modes() * cases, problem.n_outputs() * cases, problem.n_interface() * cases);
     let series_method = matches!(method, Method::Neumann { .. });
-    let mut result = SweepOutput {
-        powertrain: zeroed(f * 6 * cases),
-        modal: zeroed(if input.modal { f * n } else { 0 }),
-        outputs: zeroed(f * k),
-        mount_forces: zeroed(f * m),
-        converged: vec![false; if series_method { f } else { 0 }],
-        terms: vec![0; if series_method { f } else { 0 }],
-    };
-    if f == 0 {
-        return Ok(result);
-    }
+    let mut powertrain = uninit_output(f * 6 * cases);
+    let mut modal = uninit_output(if input.modal { f * n } else { 0 });
+    let mut outputs = uninit_output(f * k);
+    let mut mount_forces = uninit_output(f * m);
+    let mut converged = vec![false; if series_method { f } else { 0 }];
+    let mut terms = vec![0; if series_method { f } else { 0 }];
     let interface_path = method == Method::Exact && !full_damping;
     let dense_path = method == Method::Exact && full_damping;
     let chunk = if interface_path {
@@ -126,27 +135,31 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         // A workspace per chunk: a few chunks per thread for balance.
         f.div_ceil(4 * rayon::current_num_threads()).clamp(1, 64)
     };
-    let lengths = chunk_lengths(f, chunk);
+    let lengths = chunk_lengths(f, chunk.max(1));
     let per_series = usize::from(series_method);
-    let chunks: Vec<ChunkOut<'_>> = split_chunks(&mut result.powertrain, &lengths, 6 * cases)
+    // Each chunk's parts of the outputs, still uninitialised: the worker zeroes them (init_chunk).
+    type Parts<'a> = (usize, usize, [&'a mut [MaybeUninit<C64>]; 4], &'a mut [bool], &'a mut [u32]);
+    let chunks: Vec<Parts<'_>> = split_chunks(&mut powertrain, &lengths, 6 * cases)
         .into_iter()
-        .zip(split_chunks(&mut result.modal, &lengths, if input.modal { n } else { 0 }))
-        .zip(split_chunks(&mut result.outputs, &lengths, k))
-        .zip(split_chunks(&mut result.mount_forces, &lengths, m))
-        .zip(split_chunks(&mut result.converged, &lengths, per_series))
-        .zip(split_chunks(&mut result.terms, &lengths, per_series))
+        .zip(split_chunks(&mut modal, &lengths, if input.modal { n } else { 0 }))
+        .zip(split_chunks(&mut outputs, &lengths, k))
+        .zip(split_chunks(&mut mount_forces, &lengths, m))
+        .zip(split_chunks(&mut converged, &lengths, per_series))
+        .zip(split_chunks(&mut terms, &lengths, per_series))
         .zip(&lengths)
         .scan(0, |start, ((((((powertrain, modal), outputs), forces), converged), terms), &len)| {
-            let chunk = ChunkOut { start: *start, len, powertrain, modal, outputs, forces, converged, terms };
+            let parts = (*start, len, [powertrain, modal, outputs, forces], converged, terms);
             *start += len;
-            Some(chunk)
+            Some(parts)
         })
         .collect();
     let outcomes: Vec<Result<()>> = chunks
         .into_par_iter()
         // One workspace per rayon job, not per chunk: the interface one (~100 KB at n = 105) was
         // zeroed for every chunk of 128 frequencies; the dense one holds a (6 + n)² system.
-        .map_init(|| (None, None), |(interface_ws, dense_ws), mut chunk| {
+        .map_init(|| (None, None), |(interface_ws, dense_ws), (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
+            let (powertrain, modal, outputs, forces) = (init_chunk(powertrain), init_chunk(modal), init_chunk(outputs), init_chunk(forces));
+            let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms };
             if interface_path {
                 return batched::solve_chunk(problem, input, &mut chunk, try_compliance, interface_ws);
             }
@@ -158,7 +171,18 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         .collect();
     // The error of the lowest frequency that failed, whatever the thread order.
     outcomes.into_iter().collect::<Result<Vec<()>>>()?;
-    Ok(result)
+    // SAFETY: the chunks cover every output (chunk_lengths sums to f) and every chunk was
+    // zeroed by its worker before any kernel ran (rayon runs every item of the iterator).
+    unsafe {
+        Ok(SweepOutput {
+            powertrain: assume_init(powertrain),
+            modal: assume_init(modal),
+            outputs: assume_init(outputs),
+            mount_forces: assume_init(mount_forces),
+            converged,
+            terms,
+        })
+    }
 }
 
 /// ρ(D) at every frequency of `input` (loads are not used): batched through the interface
