@@ -3,11 +3,11 @@
 //!
 //! The system is complex symmetric, so it is factored as `L D Lᵀ` without pivoting
 //! ([`ldlt`], half the work of an LU), with faer's partial-pivoting LU for the frequencies where
-//! that declines (a negligible pivot or growth). Each chunk of frequencies owns a [`Workspace`]:
-//! the system, the right-hand sides, the permutation and faer's scratch memory are allocated once
-//! per chunk and reused, and both factorisations run sequentially (the frequencies are already
-//! spread over the threads: one level of parallelism). Several load cases share the
-//! factorisation.
+//! that declines (a negligible pivot or growth). Each rayon job keeps one [`Workspace`] for all
+//! its chunks of frequencies: the system, the right-hand sides, the permutation and faer's
+//! scratch memory are allocated once and reused, and both factorisations run sequentially (the
+//! frequencies are already spread over the threads: one level of parallelism). Several load
+//! cases share the factorisation.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::lu::partial_pivoting::{factor, solve};

@@ -136,7 +136,8 @@ fn factor_panel(mut a: MatMut<'_, C64>, c0: usize, c1: usize) -> bool {
 
 /// `y −= Σ_k u_k x_k` for complex columns `x_k` (each at least as long as `y`), eight rows at a
 /// time with the sums in registers. The products are accumulated as `x·re(u)` and `x·im(u)` on
-/// the interleaved data, plain FMAs that vectorise, and combined into complex products once.
+/// the interleaved data (elementwise multiply-adds, which vectorise without shuffles) and combined
+/// into complex products once per block.
 #[inline(always)]
 fn subtract_combination(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
     #[cfg(target_arch = "x86_64")]
