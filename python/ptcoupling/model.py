@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections import abc
 from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
@@ -105,7 +106,7 @@ class CoupledModel:
     def _output_rows(self, outputs: Any) -> Tuple[np.ndarray, List[Tuple[int, int]]]:
         if outputs is None:
             outputs = ()
-        if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (Sequence, np.ndarray)):
+        if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (abc.Sequence, np.ndarray)):
             raise InputError("outputs: expected a sequence of (node, component) pairs")
         labels = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs)]
         return self.chassis.rows(labels, "outputs"), labels
