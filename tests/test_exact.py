@@ -232,3 +232,27 @@ def test_modal_basis_damping(ptc, full_beta):
             assert basis.row(int(n), c) == model.row(n, c)
     # API: .modal_damping_matrix() -> (n, n) real always
     np.testing.assert_allclose(basis.modal_damping_matrix(), model.beta(), rtol=1e-14, atol=0)
+
+
+@pytest.mark.parametrize("case", ["diag_beta", "full_beta"])
+def test_output_rows_follow_shapes_changed_in_place(ptc, case):
+    # The core reuses the last call's output and load rows while their values are unchanged: a
+    # change made in place to the shapes (kept without a copy) between calls must still be seen.
+    model = ref.random_model(**CASES[case])
+    Fp, _ = ref.random_loads(400 + CASES[case]["seed"], model, len(SWEEP))
+    pm = ref.to_package(model, ptc)
+    outs = outputs_for(model)
+    first = pm.frequency_response(SWEEP, powertrain_load=Fp, outputs=outs)
+    again = pm.frequency_response(SWEEP, powertrain_load=Fp, outputs=outs)
+    np.testing.assert_array_equal(again.outputs, first.outputs)
+    row = pm.chassis.row(*outs[1])
+    shapes = pm.chassis.shapes
+    shapes[row] *= 2.0
+    try:
+        changed = pm.frequency_response(SWEEP, powertrain_load=Fp, outputs=outs)
+    finally:
+        shapes[row] /= 2.0
+    # Output 1 is Φ[row] q, and q does not change (the mount rows were taken when the model was
+    # built, and there is no chassis load): exactly doubled.
+    np.testing.assert_allclose(changed.outputs[:, 1], 2.0 * first.outputs[:, 1], rtol=1e-14, atol=0)
+    np.testing.assert_array_equal(changed.outputs[:, 0], first.outputs[:, 0])

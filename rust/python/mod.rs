@@ -3,6 +3,7 @@
 //! (`ptcoupling/_validate.py`); the checks here only keep bad shapes from reaching faer.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::{Arc, Mutex};
 
 use faer::Mat;
 use nalgebra::{Matrix3, Matrix6, Vector3};
@@ -90,6 +91,25 @@ fn mounts_from(offsets: &PyReadonlyArray2<'_, f64>, axes: &PyReadonlyArray3<'_, 
 #[pyclass(frozen, module = "ptcoupling._native")]
 struct CoupledCore {
     problem: Problem,
+    /// The problem with the last call's output and load rows: a sweep loop asks for the same rows
+    /// every call, and `Problem::with_rows` copies the shared data (with a full β, n² values).
+    with_rows: Mutex<Option<Arc<Problem>>>,
+}
+
+impl CoupledCore {
+    /// `problem.with_rows(..)` for these Φ rows, reused while they are the same values (compared,
+    /// not just the row indices: the shapes may have been changed in place since).
+    fn problem_with_rows(&self, phi_output: Mat<f64>, phi_load: Mat<f64>) -> PyResult<Arc<Problem>> {
+        let mut cached = self.with_rows.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let Some(p) = cached.as_ref() {
+            if p.phi_output == phi_output && p.phi_load == phi_load {
+                return Ok(Arc::clone(p));
+            }
+        }
+        let problem = Arc::new(self.problem.with_rows(phi_output, phi_load).map_err(to_py_err)?);
+        *cached = Some(Arc::clone(&problem));
+        Ok(problem)
+    }
 }
 
 #[pymethods]
@@ -125,7 +145,7 @@ impl CoupledCore {
             damping_from(&damping, n)?,
         )
         .map_err(to_py_err)?;
-        Ok(Self { problem })
+        Ok(Self { problem, with_rows: Mutex::new(None) })
     }
 
     /// Frequency response for (F, 6, L) powertrain loads (L load cases); flat arrays, row-major
@@ -156,13 +176,10 @@ impl CoupledCore {
         if view.dim().1 != self.problem.n_modes() {
             return Err(input_err("shapes: the basis has changed since the model was built"));
         }
-        let problem = self
-            .problem
-            .with_rows(
-                gather_rows(&view, slice(&output_rows, "outputs")?, "outputs")?,
-                gather_rows(&view, slice(&load_rows, "chassis_load")?, "chassis_load")?,
-            )
-            .map_err(to_py_err)?;
+        let problem = self.problem_with_rows(
+            gather_rows(&view, slice(&output_rows, "outputs")?, "outputs")?,
+            gather_rows(&view, slice(&load_rows, "chassis_load")?, "chassis_load")?,
+        )?;
         let freqs = slice(&frequencies, "frequencies")?;
         let f = freqs.len();
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, problem.n_mounts())?;
