@@ -135,7 +135,7 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         // A workspace per chunk: a few chunks per thread for balance.
         f.div_ceil(4 * rayon::current_num_threads()).clamp(1, 64)
     };
-    let lengths = chunk_lengths(f, chunk.max(1));
+    let lengths = chunk_lengths(f, chunk);
     let per_series = usize::from(series_method);
     // Each chunk's parts of the outputs, still uninitialised: the worker zeroes them (init_chunk).
     type Parts<'a> = (usize, usize, [&'a mut [MaybeUninit<C64>]; 4], &'a mut [bool], &'a mut [u32]);

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping
-from collections.abc import Sequence as AbcSequence
-from typing import Any, List, Optional, Sequence, Tuple
+from collections.abc import Mapping, Sequence
+from typing import Any, List, Optional, Tuple
 
 import numpy as np
 
@@ -117,7 +116,7 @@ def frequencies(value: Any, name: str = "frequencies") -> np.ndarray:
 def dof_label(value: Any, name: str) -> Tuple[int, int]:
     """A (node id, component 1..6) pair."""
     # (collections.abc, not typing: typing's isinstance goes through a slow __instancecheck__)
-    if isinstance(value, (str, bytes)) or not isinstance(value, (AbcSequence, np.ndarray)):
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise InputError(f"{name}: expected a (node, component) pair, got {value!r}")
     if len(value) != 2:
         raise InputError(f"{name}: expected a (node, component) pair, got {value!r}")
@@ -148,7 +147,7 @@ def powertrain_load(value: Any, n_freq: int, constant_rows: int = -1) -> np.ndar
         return np.zeros((rows, 6), dtype=complex)
     load = complex_array(value, "powertrain_load", unit="N and N m")
     if load.shape == (6,):
-        return load.reshape(1, 6).copy() if rows == 1 else np.ascontiguousarray(np.broadcast_to(load, (rows, 6)))
+        return np.repeat(load[None, :], rows, axis=0)
     if load.shape != (n_freq, 6):
         raise InputError(f"powertrain_load: expected shape (6,) or ({n_freq}, 6) (Fx, Fy, Fz, Mx, My, Mz at the CG), "
                          f"got {load.shape}")
