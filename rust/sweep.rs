@@ -16,6 +16,22 @@ fn interface_chunk(frequencies: usize) -> usize {
     frequencies.div_ceil(8 * rayon::current_num_threads()).clamp(lanes, 128).next_multiple_of(lanes)
 }
 
+/// The workspaces of one rayon job of a sweep, made on its first chunk. The interface one is
+/// handed to the thread's next job when this one ends (the dense one, O(n²), is not kept).
+#[derive(Default)]
+struct JobScratch {
+    interface: Option<batched::Workspace>,
+    dense: Option<dense::Workspace>,
+}
+
+impl Drop for JobScratch {
+    fn drop(&mut self) {
+        if let Some(ws) = self.interface.take() {
+            ws.keep_for_next_job();
+        }
+    }
+}
+
 /// The response over a sweep, row-major with the frequency first.
 #[derive(Debug, Clone, Default)]
 pub struct SweepOutput {
@@ -157,7 +173,7 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         .into_par_iter()
         // One workspace per rayon job, not per chunk: the interface one (~100 KB at n = 105) was
         // zeroed for every chunk of 128 frequencies; the dense one holds a (6 + n)² system.
-        .map_init(|| (None, None), |(interface_ws, dense_ws), (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
+        .map_init(JobScratch::default, |JobScratch { interface: interface_ws, dense: dense_ws }, (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
             let (powertrain, modal, outputs, forces) = (init_chunk(powertrain), init_chunk(modal), init_chunk(outputs), init_chunk(forces));
             let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms };
             if interface_path {
@@ -250,6 +266,51 @@ mod tests {
         assert_eq!(rho_repeated, rho_once);
         // Neither F nor 1 sets per mount: refused.
         assert!(frequency_response(&problem, &sweep_input(&freqs, &props[..6], &fp, &fc), Method::Exact).is_err());
+    }
+
+    /// A thread's workspace, kept from one sweep for the next of the same sizes, carries nothing
+    /// of the earlier problem: two problems of the same sizes (different shapes, frequencies,
+    /// damping, mounts) solved in turn on one thread each equal the dense factorisation of eq. 25,
+    /// through resonances (the scalar kernel's kept buffers too), and only other sizes make a new
+    /// workspace.
+    #[test]
+    fn kept_workspace_serves_the_next_problem_of_the_same_sizes() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let cases: Vec<_> = [(31, 0.02), (32, 1e-4)]
+            .into_iter()
+            .map(|(seed, zeta)| {
+                let (problem, props) = random_problem(seed, 16, 3, false, zeta);
+                let mut freqs: Vec<f64> = (0..45).map(|i| 0.5 + 1.7 * i as f64).collect();
+                freqs.insert(9, problem.omega_modes[5] / (2.0 * std::f64::consts::PI));
+                let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
+                let full = Problem { damping: ModalDamping::Full(faer::Mat::from_fn(16, 16, |i, j| if i == j { beta[i] } else { 0.0 })), ..problem.clone() };
+                (problem, full, props, freqs)
+            })
+            .collect();
+        let fp: Vec<C64> = [10.0, 0.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.0)).to_vec();
+        let made = || pool.install(|| batched::MADE.with(|m| m.get()));
+        let mut made_after_first = None;
+        for round in 0..2 {
+            for (problem, full, props, freqs) in &cases {
+                let fc = vec![C64::new(100.0, 0.0); freqs.len()];
+                let input = sweep_input(freqs, props, &fp, &fc);
+                let fast = pool.install(|| frequency_response(problem, &input, Method::Exact)).unwrap();
+                made_after_first.get_or_insert_with(made);
+                let dense = frequency_response(full, &input, Method::Exact).unwrap();
+                for (name, a, b) in [("modal", &fast.modal, &dense.modal), ("outputs", &fast.outputs, &dense.outputs), ("forces", &fast.mount_forces, &dense.mount_forces)] {
+                    let e = rel_err(a, b);
+                    assert!(e < 1e-11, "round {round}: {name} differs from the dense solution by {e:e}");
+                }
+            }
+        }
+        assert_eq!(made(), made_after_first.unwrap(), "a sweep of the same sizes made a new workspace");
+        // Another number of load cases does not fit the kept workspace.
+        let (problem, _, props, freqs) = &cases[0];
+        let fp2 = vec![C64::new(1.0, 0.0); 12];
+        let input = SweepInput { cases: 2, chassis_load: &[], ..sweep_input(freqs, props, &fp2, &[]) };
+        let unloaded = problem.with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 16)).unwrap();
+        pool.install(|| frequency_response(&unloaded, &input, Method::Exact)).unwrap();
+        assert!(made() > made_after_first.unwrap());
     }
 
     /// The interface elimination equals the dense factorisation of eq. 25, near resonance too.

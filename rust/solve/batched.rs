@@ -435,6 +435,22 @@ pub(crate) struct Workspace {
     pub(crate) compliance: compliance::Workspace,
     /// The scalar kernel's buffers, for the frequencies next to a resonance (made on first use).
     pub(crate) scalar: Option<interface::Workspace>,
+    /// The sizes it was made for ([`Workspace::sizes`]).
+    sizes: [usize; 7],
+}
+
+thread_local! {
+    /// The workspace of this thread's last sweep job, for its next job of the same sizes: rayon
+    /// runs a sweep as several jobs per thread, each made its own workspace, and zeroing ~100 KB
+    /// for each (n = 105) was about 1 % of a 2000-frequency sweep. Kept for the thread's
+    /// lifetime: one workspace per thread of rayon's pool (~2.5 MB at n = 2000 with 6 cases).
+    static SPARE: std::cell::RefCell<Option<Workspace>> = const { std::cell::RefCell::new(None) };
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Workspaces made on this thread (tests check the reuse).
+    pub(crate) static MADE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 impl Workspace {
@@ -443,7 +459,10 @@ impl Workspace {
     pub(crate) fn new(problem: &Problem, cases: usize) -> Self {
         let (n, m, np) = (problem.n_modes(), problem.n_interface(), problem.pairs.count);
         let size = 6 + m;
+        #[cfg(test)]
+        MADE.with(|made| made.set(made.get() + 1));
         Workspace {
+            sizes: Self::sizes(problem, cases),
             mounts: LaneMounts::new(problem.n_mounts()),
             inv: vec![Z; n],
             h: vec![Z; np],
@@ -461,6 +480,30 @@ impl Workspace {
             scalar: None,
         }
     }
+
+    /// Everything the buffer lengths (this one's, the compliance form's and the scalar kernel's)
+    /// depend on. Nothing else of the problem is kept: every batch overwrites what it reads.
+    fn sizes(problem: &Problem, cases: usize) -> [usize; 7] {
+        [problem.n_modes(), problem.n_mounts(), problem.pairs.count, problem.n_outputs(), problem.output_pairs.count, problem.n_loads(), cases]
+    }
+
+    /// This thread's kept workspace if it fits `problem` and `cases`, else a new one.
+    pub(crate) fn reuse_or_new(problem: &Problem, cases: usize) -> Self {
+        let sizes = Self::sizes(problem, cases);
+        // try_borrow_mut: a workspace in use higher up this thread's stack is simply not shared.
+        let spare = SPARE.with(|spare| spare.try_borrow_mut().ok().and_then(|mut s| s.take_if(|ws| ws.sizes == sizes)));
+        spare.unwrap_or_else(|| Self::new(problem, cases))
+    }
+
+    /// Keeps this workspace for this thread's next job ([`Workspace::reuse_or_new`]).
+    pub(crate) fn keep_for_next_job(self) {
+        // During thread teardown the slot may be gone: the workspace is then dropped.
+        let _ = SPARE.try_with(|spare| {
+            if let Ok(mut slot) = spare.try_borrow_mut() {
+                *slot = Some(self);
+            }
+        });
+    }
 }
 
 dispatch!(pub(crate) fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, try_compliance: bool, ws: &mut Option<Workspace>) -> Result<()> => solve_chunk_body);
@@ -472,7 +515,7 @@ fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut Chunk
     let ModalDamping::Diagonal(beta) = &problem.damping else {
         return Err(crate::error::invalid("interface elimination needs a diagonal modal damping matrix"));
     };
-    let ws = ws.get_or_insert_with(|| Workspace::new(problem, input.cases));
+    let ws = ws.get_or_insert_with(|| Workspace::reuse_or_new(problem, input.cases));
     let mut first = 0;
     while first < chunk.len {
         let count = LANES.min(chunk.len - first);

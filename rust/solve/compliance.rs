@@ -336,16 +336,19 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
     let constant = input.mount_properties.len() == nm;
     let mut scale: V = [0.0; LANES];
     for (i, geo) in problem.mounts.iter().enumerate() {
-        let props: [_; LANES] = if constant { [input.mount_properties[i]; LANES] } else { std::array::from_fn(|l| input.mount_properties_at(indices[l], nm)[i]) };
+        // The eight-lane gather only when the properties vary (its 56-byte struct copies
+        // stalled store forwarding when made for constant properties too).
+        let varying: Option<[_; LANES]> = (!constant).then(|| std::array::from_fn(|l| input.mount_properties_at(indices[l], nm)[i]));
         let mut kinv = [[Z; 3]; 3];
         let mut norm2: V = [0.0; LANES];
         for d in 0..3 {
-            let local = if constant {
-                let p = &input.mount_properties[i];
-                let (k, c) = (p.stiffness[d], p.damping[d]);
-                Cv { re: [k; LANES], im: lanes(|l| k * p.loss_factor + omega[l] * c) }
-            } else {
-                local_stiffness(&props, omega, d)
+            let local = match &varying {
+                None => {
+                    let p = &input.mount_properties[i];
+                    let (k, c) = (p.stiffness[d], p.damping[d]);
+                    Cv { re: [k; LANES], im: lanes(|l| k * p.loss_factor + omega[l] * c) }
+                }
+                Some(props) => local_stiffness(props, omega, d),
             };
             let size2 = lanes(|l| local.re[l] * local.re[l] + local.im[l] * local.im[l]);
             if !all_positive_finite(&size2) {
