@@ -109,7 +109,9 @@ class CoupledModel:
         if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (abc.Sequence, np.ndarray)):
             raise InputError("outputs: expected a sequence of (node, component) pairs")
         labels = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs)]
-        return self.chassis.rows(labels, "outputs"), labels
+        # The labels are checked once (chassis.rows would check them again).
+        rows = [self.chassis.row(node, comp, f"outputs[{i}]") for i, (node, comp) in enumerate(labels)]
+        return np.asarray(rows, dtype=np.int64), labels
 
     # -- public API --------------------------------------------------------------------------
     def frequency_response(self, frequencies: Any, powertrain_load: Any = None,
