@@ -91,8 +91,16 @@ impl Cv {
         }
     }
 
+    /// 1/z per lane. With AVX-512 without a division (see [`lane512::inv`]): NaN where |z|²
+    /// is 0 or overflows (a division gives 0 for the latter); the callers' checks of the pivots
+    /// and of the results' finiteness send such lanes to the slower paths.
     #[inline(always)]
     pub(crate) fn inv(self) -> Cv {
+        #[cfg(target_arch = "x86_64")]
+        if crate::kernels::avx512() {
+            // SAFETY: avx512() only reports features the CPU has.
+            return unsafe { lane512::inv(&self) };
+        }
         let d = lanes(|l| 1.0 / (self.re[l] * self.re[l] + self.im[l] * self.im[l]));
         Cv { re: lanes(|l| self.re[l] * d[l]), im: lanes(|l| -self.im[l] * d[l]) }
     }
@@ -152,6 +160,26 @@ pub(crate) mod lane512 {
     #[inline]
     pub(crate) unsafe fn add_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
         (_mm512_fnmadd_pd(a_im, b_im, _mm512_fmadd_pd(a_re, b_re, x_re)), _mm512_fmadd_pd(a_im, b_re, _mm512_fmadd_pd(a_re, b_im, x_im)))
+    }
+
+    /// 1/z = z̄ / |z|², the reciprocal of |z|² from the 14-bit estimate refined by two Newton
+    /// steps (relative error ≈ 2⁻⁵⁶ before rounding, as in `resonant_lanes_avx512`): a division
+    /// has a 16-cycle throughput per register, and a batch of the compliance form has ~24 of them.
+    /// NaN where |z|² is 0 or infinite (or 1/|z|² overflows).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn inv(z: &Cv) -> Cv {
+        let (re, im) = load(z);
+        let d = _mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im));
+        let one = _mm512_set1_pd(1.0);
+        let mut r = _mm512_rcp14_pd(d);
+        for _ in 0..2 {
+            // r ← r + r(1 − d r)
+            r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
+        }
+        let mut out = super::Z;
+        store(&mut out, (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r)));
+        out
     }
 
     /// x − a·b

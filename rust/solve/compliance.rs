@@ -63,10 +63,8 @@ pub(crate) struct Workspace {
     /// Y = L⁻¹ [T | u0], row-major 3Nm × 7, and D⁻¹ Y.
     y: Vec<Cv>,
     scaled: Vec<Cv>,
-    /// The 6 × 6 system, a copy for the pivoted solve, D⁻¹ of its factors, and the
-    /// back-substitution vector.
+    /// The 6 × 6 system, D⁻¹ of its factors, and the back-substitution vector.
     system: Vec<Cv>,
-    system_copy: Vec<Cv>,
     system_inv_pivots: Vec<Cv>,
     v: Vec<Cv>,
     inv_scale: Vec<V>,
@@ -87,7 +85,6 @@ impl Workspace {
             y: vec![Z; m * W],
             scaled: vec![Z; m * W],
             system: vec![Z; 36],
-            system_copy: vec![Z; 36],
             system_inv_pivots: vec![Z; 6],
             // Two load cases at a time (the AVX-512 mount-force kernel interleaves them).
             v: vec![Z; 2 * m],
@@ -144,14 +141,6 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
 
     // Z = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
     // F^p + Y_Tᵀ D⁻¹ Y_u0.
-    let mass = &problem.mass_matrix;
-    let z = &mut cw.system;
-    for r in 0..6 {
-        for c in 0..=r {
-            let mrc = mass[(r, c)];
-            z[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
-        }
-    }
     let b = &mut ws.b;
     // A load given once for all frequencies is the same in every lane: broadcast, no gather.
     let constant_load = input.powertrain_load.len() == 6 * cases;
@@ -171,10 +160,13 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             b[r * cases + c] = v;
         }
     }
-    schur_product(&cw.y, &cw.inv_pivots, m, with_u0, &mut cw.scaled, z, b);
+    let z = &mut cw.system;
+    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, m, &mut cw.scaled, z);
+    if with_u0 {
+        schur_load(&cw.y, &cw.scaled, m, b);
+    }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
-    cw.system_copy.copy_from_slice(z);
     if ldl_in_place(z, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
         if crate::kernels::avx512() {
             #[cfg(target_arch = "x86_64")]
@@ -195,7 +187,8 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             ldl_solve(z, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
         }
     } else {
-        let z = &mut cw.system_copy;
+        // The factors overwrote Z: formed again (rare; cheaper than a copy of every batch's).
+        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, m, &mut cw.scaled, z);
         for r in 0..6 {
             for c in r + 1..6 {
                 z[r * 6 + c] = z[c * 6 + r];
@@ -253,12 +246,18 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     }
 }
 
-/// `z += Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6) and, with u0 (one load case only),
-/// `b[..6] += Y_Tᵀ D⁻¹ Y_u0`;
-/// `scaled` (m × W) is scratch for D⁻¹ Y.
+/// `z = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
+/// (m × W) receives D⁻¹ Y, which [`schur_load`] reads.
 #[inline(always)]
-fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, scaled: &mut [Cv], z: &mut [Cv], b: &mut [Cv]) {
-    assert!(y.len() >= m * W && inv_pivots.len() >= m && scaled.len() >= m * W && z.len() >= 36 && b.len() >= 6);
+#[allow(clippy::too_many_arguments)]
+fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, scaled: &mut [Cv], z: &mut [Cv]) {
+    assert!(y.len() >= m * W && inv_pivots.len() >= m && scaled.len() >= m * W && z.len() >= 36);
+    for r in 0..6 {
+        for c in 0..=r {
+            let mrc = mass[(r, c)];
+            z[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
+        }
+    }
     for k in 0..m {
         for c in 0..W {
             lane_loop();
@@ -269,12 +268,12 @@ fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, scaled: &
     if crate::kernels::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
         unsafe {
-            schur_row_avx512::<0>(y, scaled, m, with_u0, z, b);
-            schur_row_avx512::<1>(y, scaled, m, with_u0, z, b);
-            schur_row_avx512::<2>(y, scaled, m, with_u0, z, b);
-            schur_row_avx512::<3>(y, scaled, m, with_u0, z, b);
-            schur_row_avx512::<4>(y, scaled, m, with_u0, z, b);
-            schur_row_avx512::<5>(y, scaled, m, with_u0, z, b);
+            schur_row_avx512::<0>(y, scaled, m, z);
+            schur_row_avx512::<1>(y, scaled, m, z);
+            schur_row_avx512::<2>(y, scaled, m, z);
+            schur_row_avx512::<3>(y, scaled, m, z);
+            schur_row_avx512::<4>(y, scaled, m, z);
+            schur_row_avx512::<5>(y, scaled, m, z);
         }
         return;
     }
@@ -285,43 +284,43 @@ fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, scaled: &
                 lane_loop();
                 z[r * 6 + c].fma(scaled[r], row[c]);
             }
-            if with_u0 {
-                b[r].fma(row[r], scaled[6]);
-            }
         }
     }
 }
 
-/// Row R of [`schur_product`] with AVX-512: the R + 1 sums of the row (and b's) in registers
-/// over k, with fused multiply-adds (the lane code, which Rust never fuses, kept them in memory).
+/// `b[..6] += Y_Tᵀ D⁻¹ Y_u0`, the chassis load's share of the powertrain right-hand side (one
+/// load case), from the `scaled` = D⁻¹ Y of [`powertrain_system`].
+#[inline(always)]
+fn schur_load(y: &[Cv], scaled: &[Cv], m: usize, b: &mut [Cv]) {
+    assert!(y.len() >= m * W && scaled.len() >= m * W && b.len() >= 6);
+    for k in 0..m {
+        for r in 0..6 {
+            lane_loop();
+            b[r].fma(y[k * W + r], scaled[k * W + 6]);
+        }
+    }
+}
+
+/// Row R of [`powertrain_system`] with AVX-512: the R + 1 sums of the row in registers over k,
+/// with fused multiply-adds (the lane code, which Rust never fuses, kept them in memory).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], scaled: &[Cv], m: usize, with_u0: bool, z: &mut [Cv], b: &mut [Cv]) {
+unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], scaled: &[Cv], m: usize, z: &mut [Cv]) {
     use lane512::{add_mul, load, store, C};
-    // acc[c] for c ≤ R; acc[R + 1] is b[R].
     let zero = core::arch::x86_64::_mm512_setzero_pd();
-    let mut acc: [C; 7] = [(zero, zero); 7];
+    let mut acc: [C; 6] = [(zero, zero); 6];
     for c in 0..=R {
         acc[c] = load(&z[R * 6 + c]);
-    }
-    if with_u0 {
-        acc[R + 1] = load(&b[R]);
     }
     for k in 0..m {
         let s = load(&scaled[k * W + R]);
         for c in 0..=R {
             acc[c] = add_mul(acc[c], s, load(&y[k * W + c]));
         }
-        if with_u0 {
-            acc[R + 1] = add_mul(acc[R + 1], load(&y[k * W + R]), load(&scaled[k * W + 6]));
-        }
     }
     for c in 0..=R {
         store(&mut z[R * 6 + c], acc[c]);
-    }
-    if with_u0 {
-        store(&mut b[R], acc[R + 1]);
     }
 }
 
