@@ -738,7 +738,29 @@ def driver(args):
             met = r >= 1e6 and 105 in rates_iface and r / rates_iface[105] >= 10.0
             print("- target 1 (issue 5) at n = 105, ptcoupling %s: %s frequencies/s (>= 1,000,000), %s (>= 10x): %s"
                   % (label, fmt_rate(r), vs, "met" if met else "NOT met"))
+    if 105 in rates_iface and 105 in rates_out:
+        print("- " + modal_write_floor(args.freqs, 105, rates_out[105], rates_iface[105]))
     return 0 if ok else 1
+
+
+def modal_write_floor(n_freq, n, rate_out, rate_iface, repeat=20):
+    """What writing the F x n modal array alone costs, against the time budget of 10x the interface
+    numpy: the floor of the "exact" variant beyond the outputs-only one."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        a = np.empty((n_freq, n), dtype=complex)
+        a.fill(1.0 + 1.0j)
+        best = min(best, time.perf_counter() - t0)
+        del a
+    budget = n_freq / (10.0 * rate_iface)
+    out = n_freq / rate_out
+    return ("target 1 with the modal array, n = %d: 10x the interface numpy allows %.0f us per sweep; the "
+            "outputs-only sweep takes %.0f us, and numpy allocating and filling an array the size of the "
+            "F x n modal output alone takes %.0f us on one thread (%.0f us if split perfectly over 2 cores), "
+            "so the two together leave %.0f us (%.0f us)"
+            % (n, budget * 1e6, out * 1e6, best * 1e6, best / 2 * 1e6,
+               (budget - out - best) * 1e6, (budget - out - best / 2) * 1e6))
 
 
 def main(argv=None):
