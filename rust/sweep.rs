@@ -311,6 +311,16 @@ mod tests {
         let unloaded = problem.with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 16)).unwrap();
         pool.install(|| frequency_response(&unloaded, &input, Method::Exact)).unwrap();
         assert!(made() > made_after_first.unwrap());
+        // A workspace above the size kept (20 000 modes, 6 cases: ~20 MB) is made for every sweep.
+        let (big, props) = random_problem(33, 20_000, 3, false, 0.02);
+        let big = big.with_rows(big.phi_output.clone(), faer::Mat::zeros(0, 20_000)).unwrap();
+        let fp6 = vec![C64::new(1.0, 0.0); 36];
+        let freqs = [10.0, 20.0];
+        let input = SweepInput { cases: 6, chassis_load: &[], ..sweep_input(&freqs, &props, &fp6, &[]) };
+        pool.install(|| frequency_response(&big, &input, Method::Exact)).unwrap();
+        let before = made();
+        pool.install(|| frequency_response(&big, &input, Method::Exact)).unwrap();
+        assert!(made() > before, "a workspace above KEPT_WORKSPACE_BYTES was kept");
     }
 
     /// The interface elimination equals the dense factorisation of eq. 25, near resonance too.

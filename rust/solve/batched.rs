@@ -467,11 +467,17 @@ pub(crate) struct Workspace {
     sizes: [usize; 7],
 }
 
+/// The largest workspace a thread keeps after a sweep (about 40 000 modes with one load case,
+/// 16 000 with six): a kept one is held for the thread's lifetime, so a basis of very many modes gives its
+/// memory back instead.
+const KEPT_WORKSPACE_BYTES: usize = 16 << 20;
+
 thread_local! {
     /// The workspace of this thread's last sweep job, for its next job of the same sizes: rayon
-    /// runs a sweep as several jobs per thread, each made its own workspace, and zeroing ~100 KB
-    /// for each (n = 105) was about 1 % of a 2000-frequency sweep. Kept for the thread's
-    /// lifetime: one workspace per thread of rayon's pool (~2.5 MB at n = 2000 with 6 cases).
+    /// runs a sweep as several jobs per thread, each made its own workspace, and making them cost
+    /// 7-8 % of a 2000-frequency sweep at n = 105 (~100 KB each). Kept for the thread's
+    /// lifetime: one workspace per thread of rayon's pool (~2.5 MB at n = 2000 with 6 cases, at
+    /// most [`KEPT_WORKSPACE_BYTES`]).
     static SPARE: std::cell::RefCell<Option<Workspace>> = const { std::cell::RefCell::new(None) };
 }
 
@@ -509,6 +515,12 @@ impl Workspace {
         }
     }
 
+    /// The bytes of the buffers that grow with the problem (the mode-length ones dominate).
+    fn bytes(&self) -> usize {
+        let lanes = [&self.inv, &self.h, &self.g, &self.u0, &self.t, &self.a, &self.b, &self.forces, &self.outputs, &self.output_receptance];
+        lanes.iter().map(|v| v.len()).sum::<usize>() * std::mem::size_of::<Cv>() + self.load.len() * std::mem::size_of::<C64>()
+    }
+
     /// Everything the buffer lengths (this one's, the compliance form's and the scalar kernel's)
     /// depend on. Nothing else of the problem is kept: every batch overwrites what it reads.
     fn sizes(problem: &Problem, cases: usize) -> [usize; 7] {
@@ -523,8 +535,12 @@ impl Workspace {
         spare.unwrap_or_else(|| Self::new(problem, cases))
     }
 
-    /// Keeps this workspace for this thread's next job ([`Workspace::reuse_or_new`]).
+    /// Keeps this workspace for this thread's next job ([`Workspace::reuse_or_new`]), unless it
+    /// is larger than [`KEPT_WORKSPACE_BYTES`].
     pub(crate) fn keep_for_next_job(self) {
+        if self.bytes() > KEPT_WORKSPACE_BYTES {
+            return;
+        }
         // During thread teardown the slot may be gone: the workspace is then dropped.
         let _ = SPARE.try_with(|spare| {
             if let Ok(mut slot) = spare.try_borrow_mut() {
