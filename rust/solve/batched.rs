@@ -4,8 +4,9 @@
 //! imaginary lane arrays, so every step — Δ⁻¹, `H = Φ_a Δ⁻¹ Φ_aᵀ`, the (6 + 3Nm) interface
 //! system and its LU with per-lane partial pivoting, the recovery of q and of the outputs — is
 //! a sequence of lane-wise multiply-adds that LLVM turns into AVX-512 (or AVX2) instructions.
-//! A batch with a mode near resonance in any lane, or a lane whose pivot vanishes, is handed to
-//! the scalar kernel, which treats those cases exactly and names the frequency on error.
+//! In this general form a batch with a mode near resonance in any lane, or a lane whose pivot
+//! vanishes, is handed to the scalar kernel, which treats those cases exactly and names the
+//! frequency on error (the compliance form, tried first, keeps such modes as unknowns).
 
 use crate::coupling::modal_load;
 use crate::error::Result;
@@ -510,7 +511,7 @@ impl Workspace {
             forces: vec![Z; m * cases],
             outputs: vec![Z; problem.n_outputs() * cases],
             output_receptance: vec![Z; problem.output_pairs.count],
-            compliance: compliance::Workspace::new(problem),
+            compliance: compliance::Workspace::new(problem, cases),
             scalar: None,
         }
     }
@@ -907,15 +908,17 @@ fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &
             }
         }
     }
-    finish_batch(problem, chunk, first, count, cases, ws)
+    finish_batch(problem, chunk, first, count, cases, ws, None)
 }
 
 /// From the powertrain motion (`ws.b`, 6 × cases) and the mount forces on the chassis
 /// (`ws.forces`, 3Nm × cases) of a batch: the modal coordinates and outputs, the finiteness
-/// check, and the write-back of every lane. `false` if a lane is not finite; only the modal rows
-/// may have been written then, and the caller's fallback solves the batch again over them.
+/// check, and the write-back of every lane. With `border`, the modes near resonance it lists
+/// were solved for with the system (their Δ⁻¹ is zero in `ws.inv`): their q comes from it.
+/// `false` if a lane is not finite; only the modal rows may have been written then, and the
+/// caller's fallback solves the batch again over them.
 #[inline(always)]
-pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: usize, count: usize, cases: usize, ws: &mut Workspace) -> bool {
+pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: usize, count: usize, cases: usize, ws: &mut Workspace, border: Option<&compliance::Border>) -> bool {
     let (n, m, n_loads) = (problem.n_modes(), problem.n_interface(), problem.n_loads());
     let b = &ws.b;
     let forces = &ws.forces;
@@ -942,12 +945,27 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
                 outputs[r * cases + c] = y;
             }
         }
+        if let Some(border) = border {
+            add_border_outputs(problem, border, cases, outputs);
+        }
     } else if fused_modal {
         #[cfg(target_arch = "x86_64")]
         {
             let rows = &mut chunk.modal[first * n..(first + count) * n];
             // SAFETY: fused_modal only when simd_level() reports AVX-512; bounds are checked inside.
             modal_check = unsafe { recover_modal_avx512(problem, forces, (n_loads > 0).then_some(&ws.g[..]), &ws.inv, outputs, rows, count) };
+            if let Some(border) = border {
+                // One load case: q of the bordered modes into their rows (the kernel wrote 0).
+                for (modes, q) in border.modes[..border.count].iter().zip(&border.q) {
+                    for l in 0..count {
+                        if modes[l] != usize::MAX {
+                            rows[l * n + modes[l]] = q.lane(l);
+                            modal_check[l] += q.re[l] + q.im[l];
+                        }
+                    }
+                }
+                add_border_outputs(problem, border, cases, outputs);
+            }
         }
     } else {
         // q = Δ⁻¹ (g + Φ_aᵀ(−f)), then the outputs Φ_o q.
@@ -959,6 +977,19 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
                     t.axpy(forces[row_a * cases + c], problem.phi_attach_rows[row_a * n + k]);
                 }
                 ws.t[k * cases + c] = ws.inv[k].mul(t);
+            }
+        }
+        if let Some(border) = border {
+            for (j, modes) in border.modes[..border.count].iter().enumerate() {
+                for c in 0..cases {
+                    let q = &border.q[j * cases + c];
+                    for l in 0..LANES {
+                        if modes[l] != usize::MAX {
+                            ws.t[modes[l] * cases + c].re[l] = q.re[l];
+                            ws.t[modes[l] * cases + c].im[l] = q.im[l];
+                        }
+                    }
+                }
             }
         }
         let q = &ws.t;
@@ -978,7 +1009,8 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
     // Overflow or NaN anywhere in a lane shows in the lane's sum of everything it returns.
     let mut total = Z;
     total.re = modal_check;
-    for v in b[..6 * cases].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()) {
+    let border_q: &[Cv] = border.map_or(&[], |border| &border.q[..border.count * cases]);
+    for v in b[..6 * cases].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()).chain(border_q) {
         for l in 0..LANES {
             total.re[l] += v.re[l] + v.im[l];
         }
@@ -994,6 +1026,22 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
     scatter_lanes(outputs, chunk.outputs, first, count);
     scatter_lanes(forces, chunk.forces, first, count);
     true
+}
+
+/// `outputs[r, c] += Φ_o[r, k] q_k` for the bordered modes k of every lane (their share of the
+/// outputs, which the sums over Δ⁻¹ leave out).
+#[inline(always)]
+fn add_border_outputs(problem: &Problem, border: &compliance::Border, cases: usize, outputs: &mut [Cv]) {
+    let n = problem.n_modes();
+    for (j, modes) in border.modes[..border.count].iter().enumerate() {
+        for r in 0..problem.n_outputs() {
+            let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+            let weight = Cv { re: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { phi[modes[l]] }), im: [0.0; LANES] };
+            for c in 0..cases {
+                outputs[r * cases + c].fma(weight, border.q[j * cases + c]);
+            }
+        }
+    }
 }
 
 /// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,

@@ -16,10 +16,17 @@
 //! factorisation (~120 complex multiply-adds) and a 6 × 6 one, against the 15 × 15 pivoted LU
 //! of the general form (~1 100 and a per-lane pivot search).
 //!
+//! A mode whose Δ_k is too small to invert without cancellation (near resonance) stays an
+//! unknown: its q_k borders A (see [`factorise`]), up to [`BORDER_MAX`] such modes per lane;
+//! with more, those lanes go to the scalar kernel. (Before the bordered form, every frequency
+//! next to a resonance went there, at about nine batched frequencies' cost each: an undamped
+//! basis swept 1.6× slower.)
+//!
 //! Without pivoting the factorisation must be watched: a lane whose factors grow
 //! (`Σ_k |L_ik|² |d_k| > GROWTH_LIMIT · |A_ii|`, which bounds every entry of |L||D||Lᵀ|
-//! relative to the diagonal of A) or a mount with a zero local stiffness (no K⁻¹) sends the batch
-//! back to the general form, which pivots; a mode near resonance sends it to the scalar kernel.
+//! relative to the diagonal of A; for the bordered rows relative to their pivot) or a mount with
+//! a zero local stiffness (no K⁻¹) sends the batch back to the general form, which pivots and
+//! hands resonances to the scalar kernel.
 
 use crate::problem::{Problem, SweepInput};
 #[cfg(target_arch = "x86_64")]
@@ -49,8 +56,34 @@ pub(crate) fn enabled() -> bool {
     *ON.get_or_init(|| std::env::var("PTCOUPLING_INTERFACE").as_deref() != Ok("general"))
 }
 
+/// At most this many modes near resonance per lane are kept as unknowns of the batched system
+/// (the bordered form below); a batch with more goes to the scalar kernel.
+pub(crate) const BORDER_MAX: usize = 4;
+
+/// The modes near resonance of a batch, kept as unknowns: slot j holds, for each lane, a mode
+/// whose Δ is too small to be inverted without cancellation (or none: the slot is then a dummy
+/// unknown of that lane, decoupled and zero), its Δ, and after the solve its modal coordinate.
+#[derive(Default)]
+pub(crate) struct Border {
+    /// Slots in use (0: no bordered unknowns).
+    pub(crate) count: usize,
+    /// `modes[j][l]`: the mode of slot j in lane l, `usize::MAX` for none.
+    pub(crate) modes: [[usize; LANES]; BORDER_MAX],
+    delta: [Cv; BORDER_MAX],
+    /// q of slot j, load case c at `q[j * cases + c]` (BORDER_MAX × cases).
+    pub(crate) q: Vec<Cv>,
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Batches solved with bordered unknowns on this thread (tests check that the path ran).
+    pub(crate) static BORDERED: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
 /// Buffers of the compliance form, reused across the batches of a chunk.
 pub(crate) struct Workspace {
+    /// The bordered unknowns of the batch being solved.
+    pub(crate) border: Border,
     /// K_i⁻¹ per mount (3 × 3, global axes; lower triangle).
     compliance: Vec<[[Cv; 3]; 3]>,
     /// A and then its factors, lower triangle row-major (3Nm × 3Nm): L below the diagonal.
@@ -74,20 +107,23 @@ pub(crate) struct Workspace {
 const W: usize = 7;
 
 impl Workspace {
-    pub(crate) fn new(problem: &Problem) -> Self {
+    pub(crate) fn new(problem: &Problem, cases: usize) -> Self {
         let m = problem.n_interface();
+        // Room for the bordered unknowns: A is (3Nm + BORDER_MAX)² at most.
+        let size = m + BORDER_MAX;
         Workspace {
+            border: Border { q: vec![Z; BORDER_MAX * cases], ..Border::default() },
             compliance: vec![[[Z; 3]; 3]; problem.n_mounts()],
-            factors: vec![Z; m * m],
-            diagonal: vec![[0.0; LANES]; m.max(6)],
-            pivot_size: vec![[0.0; LANES]; m.max(6)],
-            inv_pivots: vec![Z; m],
-            y: vec![Z; m * W],
-            scaled: vec![Z; m * W],
+            factors: vec![Z; size * size],
+            diagonal: vec![[0.0; LANES]; size.max(6)],
+            pivot_size: vec![[0.0; LANES]; size.max(6)],
+            inv_pivots: vec![Z; size],
+            y: vec![Z; size * W],
+            scaled: vec![Z; size * W],
             system: vec![Z; 36],
             system_inv_pivots: vec![Z; 6],
             // Two load cases at a time (the AVX-512 mount-force kernel interleaves them).
-            v: vec![Z; 2 * m],
+            v: vec![Z; 2 * size],
             inv_scale: vec![[0.0; LANES]; 6],
         }
     }
@@ -105,10 +141,17 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     let Some(mut scale) = compliances(problem, input, &indices, &omega, &mut ws.compliance.compliance) else {
         return Batch::General;
     };
-    let resonant = resonant_lanes(problem, beta, &omega, &scale, &mut ws.inv);
-    if resonant.iter().any(|&r| r) {
-        // Lanes near a resonance take the frequency of a lane that is not (the caller solves
-        // them again one by one), so that the others still run batched.
+    let mut resonant = resonant_lanes(problem, beta, &omega, &scale, &mut ws.inv);
+    ws.compliance.border.count = 0;
+    if resonant.iter().any(|&r| r) && border_modes(problem, beta, &omega, &scale, &mut ws.inv, &mut ws.compliance.border) {
+        // The modes near resonance stay unknowns of the batched system: every lane is solved.
+        resonant = [false; LANES];
+        #[cfg(test)]
+        BORDERED.with(|b| b.set(b.get() + 1));
+    } else if resonant.iter().any(|&r| r) {
+        // More such modes than BORDER_MAX in a lane: lanes near a resonance take the frequency
+        // of a lane that is not (the caller solves them again one by one), so that the others
+        // still run batched.
         let Some(good) = (0..count).find(|&l| !resonant[l]) else {
             return Batch::Scalar;
         };
@@ -134,10 +177,12 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         chassis_load(problem, input, &index, ws);
     }
     let cw = &mut ws.compliance;
+    // The size of the system in f and the bordered modal coordinates.
+    let size = m + cw.border.count;
     if !factorise(problem, &ws.h, cw) {
         return Batch::General;
     }
-    forward_substitute(problem, &ws.u0, with_u0, cw);
+    forward_substitute(problem, &ws.u0, &ws.g, with_u0, cw);
 
     // Z = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
     // F^p + Y_Tᵀ D⁻¹ Y_u0.
@@ -161,13 +206,13 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         }
     }
     let z = &mut cw.system;
-    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, m, &mut cw.scaled, z);
+    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, z);
     if with_u0 {
-        schur_load(&cw.y, &cw.scaled, m, b);
+        schur_load(&cw.y, &cw.scaled, size, b);
     }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
-    if ldl_in_place(z, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
+    if ldl_in_place(z, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
         if crate::kernels::avx512() {
             #[cfg(target_arch = "x86_64")]
             {
@@ -188,7 +233,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         }
     } else {
         // The factors overwrote Z: formed again (rare; cheaper than a copy of every batch's).
-        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, m, &mut cw.scaled, z);
+        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, z);
         for r in 0..6 {
             for c in r + 1..6 {
                 z[r * 6 + c] = z[c * 6 + r];
@@ -200,26 +245,27 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         }
     }
 
-    // f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case.
+    // [f; q_S] = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case: f into ws.forces, q_S into the border.
+    let border_q = &mut cw.border.q;
     if crate::kernels::avx512() {
         #[cfg(target_arch = "x86_64")]
         {
-            assert!(cw.y.len() >= m * W && cw.factors.len() >= m * m && cw.inv_pivots.len() >= m && cw.v.len() >= 2 * m);
-            assert!(b.len() >= 6 * cases && ws.forces.len() >= m * cases);
+            assert!(cw.y.len() >= size * W && cw.factors.len() >= size * size && cw.inv_pivots.len() >= size && cw.v.len() >= 2 * size);
+            assert!(b.len() >= 6 * cases && ws.forces.len() >= m * cases && border_q.len() >= (size - m) * cases);
             for c in (0..cases).step_by(2) {
                 // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
                 unsafe {
                     if c + 1 < cases {
-                        mount_forces_avx512::<2>(&cw.y, &cw.factors, &cw.inv_pivots, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces);
+                        mount_forces_avx512::<2>(&cw.y, &cw.factors, &cw.inv_pivots, size, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces, border_q);
                     } else {
-                        mount_forces_avx512::<1>(&cw.y, &cw.factors, &cw.inv_pivots, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces);
+                        mount_forces_avx512::<1>(&cw.y, &cw.factors, &cw.inv_pivots, size, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces, border_q);
                     }
                 }
             }
         }
     } else {
         for c in 0..cases {
-            for k in 0..m {
+            for k in 0..size {
                 let row = &cw.y[k * W..(k + 1) * W];
                 let mut s = if with_u0 { row[6].neg() } else { Z };
                 for r in 0..6 {
@@ -228,22 +274,67 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
                 }
                 cw.v[k] = s.mul(cw.inv_pivots[k]);
             }
-            for k in (0..m).rev() {
+            for k in (0..size).rev() {
                 let mut s = cw.v[k];
-                for i in k + 1..m {
+                for i in k + 1..size {
                     lane_loop();
-                    s.fms(cw.factors[i * m + k], cw.v[i]);
+                    s.fms(cw.factors[i * size + k], cw.v[i]);
                 }
                 cw.v[k] = s;
-                ws.forces[k * cases + c] = s;
+                if k < m {
+                    ws.forces[k * cases + c] = s;
+                } else {
+                    border_q[(k - m) * cases + c] = s;
+                }
             }
         }
     }
-    if finish_batch(problem, chunk, first, count, cases, ws) {
+    // finish_batch reads the border next to the rest of the workspace: moved out meanwhile.
+    let border = std::mem::take(&mut ws.compliance.border);
+    let finished = finish_batch(problem, chunk, first, count, cases, ws, (border.count > 0).then_some(&border));
+    ws.compliance.border = border;
+    if finished {
         Batch::Solved { resonant }
     } else {
         Batch::General
     }
+}
+
+/// The modes near resonance of every lane into `border` (at most [`BORDER_MAX`] per lane, the
+/// same test as [`resonant_lanes`]), their Δ⁻¹ set to zero in `inv` so that H, u0 and the
+/// recovery of q leave them out; `false` (nothing changed) if some lane has more.
+#[inline(always)]
+fn border_modes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv], border: &mut Border) -> bool {
+    let mut found = [0_usize; LANES];
+    let mut modes = [[usize::MAX; LANES]; BORDER_MAX];
+    for k in 0..problem.n_modes() {
+        for l in 0..LANES {
+            let delta = crate::solve::chassis::modal_impedance(problem.omega_modes[k], beta[k], omega[l]);
+            if crate::solve::chassis::near_resonance(delta, scale[l], problem.attach_weight[k]) {
+                if found[l] == BORDER_MAX {
+                    return false;
+                }
+                modes[found[l]][l] = k;
+                found[l] += 1;
+            }
+        }
+    }
+    border.count = found.iter().copied().max().unwrap_or(0);
+    border.modes = modes;
+    for j in 0..border.count {
+        for l in 0..LANES {
+            let k = modes[j][l];
+            // A lane without a mode in this slot gets a dummy unknown: Δ = −1, no coupling.
+            let delta = if k == usize::MAX { crate::C64::new(-1.0, 0.0) } else { crate::solve::chassis::modal_impedance(problem.omega_modes[k], beta[k], omega[l]) };
+            border.delta[j].re[l] = delta.re;
+            border.delta[j].im[l] = delta.im;
+            if k != usize::MAX {
+                inv[k].re[l] = 0.0;
+                inv[k].im[l] = 0.0;
+            }
+        }
+    }
+    true
 }
 
 /// `z = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
@@ -374,24 +465,47 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
     Some(scale)
 }
 
-/// A = K⁻¹ + H (H from its packed pairs) factorised in place as L D Lᵀ; `false` if a pivot
-/// vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some lane.
+/// A = K⁻¹ + H (H from its packed pairs), bordered by the modes near resonance S of
+/// `ws.border`:
+///
+/// ```text
+/// [[K⁻¹ + H_R, Φ_aS], [Φ_aSᵀ, −Δ_S]] [f; q_S] = [T Q − u0_R; −g_S]
+/// ```
+///
+/// (H_R and u0_R without S; the rows of S are `Δ_k q_k = g_k + φ_kᵀ f`), factorised in place
+/// as L D Lᵀ; `false` if a pivot vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some
+/// lane. The pivots of S are about −φ_kᵀ A_R⁻¹ φ_k, which a small Δ_k does not cancel: no
+/// division by Δ_k anywhere.
 #[inline(always)]
 fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
     let m = problem.n_interface();
+    let size = m + ws.border.count;
     let a = &mut ws.factors;
     // Packed pairs of H: (lo, hi) with lo ≤ hi at lo·m − lo(lo+1)/2 + hi.
     let mut p = 0;
     for lo in 0..m {
         for hi in lo..m {
-            a[hi * m + lo] = h[p];
+            a[hi * size + lo] = h[p];
             p += 1;
         }
+    }
+    let n = problem.n_modes();
+    for j in 0..ws.border.count {
+        let row = (m + j) * size;
+        let modes = &ws.border.modes[j];
+        for c in 0..m {
+            let phi = &problem.phi_attach_rows[c * n..(c + 1) * n];
+            a[row + c] = Cv { re: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { phi[modes[l]] }), im: [0.0; LANES] };
+        }
+        for c in m..m + j {
+            a[row + c] = Z;
+        }
+        a[row + m + j] = ws.border.delta[j].neg();
     }
     for (i, block) in ws.compliance.iter().enumerate() {
         for r in 0..3 {
             for c in 0..=r {
-                let cell = &mut a[(3 * i + r) * m + 3 * i + c];
+                let cell = &mut a[(3 * i + r) * size + 3 * i + c];
                 for l in 0..LANES {
                     cell.re[l] += block[r][c].re[l];
                     cell.im[l] += block[r][c].im[l];
@@ -399,15 +513,18 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
             }
         }
     }
-    ldl_in_place(a, m, &mut ws.inv_pivots, &mut ws.pivot_size, &mut ws.diagonal)
+    ldl_in_place(a, size, m, &mut ws.inv_pivots, &mut ws.pivot_size, &mut ws.diagonal)
 }
 
 /// The lower triangle of the complex symmetric `a` (row-major m × m, every lane) factorised in
 /// place as L D Lᵀ without pivoting (L below the diagonal, D⁻¹ into `inv_pivots`); `false` if a
-/// pivot vanishes or the factors grow beyond [`GROWTH_LIMIT`] relative to the diagonal of a in
-/// some lane. `pivot_size` and `diagonal` are m-long scratch.
+/// pivot vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some lane: relative to the
+/// diagonal of a in the rows before `plain`, relative to the row's own pivot from there on (the
+/// bordered rows of [`factorise`], whose diagonal −Δ is small by construction: there the test
+/// is that forming the pivot cancelled no digits). `pivot_size` and `diagonal` are m-long
+/// scratch.
 #[inline(always)]
-fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
+fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
     for i in 0..m {
         diagonal[i] = a[i * m + i].norm1();
     }
@@ -450,7 +567,8 @@ fn ldl_in_place(a: &mut [Cv], m: usize, inv_pivots: &mut [Cv], pivot_size: &mut 
                 s[l] += x[l] * x[l] * pivot_size[k][l];
             }
         }
-        let limit = lanes(|l| GROWTH_LIMIT * diagonal[i][l]);
+        let reference = if i < plain { &diagonal[i] } else { &pivot_size[i] };
+        let limit = lanes(|l| GROWTH_LIMIT * reference[l]);
         if !all_at_most(&s, &limit) {
             return false;
         }
@@ -514,12 +632,23 @@ fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
     }
 }
 
-/// Y = L⁻¹ [T | u0] (T_i = [I | −S_i], S_i θ = r_i × θ; u0 only if `with_u0`).
+/// Y = L⁻¹ [T | u0] (T_i = [I | −S_i], S_i θ = r_i × θ; u0 only if `with_u0`), with the rows
+/// of the bordered modes S: T zero there, u0 their modal load g_k (`g`, every mode).
 #[inline(always)]
-fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Workspace) {
+fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws: &mut Workspace) {
     let m = problem.n_interface();
+    let size = m + ws.border.count;
     let y = &mut ws.y;
     y.iter_mut().for_each(|v| *v = Z);
+    if with_u0 {
+        for j in 0..ws.border.count {
+            let modes = &ws.border.modes[j];
+            y[(m + j) * W + 6] = Cv {
+                re: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { g[modes[l]].re[l] }),
+                im: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { g[modes[l]].im[l] }),
+            };
+        }
+    }
     for (i, geo) in problem.mounts.iter().enumerate() {
         let o = geo.offset;
         let minus_skew = [[0.0, o.z, -o.y], [-o.z, 0.0, o.x], [o.y, -o.x, 0.0]];
@@ -538,16 +667,16 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
     let l = &ws.factors;
     #[cfg(target_arch = "x86_64")]
     if crate::kernels::avx512() {
-        assert!(l.len() >= m * m && y.len() >= m * W);
+        assert!(l.len() >= size * size && y.len() >= size * W);
         // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-        unsafe { forward_substitute_avx512(l, m, y) };
+        unsafe { forward_substitute_avx512(l, size, y) };
         return;
     }
-    for k in 0..m {
+    for k in 0..size {
         let (done, rest) = y.split_at_mut((k + 1) * W);
         let yk = &done[k * W..(k + 1) * W];
-        for (i, yi) in (k + 1..m).zip(rest.chunks_exact_mut(W)) {
-            let l_ik = l[i * m + k];
+        for (i, yi) in (k + 1..size).zip(rest.chunks_exact_mut(W)) {
+            let l_ik = l[i * size + k];
             for c in 0..columns {
                 lane_loop();
                 yi[c].fms(l_ik, yk[c]);
@@ -558,13 +687,15 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], with_u0: bool, ws: &mut Work
 
 /// Load cases `c0 .. c0 + NC` of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` with AVX-512 (Q = those columns of
 /// `b`, 6 × cases): fused multiply-adds, the cases interleaved so that their independent chains
-/// hide each other's FMA latency (the substitution is a chain per case); f into those columns
-/// of `forces` (3Nm × cases), `v` is NC·m-long scratch. Callers check the lengths.
+/// hide each other's FMA latency (the substitution is a chain per case); rows below `m_forces`
+/// into those columns of `forces` (3Nm × cases), the bordered rows after them into `border`
+/// (slots × cases); `v` is NC·m-long scratch (m the size of the system). Callers check the
+/// lengths.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
-unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv]) {
+unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
     use core::arch::x86_64::{_mm512_setzero_pd, _mm512_sub_pd};
     use lane512::{add_mul, load, mul, store, sub_mul};
     let q: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
@@ -599,7 +730,11 @@ unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &
         }
         for j in 0..NC {
             store(&mut v[k * NC + j], s[j]);
-            store(&mut forces[k * cases + c0 + j], s[j]);
+            if k < m_forces {
+                store(&mut forces[k * cases + c0 + j], s[j]);
+            } else {
+                store(&mut border[(k - m_forces) * cases + c0 + j], s[j]);
+            }
         }
     }
 }
@@ -726,6 +861,60 @@ mod tests {
                 let (fast, general) = both(&unloaded, &input);
                 assert_same(&fast, &general, &format!("{mounts} mounts, 3 cases, modal {modal}"));
             }
+        }
+    }
+
+    /// Modes near resonance kept as unknowns of the batched system (the bordered L D Lᵀ): the
+    /// dense factorisation of eq. 25 gives the same response, undamped and lightly damped, on a
+    /// fine grid, at exact resonances (Δ = 0) and next to them, with a chassis load, with three
+    /// load cases, with and without q; and the bordered batches did run. Five modes of equal
+    /// frequency (more than BORDER_MAX near resonance at once) take the scalar kernel, also
+    /// exact.
+    #[test]
+    fn near_resonant_modes_solved_in_the_batch_match_the_dense_solution() {
+        use crate::problem::{ModalDamping, Problem};
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let bordered = || pool.install(|| super::BORDERED.with(|b| b.get()));
+        for (zeta, repeated) in [(0.0, false), (1e-4, false), (2e-3, false), (0.0, true)] {
+            let (mut problem, props) = random_problem(41, 40, 3, false, zeta);
+            if repeated {
+                let w = problem.omega_modes[10];
+                problem.omega_modes[10..15].iter_mut().for_each(|x| *x = w);
+            }
+            let hz = |k: usize| problem.omega_modes[k] / (2.0 * std::f64::consts::PI);
+            let mut freqs: Vec<f64> = (0..1100).map(|i| 2.0 + 0.05 * i as f64).collect();
+            for k in [0, 3, 10, 17, 39] {
+                freqs.extend([hz(k), hz(k) * (1.0 + 1e-9), hz(k) * (1.0 - 1e-7)]);
+            }
+            let f = freqs.len();
+            let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
+            let full = Problem { damping: ModalDamping::Full(faer::Mat::from_fn(40, 40, |i, j| if i == j { beta[i] } else { 0.0 })), ..problem.clone() };
+            let fp: Vec<C64> = [10.0, -3.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.5 * v)).to_vec();
+            let fc: Vec<C64> = (0..f).map(|j| C64::new(100.0, j as f64 * 0.1)).collect();
+            let fp3: Vec<C64> = (0..18).map(|i| C64::new((i % 7) as f64 - 3.0, (i % 5) as f64)).collect();
+            let unloaded = problem.with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 40)).unwrap();
+            let full_unloaded = full.with_rows(full.phi_output.clone(), faer::Mat::zeros(0, 40)).unwrap();
+            let before = bordered();
+            for modal in [true, false] {
+                let loaded = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases: 1, modal };
+                let three = SweepInput { powertrain_load: &fp3, chassis_load: &[], cases: 3, ..loaded };
+                for (what, fast_problem, dense_problem, input) in [("chassis load", &problem, &full, loaded), ("3 cases", &unloaded, &full_unloaded, three)] {
+                    let fast = pool.install(|| frequency_response_with(fast_problem, &input, Method::Exact, true)).unwrap();
+                    let dense = frequency_response_with(dense_problem, &SweepInput { modal: true, ..input }, Method::Exact, true).unwrap();
+                    let dense_modal = if modal { dense.modal.clone() } else { Vec::new() };
+                    let dense = SweepOutput { modal: dense_modal, ..dense };
+                    let label = format!("zeta {zeta}, repeated modes {repeated}, {what}, modal {modal}");
+                    assert_same(&fast, &dense, &label);
+                    // Frequency by frequency too: a resonance is a few rows of the sweep.
+                    for (name, a, b, width) in [("modal", &fast.modal, &dense.modal, 40 * input.cases), ("forces", &fast.mount_forces, &dense.mount_forces, 9 * input.cases), ("powertrain", &fast.powertrain, &dense.powertrain, 6 * input.cases)] {
+                        for (j, (x, y)) in a.chunks(width).zip(b.chunks(width)).enumerate() {
+                            let e = max_rel(x, y);
+                            assert!(e < 1e-10, "{label}: {name} at {} Hz differs by {e:e}", freqs[j]);
+                        }
+                    }
+                }
+            }
+            assert!(bordered() > before, "zeta {zeta}: no batch was solved with bordered unknowns");
         }
     }
 
