@@ -469,8 +469,8 @@ pub(crate) struct Workspace {
 }
 
 /// The largest workspace a thread keeps after a sweep (about 40 000 modes with one load case,
-/// 16 000 with six): a kept one is held for the thread's lifetime, so a basis of very many modes gives its
-/// memory back instead.
+/// 16 000 with six): a kept one is held for the thread's lifetime, so a basis of very many
+/// modes gives its memory back instead.
 const KEPT_WORKSPACE_BYTES: usize = 16 << 20;
 
 thread_local! {
