@@ -1033,10 +1033,10 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
 #[inline(always)]
 fn add_border_outputs(problem: &Problem, border: &compliance::Border, cases: usize, outputs: &mut [Cv]) {
     let n = problem.n_modes();
-    for (j, modes) in border.modes[..border.count].iter().enumerate() {
+    for j in 0..border.count {
         for r in 0..problem.n_outputs() {
             let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
-            let weight = Cv { re: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { phi[modes[l]] }), im: [0.0; LANES] };
+            let weight = Cv { re: border.per_lane(j, |k, _| phi[k]), im: [0.0; LANES] };
             for c in 0..cases {
                 outputs[r * cases + c].fma(weight, border.q[j * cases + c]);
             }

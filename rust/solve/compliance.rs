@@ -74,6 +74,15 @@ pub(crate) struct Border {
     pub(crate) q: Vec<Cv>,
 }
 
+impl Border {
+    /// `value(k, l)` of slot j's mode k in every lane l, 0 where the slot has none.
+    #[inline(always)]
+    pub(crate) fn per_lane(&self, j: usize, value: impl Fn(usize, usize) -> f64) -> V {
+        let modes = &self.modes[j];
+        lanes(|l| if modes[l] == usize::MAX { 0.0 } else { value(modes[l], l) })
+    }
+}
+
 #[cfg(test)]
 thread_local! {
     /// Batches solved with bordered unknowns on this thread (tests check that the path ran).
@@ -492,10 +501,9 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
     let n = problem.n_modes();
     for j in 0..ws.border.count {
         let row = (m + j) * size;
-        let modes = &ws.border.modes[j];
         for c in 0..m {
             let phi = &problem.phi_attach_rows[c * n..(c + 1) * n];
-            a[row + c] = Cv { re: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { phi[modes[l]] }), im: [0.0; LANES] };
+            a[row + c] = Cv { re: ws.border.per_lane(j, |k, _| phi[k]), im: [0.0; LANES] };
         }
         for c in m..m + j {
             a[row + c] = Z;
@@ -642,11 +650,7 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
     y.iter_mut().for_each(|v| *v = Z);
     if with_u0 {
         for j in 0..ws.border.count {
-            let modes = &ws.border.modes[j];
-            y[(m + j) * W + 6] = Cv {
-                re: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { g[modes[l]].re[l] }),
-                im: lanes(|l| if modes[l] == usize::MAX { 0.0 } else { g[modes[l]].im[l] }),
-            };
+            y[(m + j) * W + 6] = Cv { re: ws.border.per_lane(j, |k, l| g[k].re[l]), im: ws.border.per_lane(j, |k, l| g[k].im[l]) };
         }
     }
     for (i, geo) in problem.mounts.iter().enumerate() {
