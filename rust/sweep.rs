@@ -271,8 +271,8 @@ mod tests {
     /// A thread's workspace, kept from one sweep for the next of the same sizes, carries nothing
     /// of the earlier problem: two problems of the same sizes (different shapes, frequencies,
     /// damping, mounts) solved in turn on one thread each equal the dense factorisation of eq. 25,
-    /// through resonances (the scalar kernel's kept buffers too), and only other sizes make a new
-    /// workspace.
+    /// through a resonance (the bordered form's kept buffers too), and only other sizes make a
+    /// new workspace.
     #[test]
     fn kept_workspace_serves_the_next_problem_of_the_same_sizes() {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
