@@ -92,8 +92,8 @@ fn advise_huge_pages(address: usize, bytes: usize) {
         let start = address.next_multiple_of(HUGE);
         let end = (address + bytes) / HUGE * HUGE;
         if end > start {
-            // SAFETY: the range lies inside the allocation of v; madvise only changes how the
-            // kernel backs those pages (an error leaves them as they were).
+            // SAFETY: the range lies inside the allocation at `address`; madvise only changes how
+            // the kernel backs those pages (an error leaves them as they were).
             unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
         }
     }

@@ -92,7 +92,7 @@ impl Cv {
         }
     }
 
-    /// 1/z per lane. With AVX-512 without a division (see [`lane512::inv`]): NaN where |z|²
+    /// 1/z per lane. With AVX-512 without a division (see [`lane512::inverse`]): NaN where |z|²
     /// is 0 or overflows (a division gives 0 for the latter); the callers' checks of the pivots
     /// and of the results' finiteness send such lanes to the slower paths.
     #[inline(always)]
@@ -164,13 +164,13 @@ pub(crate) mod lane512 {
     }
 
     /// 1/z = z̄ / |z|², the reciprocal of |z|² from the 14-bit estimate refined by two Newton
-    /// steps (relative error ≈ 2⁻⁵⁶ before rounding, as in `resonant_lanes_avx512`): a division
-    /// has a 16-cycle throughput per register, and a batch of the compliance form has ~24 of them.
-    /// NaN where |z|² is 0 or infinite (or 1/|z|² overflows).
+    /// steps (relative error ≈ 2⁻⁵⁶ before rounding, within an ulp or two of the division)
+    /// instead of a division, whose throughput is 16 cycles per register (Δ⁻¹ has one per mode,
+    /// a batch of the compliance form ~24 more). NaN where |z|² is 0 or infinite (or 1/|z|²
+    /// overflows).
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn inv(z: &Cv) -> Cv {
-        let (re, im) = load(z);
+    pub(crate) unsafe fn inverse((re, im): C) -> C {
         let d = _mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im));
         let one = _mm512_set1_pd(1.0);
         let mut r = _mm512_rcp14_pd(d);
@@ -178,8 +178,15 @@ pub(crate) mod lane512 {
             // r ← r + r(1 − d r)
             r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
         }
+        (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r))
+    }
+
+    /// [`inverse`] of a lane complex in memory.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn inv(z: &Cv) -> Cv {
         let mut out = super::Z;
-        store(&mut out, (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r)));
+        store(&mut out, inverse(load(z)));
         out
     }
 
@@ -716,10 +723,9 @@ pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: 
     resonant
 }
 
-/// [`resonant_lanes`] with AVX-512: `1/|Δ|²` from the 14-bit reciprocal estimate refined by
-/// two Newton steps (relative error ≈ 2⁻⁵⁶ before rounding, i.e. within an ulp or two of the
-/// division) instead of a division, whose 16-cycle throughput per register was most of this
-/// loop. A lane with Δ = 0 gets a NaN here, but it is marked resonant and solved elsewhere.
+/// [`resonant_lanes`] with AVX-512: Δ⁻¹ by [`lane512::inverse`], without a division (the
+/// divisions were most of this loop). A lane with Δ = 0 gets a NaN here, but it is marked
+/// resonant and solved elsewhere.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -730,7 +736,6 @@ unsafe fn resonant_lanes_avx512(problem: &Problem, beta: &[f64], omega: &V, tau_
     let w = _mm512_loadu_pd(omega.as_ptr());
     let w2 = _mm512_mul_pd(w, w);
     let tau = _mm512_loadu_pd(tau_scale.as_ptr());
-    let one = _mm512_set1_pd(1.0);
     let zero = _mm512_setzero_pd();
     let mut resonant: __mmask8 = 0;
     for (k, out) in inv[..n].iter_mut().enumerate() {
@@ -741,14 +746,7 @@ unsafe fn resonant_lanes_avx512(problem: &Problem, beta: &[f64], omega: &V, tau_
         let size1 = _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
         let limit = _mm512_mul_pd(tau, _mm512_set1_pd(problem.attach_weight[k]));
         resonant |= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(size1, limit) | _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(size1, zero);
-        let d = _mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im));
-        let mut r = _mm512_rcp14_pd(d);
-        for _ in 0..2 {
-            // r ← r + r(1 − d r)
-            r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
-        }
-        _mm512_storeu_pd(out.re.as_mut_ptr(), _mm512_mul_pd(re, r));
-        _mm512_storeu_pd(out.im.as_mut_ptr(), _mm512_mul_pd(_mm512_sub_pd(zero, im), r));
+        lane512::store(out, lane512::inverse((re, im)));
     }
     std::array::from_fn(|l| resonant & (1 << l) != 0)
 }
