@@ -536,6 +536,8 @@ fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], piv
     for i in 0..m {
         diagonal[i] = a[i * m + i].norm1();
     }
+    // The AVX-512 step hands back the next pivot's inverse, formed as soon as that pivot is.
+    let mut next_inv: Option<Cv> = None;
     for k in 0..m {
         let d = a[k * m + k];
         let size = d.norm1();
@@ -543,13 +545,13 @@ fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], piv
             return false;
         }
         pivot_size[k] = size;
-        let inv_d = d.inv();
+        let inv_d = next_inv.take().unwrap_or_else(|| d.inv());
         inv_pivots[k] = inv_d;
         #[cfg(target_arch = "x86_64")]
         if crate::kernels::avx512() {
             assert!(a.len() >= m * m);
             // SAFETY: simd_level() only reports features the CPU has; length checked above.
-            unsafe { ldl_step_avx512(a, m, k, inv_d) };
+            next_inv = unsafe { ldl_step_avx512(a, m, k, inv_d) };
             continue;
         }
         // Rows from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
@@ -585,14 +587,30 @@ fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], piv
 }
 
 /// Step k of [`ldl_in_place`] with AVX-512 (fused multiply-adds): column k scaled into L and
-/// the trailing lower triangle updated, rows from the bottom up as there. `a.len() ≥ m²`.
+/// the trailing lower triangle updated; returns the inverse of the next pivot (`None` after
+/// the last column). `a.len() ≥ m²`.
+///
+/// Row k + 1's diagonal, the next pivot, is updated first and inverted at once, so that the
+/// reciprocal's latency overlaps the other rows' updates instead of delaying the next step;
+/// its L entry is stored last, since the rows below still read the unscaled value. The other
+/// rows run from the bottom up, as in [`ldl_in_place`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) {
-    use lane512::{load, mul, store, sub_mul};
+unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) -> Option<Cv> {
+    use lane512::{inverse, load, mul, store, sub_mul};
+    if k + 1 >= m {
+        return None;
+    }
     let d = load(&inv_d);
-    for i in (k + 1..m).rev() {
+    let next = k + 1;
+    let w_next = load(&a[next * m + k]);
+    let l_next = mul(w_next, d);
+    let pivot = sub_mul(load(&a[next * m + next]), l_next, w_next);
+    store(&mut a[next * m + next], pivot);
+    let mut next_inv = Z;
+    store(&mut next_inv, inverse(pivot));
+    for i in (k + 2..m).rev() {
         // Row i (j ≤ i) and the rows above it (j < i) are disjoint parts of a.
         let (upper, row_i) = a.split_at_mut(i * m);
         let w = load(&row_i[k]);
@@ -605,6 +623,8 @@ unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) {
         store(&mut row_i[i], diagonal);
         store(&mut row_i[k], l);
     }
+    store(&mut a[next * m + k], l_next);
+    Some(next_inv)
 }
 
 /// Solves `L D Lᵀ x = b` in place for `nrhs` right-hand sides (`b` row-major m × nrhs), from
