@@ -171,14 +171,21 @@ pub(crate) mod lane512 {
     #[target_feature(enable = "avx512f")]
     #[inline]
     pub(crate) unsafe fn inverse((re, im): C) -> C {
-        let d = _mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im));
+        let r = reciprocal(_mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im)));
+        (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r))
+    }
+
+    /// 1/d of [`inverse`]: the 14-bit estimate and two Newton steps.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn reciprocal(d: __m512d) -> __m512d {
         let one = _mm512_set1_pd(1.0);
         let mut r = _mm512_rcp14_pd(d);
         for _ in 0..2 {
             // r ← r + r(1 − d r)
             r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
         }
-        (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r))
+        r
     }
 
     /// [`inverse`] of a lane complex in memory.
@@ -702,13 +709,19 @@ pub(crate) fn inverse_impedances(problem: &Problem, beta: &[f64], omega: &V, sca
 /// As [`inverse_impedances`], returning which lanes have a mode near resonance.
 #[inline(always)]
 pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv]) -> [bool; LANES] {
-    let w2 = lanes(|l| omega[l] * omega[l]);
     let tau_scale = lanes(|l| NEAR_RESONANCE * scale[l]);
     #[cfg(target_arch = "x86_64")]
     if crate::kernels::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
         return unsafe { resonant_lanes_avx512(problem, beta, omega, &tau_scale, inv) };
     }
+    resonant_lanes_portable(problem, beta, omega, &tau_scale, inv)
+}
+
+/// [`resonant_lanes`] without the vector kernel (`tau_scale` = τ‖k‖ per lane).
+#[inline(always)]
+fn resonant_lanes_portable(problem: &Problem, beta: &[f64], omega: &V, tau_scale: &V, inv: &mut [Cv]) -> [bool; LANES] {
+    let w2 = lanes(|l| omega[l] * omega[l]);
     let mut resonant = [false; LANES];
     for k in 0..problem.n_modes() {
         lane_loop();
@@ -723,9 +736,16 @@ pub(crate) fn resonant_lanes(problem: &Problem, beta: &[f64], omega: &V, scale: 
     resonant
 }
 
-/// [`resonant_lanes`] with AVX-512: Δ⁻¹ by [`lane512::inverse`], without a division (the
-/// divisions were most of this loop). A lane with Δ = 0 gets a NaN here, but it is marked
-/// resonant and solved elsewhere.
+/// [`resonant_lanes`] with AVX-512: Δ⁻¹ = Δ̄/|Δ|² with 1/|Δ|² by [`lane512::reciprocal`],
+/// without a division (the divisions were most of this loop). A lane with Δ = 0 gets a NaN
+/// here, but it is marked resonant and solved elsewhere.
+///
+/// The loop tests only |Δ|₂² ≤ 2 (τ w_k)², which holds wherever the test of
+/// [`resonant_lanes`], |Δ|₁ ≤ τ w_k, does (|Δ|₂ ≤ |Δ|₁; the factor 2 covers rounding) and
+/// reuses the |Δ|² of the reciprocal: five fewer operations per mode on the two ports that
+/// execute 512-bit arithmetic, which bound this loop. Only where it holds somewhere, rarely,
+/// does a second pass apply the exact test. [`TINY_LIMIT2`] is added to the squared limit, so
+/// that subnormal rounding cannot hide a mode the exact test would find.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -735,21 +755,46 @@ unsafe fn resonant_lanes_avx512(problem: &Problem, beta: &[f64], omega: &V, tau_
     assert!(beta.len() >= n && inv.len() >= n && problem.attach_weight.len() >= n);
     let w = _mm512_loadu_pd(omega.as_ptr());
     let w2 = _mm512_mul_pd(w, w);
+    let minus_w = _mm512_sub_pd(_mm512_setzero_pd(), w);
     let tau = _mm512_loadu_pd(tau_scale.as_ptr());
+    let tau_sqrt2 = _mm512_mul_pd(_mm512_set1_pd(std::f64::consts::SQRT_2), tau);
+    let tiny = _mm512_set1_pd(TINY_LIMIT2);
+    let mut maybe: __mmask8 = 0;
+    for (k, out) in inv[..n].iter_mut().enumerate() {
+        // ω_k² rounded as the scalar test rounds it (no fused multiply-subtract): near a
+        // resonance Δ is a difference of close values, and both tests must see the same one.
+        let wk = _mm512_set1_pd(problem.omega_modes[k]);
+        let re = _mm512_sub_pd(_mm512_mul_pd(wk, wk), w2);
+        // −Im Δ: the imaginary part of Δ̄, so that no negation is needed below.
+        let minus_im = _mm512_mul_pd(minus_w, _mm512_set1_pd(beta[k]));
+        let size2 = _mm512_fmadd_pd(re, re, _mm512_mul_pd(minus_im, minus_im));
+        let limit = _mm512_mul_pd(tau_sqrt2, _mm512_set1_pd(problem.attach_weight[k]));
+        let limit2 = _mm512_fmadd_pd(limit, limit, tiny);
+        maybe |= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(size2, limit2);
+        let r = lane512::reciprocal(size2);
+        lane512::store(out, (_mm512_mul_pd(re, r), _mm512_mul_pd(minus_im, r)));
+    }
+    if maybe == 0 {
+        return [false; LANES];
+    }
+    // |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0 (as chassis::near_resonance).
     let zero = _mm512_setzero_pd();
     let mut resonant: __mmask8 = 0;
-    for (k, out) in inv[..n].iter_mut().enumerate() {
+    for k in 0..n {
         let wk = problem.omega_modes[k];
         let re = _mm512_sub_pd(_mm512_set1_pd(wk * wk), w2);
         let im = _mm512_mul_pd(w, _mm512_set1_pd(beta[k]));
-        // |Δ|₁ ≤ τ·‖k‖·Σφ², or Δ = 0 (as chassis::near_resonance).
         let size1 = _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
         let limit = _mm512_mul_pd(tau, _mm512_set1_pd(problem.attach_weight[k]));
         resonant |= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(size1, limit) | _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(size1, zero);
-        lane512::store(out, lane512::inverse((re, im)));
     }
     std::array::from_fn(|l| resonant & (1 << l) != 0)
 }
+
+/// The smallest squared limit the first pass of [`resonant_lanes_avx512`] compares with: far
+/// above the subnormals (so its factor 2 covers the rounding), far below any physical limit.
+#[cfg(target_arch = "x86_64")]
+const TINY_LIMIT2: f64 = 1e-250;
 
 /// The (6 + 3Nm) interface system of every lane into `a` (row-major):
 /// `[[K^p − ω² M^p, −K̂^pc], [−H K̂^cp, I + H K̂^cc]]`, H from its packed pairs.
@@ -1225,6 +1270,54 @@ unsafe fn store_transposed4(r: [core::arch::x86_64::__m512d; 8], rows: &mut [C64
 mod tests {
     use super::*;
     use crate::solve::test_support::{random_problem, Lcg};
+
+    /// The vector kernel's near-resonance test flags exactly the lanes the scalar test does, and
+    /// its Δ⁻¹ agrees, around the threshold (|Δ|₁ from 0 to twice the limit, exact resonances,
+    /// with and without damping) and with frequencies scaled down to the subnormal range, where
+    /// its first pass on |Δ|² must not miss what |Δ|₁ finds.
+    #[test]
+    fn vector_near_resonance_test_flags_what_the_scalar_one_does() {
+        let mut rng = Lcg(11);
+        let (mut flagged, mut compared) = (0, 0);
+        for zeta in [0.0, 1e-3] {
+            let (base, _) = random_problem(7, 40, 3, false, zeta);
+            for s in [1.0, 1e-40, 1e-100, 1e-150, 1e-156, 1e-160] {
+                let mut problem = base.clone();
+                problem.omega_modes.iter_mut().for_each(|w| *w *= s);
+                let ModalDamping::Diagonal(beta) = &base.damping else { unreachable!() };
+                let beta: Vec<f64> = beta.iter().map(|b| b * s).collect();
+                for trial in 0..400 {
+                    let scale: V = std::array::from_fn(|_| rng.range(1e5, 1e7));
+                    let omega: V = std::array::from_fn(|l| {
+                        let wk = problem.omega_modes[(rng.uniform() * 40.0) as usize];
+                        if trial % 7 == 0 {
+                            return wk;
+                        }
+                        // ω_k² − ω² = x·τ‖k‖w_k·s², so |Δ|₁ ≈ |x| times the limit (scaled with s²).
+                        let limit = NEAR_RESONANCE * scale[l] * problem.attach_weight[0] * s * s;
+                        (wk * wk - rng.range(-2.0, 2.0) * limit).max(0.0).sqrt()
+                    });
+                    let scale = lanes(|l| scale[l] * s * s);
+                    let (mut fast, mut plain) = (vec![Z; 40], vec![Z; 40]);
+                    let got = resonant_lanes(&problem, &beta, &omega, &scale, &mut fast);
+                    let want = resonant_lanes_portable(&problem, &beta, &omega, &lanes(|l| NEAR_RESONANCE * scale[l]), &mut plain);
+                    assert_eq!(got, want, "zeta {zeta}, s {s:e}, omega {omega:?}");
+                    flagged += want.iter().filter(|&&r| r).count();
+                    for (a, b) in fast.iter().zip(&plain) {
+                        for l in (0..LANES).filter(|&l| !want[l]) {
+                            let (x, y) = (C64::new(a.re[l], a.im[l]), C64::new(b.re[l], b.im[l]));
+                            if y.norm().is_finite() && y.norm() < 1e300 {
+                                assert!((x - y).norm() <= 1e-14 * y.norm(), "zeta {zeta}, s {s:e}: Δ⁻¹ {x} against {y}");
+                                compared += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // Both outcomes occurred often, and Δ⁻¹ was compared in most lanes.
+        assert!(flagged > 1000 && compared > 100_000, "flagged {flagged}, compared {compared}");
+    }
 
     /// The lane write-back puts lane l of value i at row l, column i, for every width and count.
     #[test]
