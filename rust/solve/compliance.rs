@@ -217,7 +217,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     let z = &mut cw.system;
     powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, z);
     if with_u0 {
-        schur_load(&cw.y, &cw.scaled, size, b);
+        schur_load(&cw.y, &cw.inv_pivots, size, b);
     }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
@@ -347,7 +347,7 @@ fn border_modes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut
 }
 
 /// `z = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
-/// (m × W) receives D⁻¹ Y, which [`schur_load`] reads.
+/// (m × W) is scratch for D⁻¹ Y (the AVX-512 kernel forms it in registers instead).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, scaled: &mut [Cv], z: &mut [Cv]) {
@@ -358,24 +358,24 @@ fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots
             z[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
         }
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::avx512() {
+        // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
+        unsafe {
+            schur_row_avx512::<0>(y, inv_pivots, m, z);
+            schur_row_avx512::<1>(y, inv_pivots, m, z);
+            schur_row_avx512::<2>(y, inv_pivots, m, z);
+            schur_row_avx512::<3>(y, inv_pivots, m, z);
+            schur_row_avx512::<4>(y, inv_pivots, m, z);
+            schur_row_avx512::<5>(y, inv_pivots, m, z);
+        }
+        return;
+    }
     for k in 0..m {
         for c in 0..W {
             lane_loop();
             scaled[k * W + c] = y[k * W + c].mul(inv_pivots[k]);
         }
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::kernels::avx512() {
-        // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
-        unsafe {
-            schur_row_avx512::<0>(y, scaled, m, z);
-            schur_row_avx512::<1>(y, scaled, m, z);
-            schur_row_avx512::<2>(y, scaled, m, z);
-            schur_row_avx512::<3>(y, scaled, m, z);
-            schur_row_avx512::<4>(y, scaled, m, z);
-            schur_row_avx512::<5>(y, scaled, m, z);
-        }
-        return;
     }
     for k in 0..m {
         let (row, scaled) = (&y[k * W..(k + 1) * W], &scaled[k * W..(k + 1) * W]);
@@ -389,32 +389,34 @@ fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots
 }
 
 /// `b[..6] += Y_Tᵀ D⁻¹ Y_u0`, the chassis load's share of the powertrain right-hand side (one
-/// load case), from the `scaled` = D⁻¹ Y of [`powertrain_system`].
+/// load case; D⁻¹ = `inv_pivots`).
 #[inline(always)]
-fn schur_load(y: &[Cv], scaled: &[Cv], m: usize, b: &mut [Cv]) {
-    assert!(y.len() >= m * W && scaled.len() >= m * W && b.len() >= 6);
+fn schur_load(y: &[Cv], inv_pivots: &[Cv], m: usize, b: &mut [Cv]) {
+    assert!(y.len() >= m * W && inv_pivots.len() >= m && b.len() >= 6);
     for k in 0..m {
+        let scaled = y[k * W + 6].mul(inv_pivots[k]);
         for r in 0..6 {
             lane_loop();
-            b[r].fma(y[k * W + r], scaled[k * W + 6]);
+            b[r].fma(y[k * W + r], scaled);
         }
     }
 }
 
 /// Row R of [`powertrain_system`] with AVX-512: the R + 1 sums of the row in registers over k,
-/// with fused multiply-adds (the lane code, which Rust never fuses, kept them in memory).
+/// with fused multiply-adds (the lane code, which Rust never fuses, kept them in memory), and
+/// D⁻¹ Y's entry formed in registers too (a pass through memory before).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], scaled: &[Cv], m: usize, z: &mut [Cv]) {
-    use lane512::{add_mul, load, store, C};
+unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, z: &mut [Cv]) {
+    use lane512::{add_mul, load, mul, store, C};
     let zero = core::arch::x86_64::_mm512_setzero_pd();
     let mut acc: [C; 6] = [(zero, zero); 6];
     for c in 0..=R {
         acc[c] = load(&z[R * 6 + c]);
     }
     for k in 0..m {
-        let s = load(&scaled[k * W + R]);
+        let s = mul(load(&y[k * W + R]), load(&inv_pivots[k]));
         for c in 0..=R {
             acc[c] = add_mul(acc[c], s, load(&y[k * W + c]));
         }
