@@ -757,7 +757,13 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
     if crate::kernels::avx512() {
         assert!(l.len() >= size * size && y.len() >= size * W);
         // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-        unsafe { forward_substitute_avx512(l, size, y) };
+        unsafe {
+            if with_u0 {
+                forward_substitute_avx512::<W>(l, size, y);
+            } else {
+                forward_substitute_avx512::<6>(l, size, y);
+            }
+        }
         return;
     }
     for k in 0..size {
@@ -865,15 +871,16 @@ unsafe fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mu
 }
 
 /// The substitution of [`forward_substitute`] with AVX-512, row by row ("left-looking":
-/// `y_i = y_i − Σ_{k<i} L_ik y_k`, the 7 columns of row i in registers, fused multiply-adds).
-/// The u0 column is carried along even when it is zero. Callers check the lengths.
+/// `y_i = y_i − Σ_{k<i} L_ik y_k`, the first `COLUMNS` columns of row i in registers, fused
+/// multiply-adds): 6 without a chassis load, whose u0 column is then zero and unread (a
+/// seventh of the work). Callers check the lengths.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn forward_substitute_avx512(l: &[Cv], m: usize, y: &mut [Cv]) {
+unsafe fn forward_substitute_avx512<const COLUMNS: usize>(l: &[Cv], m: usize, y: &mut [Cv]) {
     use lane512::{load, store, sub_mul};
     for i in 1..m {
-        let mut acc: [lane512::C; W] = std::array::from_fn(|c| load(&y[i * W + c]));
+        let mut acc: [lane512::C; COLUMNS] = std::array::from_fn(|c| load(&y[i * W + c]));
         for k in 0..i {
             let l_ik = load(&l[i * m + k]);
             for (c, acc_c) in acc.iter_mut().enumerate() {
