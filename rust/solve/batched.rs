@@ -791,8 +791,8 @@ unsafe fn resonant_lanes_avx512(problem: &Problem, beta: &[f64], omega: &V, tau_
     std::array::from_fn(|l| resonant & (1 << l) != 0)
 }
 
-/// The smallest squared limit the first pass of [`resonant_lanes_avx512`] compares with: far
-/// above the subnormals (so its factor 2 covers the rounding), far below any physical limit.
+/// Added to the squared limits of the first pass of [`resonant_lanes_avx512`]: far above the
+/// subnormals (so that its factor 2 covers the rounding), far below any physical limit.
 #[cfg(target_arch = "x86_64")]
 const TINY_LIMIT2: f64 = 1e-250;
 
@@ -1289,12 +1289,13 @@ mod tests {
                 for trial in 0..400 {
                     let scale: V = std::array::from_fn(|_| rng.range(1e5, 1e7));
                     let omega: V = std::array::from_fn(|l| {
-                        let wk = problem.omega_modes[(rng.uniform() * 40.0) as usize];
+                        let k = (rng.uniform() * 40.0) as usize;
+                        let wk = problem.omega_modes[k];
                         if trial % 7 == 0 {
                             return wk;
                         }
-                        // ω_k² − ω² = x·τ‖k‖w_k·s², so |Δ|₁ ≈ |x| times the limit (scaled with s²).
-                        let limit = NEAR_RESONANCE * scale[l] * problem.attach_weight[0] * s * s;
+                        // ω_k² − ω² = x·τ‖k‖w_k·s², so |Δ|₁ ≈ |x| times mode k's limit (scaled with s²).
+                        let limit = NEAR_RESONANCE * scale[l] * problem.attach_weight[k] * s * s;
                         (wk * wk - rng.range(-2.0, 2.0) * limit).max(0.0).sqrt()
                     });
                     let scale = lanes(|l| scale[l] * s * s);
