@@ -597,11 +597,20 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
 /// scratch.
 #[inline(always)]
 fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::avx512() {
+        // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
+        return unsafe { ldl_in_place_avx512(a, m, plain, inv_pivots, pivot_size, diagonal) };
+    }
+    ldl_in_place_portable(a, m, plain, inv_pivots, pivot_size, diagonal)
+}
+
+/// [`ldl_in_place`] without the vector kernels.
+#[inline(always)]
+fn ldl_in_place_portable(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
     for i in 0..m {
         diagonal[i] = a[i * m + i].norm1();
     }
-    // The AVX-512 step hands back the next pivot's inverse, formed as soon as that pivot is.
-    let mut next_inv: Option<Cv> = None;
     for k in 0..m {
         let d = a[k * m + k];
         let size = d.norm1();
@@ -609,15 +618,8 @@ fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], piv
             return false;
         }
         pivot_size[k] = size;
-        let inv_d = next_inv.take().unwrap_or_else(|| d.inv());
+        let inv_d = d.inv();
         inv_pivots[k] = inv_d;
-        #[cfg(target_arch = "x86_64")]
-        if crate::kernels::avx512() {
-            assert!(a.len() >= m * m);
-            // SAFETY: simd_level() only reports features the CPU has; length checked above.
-            next_inv = unsafe { ldl_step_avx512(a, m, k, inv_d) };
-            continue;
-        }
         // Rows from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
         // i's update needs are still in place when it runs.
         for i in (k + 1..m).rev() {
@@ -648,6 +650,53 @@ fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], piv
         }
     }
     true
+}
+
+/// [`ldl_in_place`] with AVX-512: the pivot tests as lane masks, without a branch per column
+/// (`false` at the end if one failed), and the growth test in registers. `pivot_size` and
+/// `limits` are m-long scratch (the latter for GROWTH_LIMIT |A_ii|, read before the factors
+/// overwrite the diagonal).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], limits: &mut [V]) -> bool {
+    use core::arch::x86_64::*;
+    use lane512::{inverse, load};
+    assert!(a.len() >= m * m && inv_pivots.len() >= m && pivot_size.len() >= m && limits.len() >= plain.min(m));
+    let norm1 = |(re, im): lane512::C| _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
+    let (zero, infinity, growth) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(GROWTH_LIMIT));
+    for (i, limit) in limits.iter_mut().enumerate().take(plain.min(m)) {
+        _mm512_storeu_pd(limit.as_mut_ptr(), _mm512_mul_pd(growth, norm1(load(&a[i * m + i]))));
+    }
+    let mut valid: __mmask8 = 0xff;
+    let mut next_inv: Option<Cv> = None;
+    for k in 0..m {
+        let size = norm1(load(&a[k * m + k]));
+        valid &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(size, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(size, infinity);
+        _mm512_storeu_pd(pivot_size[k].as_mut_ptr(), size);
+        let inv_d = match next_inv.take() {
+            Some(inv) => inv,
+            None => {
+                let mut inv = Z;
+                lane512::store(&mut inv, inverse(load(&a[k * m + k])));
+                inv
+            }
+        };
+        inv_pivots[k] = inv_d;
+        next_inv = ldl_step_avx512(a, m, k, inv_d);
+    }
+    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against GROWTH_LIMIT |A_ii| (|d_i| in the bordered rows).
+    for i in 0..m {
+        let own = _mm512_loadu_pd(pivot_size[i].as_ptr());
+        let mut s = own;
+        for k in 0..i {
+            let x = norm1(load(&a[i * m + k]));
+            s = _mm512_add_pd(s, _mm512_mul_pd(_mm512_mul_pd(x, x), _mm512_loadu_pd(pivot_size[k].as_ptr())));
+        }
+        let limit = if i < plain { _mm512_loadu_pd(limits[i].as_ptr()) } else { _mm512_mul_pd(growth, own) };
+        valid &= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(s, limit);
+    }
+    valid == 0xff
 }
 
 /// Step k of [`ldl_in_place`] with AVX-512 (fused multiply-adds): column k scaled into L and
@@ -901,6 +950,77 @@ mod tests {
     use crate::solve::Method;
     use crate::sweep::{frequency_response_with, SweepOutput};
     use crate::C64;
+
+    /// The AVX-512 L D Lᵀ (masks instead of a branch per column, the growth test in registers)
+    /// gives the portable factors and declines the same lanes: random damped complex symmetric
+    /// matrices (with and without bordered rows, whose growth is judged against their own
+    /// pivot), one lane with a vanishing pivot, one whose factors grow past the limit. The
+    /// factors are also checked against A itself (L D Lᵀ = A).
+    #[test]
+    fn vector_ldl_matches_the_portable_factors_and_declines_the_same_lanes() {
+        use super::{ldl_in_place, ldl_in_place_portable, Cv, LANES, V, Z};
+        use crate::solve::test_support::Lcg;
+        let mut rng = Lcg(5);
+        for (m, plain) in [(6, 6), (9, 9), (13, 9), (36, 36)] {
+            for case in 0..4 {
+                // Diagonally weighted, imaginary part positive definite-ish: no growth, except as
+                // broken on purpose below.
+                let mut a = vec![Z; m * m];
+                for i in 0..m {
+                    for j in 0..=i {
+                        let (re, im): (V, V) = (std::array::from_fn(|_| rng.range(-1.0, 1.0)), std::array::from_fn(|_| rng.range(-0.3, 0.3)));
+                        a[i * m + j] = Cv { re, im };
+                    }
+                    let d = &mut a[i * m + i];
+                    for l in 0..LANES {
+                        d.re[l] += if i < plain { 2.0 * m as f64 } else { -0.5 };
+                        d.im[l] += 1.0;
+                    }
+                }
+                let broken = match case {
+                    1 => {
+                        // Lane 3: the first pivot is zero.
+                        a[0].re[3] = 0.0;
+                        a[0].im[3] = 0.0;
+                        Some(3)
+                    }
+                    2 => {
+                        // Lane 5: a tiny first pivot, so that L's first column is huge.
+                        a[0].re[5] = 1e-9;
+                        a[0].im[5] = 0.0;
+                        Some(5)
+                    }
+                    _ => None,
+                };
+                let a0 = a.clone();
+                let (mut fast, mut plain_a) = (a.clone(), a.clone());
+                let mut scratch = || (vec![Z; m], vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
+                let (mut inv_f, mut size_f, mut diag_f) = scratch();
+                let (mut inv_p, mut size_p, mut diag_p) = scratch();
+                let ok_fast = ldl_in_place(&mut fast, m, plain, &mut inv_f, &mut size_f, &mut diag_f);
+                let ok_plain = ldl_in_place_portable(&mut plain_a, m, plain, &mut inv_p, &mut size_p, &mut diag_p);
+                assert_eq!(ok_fast, ok_plain, "m {m}, case {case}");
+                assert_eq!(ok_fast, broken.is_none(), "m {m}, case {case}: the broken lane must be declined");
+                if !ok_fast {
+                    continue;
+                }
+                for l in 0..LANES {
+                    let at = |x: &Cv| C64::new(x.re[l], x.im[l]);
+                    let lower = |f: &[Cv], i: usize, k: usize| if i == k { C64::new(1.0, 0.0) } else { at(&f[i * m + k]) };
+                    for i in 0..m {
+                        for j in 0..=i {
+                            let (fi, pi) = (at(&fast[i * m + j]), at(&plain_a[i * m + j]));
+                            assert!((fi - pi).norm() <= 1e-13 * (1.0 + pi.norm()), "m {m}, lane {l}: factor ({i}, {j}) {fi} against {pi}");
+                            // (L D Lᵀ)_ij from the AVX-512 factors against the original A.
+                            let s: C64 = (0..=j).map(|k| lower(&fast, i, k) * lower(&fast, j, k) / at(&inv_f[k])).sum();
+                            let want = at(&a0[i * m + j]);
+                            assert!((s - want).norm() <= 1e-12 * (1.0 + want.norm()), "m {m}, lane {l}: (L D Lᵀ)({i}, {j}) {s} against {want}");
+                        }
+                    }
+                }
+            }
+        }
+    }
 
     fn max_rel(a: &[C64], b: &[C64]) -> f64 {
         assert_eq!(a.len(), b.len());
