@@ -994,7 +994,7 @@ mod tests {
                 };
                 let a0 = a.clone();
                 let (mut fast, mut plain_a) = (a.clone(), a.clone());
-                let mut scratch = || (vec![Z; m], vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
+                let scratch = || (vec![Z; m], vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
                 let (mut inv_f, mut size_f, mut diag_f) = scratch();
                 let (mut inv_p, mut size_p, mut diag_p) = scratch();
                 let ok_fast = ldl_in_place(&mut fast, m, plain, &mut inv_f, &mut size_f, &mut diag_f);
