@@ -483,7 +483,7 @@ fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANE
 
 /// [`compliances`] for properties given once for all frequencies, with AVX-512: every value in
 /// registers (the lane arrays of the portable code went through memory: 80 TSC cycles per
-/// frequency for the three mounts of the benchmark, 31 now). The same operations in the same
+/// frequency for the three mounts of the benchmark, 39 now). The same operations in the same
 /// order as the portable code (no fused multiply-adds), so that properties given once and given
 /// per frequency give the same bits.
 #[cfg(target_arch = "x86_64")]
@@ -669,21 +669,19 @@ unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: 
         _mm512_storeu_pd(limit.as_mut_ptr(), _mm512_mul_pd(growth, norm1(load(&a[i * m + i]))));
     }
     let mut valid: __mmask8 = 0xff;
-    let mut next_inv: Option<Cv> = None;
+    // Each step hands back the next pivot's inverse; the first one is formed here.
+    let mut inv_d = Z;
+    if m > 0 {
+        lane512::store(&mut inv_d, inverse(load(&a[0])));
+    }
     for k in 0..m {
         let size = norm1(load(&a[k * m + k]));
         valid &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(size, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(size, infinity);
         _mm512_storeu_pd(pivot_size[k].as_mut_ptr(), size);
-        let inv_d = match next_inv.take() {
-            Some(inv) => inv,
-            None => {
-                let mut inv = Z;
-                lane512::store(&mut inv, inverse(load(&a[k * m + k])));
-                inv
-            }
-        };
         inv_pivots[k] = inv_d;
-        next_inv = ldl_step_avx512(a, m, k, inv_d);
+        if let Some(next) = ldl_step_avx512(a, m, k, inv_d) {
+            inv_d = next;
+        }
     }
     // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against GROWTH_LIMIT |A_ii| (|d_i| in the bordered rows).
     for i in 0..m {
