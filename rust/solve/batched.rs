@@ -1388,6 +1388,24 @@ mod tests {
                 // Nothing beyond the batch's rows.
                 assert!(rows[count * n..].iter().all(|z| z.re.is_nan()));
             }
+            // A non-finite q shows in what the caller checks (the sum of q, the outputs): an
+            // infinite Δ⁻¹ in lane 0 of the last mode, whose output weights are zero (0 · ∞ = NaN),
+            // and a NaN in lane 1 of mode 0.
+            let mut phi_output = problem.phi_output.clone();
+            for r in 0..outputs {
+                phi_output[(r, n - 1)] = 0.0;
+            }
+            let problem = problem.with_rows(phi_output, faer::Mat::zeros(0, n)).unwrap();
+            let mut bad = inv.clone();
+            bad[n - 1].re[0] = f64::INFINITY;
+            bad[0].im[1] = f64::NAN;
+            let mut rows = vec![C64::new(0.0, 0.0); LANES * n];
+            let mut y = vec![Z; outputs];
+            let check = unsafe { recover_modal_avx512(&problem, &forces, None, &bad, &mut y, &mut rows, LANES) };
+            for l in 0..LANES {
+                let flagged = !check[l].is_finite() || y.iter().any(|y| !(y.re[l] + y.im[l]).is_finite());
+                assert_eq!(flagged, l < 2, "n {n}, outputs {outputs}, lane {l}");
+            }
         }
     }
 
