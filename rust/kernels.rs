@@ -1,6 +1,6 @@
 //! Vector kernels of the frequency loop, written so that LLVM vectorises them (AXPYs over
 //! contiguous slices, fixed-width accumulators for dot products), and compiled for several
-//! instruction sets: [`dispatch!`] picks AVX-512 or AVX2+FMA at run time when the CPU has them,
+//! instruction sets: `dispatch!` picks AVX-512 or AVX2+FMA at run time when the CPU has them,
 //! so a wheel built for generic x86-64 still uses them.
 
 /// `y_re += a_re·x, y_im += a_im·x`: a complex scalar times a real vector.

@@ -3,7 +3,7 @@
 //!
 //! Equation numbers refer to the source paper; `METHOD.md` in the project's shared folder is
 //! the binding statement of the conventions. The kernels know nothing of Python: the PyO3
-//! bindings live in [`python`] behind the `python` cargo feature, so `cargo test` runs natively.
+//! bindings live in `python` behind the `python` cargo feature, so `cargo test` runs natively.
 //!
 //! Data flow: [`problem::Problem`] holds the frequency-independent inputs (powertrain, mounts,
 //! the attachment/output/load rows of the modal basis, modal frequencies and damping);

@@ -34,17 +34,17 @@ pub struct Problem {
     /// Natural angular frequencies ω_k (rad/s).
     pub omega_modes: Vec<f64>,
     pub damping: ModalDamping,
-    /// Products Φ_a[a,k]·Φ_a[b,k] for a ≤ b: `H = Φ_a Δ⁻¹ Φ_aᵀ` (packed pairs) is then n
+    /// Products `Φ_a[a,k]·Φ_a[b,k]` for a ≤ b: `H = Φ_a Δ⁻¹ Φ_aᵀ` (packed pairs) is then n
     /// contiguous real-by-complex AXPYs.
     pub(crate) pairs: ModeProducts,
-    /// Products Φ_o[r,k]·Φ_a[a,k] (column r·3Nm + a), for the output receptance
+    /// Products `Φ_o[r,k]·Φ_a[a,k]` (column r·3Nm + a), for the output receptance
     /// `Φ_o Δ⁻¹ Φ_aᵀ` of the outputs-only sweep; empty beyond [`OUTPUT_PAIRS_MAX`] outputs.
     pub(crate) output_pairs: ModeProducts,
     /// Φ_a row-major (3·Nm × n), for AXPYs over the modes.
     pub(crate) phi_attach_rows: Vec<f64>,
     /// Φ_o row-major (k × n).
     pub(crate) phi_output_rows: Vec<f64>,
-    /// Σ_a Φ_a[a,k]², the attachment weight of each mode (near-resonance detection).
+    /// `Σ_a Φ_a[a,k]²`, the attachment weight of each mode (near-resonance detection).
     pub(crate) attach_weight: Vec<f64>,
 }
 

@@ -17,7 +17,7 @@
 //! of the general form (~1 100 and a per-lane pivot search).
 //!
 //! A mode whose Δ_k is too small to invert without cancellation (near resonance) stays an
-//! unknown: its q_k borders A (see [`factorise`]), up to [`BORDER_MAX`] such modes per lane;
+//! unknown: its q_k borders A (see `factorise`), up to `BORDER_MAX` such modes per lane;
 //! with more, those lanes go to the scalar kernel. (Before the bordered form, every frequency
 //! next to a resonance went there, at about nine batched frequencies' cost each: an undamped
 //! basis swept 1.6× slower.)

@@ -16,7 +16,7 @@
 //! small system, so the answer is exact there too.
 //!
 //! The O(n) loops are AXPYs and dots over the modes in separate real and imaginary arrays
-//! (Φ stays real), compiled for AVX-512 / AVX2 by [`crate::kernels::dispatch`].
+//! (Φ stays real), compiled for AVX-512 / AVX2 by `crate::kernels::dispatch!`.
 
 use crate::coupling::{modal_load, MountBlocks};
 use crate::error::{Error, Result};

@@ -12,7 +12,7 @@
 //! `[[K^p − ω² M^p, −K̂^pc], [−H K̂^cp, I + H K̂^cc]]`, assembled by the same code.
 //!
 //! A batch with a mode near resonance in any lane (where Δ⁻¹ would lose digits) or a negligible
-//! pivot goes to the scalar route of [`super::interface::spectral_radius_at`], which keeps such
+//! pivot goes to the scalar route of `interface::spectral_radius_at`, which keeps such
 //! modes as unknowns of the interface system (exact there too) or names the frequency.
 
 use nalgebra::Matrix6;
