@@ -69,7 +69,7 @@ pub(crate) struct Border {
     pub(crate) count: usize,
     /// `modes[j][l]`: the mode of slot j in lane l, `usize::MAX` for none.
     pub(crate) modes: [[usize; LANES]; BORDER_MAX],
-    delta: [Cv; BORDER_MAX],
+    pub(crate) delta: [Cv; BORDER_MAX],
     /// q of slot j, load case c at `q[j * cases + c]` (BORDER_MAX × cases).
     pub(crate) q: Vec<Cv>,
 }
@@ -313,7 +313,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
 /// same test as [`resonant_lanes`]), their Δ⁻¹ set to zero in `inv` so that H, u0 and the
 /// recovery of q leave them out; `false` (nothing changed) if some lane has more.
 #[inline(always)]
-fn border_modes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv], border: &mut Border) -> bool {
+pub(crate) fn border_modes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv], border: &mut Border) -> bool {
     let mut found = [0_usize; LANES];
     let mut modes = [[usize::MAX; LANES]; BORDER_MAX];
     for k in 0..problem.n_modes() {

@@ -11,9 +11,17 @@
 //! The blocks are those of the exact kernel's interface system
 //! `[[K^p − ω² M^p, −K̂^pc], [−H K̂^cp, I + H K̂^cc]]`, assembled by the same code.
 //!
-//! A batch with a mode near resonance in any lane (where Δ⁻¹ would lose digits) or a negligible
-//! pivot goes to the scalar route of `interface::spectral_radius_at`, which keeps such
-//! modes as unknowns of the interface system (exact there too) or names the frequency.
+//! Modes near resonance in a lane (where Δ⁻¹ would lose digits), up to
+//! [`BORDER_MAX`](crate::solve::compliance::BORDER_MAX) per lane, stay unknowns of the 3Nm solve,
+//! as in the scalar route: with H_R the receptance of the other modes and Φ_S their shapes,
+//!
+//! ```text
+//! [ I + H_R K̂^cc   −Φ_S ] [ Y ]   [ H_R K̂^cp  ]
+//! [ Φ_Sᵀ K̂^cc      Δ_S  ] [ s ] = [ Φ_Sᵀ K̂^cp ]
+//! ```
+//! (s = Δ_S⁻¹ Φ_Sᵀ (K̂^cp − K̂^cc Y), never formed). A lane with more such modes, or a batch with
+//! a negligible pivot, goes to the scalar route of `interface::spectral_radius_at`, which keeps
+//! them as unknowns too (exact there as well) or names the frequency.
 
 use nalgebra::Matrix6;
 
@@ -22,6 +30,7 @@ use crate::error::{Error, Result};
 use crate::kernels::dispatch;
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::batched::{assemble_system, resonant_lanes, lanes, lu_solve, mount_blocks, pair_sums, Cv, LaneMounts, LANES, V, Z};
+use crate::solve::compliance::{border_modes, Border, BORDER_MAX};
 use crate::solve::interface;
 
 /// Buffers reused across the batches of a chunk.
@@ -31,13 +40,22 @@ struct Workspace {
     h: Vec<Cv>,
     /// The (6 + 3Nm)² interface system.
     system: Vec<Cv>,
-    /// `I + H W` (3Nm × 3Nm) and `H K̂^cp` (3Nm × 6), then `(I + H W)⁻¹ H K̂^cp`.
+    /// `I + H W` (3Nm × 3Nm) and `H K̂^cp` (3Nm × 6), then `(I + H W)⁻¹ H K̂^cp`; with bordered
+    /// modes, the (3Nm + S)² system of the module doc and its 6 right-hand sides.
     interface: Vec<Cv>,
     rhs: Vec<Cv>,
+    /// The modes near resonance of the batch, kept as unknowns.
+    border: Border,
     /// `K^p − ω² M^p` and `K̂^pc (…)`, then AB (6 × 6 each).
     powertrain: Vec<Cv>,
     product: Vec<Cv>,
     inv_scale: Vec<V>,
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Frequencies this thread's batched ρ left to the scalar route (tests check the count).
+    static SCALAR_LANES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 dispatch!(pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> => chunk_body);
@@ -55,11 +73,12 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
         inv: vec![Z; n],
         h: vec![Z; problem.pairs.stride],
         system: vec![Z; size * size],
-        interface: vec![Z; m * m],
-        rhs: vec![Z; m * 6],
+        interface: vec![Z; (m + BORDER_MAX) * (m + BORDER_MAX)],
+        rhs: vec![Z; (m + BORDER_MAX) * 6],
+        border: Border::default(),
         powertrain: vec![Z; 36],
         product: vec![Z; 36],
-        inv_scale: vec![[0.0; LANES]; size],
+        inv_scale: vec![[0.0; LANES]; size.max(m + BORDER_MAX)],
     };
     // The scalar route's buffers, made on first need.
     let mut scalar: Option<interface::Workspace> = None;
@@ -72,6 +91,8 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
         let scalar_lanes = radius_batch(problem, beta, input, start + first, batch, &mut ws)?.unwrap_or([true; LANES]);
         for (l, rho) in batch.iter_mut().enumerate() {
             if scalar_lanes[l] {
+                #[cfg(test)]
+                SCALAR_LANES.with(|c| c.set(c.get() + 1));
                 let sws = scalar.get_or_insert_with(|| interface::Workspace::new(problem));
                 *rho = interface::spectral_radius_at(problem, beta, input, start + first + l, sws)?;
             }
@@ -99,7 +120,13 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         *r = false;
     }
     let any_resonant = resonant.iter().any(|&r| r);
-    if any_resonant {
+    ws.border.count = 0;
+    if any_resonant && border_modes(problem, beta, &omega, &mount_scale, &mut ws.inv, &mut ws.border) {
+        // Every lane runs, the modes near resonance as unknowns (their Δ⁻¹ is now 0 in ws.inv).
+        resonant = [false; LANES];
+        #[cfg(test)]
+        crate::solve::compliance::BORDERED.with(|b| b.set(b.get() + 1));
+    } else if any_resonant {
         // Resonant lanes borrow a clean lane's frequency, the batch runs, the scalar route
         // takes them afterwards.
         let Some(clean) = (0..count).find(|&l| !resonant[l]) else { return Ok(None) };
@@ -118,16 +145,22 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
     let w2 = lanes(|l| omega[l] * omega[l]);
     assemble_system(problem, &w2, &ws.h, &ws.mounts, &mut ws.system);
     let s = &ws.system;
-    // (I + H W) Y = H K̂^cp: the lower blocks of the system (the lower-left one is −H K̂^cp).
+    // (I + H W) Y = H K̂^cp: the lower blocks of the system (the lower-left one is −H K̂^cp),
+    // bordered by the modes near resonance.
+    let bordered = ws.border.count;
+    let mm = m + bordered;
     for r in 0..m {
         for c in 0..m {
-            ws.interface[r * m + c] = s[(6 + r) * size + 6 + c];
+            ws.interface[r * mm + c] = s[(6 + r) * size + 6 + c];
         }
         for c in 0..6 {
             ws.rhs[r * 6 + c] = s[(6 + r) * size + c].neg();
         }
     }
-    if !lu_solve(&mut ws.interface, &mut ws.rhs, m, 6, &mut ws.inv_scale) {
+    if bordered > 0 {
+        border_rows(problem, &ws.mounts, &ws.border, m, &mut ws.interface, &mut ws.rhs);
+    }
+    if !lu_solve(&mut ws.interface, &mut ws.rhs, mm, 6, &mut ws.inv_scale) {
         return Ok(None);
     }
     // (K^p − ω² M^p) AB = K̂^pc Y, the upper blocks (the upper-right one is −K̂^pc).
@@ -184,6 +217,44 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         }
     }
     Ok(Some(resonant))
+}
+
+/// The border of the 3Nm solve (module doc), in `interface` ((3Nm + S)², row-major, the 3Nm × 3Nm
+/// block already there) and `rhs` (rows 3Nm.., 6 columns): the columns −Φ_S, and the rows
+/// [Φ_Sᵀ K̂^cc | Δ_S] with right-hand sides Φ_Sᵀ K̂^cp. A slot without a mode in some lane has
+/// zero shapes and Δ = −1 there: a decoupled unknown that solves to 0.
+fn border_rows(problem: &Problem, mounts: &LaneMounts, border: &Border, m: usize, interface: &mut [Cv], rhs: &mut [Cv]) {
+    let (n, count) = (problem.n_modes(), border.count);
+    let mm = m + count;
+    for j in 0..count {
+        let shape: Vec<V> = (0..m).map(|a| border.per_lane(j, |k, _| problem.phi_attach_rows[a * n + k])).collect();
+        for (a, phi) in shape.iter().enumerate() {
+            interface[a * mm + m + j] = Cv { re: lanes(|l| -phi[l]), im: [0.0; LANES] };
+        }
+        let row = m + j;
+        // K̂^cc is block diagonal (k_i per mount); (K̂^cp)[3i + d, c] = (T_iᵀ k_i)[c, d].
+        for (i, k) in mounts.kk.iter().enumerate() {
+            for d in 0..3 {
+                let mut v = Z;
+                for e in 0..3 {
+                    v.fma(Cv { re: shape[3 * i + e], im: [0.0; LANES] }, k[e][d]);
+                }
+                interface[row * mm + 3 * i + d] = v;
+            }
+        }
+        for c in 0..6 {
+            let mut v = Z;
+            for (i, kpc) in mounts.kpc.iter().enumerate() {
+                for d in 0..3 {
+                    v.fma(Cv { re: shape[3 * i + d], im: [0.0; LANES] }, kpc[c][d]);
+                }
+            }
+            rhs[row * 6 + c] = v;
+        }
+        for c in 0..count {
+            interface[row * mm + m + c] = if c == j { border.delta[j] } else { Z };
+        }
+    }
 }
 
 #[inline(always)]
@@ -432,6 +503,48 @@ mod tests {
             }
         }
     }
+    /// Modes near resonance stay unknowns of the batched solve: on fine grids around modes of an
+    /// undamped and a lightly damped chassis (exact resonances, 1e-9 and 1e-7 away) the batched
+    /// ρ equals the dense route's frequency by frequency and no frequency goes to the scalar
+    /// route; five modes at one frequency (more than the border takes) do, and agree too.
+    #[test]
+    fn near_resonant_modes_bordered_in_the_batched_radius_match_the_dense_route() {
+        for (mounts, zeta, clustered) in [(3, 0.0, false), (3, 1e-4, false), (5, 2e-3, false), (3, 0.0, true)] {
+            let (mut problem, props1) = random_problem(29, 31, mounts, false, zeta);
+            if clustered {
+                let w = problem.omega_modes[10];
+                problem.omega_modes[10..15].iter_mut().for_each(|x| *x = w);
+            }
+            let mut freqs = Vec::new();
+            for k in [3, 10, 20, 30] {
+                let fk = problem.omega_modes[k] / (2.0 * std::f64::consts::PI);
+                for rel in [-1e-3, -1e-5, -1e-7, -1e-9, 0.0, 1e-9, 1e-7, 1e-5, 1e-3] {
+                    freqs.push(fk * (1.0 + rel));
+                }
+            }
+            let f = freqs.len();
+            let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+            let fp = vec![crate::C64::default(); 6 * f];
+            let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
+            let mut got = vec![0.0; f];
+            let bordered = crate::solve::compliance::BORDERED.with(|b| b.get());
+            let scalar = SCALAR_LANES.with(|c| c.get());
+            spectral_radius_chunk(&problem, &input, 0, &mut got).unwrap();
+            let bordered = crate::solve::compliance::BORDERED.with(|b| b.get()) - bordered;
+            let scalar = SCALAR_LANES.with(|c| c.get()) - scalar;
+            for (j, &fr) in freqs.iter().enumerate() {
+                let want = coupling_matrices(&problem, &props1, fr).unwrap().spectral_radius;
+                assert!((got[j] - want).abs() <= 1e-10 * want, "{mounts} mounts, zeta {zeta}, {fr} Hz: {} vs {want}", got[j]);
+            }
+            assert!(bordered > 0, "zeta {zeta}: no bordered batch ran");
+            if clustered {
+                assert!(scalar > 0, "five modes at one frequency: expected the scalar route");
+            } else {
+                assert_eq!(scalar, 0, "zeta {zeta}: frequencies left to the scalar route");
+            }
+        }
+    }
+
     /// The lane-parallel QR gives the spectral radius of the scalar one on every lane, for random
     /// matrices and for lanes whose Hessenberg form splits (block diagonal, triangular, zero).
     #[test]
