@@ -24,13 +24,37 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import sweep  # noqa: E402
 
 
+def case_calls(model, freqs, outs):
+    """The four sweeps of the table whose memory is measured (target 6)."""
+    eye = np.eye(6)
+    return {"1 case, frequency_response": lambda: model.frequency_response(freqs, powertrain_load=sweep.LOAD,
+                                                                              outputs=outs),
+            "6 cases, load_cases": lambda: model.load_cases(freqs, eye, outputs=outs),
+            "1 case, outputs only": lambda: model.load_cases(freqs, sweep.LOAD[:, None], outputs=outs, modal=False),
+            "6 cases, outputs only": lambda: model.load_cases(freqs, eye, outputs=outs, modal=False)}
+
+
+def memory_results(n, nf):
+    """Target 6 for the four sweeps at n and nf frequencies (in a --memory-child process)."""
+    inp = sweep.build_inputs(n, nf)
+    model = sweep.setup_ptc(inp)
+    calls = case_calls(model, inp["freqs"], [inp["output"]])
+    return [sweep.memory_target("n = %d, %s" % (n, label), call, [inp["phi"], inp["modal_hz"], inp["freqs"]], nf)
+            for label, call in calls.items()]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[105, 270, 1000])
     ap.add_argument("--freqs", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.memory_child:
+        sweep.limit_blas_threads()
+        sweep.print_memory_results(memory_results(args.n[0], args.freqs))
+        return 0
     for line in sweep.machine_header():
         print(line)
     print("F = %d frequencies, 1 output DOF, best of %d repeats x %d rounds"
@@ -41,16 +65,8 @@ def main(argv=None):
         model = sweep.setup_ptc(inp)
         freqs, outs = inp["freqs"], [inp["output"]]
         eye = np.eye(6)
-
-        calls = {"1 case, frequency_response": lambda: model.frequency_response(freqs, powertrain_load=sweep.LOAD,
-                                                                                   outputs=outs),
-                 "6 cases, load_cases": lambda: model.load_cases(freqs, eye, outputs=outs),
-                 "1 case, outputs only": lambda: model.load_cases(freqs, sweep.LOAD[:, None], outputs=outs,
-                                                                  modal=False),
-                 "6 cases, outputs only": lambda: model.load_cases(freqs, eye, outputs=outs, modal=False)}
-        for label, call in calls.items():
-            mem.append(sweep.memory_target("n = %d, %s" % (n, label), call,
-                                           [inp["phi"], inp["modal_hz"], freqs, eye], args.freqs))
+        calls = case_calls(model, freqs, outs)
+        mem.extend(sweep.memory_in_fresh_process(__file__, ["--n", str(n), "--freqs", str(args.freqs)]))
 
         def one():
             r = calls["1 case, frequency_response"]()

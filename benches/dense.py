@@ -49,6 +49,18 @@ def setup_ptc_full(inp, beta):
     return ptc.CoupledModel(ptc.Powertrain(sweep.PT_MASS, sweep.PT_CG, sweep.PT_INERTIA), mounts, basis)
 
 
+def memory_results(n, nf):
+    """Target 6 for the full-β sweep at n and nf frequencies (in a --memory-child process)."""
+    inp = sweep.build_inputs(n, nf)
+    beta = full_beta(inp)
+    model = setup_ptc_full(inp, beta)
+
+    def ptc_response():
+        return model.frequency_response(inp["freqs"], powertrain_load=sweep.LOAD, outputs=[inp["output"]])
+    return [sweep.memory_target("n = %d, ptcoupling dense" % n, ptc_response,
+                                [inp["phi"], inp["modal_hz"], beta, inp["freqs"]], nf)]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[105, 270, 1000])
@@ -56,7 +68,12 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.memory_child:
+        sweep.limit_blas_threads()
+        sweep.print_memory_results(memory_results(args.n[0], args.freqs))
+        return 0
     threads = args.threads or sweep.usable_cores()
     blas = sweep.limit_blas_threads()
     for line in sweep.machine_header():
@@ -76,14 +93,10 @@ def main(argv=None):
         freqs = inp["freqs"]
         chunk = sweep.default_dense_chunk(n, nf, threads)
 
-        def ptc_response():
-            return model.frequency_response(freqs, powertrain_load=sweep.LOAD, outputs=[inp["output"]])
-
         def ptc_run():
-            return ptc_response().modal
+            return model.frequency_response(freqs, powertrain_load=sweep.LOAD, outputs=[inp["output"]]).modal
 
-        mem.append(sweep.memory_target("n = %d, ptcoupling dense" % n, ptc_response,
-                                       [inp["phi"], inp["modal_hz"], beta, freqs], nf))
+        mem.extend(sweep.memory_in_fresh_process(__file__, ["--n", str(n), "--freqs", str(nf)]))
         fns = {"ptc": ptc_run, "numpy": lambda: sweep.run_dense(mm, dm, freqs, chunk, pool)[1]}
         best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
         diff = sweep.rel_diff(result["numpy"], result["ptc"])

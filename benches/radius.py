@@ -108,6 +108,14 @@ NAMES = {"ptc": "ptcoupling spectral_radius", "dense": "numpy dense B (n×n solv
          "woodbury": "numpy Woodbury (9×9 solve) + eigvals"}
 
 
+def memory_results(n, nf):
+    """Target 6 for ρ(D) at n and nf frequencies (in a --memory-child process)."""
+    inp = sweep.build_inputs(n, nf)
+    model = sweep.setup_ptc(inp)
+    return [sweep.memory_target("n = %d, %s" % (n, NAMES["ptc"]), lambda: np.asarray(model.spectral_radius(inp["freqs"])),
+                                [inp["phi"], inp["modal_hz"], inp["freqs"]], nf)]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[105, 270, 1000])
@@ -118,8 +126,13 @@ def main(argv=None):
                     help="skip the dense-B baseline above this n (it needs F n×n solves)")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--memory-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     nf = args.freqs or (200 if args.quick else 2000)
+    if args.memory_child:
+        sweep.limit_blas_threads()
+        sweep.print_memory_results(memory_results(args.n[0], nf))
+        return 0
     repeat = args.repeat or (2 if args.quick else 5)
     rounds = args.rounds or (1 if args.quick else 3)
     threads = args.threads or sweep.usable_cores()
@@ -142,8 +155,7 @@ def main(argv=None):
                "woodbury": lambda: run_woodbury(mm, cm, freqs, chunk, pool)}
         if n <= args.dense_max_n:
             fns["dense"] = lambda: run_dense_b(mm, freqs, dchunk, pool)
-        mem.append(sweep.memory_target("n = %d, %s" % (n, NAMES["ptc"]), fns["ptc"],
-                                       [inp["phi"], inp["modal_hz"], freqs], nf))
+        mem.extend(sweep.memory_in_fresh_process(__file__, ["--n", str(n), "--freqs", str(nf)]))
         best, result = sweep.best_of_rounds(fns, rounds, repeat)
         ref = result["ptc"]
         for v in ("ptc", "dense", "woodbury"):

@@ -545,7 +545,8 @@ def measure_peak(fn, warmup=True):
 
 
 MEMORY_NOTE = ("peak extra = VmHWM during one call (after a warm-up call) minus VmRSS just before it, peak "
-               "counter reset via /proc/self/clear_refs, free heap trimmed first; the inputs are resident "
+               "counter reset via /proc/self/clear_refs, free heap trimmed first, in a fresh Python process per n "
+               "that builds its own inputs (so that no earlier case's resident heap pages hide any); the inputs are resident "
                "before the call, so a sweep's peak is inputs + peak extra. Target 6: peak <= inputs + outputs + "
                "O(F (3Nm)^2), taken here with constant 1: F complex128 3Nm x 3Nm matrices (16 B each entry).")
 
@@ -583,6 +584,33 @@ def memory_target(label, fn, inputs, n_freq, n_mounts=len(MOUNT_POSITIONS), warm
             % (label, measured, mb(in_b / MB), mb(out_b / MB), mb(io_mb), n_freq, 3 * n_mounts, mb(allow_b / MB),
                mb(bound_mb), "n/a" if within is None else "within" if within else "NOT within"))
     return line, within
+
+
+MEMORY_MARK = "MEMORY-RESULT "
+
+
+def memory_in_fresh_process(script, argv):
+    """The memory_target results of `script --memory-child argv`, run in a new Python process.
+
+    Measured in the process that had run the previous cases, a call could reuse heap pages those
+    left resident, unseen by the RSS counters even after malloc_trim: after the n = 270 case the
+    n = 1000 dense sweep showed 0.8 MB of peak extra instead of the 16 MB of its (6 + n)^2 system.
+    A fresh process per case starts from a clean heap (it builds its own inputs)."""
+    cmd = [sys.executable, script, "--memory-child", *argv]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError("memory measurement failed: %s\n%s" % (" ".join(cmd), done.stderr[-2000:]))
+    found = [tuple(json.loads(line[len(MEMORY_MARK):])) for line in done.stdout.splitlines()
+             if line.startswith(MEMORY_MARK)]
+    if not found:
+        raise RuntimeError("memory measurement printed no result: %s" % " ".join(cmd))
+    return found
+
+
+def print_memory_results(mem) -> None:
+    """A --memory-child's results, for memory_in_fresh_process."""
+    for line, within in mem:
+        print(MEMORY_MARK + json.dumps([line, within]))
 
 
 def fmt_rate(r):
