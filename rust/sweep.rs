@@ -16,8 +16,9 @@ fn interface_chunk(frequencies: usize) -> usize {
     frequencies.div_ceil(8 * rayon::current_num_threads()).clamp(lanes, 128).next_multiple_of(lanes)
 }
 
-/// The workspaces of one rayon job of a sweep, made on its first chunk. The interface one is
-/// handed to the thread's next job when this one ends (the dense one, O(n²), is not kept).
+/// The workspaces of one rayon job of a sweep, made on its first chunk. Both are handed to the
+/// thread's next job when this one ends: the interface one for the thread's lifetime (see
+/// `batched::Workspace::keep_for_next_job`), the dense one, O(n²), only until the sweep ends.
 #[derive(Default)]
 struct JobScratch {
     interface: Option<batched::Workspace>,
@@ -29,7 +30,30 @@ impl Drop for JobScratch {
         if let Some(ws) = self.interface.take() {
             ws.keep_for_next_job();
         }
+        if let Some(ws) = self.dense.take() {
+            DENSE_SPARE.with(|spare| *spare.borrow_mut() = Some(ws));
+        }
     }
+}
+
+thread_local! {
+    /// The dense workspace of this thread's last job, for its next job of the same sweep: rayon
+    /// runs a sweep as several jobs per thread, and each made its own (6 + n)² system (four of
+    /// 16 MB per call on one thread at n = 1000, F = 24, a peak of 47 MB in a fresh process).
+    /// Emptied on every thread of the pool when a full-β sweep ends ([`release_dense_spares`]).
+    static DENSE_SPARE: std::cell::RefCell<Option<dense::Workspace>> = const { std::cell::RefCell::new(None) };
+}
+
+/// This thread's spare dense workspace if it fits `problem` (another sweep running at the same
+/// time may have left one of other sizes).
+fn dense_spare(problem: &Problem, cases: usize) -> Option<dense::Workspace> {
+    DENSE_SPARE.with(|spare| spare.borrow_mut().take_if(|ws| ws.fits(problem, cases)))
+}
+
+/// Frees the spare dense workspaces of every thread of the current pool, so that no O(n²)
+/// memory outlives the sweep.
+fn release_dense_spares() {
+    rayon::broadcast(|_| DENSE_SPARE.with(|spare| drop(spare.borrow_mut().take())));
 }
 
 /// The response over a sweep, row-major with the frequency first.
@@ -180,11 +204,17 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
                 return batched::solve_chunk(problem, input, &mut chunk, try_compliance, interface_ws);
             }
             if dense_path {
+                if dense_ws.is_none() {
+                    *dense_ws = dense_spare(problem, input.cases);
+                }
                 return dense::solve_chunk(problem, input, &mut chunk, dense_ws);
             }
             series::solve_chunk(problem, input, method, &mut chunk)
         })
         .collect();
+    if dense_path {
+        release_dense_spares();
+    }
     // The error of the lowest frequency that failed, whatever the thread order.
     outcomes.into_iter().collect::<Result<Vec<()>>>()?;
     // SAFETY: the chunks cover every output (chunk_lengths sums to f) and every chunk was
@@ -321,6 +351,40 @@ mod tests {
         let before = made();
         pool.install(|| frequency_response(&big, &input, Method::Exact)).unwrap();
         assert!(made() > before, "a workspace above KEPT_WORKSPACE_BYTES was kept");
+    }
+
+    /// A full-β sweep makes one dense workspace per thread however many rayon jobs it runs (four
+    /// chunks here), the next sweep of other sizes makes its own, none outlives a sweep, and the
+    /// solutions still equal the interface elimination's.
+    #[test]
+    fn dense_workspace_serves_the_jobs_of_one_sweep_only() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let made = || pool.install(|| dense::MADE.with(|m| m.get()));
+        let left = || pool.install(|| rayon::broadcast(|_| DENSE_SPARE.with(|spare| spare.borrow().is_some())));
+        let fp: Vec<C64> = [10.0, 0.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.0)).to_vec();
+        for (seed, n) in [(41, 12), (42, 12), (43, 17)] {
+            let (problem, props) = random_problem(seed, n, 2, false, 0.01);
+            let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
+            let full = Problem { damping: ModalDamping::Full(faer::Mat::from_fn(n, n, |i, j| if i == j { beta[i] } else { 0.0 })), ..problem.clone() };
+            let freqs: Vec<f64> = (0..24).map(|i| 0.5 + 2.3 * i as f64).collect();
+            let fc = vec![C64::new(100.0, 0.0); freqs.len()];
+            let input = sweep_input(&freqs, &props, &fp, &fc);
+            let before = made();
+            let dense = pool.install(|| frequency_response(&full, &input, Method::Exact)).unwrap();
+            assert_eq!(made() - before, 1, "n {n}: dense workspaces made by one sweep on one thread");
+            assert!(left().iter().all(|&kept| !kept), "a dense workspace outlived the sweep");
+            let fast = frequency_response(&problem, &input, Method::Exact).unwrap();
+            for (name, a, b) in [("modal", &dense.modal, &fast.modal), ("outputs", &dense.outputs, &fast.outputs), ("forces", &dense.mount_forces, &fast.mount_forces)] {
+                let e = rel_err(a, b);
+                assert!(e < 1e-11, "n {n}: {name} differs from the interface elimination by {e:e}");
+            }
+        }
+        // A spare of other sizes is not handed out.
+        let (small, _) = random_problem(44, 12, 2, false, 0.01);
+        let (other, _) = random_problem(45, 13, 2, false, 0.01);
+        DENSE_SPARE.with(|spare| *spare.borrow_mut() = Some(dense::Workspace::new(&small, 1)));
+        assert!(dense_spare(&other, 1).is_none() && dense_spare(&small, 2).is_none());
+        assert!(dense_spare(&small, 1).is_some());
     }
 
     /// The interface elimination equals the dense factorisation of eq. 25, near resonance too.

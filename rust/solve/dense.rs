@@ -42,8 +42,16 @@ pub struct Workspace {
     scratch: MemBuffer,
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Dense workspaces made on this thread (tests count them).
+    pub(crate) static MADE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
 impl Workspace {
     pub fn new(problem: &Problem, cases: usize) -> Self {
+        #[cfg(test)]
+        MADE.with(|made| made.set(made.get() + 1));
         let (n, m) = (problem.n_modes(), problem.n_interface());
         let size = 6 + n;
         let req = StackReq::any_of(&[
@@ -63,6 +71,14 @@ impl Workspace {
             perm_inv: vec![0; size],
             scratch: MemBuffer::new(req),
         }
+    }
+}
+
+impl Workspace {
+    /// Whether this workspace has the sizes `problem` and `cases` need (its buffers are scratch,
+    /// filled again at every frequency, so any problem of the same sizes may use it).
+    pub fn fits(&self, problem: &Problem, cases: usize) -> bool {
+        self.system.nrows() == 6 + problem.n_modes() && self.rhs.ncols() == cases && self.kcc_re.len() == problem.n_interface() * problem.n_modes()
     }
 }
 
