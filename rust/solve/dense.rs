@@ -72,9 +72,7 @@ impl Workspace {
             scratch: MemBuffer::new(req),
         }
     }
-}
 
-impl Workspace {
     /// Whether this workspace has the sizes `problem` and `cases` need (its buffers are scratch,
     /// filled again at every frequency, so any problem of the same sizes may use it).
     pub fn fits(&self, problem: &Problem, cases: usize) -> bool {
@@ -84,7 +82,7 @@ impl Workspace {
 
 dispatch!(
     /// Solves every frequency of `chunk` by the dense factorisation, in the workspace `ws` (made
-    /// on first use; the caller keeps one per thread's job: at n = 1000 it is 16 MB).
+    /// on first use; the sweep keeps one per thread until it ends: at n = 1000 it is 16 MB).
     pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Option<Workspace>) -> Result<()> => solve_chunk_body
 );
 

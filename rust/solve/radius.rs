@@ -44,8 +44,10 @@ struct Workspace {
     /// modes, the (3Nm + S)² system of the module doc and its 6 right-hand sides.
     interface: Vec<Cv>,
     rhs: Vec<Cv>,
-    /// The modes near resonance of the batch, kept as unknowns.
+    /// The modes near resonance of the batch, kept as unknowns, and a slot's shapes Φ_a[·, k]
+    /// per lane (3Nm).
     border: Border,
+    border_shape: Vec<V>,
     /// `K^p − ω² M^p` and `K̂^pc (…)`, then AB (6 × 6 each).
     powertrain: Vec<Cv>,
     product: Vec<Cv>,
@@ -76,6 +78,7 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
         interface: vec![Z; (m + BORDER_MAX) * (m + BORDER_MAX)],
         rhs: vec![Z; (m + BORDER_MAX) * 6],
         border: Border::default(),
+        border_shape: vec![[0.0; LANES]; m],
         powertrain: vec![Z; 36],
         product: vec![Z; 36],
         inv_scale: vec![[0.0; LANES]; size.max(m + BORDER_MAX)],
@@ -158,7 +161,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         }
     }
     if bordered > 0 {
-        border_rows(problem, &ws.mounts, &ws.border, m, &mut ws.interface, &mut ws.rhs);
+        border_rows(problem, &ws.mounts, &ws.border, &mut ws.border_shape, &mut ws.interface, &mut ws.rhs);
     }
     if !lu_solve(&mut ws.interface, &mut ws.rhs, mm, 6, &mut ws.inv_scale) {
         return Ok(None);
@@ -222,12 +225,14 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
 /// The border of the 3Nm solve (module doc), in `interface` ((3Nm + S)², row-major, the 3Nm × 3Nm
 /// block already there) and `rhs` (rows 3Nm.., 6 columns): the columns −Φ_S, and the rows
 /// [Φ_Sᵀ K̂^cc | Δ_S] with right-hand sides Φ_Sᵀ K̂^cp. A slot without a mode in some lane has
-/// zero shapes and Δ = −1 there: a decoupled unknown that solves to 0.
-fn border_rows(problem: &Problem, mounts: &LaneMounts, border: &Border, m: usize, interface: &mut [Cv], rhs: &mut [Cv]) {
-    let (n, count) = (problem.n_modes(), border.count);
+/// zero shapes and Δ = −1 there: a decoupled unknown that solves to 0. `shape` is 3Nm scratch.
+fn border_rows(problem: &Problem, mounts: &LaneMounts, border: &Border, shape: &mut [V], interface: &mut [Cv], rhs: &mut [Cv]) {
+    let (n, m, count) = (problem.n_modes(), problem.n_interface(), border.count);
     let mm = m + count;
     for j in 0..count {
-        let shape: Vec<V> = (0..m).map(|a| border.per_lane(j, |k, _| problem.phi_attach_rows[a * n + k])).collect();
+        for (a, phi) in shape.iter_mut().enumerate() {
+            *phi = border.per_lane(j, |k, _| problem.phi_attach_rows[a * n + k]);
+        }
         for (a, phi) in shape.iter().enumerate() {
             interface[a * mm + m + j] = Cv { re: lanes(|l| -phi[l]), im: [0.0; LANES] };
         }
