@@ -12,7 +12,7 @@
 //! `[[K^p − ω² M^p, −K̂^pc], [−H K̂^cp, I + H K̂^cc]]`, assembled by the same code.
 //!
 //! Modes near resonance in a lane (where Δ⁻¹ would lose digits), up to
-//! [`BORDER_MAX`](crate::solve::compliance::BORDER_MAX) per lane, stay unknowns of the 3Nm solve,
+//! `BORDER_MAX` per lane, stay unknowns of the 3Nm solve,
 //! as in the scalar route: with H_R the receptance of the other modes and Φ_S their shapes,
 //!
 //! ```text
