@@ -93,7 +93,7 @@ pub fn powertrain_impedance(blocks: &MountBlocks, problem: &Problem, omega: f64,
     let lu = a.lu();
     let u = lu.u();
     let singular = Error::Singular { what: "the grounded powertrain impedance K^p - omega^2 M^p", frequency_hz };
-    if !(scale > 0.0) || (0..6).any(|i| !(norm1(u[(i, i)]) > 1e-13 * scale)) {
+    if !(scale > 0.0) || (0..6).any(|i| !(norm1(u[(i, i)]) > crate::tolerances::RELATIVE_PIVOT_TOLERANCE * scale)) {
         return Err(singular);
     }
     lu.try_inverse().ok_or(singular)

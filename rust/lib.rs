@@ -14,12 +14,13 @@
 
 pub mod coupling;
 pub mod error;
-pub mod kernels;
+pub mod simd;
 pub mod linalg;
 pub mod mount;
 pub mod powertrain;
 pub mod problem;
 pub mod solve;
+pub mod tolerances;
 pub mod sweep;
 
 #[cfg(feature = "python")]

@@ -9,9 +9,7 @@ use faer::{Mat, MatRef};
 
 use crate::C64;
 
-/// A pivot this small relative to its row's largest original entry marks the matrix singular:
-/// beyond it the solution would carry no correct digit worth reporting.
-const RELATIVE_PIVOT_TOLERANCE: f64 = 1e-13;
+use crate::tolerances::{NEGLIGIBLE_PIVOT, RELATIVE_PIVOT_TOLERANCE};
 
 /// Cheap magnitude (|re| + |im|), within √2 of the modulus: enough for pivoting.
 #[inline(always)]
@@ -146,7 +144,7 @@ pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatri
     }
     let lu = a.partial_piv_lu();
     let u = lu.U();
-    if (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > 1e-15 * scale)) {
+    if (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > NEGLIGIBLE_PIVOT * scale)) {
         return Err(SingularMatrix);
     }
     Ok(lu)

@@ -12,7 +12,7 @@ use std::mem::MaybeUninit;
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
 /// balance), whole SIMD batches, and at most 128 so that a chunk's outputs stay in cache.
 fn interface_chunk(frequencies: usize) -> usize {
-    let lanes = crate::solve::batched::LANES;
+    let lanes = crate::solve::lanes::LANES;
     frequencies.div_ceil(8 * rayon::current_num_threads()).clamp(lanes, 128).next_multiple_of(lanes)
 }
 

@@ -316,7 +316,7 @@ fn row_major(m: &Mat<Complex64>) -> Vec<Complex64> {
 /// environment variable PTCOUPLING_SIMD can lower it.
 #[pyfunction]
 fn simd_level() -> &'static str {
-    crate::kernels::simd_level_name()
+    crate::simd::simd_level_name()
 }
 
 #[pymodule]

@@ -11,9 +11,7 @@ use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
-/// A modal impedance this small against the mount terms it meets makes the low-rank update
-/// lose digits to cancellation; such frequencies are treated densely (see `interface`).
-pub(crate) const NEAR_RESONANCE: f64 = 1e-3;
+use crate::tolerances::NEAR_RESONANCE;
 
 /// `Δ_k = ω_k² − ω² + jωβ_kk`.
 #[inline(always)]

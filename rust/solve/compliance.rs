@@ -23,29 +23,34 @@
 //! basis swept 1.6× slower.)
 //!
 //! Without pivoting the factorisation must be watched: a lane whose factors grow
-//! (`Σ_k |L_ik|² |d_k| > GROWTH_LIMIT · |A_ii|`, which bounds every entry of |L||D||Lᵀ|
+//! (`Σ_k |L_ik|² |d_k| > COMPLIANCE_GROWTH_LIMIT · |A_ii|`, which bounds every entry of |L||D||Lᵀ|
 //! relative to the diagonal of A; for the bordered rows relative to their pivot) or a mount with
 //! a zero local stiffness (no K⁻¹) sends the batch back to the general form, which pivots and
 //! hands resonances to the scalar kernel.
 
 use crate::problem::{Problem, SweepInput};
+use crate::solve::border::{border_modes, Border, BORDER_MAX};
+use crate::solve::lane_chassis::{chassis_load, inverse_impedances, pair_sums, resonant_lanes};
+use crate::solve::lane_lu::lu_solve;
+use crate::solve::lane_mounts::compliances;
 #[cfg(target_arch = "x86_64")]
-use crate::solve::batched::lane512;
-use crate::solve::batched::{all_at_most, all_positive_finite, chassis_load, finish_batch, inverse_impedances, lane_loop, lanes, local_stiffness, resonant_lanes, lu_solve, pair_sums, Cv, Workspace as BatchWorkspace, LANES, V, Z};
-use crate::solve::ChunkOut;
+use crate::solve::lanes::lane512;
+use crate::solve::lanes::{all_at_most, all_positive_finite, lane_loop, lanes, Cv, LANES, V};
+use crate::solve::workspace::LaneWorkspace;
 
-/// The largest growth of the factors of A allowed, relative to its diagonal: beyond it the
-/// general (pivoted) form solves the batch. Rounding errors grow at most by this factor.
-const GROWTH_LIMIT: f64 = 1e3;
+use crate::tolerances::COMPLIANCE_GROWTH_LIMIT;
 
 /// What [`solve_batch`] did with a batch.
-pub(crate) enum Batch {
-    /// Written; the lanes marked resonant (a mode near resonance) hold another lane's solution
-    /// and must be solved by the scalar kernel.
+pub(crate) enum Outcome {
+    /// Solved: the powertrain motion is in the lane workspace's `b`, the mount forces in its
+    /// `forces`, the bordered modes' q in [`Workspace::border`], for the write-back. The lanes
+    /// marked resonant (a mode near resonance) hold another lane's solution and must be solved
+    /// by the scalar route.
     Solved { resonant: [bool; LANES] },
-    /// Declined: a mount without stiffness along an axis, or a pivot that would grow.
-    General,
-    /// A mode near resonance in every lane, or a singular 6 × 6 system: the scalar kernel's case.
+    /// Declined: a mount without stiffness along an axis, or a pivot that would grow. The
+    /// general form solves the batch.
+    Declined,
+    /// A mode near resonance in every lane, or a singular 6 × 6 system: the scalar route's case.
     Scalar,
 }
 
@@ -54,39 +59,6 @@ pub(crate) enum Batch {
 pub(crate) fn enabled() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *ON.get_or_init(|| std::env::var("PTCOUPLING_INTERFACE").as_deref() != Ok("general"))
-}
-
-/// At most this many modes near resonance per lane are kept as unknowns of the batched system
-/// (the bordered form below); a batch with more goes to the scalar kernel.
-pub(crate) const BORDER_MAX: usize = 4;
-
-/// The modes near resonance of a batch, kept as unknowns: slot j holds, for each lane, a mode
-/// whose Δ is too small to be inverted without cancellation (or none: the slot is then a dummy
-/// unknown of that lane, decoupled and zero), its Δ, and after the solve its modal coordinate.
-#[derive(Default)]
-pub(crate) struct Border {
-    /// Slots in use (0: no bordered unknowns).
-    pub(crate) count: usize,
-    /// `modes[j][l]`: the mode of slot j in lane l, `usize::MAX` for none.
-    pub(crate) modes: [[usize; LANES]; BORDER_MAX],
-    pub(crate) delta: [Cv; BORDER_MAX],
-    /// q of slot j, load case c at `q[j * cases + c]` (BORDER_MAX × cases).
-    pub(crate) q: Vec<Cv>,
-}
-
-impl Border {
-    /// `value(k, l)` of slot j's mode k in every lane l, 0 where the slot has none.
-    #[inline(always)]
-    pub(crate) fn per_lane(&self, j: usize, value: impl Fn(usize, usize) -> f64) -> V {
-        let modes = &self.modes[j];
-        lanes(|l| if modes[l] == usize::MAX { 0.0 } else { value(modes[l], l) })
-    }
-}
-
-#[cfg(test)]
-thread_local! {
-    /// Batches solved with bordered unknowns on this thread (tests check that the path ran).
-    pub(crate) static BORDERED: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 /// Buffers of the compliance form, reused across the batches of a chunk.
@@ -112,8 +84,15 @@ pub(crate) struct Workspace {
     inv_scale: Vec<V>,
 }
 
+impl Workspace {
+    /// The bordered unknowns of the batch just solved, if any.
+    pub(crate) fn border(&self) -> Option<&Border> {
+        (self.border.count > 0).then_some(&self.border)
+    }
+}
+
 /// Columns of Y: the 6 of T, then u0.
-const W: usize = 7;
+const Y_COLUMNS: usize = 7;
 
 impl Workspace {
     pub(crate) fn new(problem: &Problem, cases: usize) -> Self {
@@ -121,48 +100,47 @@ impl Workspace {
         // Room for the bordered unknowns: A is (3Nm + BORDER_MAX)² at most.
         let size = m + BORDER_MAX;
         Workspace {
-            border: Border { q: vec![Z; BORDER_MAX * cases], ..Border::default() },
-            compliance: vec![[[Z; 3]; 3]; problem.n_mounts()],
-            factors: vec![Z; size * size],
+            border: Border { q: vec![Cv::ZERO; BORDER_MAX * cases], ..Border::default() },
+            compliance: vec![[[Cv::ZERO; 3]; 3]; problem.n_mounts()],
+            factors: vec![Cv::ZERO; size * size],
             diagonal: vec![[0.0; LANES]; size.max(6)],
             pivot_size: vec![[0.0; LANES]; size.max(6)],
-            inv_pivots: vec![Z; size],
-            y: vec![Z; size * W],
-            scaled: vec![Z; size * W],
-            system: vec![Z; 36],
-            system_inv_pivots: vec![Z; 6],
+            inv_pivots: vec![Cv::ZERO; size],
+            y: vec![Cv::ZERO; size * Y_COLUMNS],
+            scaled: vec![Cv::ZERO; size * Y_COLUMNS],
+            system: vec![Cv::ZERO; 36],
+            system_inv_pivots: vec![Cv::ZERO; 6],
             // Two load cases at a time (the AVX-512 mount-force kernel interleaves them).
-            v: vec![Z; 2 * size],
+            v: vec![Cv::ZERO; 2 * size],
             inv_scale: vec![[0.0; LANES]; 6],
         }
     }
 }
 
-/// Solves frequencies `first .. first + count` of the chunk (count ≤ LANES; the spare lanes
-/// repeat the last frequency) and writes them, or declines (the fallback then solves the whole
-/// batch again, over any modal rows written here).
+/// Solves the sweep's frequencies `start .. start + count` (count ≤ LANES; the spare lanes
+/// repeat the last frequency) into `ws` and `cw` for the write-back, or declines.
 #[inline(always)]
-pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, first: usize, count: usize, ws: &mut BatchWorkspace) -> Batch {
+pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, start: usize, count: usize, ws: &mut LaneWorkspace, cw: &mut Workspace) -> Outcome {
     let m = problem.n_interface();
     let cases = input.cases;
-    let mut indices: [usize; LANES] = std::array::from_fn(|l| chunk.start + first + l.min(count - 1));
+    let mut indices: [usize; LANES] = std::array::from_fn(|l| start + l.min(count - 1));
     let mut omega = lanes(|l| input.omega(indices[l]));
-    let Some(mut scale) = compliances(problem, input, &indices, &omega, &mut ws.compliance.compliance) else {
-        return Batch::General;
+    let Some(mut scale) = compliances(problem, input, &indices, &omega, &mut cw.compliance) else {
+        return Outcome::Declined;
     };
     let mut resonant = resonant_lanes(problem, beta, &omega, &scale, &mut ws.inv);
-    ws.compliance.border.count = 0;
-    if resonant.iter().any(|&r| r) && border_modes(problem, beta, &omega, &scale, &mut ws.inv, &mut ws.compliance.border) {
+    cw.border.count = 0;
+    if resonant.iter().any(|&r| r) && border_modes(problem, beta, &omega, &scale, &mut ws.inv, &mut cw.border) {
         // The modes near resonance stay unknowns of the batched system: every lane is solved.
         resonant = [false; LANES];
         #[cfg(test)]
-        BORDERED.with(|b| b.set(b.get() + 1));
+        crate::solve::border::BORDERED.with(|b| b.set(b.get() + 1));
     } else if resonant.iter().any(|&r| r) {
         // More such modes than BORDER_MAX in a lane: lanes near a resonance take the frequency
         // of a lane that is not (the caller solves them again one by one), so that the others
         // still run batched.
         let Some(good) = (0..count).find(|&l| !resonant[l]) else {
-            return Batch::Scalar;
+            return Outcome::Scalar;
         };
         for l in 0..LANES {
             if resonant[l] || l >= count {
@@ -170,12 +148,12 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             }
         }
         omega = lanes(|l| input.omega(indices[l]));
-        let Some(again) = compliances(problem, input, &indices, &omega, &mut ws.compliance.compliance) else {
-            return Batch::General;
+        let Some(again) = compliances(problem, input, &indices, &omega, &mut cw.compliance) else {
+            return Outcome::Declined;
         };
         scale = again;
         if !inverse_impedances(problem, beta, &omega, &scale, &mut ws.inv) {
-            return Batch::Scalar;
+            return Outcome::Scalar;
         }
     }
     let index = |l: usize| indices[l];
@@ -185,22 +163,21 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     if with_u0 {
         chassis_load(problem, input, &index, ws);
     }
-    let cw = &mut ws.compliance;
     // The size of the system in f and the bordered modal coordinates.
     let size = m + cw.border.count;
     if !factorise(problem, &ws.h, cw) {
-        return Batch::General;
+        return Outcome::Declined;
     }
     forward_substitute(problem, &ws.u0, &ws.g, with_u0, cw);
 
-    // Z = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
+    // Cv::ZERO = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
     // F^p + Y_Tᵀ D⁻¹ Y_u0.
     let b = &mut ws.b;
     // A load given once for all frequencies is the same in every lane: broadcast, no gather.
     let constant_load = input.powertrain_load.len() == 6 * cases;
     for r in 0..6 {
         for c in 0..cases {
-            let mut v = Z;
+            let mut v = Cv::ZERO;
             if constant_load {
                 let x = input.powertrain_load[r * cases + c];
                 v = Cv { re: [x.re; LANES], im: [x.im; LANES] };
@@ -222,7 +199,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
     if ldl_in_place(z, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
-        if crate::kernels::avx512() {
+        if crate::simd::avx512() {
             #[cfg(target_arch = "x86_64")]
             {
                 assert!(z.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
@@ -241,7 +218,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             ldl_solve(z, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
         }
     } else {
-        // The factors overwrote Z: formed again (rare; cheaper than a copy of every batch's).
+        // The factors overwrote Cv::ZERO: formed again (rare; cheaper than a copy of every batch's).
         powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, z);
         for r in 0..6 {
             for c in r + 1..6 {
@@ -250,16 +227,16 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         }
         let solved = if cases == 1 { lu_solve(z, b, 6, 1, &mut cw.inv_scale) } else { lu_solve(z, b, 6, cases, &mut cw.inv_scale) };
         if !solved {
-            return Batch::Scalar;
+            return Outcome::Scalar;
         }
     }
 
     // [f; q_S] = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case: f into ws.forces, q_S into the border.
     let border_q = &mut cw.border.q;
-    if crate::kernels::avx512() {
+    if crate::simd::avx512() {
         #[cfg(target_arch = "x86_64")]
         {
-            assert!(cw.y.len() >= size * W && cw.factors.len() >= size * size && cw.inv_pivots.len() >= size && cw.v.len() >= 2 * size);
+            assert!(cw.y.len() >= size * Y_COLUMNS && cw.factors.len() >= size * size && cw.inv_pivots.len() >= size && cw.v.len() >= 2 * size);
             assert!(b.len() >= 6 * cases && ws.forces.len() >= m * cases && border_q.len() >= (size - m) * cases);
             for c in (0..cases).step_by(2) {
                 // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
@@ -275,8 +252,8 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     } else {
         for c in 0..cases {
             for k in 0..size {
-                let row = &cw.y[k * W..(k + 1) * W];
-                let mut s = if with_u0 { row[6].neg() } else { Z };
+                let row = &cw.y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
+                let mut s = if with_u0 { row[6].neg() } else { Cv::ZERO };
                 for r in 0..6 {
                     lane_loop();
                     s.fma(row[r], b[r * cases + c]);
@@ -298,60 +275,15 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             }
         }
     }
-    // finish_batch reads the border next to the rest of the workspace: moved out meanwhile.
-    let border = std::mem::take(&mut ws.compliance.border);
-    let finished = finish_batch(problem, chunk, first, count, cases, ws, (border.count > 0).then_some(&border));
-    ws.compliance.border = border;
-    if finished {
-        Batch::Solved { resonant }
-    } else {
-        Batch::General
-    }
-}
-
-/// The modes near resonance of every lane into `border` (at most [`BORDER_MAX`] per lane, the
-/// same test as [`resonant_lanes`]), their Δ⁻¹ set to zero in `inv` so that H, u0 and the
-/// recovery of q leave them out; `false` (nothing changed) if some lane has more.
-#[inline(always)]
-pub(crate) fn border_modes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv], border: &mut Border) -> bool {
-    let mut found = [0_usize; LANES];
-    let mut modes = [[usize::MAX; LANES]; BORDER_MAX];
-    for k in 0..problem.n_modes() {
-        for l in 0..LANES {
-            let delta = crate::solve::chassis::modal_impedance(problem.omega_modes[k], beta[k], omega[l]);
-            if crate::solve::chassis::near_resonance(delta, scale[l], problem.attach_weight[k]) {
-                if found[l] == BORDER_MAX {
-                    return false;
-                }
-                modes[found[l]][l] = k;
-                found[l] += 1;
-            }
-        }
-    }
-    border.count = found.iter().copied().max().unwrap_or(0);
-    border.modes = modes;
-    for j in 0..border.count {
-        for l in 0..LANES {
-            let k = modes[j][l];
-            // A lane without a mode in this slot gets a dummy unknown: Δ = −1, no coupling.
-            let delta = if k == usize::MAX { crate::C64::new(-1.0, 0.0) } else { crate::solve::chassis::modal_impedance(problem.omega_modes[k], beta[k], omega[l]) };
-            border.delta[j].re[l] = delta.re;
-            border.delta[j].im[l] = delta.im;
-            if k != usize::MAX {
-                inv[k].re[l] = 0.0;
-                inv[k].im[l] = 0.0;
-            }
-        }
-    }
-    true
+    Outcome::Solved { resonant }
 }
 
 /// `z = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
-/// (m × W) is scratch for D⁻¹ Y (the AVX-512 kernel forms it in registers instead).
+/// (m × Y_COLUMNS) is scratch for D⁻¹ Y (the AVX-512 kernel forms it in registers instead).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, scaled: &mut [Cv], z: &mut [Cv]) {
-    assert!(y.len() >= m * W && inv_pivots.len() >= m && scaled.len() >= m * W && z.len() >= 36);
+    assert!(y.len() >= m * Y_COLUMNS && inv_pivots.len() >= m && scaled.len() >= m * Y_COLUMNS && z.len() >= 36);
     for r in 0..6 {
         for c in 0..=r {
             let mrc = mass[(r, c)];
@@ -359,7 +291,7 @@ fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots
         }
     }
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::avx512() {
+    if crate::simd::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
         unsafe {
             schur_row_avx512::<0>(y, inv_pivots, m, z);
@@ -372,13 +304,13 @@ fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots
         return;
     }
     for k in 0..m {
-        for c in 0..W {
+        for c in 0..Y_COLUMNS {
             lane_loop();
-            scaled[k * W + c] = y[k * W + c].mul(inv_pivots[k]);
+            scaled[k * Y_COLUMNS + c] = y[k * Y_COLUMNS + c].mul(inv_pivots[k]);
         }
     }
     for k in 0..m {
-        let (row, scaled) = (&y[k * W..(k + 1) * W], &scaled[k * W..(k + 1) * W]);
+        let (row, scaled) = (&y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS], &scaled[k * Y_COLUMNS..(k + 1) * Y_COLUMNS]);
         for r in 0..6 {
             for c in 0..=r {
                 lane_loop();
@@ -392,12 +324,12 @@ fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots
 /// load case; D⁻¹ = `inv_pivots`).
 #[inline(always)]
 fn schur_load(y: &[Cv], inv_pivots: &[Cv], m: usize, b: &mut [Cv]) {
-    assert!(y.len() >= m * W && inv_pivots.len() >= m && b.len() >= 6);
+    assert!(y.len() >= m * Y_COLUMNS && inv_pivots.len() >= m && b.len() >= 6);
     for k in 0..m {
-        let scaled = y[k * W + 6].mul(inv_pivots[k]);
+        let scaled = y[k * Y_COLUMNS + 6].mul(inv_pivots[k]);
         for r in 0..6 {
             lane_loop();
-            b[r].fma(y[k * W + r], scaled);
+            b[r].fma(y[k * Y_COLUMNS + r], scaled);
         }
     }
 }
@@ -416,126 +348,14 @@ unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize
         acc[c] = load(&z[R * 6 + c]);
     }
     for k in 0..m {
-        let s = mul(load(&y[k * W + R]), load(&inv_pivots[k]));
+        let s = mul(load(&y[k * Y_COLUMNS + R]), load(&inv_pivots[k]));
         for c in 0..=R {
-            acc[c] = add_mul(acc[c], s, load(&y[k * W + c]));
+            acc[c] = add_mul(acc[c], s, load(&y[k * Y_COLUMNS + c]));
         }
     }
     for c in 0..=R {
         store(&mut z[R * 6 + c], acc[c]);
     }
-}
-
-/// K_i⁻¹ = Σ_d a_d a_dᵀ / k_d per mount (k_d = k(1 + jη) + jωc along local axis d) into `out`;
-/// the largest ‖k_i‖ per lane (as [`super::batched::mount_blocks`] gives it), or `None` if a
-/// local stiffness is zero or not finite in some lane.
-#[inline(always)]
-fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANES], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
-    let nm = problem.n_mounts();
-    // Properties given once for all frequencies: every lane has the same, so only the ωc term
-    // varies across the lanes (no gather of eight copies).
-    let constant = input.mount_properties.len() == nm;
-    #[cfg(target_arch = "x86_64")]
-    if constant && crate::kernels::avx512() {
-        // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
-        return unsafe { constant_compliances_avx512(problem, &input.mount_properties[..nm], omega, out) };
-    }
-    let mut scale: V = [0.0; LANES];
-    for (i, geo) in problem.mounts.iter().enumerate() {
-        // The eight-lane gather only when the properties vary (its 56-byte struct copies
-        // stalled store forwarding when made for constant properties too).
-        let varying: Option<[_; LANES]> = (!constant).then(|| std::array::from_fn(|l| input.mount_properties_at(indices[l], nm)[i]));
-        let mut kinv = [[Z; 3]; 3];
-        let mut norm2: V = [0.0; LANES];
-        for d in 0..3 {
-            let local = match &varying {
-                None => {
-                    let p = &input.mount_properties[i];
-                    let (k, c) = (p.stiffness[d], p.damping[d]);
-                    Cv { re: [k; LANES], im: lanes(|l| k * p.loss_factor + omega[l] * c) }
-                }
-                Some(props) => local_stiffness(props, omega, d),
-            };
-            let size2 = lanes(|l| local.re[l] * local.re[l] + local.im[l] * local.im[l]);
-            if !all_positive_finite(&size2) {
-                return None;
-            }
-            // The axes are orthonormal: ‖k_i‖_F² = Σ_d |k_d|².
-            for l in 0..LANES {
-                norm2[l] += size2[l];
-            }
-            let inv_local = local.inv();
-            let axis = geo.axes.column(d);
-            // The lower triangle only: factorise reads no more of the symmetric K_i⁻¹.
-            for r in 0..3 {
-                for c in 0..=r {
-                    kinv[r][c].axpy(inv_local, axis[r] * axis[c]);
-                }
-            }
-        }
-        for l in 0..LANES {
-            scale[l] = scale[l].max(norm2[l].sqrt());
-        }
-        out[i] = kinv;
-    }
-    Some(scale)
-}
-
-/// [`compliances`] for properties given once for all frequencies, with AVX-512: every value in
-/// registers (the lane arrays of the portable code went through memory: 80 TSC cycles per
-/// frequency for the three mounts of the benchmark, 39 now). The same operations in the same
-/// order as the portable code (no fused multiply-adds), so that properties given once and given
-/// per frequency give the same bits.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-unsafe fn constant_compliances_avx512(problem: &Problem, props: &[crate::mount::MountProperties], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
-    use core::arch::x86_64::*;
-    use lane512::{inverse, store};
-    let nm = problem.n_mounts();
-    assert!(props.len() >= nm && out.len() >= nm);
-    let w = _mm512_loadu_pd(omega.as_ptr());
-    let (zero, infinity) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY));
-    let mut scale = zero;
-    let mut valid: __mmask8 = 0xff;
-    for (i, geo) in problem.mounts.iter().enumerate() {
-        let p = &props[i];
-        let mut kinv = [(zero, zero); 6];
-        let mut norm2 = zero;
-        for d in 0..3 {
-            let (k, c) = (p.stiffness[d], p.damping[d]);
-            let re = _mm512_set1_pd(k);
-            let im = _mm512_add_pd(_mm512_set1_pd(k * p.loss_factor), _mm512_mul_pd(w, _mm512_set1_pd(c)));
-            let size2 = _mm512_add_pd(_mm512_mul_pd(re, re), _mm512_mul_pd(im, im));
-            valid &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(size2, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(size2, infinity);
-            norm2 = _mm512_add_pd(norm2, size2);
-            let (inv_re, inv_im) = inverse((re, im));
-            let axis = geo.axes.column(d);
-            // The lower triangle, row by row, as the portable code stores it.
-            let mut cell = 0;
-            for r in 0..3 {
-                for c in 0..=r {
-                    let x = _mm512_set1_pd(axis[r] * axis[c]);
-                    kinv[cell] = (_mm512_add_pd(kinv[cell].0, _mm512_mul_pd(inv_re, x)), _mm512_add_pd(kinv[cell].1, _mm512_mul_pd(inv_im, x)));
-                    cell += 1;
-                }
-            }
-        }
-        scale = _mm512_max_pd(scale, _mm512_sqrt_pd(norm2));
-        let mut cell = 0;
-        for r in 0..3 {
-            for c in 0..=r {
-                store(&mut out[i][r][c], kinv[cell]);
-                cell += 1;
-            }
-        }
-    }
-    if valid != 0xff {
-        return None;
-    }
-    let mut lanes_scale = [0.0; LANES];
-    _mm512_storeu_pd(lanes_scale.as_mut_ptr(), scale);
-    Some(lanes_scale)
 }
 
 /// A = K⁻¹ + H (H from its packed pairs), bordered by the modes near resonance S of
@@ -546,7 +366,7 @@ unsafe fn constant_compliances_avx512(problem: &Problem, props: &[crate::mount::
 /// ```
 ///
 /// (H_R and u0_R without S; the rows of S are `Δ_k q_k = g_k + φ_kᵀ f`), factorised in place
-/// as L D Lᵀ; `false` if a pivot vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some
+/// as L D Lᵀ; `false` if a pivot vanishes or the factors grow beyond [`COMPLIANCE_GROWTH_LIMIT`] in some
 /// lane. The pivots of S are about −φ_kᵀ A_R⁻¹ φ_k, which a small Δ_k does not cancel: no
 /// division by Δ_k anywhere.
 #[inline(always)]
@@ -570,7 +390,7 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
             a[row + c] = Cv { re: ws.border.per_lane(j, |k, _| phi[k]), im: [0.0; LANES] };
         }
         for c in m..m + j {
-            a[row + c] = Z;
+            a[row + c] = Cv::ZERO;
         }
         a[row + m + j] = ws.border.delta[j].neg();
     }
@@ -590,7 +410,7 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
 
 /// The lower triangle of the complex symmetric `a` (row-major m × m, every lane) factorised in
 /// place as L D Lᵀ without pivoting (L below the diagonal, D⁻¹ into `inv_pivots`); `false` if a
-/// pivot vanishes or the factors grow beyond [`GROWTH_LIMIT`] in some lane: relative to the
+/// pivot vanishes or the factors grow beyond [`COMPLIANCE_GROWTH_LIMIT`] in some lane: relative to the
 /// diagonal of a in the rows before `plain`, relative to the row's own pivot from there on (the
 /// bordered rows of [`factorise`], whose diagonal −Δ is small by construction: there the test
 /// is that forming the pivot cancelled no digits). `pivot_size` and `diagonal` are m-long
@@ -598,7 +418,7 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
 #[inline(always)]
 fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::avx512() {
+    if crate::simd::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
         return unsafe { ldl_in_place_avx512(a, m, plain, inv_pivots, pivot_size, diagonal) };
     }
@@ -644,7 +464,7 @@ fn ldl_in_place_portable(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut 
             }
         }
         let reference = if i < plain { &diagonal[i] } else { &pivot_size[i] };
-        let limit = lanes(|l| GROWTH_LIMIT * reference[l]);
+        let limit = lanes(|l| COMPLIANCE_GROWTH_LIMIT * reference[l]);
         if !all_at_most(&s, &limit) {
             return false;
         }
@@ -654,7 +474,7 @@ fn ldl_in_place_portable(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut 
 
 /// [`ldl_in_place`] with AVX-512: the pivot tests as lane masks, without a branch per column
 /// (`false` at the end if one failed), and the growth test in registers. `pivot_size` and
-/// `limits` are m-long scratch (the latter for GROWTH_LIMIT |A_ii|, read before the factors
+/// `limits` are m-long scratch (the latter for COMPLIANCE_GROWTH_LIMIT |A_ii|, read before the factors
 /// overwrite the diagonal).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
@@ -664,13 +484,13 @@ unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: 
     use lane512::{inverse, load};
     assert!(a.len() >= m * m && inv_pivots.len() >= m && pivot_size.len() >= m && limits.len() >= plain.min(m));
     let norm1 = |(re, im): lane512::C| _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
-    let (zero, infinity, growth) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(GROWTH_LIMIT));
+    let (zero, infinity, growth) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(COMPLIANCE_GROWTH_LIMIT));
     for (i, limit) in limits.iter_mut().enumerate().take(plain.min(m)) {
         _mm512_storeu_pd(limit.as_mut_ptr(), _mm512_mul_pd(growth, norm1(load(&a[i * m + i]))));
     }
     let mut valid: __mmask8 = 0xff;
     // Each step hands back the next pivot's inverse; the first one is formed here.
-    let mut inv_d = Z;
+    let mut inv_d = Cv::ZERO;
     if m > 0 {
         lane512::store(&mut inv_d, inverse(load(&a[0])));
     }
@@ -683,7 +503,7 @@ unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: 
             inv_d = next;
         }
     }
-    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against GROWTH_LIMIT |A_ii| (|d_i| in the bordered rows).
+    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against COMPLIANCE_GROWTH_LIMIT |A_ii| (|d_i| in the bordered rows).
     for i in 0..m {
         let own = _mm512_loadu_pd(pivot_size[i].as_ptr());
         let mut s = own;
@@ -719,7 +539,7 @@ unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) -> Option
     let l_next = mul(w_next, d);
     let pivot = sub_mul(load(&a[next * m + next]), l_next, w_next);
     store(&mut a[next * m + next], pivot);
-    let mut next_inv = Z;
+    let mut next_inv = Cv::ZERO;
     store(&mut next_inv, inverse(pivot));
     for i in (k + 2..m).rev() {
         // Row i (j ≤ i) and the rows above it (j < i) are disjoint parts of a.
@@ -778,17 +598,17 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
     let m = problem.n_interface();
     let size = m + ws.border.count;
     let y = &mut ws.y;
-    y.iter_mut().for_each(|v| *v = Z);
+    y.iter_mut().for_each(|v| *v = Cv::ZERO);
     if with_u0 {
         for j in 0..ws.border.count {
-            y[(m + j) * W + 6] = Cv { re: ws.border.per_lane(j, |k, l| g[k].re[l]), im: ws.border.per_lane(j, |k, l| g[k].im[l]) };
+            y[(m + j) * Y_COLUMNS + 6] = Cv { re: ws.border.per_lane(j, |k, l| g[k].re[l]), im: ws.border.per_lane(j, |k, l| g[k].im[l]) };
         }
     }
     for (i, geo) in problem.mounts.iter().enumerate() {
         let o = geo.offset;
         let minus_skew = [[0.0, o.z, -o.y], [-o.z, 0.0, o.x], [o.y, -o.x, 0.0]];
         for d in 0..3 {
-            let row = &mut y[(3 * i + d) * W..(3 * i + d + 1) * W];
+            let row = &mut y[(3 * i + d) * Y_COLUMNS..(3 * i + d + 1) * Y_COLUMNS];
             row[d].re = [1.0; LANES];
             for c in 0..3 {
                 row[3 + c].re = [minus_skew[d][c]; LANES];
@@ -798,15 +618,15 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
             }
         }
     }
-    let columns = if with_u0 { W } else { 6 };
+    let columns = if with_u0 { Y_COLUMNS } else { 6 };
     let l = &ws.factors;
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::avx512() {
-        assert!(l.len() >= size * size && y.len() >= size * W);
+    if crate::simd::avx512() {
+        assert!(l.len() >= size * size && y.len() >= size * Y_COLUMNS);
         // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
         unsafe {
             if with_u0 {
-                forward_substitute_avx512::<W>(l, size, y);
+                forward_substitute_avx512::<Y_COLUMNS>(l, size, y);
             } else {
                 forward_substitute_avx512::<6>(l, size, y);
             }
@@ -814,9 +634,9 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
         return;
     }
     for k in 0..size {
-        let (done, rest) = y.split_at_mut((k + 1) * W);
-        let yk = &done[k * W..(k + 1) * W];
-        for (i, yi) in (k + 1..size).zip(rest.chunks_exact_mut(W)) {
+        let (done, rest) = y.split_at_mut((k + 1) * Y_COLUMNS);
+        let yk = &done[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
+        for (i, yi) in (k + 1..size).zip(rest.chunks_exact_mut(Y_COLUMNS)) {
             let l_ik = l[i * size + k];
             for c in 0..columns {
                 lane_loop();
@@ -842,7 +662,7 @@ unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &
     let q: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
     let zero = _mm512_setzero_pd();
     for k in 0..m {
-        let row = &y[k * W..(k + 1) * W];
+        let row = &y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
         let start = if with_u0 {
             let (u_re, u_im) = load(&row[6]);
             (_mm512_sub_pd(zero, u_re), _mm512_sub_pd(zero, u_im))
@@ -927,15 +747,15 @@ unsafe fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mu
 unsafe fn forward_substitute_avx512<const COLUMNS: usize>(l: &[Cv], m: usize, y: &mut [Cv]) {
     use lane512::{load, store, sub_mul};
     for i in 1..m {
-        let mut acc: [lane512::C; COLUMNS] = std::array::from_fn(|c| load(&y[i * W + c]));
+        let mut acc: [lane512::C; COLUMNS] = std::array::from_fn(|c| load(&y[i * Y_COLUMNS + c]));
         for k in 0..i {
             let l_ik = load(&l[i * m + k]);
             for (c, acc_c) in acc.iter_mut().enumerate() {
-                *acc_c = sub_mul(*acc_c, l_ik, load(&y[k * W + c]));
+                *acc_c = sub_mul(*acc_c, l_ik, load(&y[k * Y_COLUMNS + c]));
             }
         }
         for (c, &acc_c) in acc.iter().enumerate() {
-            store(&mut y[i * W + c], acc_c);
+            store(&mut y[i * Y_COLUMNS + c], acc_c);
         }
     }
 }
@@ -956,14 +776,14 @@ mod tests {
     /// factors are also checked against A itself (L D Lᵀ = A).
     #[test]
     fn vector_ldl_matches_the_portable_factors_and_declines_the_same_lanes() {
-        use super::{ldl_in_place, ldl_in_place_portable, Cv, LANES, V, Z};
+        use super::{ldl_in_place, ldl_in_place_portable, Cv, LANES, V};
         use crate::solve::test_support::Lcg;
         let mut rng = Lcg(5);
         for (m, plain) in [(6, 6), (9, 9), (13, 9), (36, 36)] {
             for case in 0..4 {
                 // Diagonally weighted, imaginary part positive definite-ish: no growth, except as
                 // broken on purpose below.
-                let mut a = vec![Z; m * m];
+                let mut a = vec![Cv::ZERO; m * m];
                 for i in 0..m {
                     for j in 0..=i {
                         let (re, im): (V, V) = (std::array::from_fn(|_| rng.range(-1.0, 1.0)), std::array::from_fn(|_| rng.range(-0.3, 0.3)));
@@ -992,7 +812,7 @@ mod tests {
                 };
                 let a0 = a.clone();
                 let (mut fast, mut plain_a) = (a.clone(), a.clone());
-                let scratch = || (vec![Z; m], vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
+                let scratch = || (vec![Cv::ZERO; m], vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
                 let (mut inv_f, mut size_f, mut diag_f) = scratch();
                 let (mut inv_p, mut size_p, mut diag_p) = scratch();
                 let ok_fast = ldl_in_place(&mut fast, m, plain, &mut inv_f, &mut size_f, &mut diag_f);
@@ -1087,7 +907,7 @@ mod tests {
     fn near_resonant_modes_solved_in_the_batch_match_the_dense_solution() {
         use crate::problem::{ModalDamping, Problem};
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        let bordered = || pool.install(|| super::BORDERED.with(|b| b.get()));
+        let bordered = || pool.install(|| crate::solve::border::BORDERED.with(|b| b.get()));
         for (zeta, repeated) in [(0.0, false), (1e-4, false), (2e-3, false), (0.0, true)] {
             let (mut problem, props) = random_problem(41, 40, 3, false, zeta);
             if repeated {

@@ -16,7 +16,7 @@ use nalgebra::Vector6;
 
 use crate::coupling::{interface_displacement, modal_load, MountBlocks};
 use crate::error::{Error, Result};
-use crate::kernels::{axpy_complex, dispatch};
+use crate::simd::{axpy_complex, dispatch};
 use crate::linalg::{all_finite, norm1};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{ldlt, ChunkOut, FrequencyOut};
@@ -241,7 +241,7 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     }
     // The system is complex symmetric: L D Lᵀ first (half the work of LU), the pivoted LU when it
     // declines (growth) or a pivot is negligible against the largest entry.
-    let negligible = |system: &Mat<C64>| (0..6 + n).any(|i| !(norm1(system[(i, i)]) > 1e-15 * scale));
+    let negligible = |system: &Mat<C64>| (0..6 + n).any(|i| !(norm1(system[(i, i)]) > crate::tolerances::NEGLIGIBLE_PIVOT * scale));
     if ldlt::factor_in_place(ws.system.as_mut()) && !negligible(&ws.system) {
         ldlt::solve_in_place(ws.system.as_ref(), ws.rhs.as_mut());
     } else {

@@ -5,7 +5,7 @@
 //! imaginary part is positive definite (a damped structure: `ω C`) it cannot grow much (Higham,
 //! "Factorizing complex symmetric matrices with positive definite real and imaginary parts",
 //! Math. Comp. 67, 1998). The factorisation still checks every column: it declines when a pivot is
-//! zero or not finite or a multiplier exceeds [`MAX_MULTIPLIER`], and the caller then falls back to
+//! zero or not finite or a multiplier exceeds [`DENSE_MAX_MULTIPLIER`], and the caller then falls back to
 //! the pivoted LU.
 //!
 //! Layout (column-major, faer): the strict lower triangle receives `L` (unit diagonal implied),
@@ -18,7 +18,7 @@ use faer::linalg::triangular_solve::{solve_unit_lower_triangular_in_place, solve
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{Accum, MatMut, MatRef, Par};
 
-use crate::kernels::dispatch;
+use crate::simd::dispatch;
 use crate::linalg::norm1;
 use crate::C64;
 
@@ -27,16 +27,14 @@ const PANEL: usize = 8;
 /// Columns of the wide blocks.
 const BLOCK: usize = 128;
 
-/// The largest |l_ij| (in |re| + |im|) accepted. Partial pivoting keeps it at 1; far below this
-/// the elimination has not lost more than a few digits to growth.
-pub const MAX_MULTIPLIER: f64 = 1e4;
+use crate::tolerances::DENSE_MAX_MULTIPLIER;
 
 const ONE: C64 = C64 { re: 1.0, im: 0.0 };
 
 dispatch!(
     /// Factors the lower triangle of the square `a` as `L D Lᵀ` in place (layout in the module
     /// doc). `false` when it declines (a pivot zero or not finite, a multiplier above
-    /// [`MAX_MULTIPLIER`]); `a` then holds a partial factorisation and must be rebuilt.
+    /// [`DENSE_MAX_MULTIPLIER`]); `a` then holds a partial factorisation and must be rebuilt.
     pub fn factor_in_place(a: MatMut<'_, C64>) -> bool => factor_body
 );
 
@@ -118,7 +116,7 @@ fn factor_panel(mut a: MatMut<'_, C64>, c0: usize, c1: usize) -> bool {
         }
         // (a NaN is kept by this fold, and fails the test below)
         let largest = col_j[j + 1..].iter().fold(0.0_f64, |m, &v| if norm1(v) <= m { m } else { norm1(v) });
-        if !(largest <= MAX_MULTIPLIER * size) {
+        if !(largest <= DENSE_MAX_MULTIPLIER * size) {
             return false;
         }
         let inv = ONE / d;
@@ -141,7 +139,7 @@ fn factor_panel(mut a: MatMut<'_, C64>, c0: usize, c1: usize) -> bool {
 #[inline(always)]
 fn subtract_combination(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
     #[cfg(target_arch = "x86_64")]
-    if crate::kernels::avx512() {
+    if crate::simd::avx512() {
         // SAFETY: avx512() checked the CPU; every x_k has at least y.len() entries.
         return unsafe { subtract_combination_avx512(y, x, u) };
     }
@@ -294,7 +292,7 @@ mod tests {
         // [[0, 1], [1, 0]]: the first pivot is zero (a pivoted LU solves it).
         let mut a = Mat::from_fn(2, 2, |i, j| if i == j { C64::new(0.0, 0.0) } else { ONE });
         assert!(!factor_in_place(a.as_mut()));
-        // [[ε, 1], [1, 1]]: the multiplier 1/ε is beyond MAX_MULTIPLIER.
+        // [[ε, 1], [1, 1]]: the multiplier 1/ε is beyond DENSE_MAX_MULTIPLIER.
         let mut a = Mat::from_fn(2, 2, |i, j| if i == 0 && j == 0 { C64::new(1e-6, 0.0) } else { ONE });
         assert!(!factor_in_place(a.as_mut()));
         // A NaN entry.

@@ -15,13 +15,21 @@
 //! - [`radius`]: ρ(D) for eight frequencies at a time through the interface receptance (β diagonal).
 
 pub mod batched;
+pub(crate) mod border;
 pub mod chassis;
 pub mod compliance;
 pub mod dense;
-pub mod interface;
+pub(crate) mod general;
+pub(crate) mod lane_chassis;
+pub(crate) mod lane_lu;
+pub(crate) mod lane_mounts;
+pub(crate) mod lanes;
 pub mod ldlt;
 pub mod radius;
+pub mod scalar;
 pub mod series;
+pub(crate) mod workspace;
+pub(crate) mod writeback;
 
 use crate::C64;
 

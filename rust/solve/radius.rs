@@ -1,9 +1,9 @@
-//! ρ(D) for `LANES` frequencies at once (β diagonal), without forming Z^c, A or B.
+//! ρ(D) for `LANES` frequencies at once (β diagonal), without forming Cv::ZERO^c, A or B.
 //!
-//! With `H = Φ_a Δ⁻¹ Φ_aᵀ` and `W = K̂^cc`, Woodbury gives `Φ_a Z^c Φ_aᵀ = (I + H W)⁻¹ H`, so
+//! With `H = Φ_a Δ⁻¹ Φ_aᵀ` and `W = K̂^cc`, Woodbury gives `Φ_a Cv::ZERO^c Φ_aᵀ = (I + H W)⁻¹ H`, so
 //!
 //! ```text
-//! AB = Z^p K̂^pc Φ_a Z^c Φ_aᵀ K̂^cp = (K^p − ω² M^p)⁻¹ K̂^pc (I + H W)⁻¹ (H K̂^cp)
+//! AB = Cv::ZERO^p K̂^pc Φ_a Cv::ZERO^c Φ_aᵀ K̂^cp = (K^p − ω² M^p)⁻¹ K̂^pc (I + H W)⁻¹ (H K̂^cp)
 //! ```
 //! needs only the 3Nm × 3Nm receptance H (the pair sums of the exact kernel), one 3Nm × 3Nm
 //! solve with 6 right-hand sides and one 6 × 6 solve with 6, lane-wise in SIMD registers; then
@@ -20,18 +20,23 @@
 //! [ Φ_Sᵀ K̂^cc      Δ_S  ] [ s ] = [ Φ_Sᵀ K̂^cp ]
 //! ```
 //! (s = Δ_S⁻¹ Φ_Sᵀ (K̂^cp − K̂^cc Y), never formed). A lane with more such modes, or a batch with
-//! a negligible pivot, goes to the scalar route of `interface::spectral_radius_at`, which keeps
+//! a negligible pivot, goes to the scalar route of `scalar::spectral_radius_at`, which keeps
 //! them as unknowns too (exact there as well) or names the frequency.
 
 use nalgebra::Matrix6;
 
 use crate::coupling::spectral_radius_of_product;
 use crate::error::{Error, Result};
-use crate::kernels::dispatch;
+use crate::simd::dispatch;
 use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::batched::{assemble_system, resonant_lanes, lanes, lu_solve, mount_blocks, pair_sums, Cv, LaneMounts, LANES, V, Z};
-use crate::solve::compliance::{border_modes, Border, BORDER_MAX};
-use crate::solve::interface;
+use crate::solve::border::{border_modes, Border, BORDER_MAX};
+use crate::solve::general::assemble_system;
+use crate::solve::lane_chassis::{pair_sums, resonant_lanes};
+use crate::solve::lane_lu::lu_solve;
+use crate::solve::lane_mounts::{mount_blocks, LaneMounts};
+use crate::solve::lanes::{lanes, Cv, LANES, V};
+use crate::tolerances::GIVENS_SAFE_RANGE;
+use crate::solve::scalar;
 
 /// Buffers reused across the batches of a chunk.
 struct Workspace {
@@ -72,19 +77,19 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
     let size = 6 + m;
     let mut ws = Workspace {
         mounts: LaneMounts::new(problem.n_mounts()),
-        inv: vec![Z; n],
-        h: vec![Z; problem.pairs.stride],
-        system: vec![Z; size * size],
-        interface: vec![Z; (m + BORDER_MAX) * (m + BORDER_MAX)],
-        rhs: vec![Z; (m + BORDER_MAX) * 6],
+        inv: vec![Cv::ZERO; n],
+        h: vec![Cv::ZERO; problem.pairs.stride],
+        system: vec![Cv::ZERO; size * size],
+        interface: vec![Cv::ZERO; (m + BORDER_MAX) * (m + BORDER_MAX)],
+        rhs: vec![Cv::ZERO; (m + BORDER_MAX) * 6],
         border: Border::default(),
         border_shape: vec![[0.0; LANES]; m],
-        powertrain: vec![Z; 36],
-        product: vec![Z; 36],
+        powertrain: vec![Cv::ZERO; 36],
+        product: vec![Cv::ZERO; 36],
         inv_scale: vec![[0.0; LANES]; size.max(m + BORDER_MAX)],
     };
     // The scalar route's buffers, made on first need.
-    let mut scalar: Option<interface::Workspace> = None;
+    let mut scalar: Option<scalar::Workspace> = None;
     let mut first = 0;
     while first < out.len() {
         let count = LANES.min(out.len() - first);
@@ -96,8 +101,8 @@ fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut
             if scalar_lanes[l] {
                 #[cfg(test)]
                 SCALAR_LANES.with(|c| c.set(c.get() + 1));
-                let sws = scalar.get_or_insert_with(|| interface::Workspace::new(problem));
-                *rho = interface::spectral_radius_at(problem, beta, input, start + first + l, sws)?;
+                let sws = scalar.get_or_insert_with(|| scalar::Workspace::new(problem));
+                *rho = scalar::spectral_radius_at(problem, beta, input, start + first + l, sws)?;
             }
         }
         first += count;
@@ -128,7 +133,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
         // Every lane runs, the modes near resonance as unknowns (their Δ⁻¹ is now 0 in ws.inv).
         resonant = [false; LANES];
         #[cfg(test)]
-        crate::solve::compliance::BORDERED.with(|b| b.set(b.get() + 1));
+        crate::solve::border::BORDERED.with(|b| b.set(b.get() + 1));
     } else if any_resonant {
         // Resonant lanes borrow a clean lane's frequency, the batch runs, the scalar route
         // takes them afterwards.
@@ -170,7 +175,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
     for r in 0..6 {
         for c in 0..6 {
             ws.powertrain[r * 6 + c] = s[r * size + c];
-            let mut x = Z;
+            let mut x = Cv::ZERO;
             for j in 0..m {
                 x.fms(s[r * size + 6 + j], ws.rhs[j * 6 + c]);
             }
@@ -240,7 +245,7 @@ fn border_rows(problem: &Problem, mounts: &LaneMounts, border: &Border, shape: &
         // K̂^cc is block diagonal (k_i per mount); (K̂^cp)[3i + d, c] = (T_iᵀ k_i)[c, d].
         for (i, k) in mounts.kk.iter().enumerate() {
             for d in 0..3 {
-                let mut v = Z;
+                let mut v = Cv::ZERO;
                 for e in 0..3 {
                     v.fma(Cv { re: shape[3 * i + e], im: [0.0; LANES] }, k[e][d]);
                 }
@@ -248,7 +253,7 @@ fn border_rows(problem: &Problem, mounts: &LaneMounts, border: &Border, shape: &
             }
         }
         for c in 0..6 {
-            let mut v = Z;
+            let mut v = Cv::ZERO;
             for (i, kpc) in mounts.kpc.iter().enumerate() {
                 for d in 0..3 {
                     v.fma(Cv { re: shape[3 * i + d], im: [0.0; LANES] }, kpc[c][d]);
@@ -257,7 +262,7 @@ fn border_rows(problem: &Problem, mounts: &LaneMounts, border: &Border, shape: &
             rhs[row * 6 + c] = v;
         }
         for c in 0..count {
-            interface[row * mm + m + c] = if c == j { border.delta[j] } else { Z };
+            interface[row * mm + m + c] = if c == j { border.delta[j] } else { Cv::ZERO };
         }
     }
 }
@@ -339,7 +344,7 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             re: lanes(|l| if x0n[l] > 0.0 { x0.re[l] / x0n[l] } else { 1.0 }),
             im: lanes(|l| if x0n[l] > 0.0 { x0.im[l] / x0n[l] } else { 0.0 }),
         };
-        let mut v = [Z; N];
+        let mut v = [Cv::ZERO; N];
         for r in k + 1..N {
             v[r] = h[r][k];
         }
@@ -351,7 +356,7 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
         }
         let tau = lanes(|l| if vv[l] > 0.0 { 2.0 / vv[l] } else { 0.0 });
         for c in k..N {
-            let mut s = Z;
+            let mut s = Cv::ZERO;
             for r in k + 1..N {
                 s.fma(conj(v[r]), h[r][c]);
             }
@@ -361,7 +366,7 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             }
         }
         for row in h.iter_mut() {
-            let mut s = Z;
+            let mut s = Cv::ZERO;
             for c in k + 1..N {
                 s.fma(row[c], v[c]);
             }
@@ -371,7 +376,7 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             }
         }
         for r in k + 2..N {
-            h[r][k] = Z;
+            h[r][k] = Cv::ZERO;
         }
     }
     let mut rho2: V = [0.0; LANES];
@@ -421,7 +426,7 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             // With t = 1/(|x| |r|): c = |x|² t, s = x ȳ t, one square root and one division
             // (the sqrt and four divisions of c = |x|/|r|, x/|x|, 1/|r| dominated the sweep).
             // Tiny or huge |x|² (where |x|² |r|² would leave the range) take the long form.
-            let (c, s) = if x2.iter().all(|&v| v > 1e-140) && r2.iter().all(|&v| v < 1e140) {
+            let (c, s) = if x2.iter().all(|&v| v > GIVENS_SAFE_RANGE) && r2.iter().all(|&v| v < 1.0 / GIVENS_SAFE_RANGE) {
                 let t = lanes(|l| 1.0 / (x2[l] * r2[l]).sqrt());
                 (lanes(|l| x2[l] * t[l]), scale(x.mul(conj(y)), t))
             } else {
@@ -438,8 +443,8 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             };
             if k > 0 {
                 let new_sub = add(scale(x, c), s.mul(y));
-                h[k][k - 1] = Cv::select(&restart, Z, new_sub);
-                h[k + 1][k - 1] = Z;
+                h[k][k - 1] = Cv::select(&restart, Cv::ZERO, new_sub);
+                h[k + 1][k - 1] = Cv::ZERO;
             }
             let sc = conj(s);
             for j in k..=hi {
@@ -483,7 +488,7 @@ mod tests {
     use crate::coupling::coupling_matrices;
     use crate::solve::test_support::random_problem;
 
-    /// The batched ρ equals the dense route (Z^c by LU, A and B formed, AB's eigenvalues), near
+    /// The batched ρ equals the dense route (Cv::ZERO^c by LU, A and B formed, AB's eigenvalues), near
     /// resonance too (those batches take the scalar route), for 1, 3 and 5 mounts.
     #[test]
     fn batched_radius_matches_dense_coupling_matrices() {
@@ -498,12 +503,12 @@ mod tests {
             let mut got = vec![0.0; f];
             spectral_radius_chunk(&problem, &input, 0, &mut got).unwrap();
             let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
-            let mut ws = interface::Workspace::new(&problem);
+            let mut ws = scalar::Workspace::new(&problem);
             for (j, &fr) in freqs.iter().enumerate() {
                 let want = coupling_matrices(&problem, &props1, fr).unwrap().spectral_radius;
                 assert!((got[j] - want).abs() <= 1e-10 * want, "{mounts} mounts, zeta {zeta}, {fr} Hz: {} vs {want}", got[j]);
                 // The scalar route (taken by batches near resonance) agrees at every frequency.
-                let scalar = interface::spectral_radius_at(&problem, beta, &input, j, &mut ws).unwrap();
+                let scalar = scalar::spectral_radius_at(&problem, beta, &input, j, &mut ws).unwrap();
                 assert!((scalar - want).abs() <= 1e-10 * want, "scalar route, {mounts} mounts, {fr} Hz: {scalar} vs {want}");
             }
         }
@@ -532,10 +537,10 @@ mod tests {
             let fp = vec![crate::C64::default(); 6 * f];
             let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
             let mut got = vec![0.0; f];
-            let bordered = crate::solve::compliance::BORDERED.with(|b| b.get());
+            let bordered = crate::solve::border::BORDERED.with(|b| b.get());
             let scalar = SCALAR_LANES.with(|c| c.get());
             spectral_radius_chunk(&problem, &input, 0, &mut got).unwrap();
-            let bordered = crate::solve::compliance::BORDERED.with(|b| b.get()) - bordered;
+            let bordered = crate::solve::border::BORDERED.with(|b| b.get()) - bordered;
             let scalar = SCALAR_LANES.with(|c| c.get()) - scalar;
             for (j, &fr) in freqs.iter().enumerate() {
                 let want = coupling_matrices(&problem, &props1, fr).unwrap().spectral_radius;

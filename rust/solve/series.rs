@@ -13,8 +13,7 @@ use crate::solve::{check_finite, recover_outputs_and_forces, ChunkOut, Frequency
 use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
-/// A partial sum whose increments grew this far past x0 has diverged (and would soon overflow).
-const DIVERGED: f64 = 1e100;
+use crate::tolerances::SERIES_DIVERGED;
 
 /// Buffers reused across the frequencies of a chunk: no allocation per application of A or B.
 pub struct Workspace {
@@ -164,7 +163,7 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: 
                 terms += 1;
                 let increment = norm2(&term_p, term_c);
                 converged = increment <= tolerance * norm2(&q_p, out.modal);
-                if order.is_none() && increment > DIVERGED * start.max(f64::MIN_POSITIVE) {
+                if order.is_none() && increment > SERIES_DIVERGED * start.max(f64::MIN_POSITIVE) {
                     break;
                 }
             }

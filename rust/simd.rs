@@ -99,11 +99,11 @@ macro_rules! dispatch {
                 unsafe fn avx512($($arg: $ty),*) -> $ret { $body($($arg),*) }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) -> $ret { $body($($arg),*) }
-                match $crate::kernels::simd_level() {
+                match $crate::simd::simd_level() {
                     // SAFETY: simd_level() only reports features the CPU has.
-                    $crate::kernels::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
-                    $crate::kernels::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
-                    $crate::kernels::SimdLevel::Baseline => {}
+                    $crate::simd::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    $crate::simd::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::simd::SimdLevel::Baseline => {}
                 }
             }
             $body($($arg),*)

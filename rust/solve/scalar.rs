@@ -16,11 +16,11 @@
 //! small system, so the answer is exact there too.
 //!
 //! The O(n) loops are AXPYs and dots over the modes in separate real and imaginary arrays
-//! (Φ stays real), compiled for AVX-512 / AVX2 by `crate::kernels::dispatch!`.
+//! (Φ stays real), compiled for AVX-512 / AVX2 by `crate::simd::dispatch!`.
 
 use crate::coupling::{modal_load, MountBlocks};
 use crate::error::{Error, Result};
-use crate::kernels::{axpy_complex, dispatch, dot_complex};
+use crate::simd::{axpy_complex, dispatch, dot_complex};
 use crate::linalg::{all_finite, SmallLu};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::chassis::{modal_impedance, near_resonance};

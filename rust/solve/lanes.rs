@@ -1,0 +1,227 @@
+//! Lane types of the batched kernels: eight frequencies at once, one per SIMD lane.
+//!
+//! A complex number per lane ([`Cv`]) is stored as separate real and imaginary lane arrays, so
+//! every step of the batched solve is a sequence of lane-wise multiply-adds that LLVM turns into
+//! AVX-512 (or AVX2) instructions; [`lane512`] holds the AVX-512 forms the hand-written kernels
+//! share. Nothing here knows the physics.
+
+use crate::C64;
+
+/// Frequencies per batch: one AVX-512 register of f64 (two AVX2 registers).
+pub const LANES: usize = 8;
+pub(crate) type V = [f64; LANES];
+
+/// A complex number per lane.
+#[derive(Clone, Copy, Default)]
+#[repr(C, align(64))]
+pub(crate) struct Cv {
+    pub(crate) re: V,
+    pub(crate) im: V,
+}
+
+
+#[inline(always)]
+pub(crate) fn lanes(f: impl Fn(usize) -> f64) -> V {
+    let mut v = [0.0; LANES];
+    for (l, x) in v.iter_mut().enumerate() {
+        *x = f(l);
+    }
+    v
+}
+
+impl Cv {
+    /// Zero in every lane.
+    pub(crate) const ZERO: Cv = Cv { re: [0.0; LANES], im: [0.0; LANES] };
+
+    #[inline(always)]
+    pub(crate) fn from_fn(f: impl Fn(usize) -> C64) -> Cv {
+        let mut c = Cv::ZERO;
+        for l in 0..LANES {
+            let z = f(l);
+            c.re[l] = z.re;
+            c.im[l] = z.im;
+        }
+        c
+    }
+
+    #[inline(always)]
+    pub(crate) fn lane(&self, l: usize) -> C64 {
+        C64::new(self.re[l], self.im[l])
+    }
+
+    #[inline(always)]
+    pub(crate) fn mul(self, b: Cv) -> Cv {
+        Cv {
+            re: lanes(|l| self.re[l] * b.re[l] - self.im[l] * b.im[l]),
+            im: lanes(|l| self.re[l] * b.im[l] + self.im[l] * b.re[l]),
+        }
+    }
+
+    /// `self += a·b`
+    #[inline(always)]
+    pub(crate) fn fma(&mut self, a: Cv, b: Cv) {
+        for l in 0..LANES {
+            self.re[l] += a.re[l] * b.re[l] - a.im[l] * b.im[l];
+            self.im[l] += a.re[l] * b.im[l] + a.im[l] * b.re[l];
+        }
+    }
+
+    /// `self −= a·b`
+    #[inline(always)]
+    pub(crate) fn fms(&mut self, a: Cv, b: Cv) {
+        for l in 0..LANES {
+            self.re[l] -= a.re[l] * b.re[l] - a.im[l] * b.im[l];
+            self.im[l] -= a.re[l] * b.im[l] + a.im[l] * b.re[l];
+        }
+    }
+
+    /// `self += a·x` for a real scalar x.
+    #[inline(always)]
+    pub(crate) fn axpy(&mut self, a: Cv, x: f64) {
+        for l in 0..LANES {
+            self.re[l] += a.re[l] * x;
+            self.im[l] += a.im[l] * x;
+        }
+    }
+
+    /// 1/z per lane. With AVX-512 without a division (see [`lane512::inverse`]): NaN where |z|²
+    /// is 0 or overflows (a division gives 0 for the latter); the callers' checks of the pivots
+    /// and of the results' finiteness send such lanes to the slower paths.
+    #[inline(always)]
+    pub(crate) fn inv(self) -> Cv {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::avx512() {
+            // SAFETY: avx512() only reports features the CPU has.
+            return unsafe { lane512::inv(&self) };
+        }
+        let d = lanes(|l| 1.0 / (self.re[l] * self.re[l] + self.im[l] * self.im[l]));
+        Cv { re: lanes(|l| self.re[l] * d[l]), im: lanes(|l| -self.im[l] * d[l]) }
+    }
+
+    #[inline(always)]
+    pub(crate) fn neg(self) -> Cv {
+        Cv { re: lanes(|l| -self.re[l]), im: lanes(|l| -self.im[l]) }
+    }
+
+    #[inline(always)]
+    pub(crate) fn norm1(&self) -> V {
+        lanes(|l| self.re[l].abs() + self.im[l].abs())
+    }
+
+    /// Lane-wise `if mask { a } else { b }`.
+    #[inline(always)]
+    pub(crate) fn select(mask: &[bool; LANES], a: Cv, b: Cv) -> Cv {
+        Cv {
+            re: lanes(|l| if mask[l] { a.re[l] } else { b.re[l] }),
+            im: lanes(|l| if mask[l] { a.im[l] } else { b.im[l] }),
+        }
+    }
+}
+
+/// A lane complex number as two AVX-512 registers, and the complex operations the hand-written
+/// kernels share (fused multiply-adds; the formulas of [`Cv::mul`], [`Cv::fma`], [`Cv::fms`]).
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod lane512 {
+    use super::Cv;
+    use core::arch::x86_64::*;
+
+    /// (Re over the 8 lanes, Im over the 8 lanes).
+    pub(crate) type C = (__m512d, __m512d);
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn load(z: &Cv) -> C {
+        (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn store(z: &mut Cv, (re, im): C) {
+        _mm512_storeu_pd(z.re.as_mut_ptr(), re);
+        _mm512_storeu_pd(z.im.as_mut_ptr(), im);
+    }
+
+    /// a·b
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn mul((a_re, a_im): C, (b_re, b_im): C) -> C {
+        (_mm512_fmsub_pd(a_re, b_re, _mm512_mul_pd(a_im, b_im)), _mm512_fmadd_pd(a_re, b_im, _mm512_mul_pd(a_im, b_re)))
+    }
+
+    /// x + a·b
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn add_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
+        (_mm512_fnmadd_pd(a_im, b_im, _mm512_fmadd_pd(a_re, b_re, x_re)), _mm512_fmadd_pd(a_im, b_re, _mm512_fmadd_pd(a_re, b_im, x_im)))
+    }
+
+    /// 1/z = z̄ / |z|², the reciprocal of |z|² from the 14-bit estimate refined by two Newton
+    /// steps (relative error ≈ 2⁻⁵⁶ before rounding, within an ulp or two of the division)
+    /// instead of a division, whose throughput is 16 cycles per register (Δ⁻¹ has one per mode,
+    /// a batch of the compliance form ~24 more). NaN where |z|² is 0 or infinite (or 1/|z|²
+    /// overflows).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn inverse((re, im): C) -> C {
+        let r = reciprocal(_mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im)));
+        (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r))
+    }
+
+    /// 1/d of [`inverse`]: the 14-bit estimate and two Newton steps.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn reciprocal(d: __m512d) -> __m512d {
+        let one = _mm512_set1_pd(1.0);
+        let mut r = _mm512_rcp14_pd(d);
+        for _ in 0..2 {
+            // r ← r + r(1 − d r)
+            r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
+        }
+        r
+    }
+
+    /// [`inverse`] of a lane complex in memory.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn inv(z: &Cv) -> Cv {
+        let mut out = Cv::ZERO;
+        store(&mut out, inverse(load(z)));
+        out
+    }
+
+    /// x − a·b
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) unsafe fn sub_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
+        (_mm512_fnmadd_pd(a_re, b_re, _mm512_fmadd_pd(a_im, b_im, x_re)), _mm512_fnmadd_pd(a_re, b_im, _mm512_fnmadd_pd(a_im, b_re, x_im)))
+    }
+}
+
+/// Whether every lane of `v` is > 0 and finite (NaN fails): a branch-free reduction, which
+/// LLVM turns into one vector compare, where a short-circuiting `any` is a branch per lane.
+#[inline(always)]
+pub(crate) fn all_positive_finite(v: &V) -> bool {
+    v.iter().fold(true, |ok, &x| ok & (x > 0.0) & (x < f64::INFINITY))
+}
+
+/// Whether every lane of `v` is > `floor` (NaN fails), branch-free as [`all_positive_finite`].
+#[inline(always)]
+pub(crate) fn all_above(v: &V, floor: f64) -> bool {
+    v.iter().fold(true, |ok, &x| ok & (x > floor))
+}
+
+/// Whether `a[l] ≤ b[l]` in every lane (NaN fails), branch-free as [`all_positive_finite`].
+#[inline(always)]
+pub(crate) fn all_at_most(a: &V, b: &V) -> bool {
+    a.iter().zip(b).fold(true, |ok, (&x, &y)| ok & (x <= y))
+}
+
+/// Called at the top of a loop over lane structs (modes, rows, columns): LLVM unrolls the loops
+/// over the lanes first and would then vectorise such a loop across its iterations, with gathers
+/// and scatters over 128-byte strides. An empty `black_box` keeps it from vectorising that loop,
+/// so the SLP vectoriser packs the lanes instead (measured: the 6 × 6 product of the compliance
+/// form 508 → 310 cycles per frequency, the Δ⁻¹ loop 450 → 357).
+#[inline(always)]
+pub(crate) fn lane_loop() {
+    std::hint::black_box(());
+}

@@ -1,0 +1,422 @@
+//! The end of a batch of the exact solve: from the powertrain motion and the mount forces, the
+//! modal coordinates q and the outputs Φ_o q, the finiteness check of every lane, and the
+//! transpose of the lanes into the sweep's per-frequency rows.
+
+use crate::problem::Problem;
+use crate::solve::border::Border;
+use crate::solve::lane_chassis::mode_sums;
+#[cfg(target_arch = "x86_64")]
+use crate::solve::lanes::lane512;
+use crate::solve::lanes::{lane_loop, Cv, LANES, V};
+use crate::solve::workspace::LaneWorkspace;
+use crate::solve::ChunkOut;
+use crate::C64;
+
+/// From the powertrain motion (`ws.b`, 6 × cases) and the mount forces on the chassis
+/// (`ws.forces`, 3Nm × cases) of a batch: the modal coordinates and outputs, the finiteness
+/// check, and the write-back of every lane. With `border`, the modes near resonance it lists
+/// were solved for with the system (their Δ⁻¹ is zero in `ws.inv`): their q comes from it.
+/// `false` if a lane is not finite; only the modal rows may have been written then, and the
+/// caller's fallback solves the batch again over them.
+#[inline(always)]
+pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: usize, count: usize, cases: usize, ws: &mut LaneWorkspace, border: Option<&Border>) -> bool {
+    let (n, m, n_loads) = (problem.n_modes(), problem.n_interface(), problem.n_loads());
+    let b = &ws.b;
+    let forces = &ws.forces;
+    let outputs = &mut ws.outputs;
+    let k_out = problem.n_outputs();
+    let with_modal = !chunk.modal.is_empty();
+    // Outputs only: Φ_o q = (Φ_o Δ⁻¹ Φ_aᵀ)(−f), the k × 3Nm receptance formed once for all the
+    // load cases by the pair-sum kernel (k·3Nm sums over the modes, FMAs in registers), when that
+    // costs less than q itself (3Nm·n AXPYs per case through memory, then k·n).
+    let receptance_route = !with_modal && n_loads == 0 && problem.output_pairs.count == k_out * m && k_out * m <= 2 * cases * (m + k_out);
+    // With AVX-512, one case's q is written to the output as it is formed (see the kernel).
+    let fused_modal = with_modal && cases == 1 && crate::simd::avx512();
+    let mut modal_check: V = [0.0; LANES];
+    if receptance_route {
+        let receptance = &mut ws.output_receptance;
+        mode_sums(&problem.output_pairs, &ws.inv, receptance);
+        for r in 0..k_out {
+            for c in 0..cases {
+                let mut y = Cv::ZERO;
+                for row_a in 0..m {
+                    lane_loop();
+                    y.fma(receptance[r * m + row_a], forces[row_a * cases + c]);
+                }
+                outputs[r * cases + c] = y;
+            }
+        }
+        if let Some(border) = border {
+            add_border_outputs(problem, border, cases, outputs);
+        }
+    } else if fused_modal {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let rows = &mut chunk.modal[first * n..(first + count) * n];
+            // SAFETY: fused_modal only when simd_level() reports AVX-512; bounds are checked inside.
+            modal_check = unsafe { recover_modal_avx512(problem, forces, (n_loads > 0).then_some(&ws.g[..]), &ws.inv, outputs, rows, count) };
+            if let Some(border) = border {
+                // One load case: q of the bordered modes into their rows (the kernel wrote 0).
+                for (modes, q) in border.modes[..border.count].iter().zip(&border.q) {
+                    for l in 0..count {
+                        if modes[l] != usize::MAX {
+                            rows[l * n + modes[l]] = q.lane(l);
+                            modal_check[l] += q.re[l] + q.im[l];
+                        }
+                    }
+                }
+                add_border_outputs(problem, border, cases, outputs);
+            }
+        }
+    } else {
+        // q = Δ⁻¹ (g + Φ_aᵀ(−f)), then the outputs Φ_o q.
+        for k in 0..n {
+            for c in 0..cases {
+                let mut t = if n_loads > 0 { ws.g[k] } else { Cv::ZERO };
+                for row_a in 0..m {
+                    lane_loop();
+                    t.axpy(forces[row_a * cases + c], problem.phi_attach_rows[row_a * n + k]);
+                }
+                ws.q[k * cases + c] = ws.inv[k].mul(t);
+            }
+        }
+        if let Some(border) = border {
+            for (j, modes) in border.modes[..border.count].iter().enumerate() {
+                for c in 0..cases {
+                    let q = &border.q[j * cases + c];
+                    for l in 0..LANES {
+                        if modes[l] != usize::MAX {
+                            ws.q[modes[l] * cases + c].re[l] = q.re[l];
+                            ws.q[modes[l] * cases + c].im[l] = q.im[l];
+                        }
+                    }
+                }
+            }
+        }
+        let q = &ws.q;
+        for r in 0..k_out {
+            let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+            for c in 0..cases {
+                let mut y = Cv::ZERO;
+                for k in 0..n {
+                    lane_loop();
+                    y.axpy(q[k * cases + c], phi[k]);
+                }
+                outputs[r * cases + c] = y;
+            }
+        }
+    }
+    let q: &[Cv] = if with_modal && !fused_modal { &ws.q } else { &[] };
+    // Overflow or NaN anywhere in a lane shows in the lane's sum of everything it returns.
+    let mut total = Cv::ZERO;
+    total.re = modal_check;
+    let border_q: &[Cv] = border.map_or(&[], |border| &border.q[..border.count * cases]);
+    for v in b[..6 * cases].iter().chain(q.iter()).chain(outputs.iter()).chain(forces.iter()).chain(border_q) {
+        for l in 0..LANES {
+            total.re[l] += v.re[l] + v.im[l];
+        }
+    }
+    if total.re[..count].iter().any(|v| !v.is_finite()) {
+        // The fused kernel may have written q already: the caller solves the batch again.
+        return false;
+    }
+    scatter_lanes(&b[..6 * cases], chunk.powertrain, first, count);
+    if !q.is_empty() {
+        scatter_lanes(q, chunk.modal, first, count);
+    }
+    scatter_lanes(outputs, chunk.outputs, first, count);
+    scatter_lanes(forces, chunk.forces, first, count);
+    true
+}
+
+/// `outputs[r, c] += Φ_o[r, k] q_k` for the bordered modes k of every lane (their share of the
+/// outputs, which the sums over Δ⁻¹ leave out).
+#[inline(always)]
+fn add_border_outputs(problem: &Problem, border: &Border, cases: usize, outputs: &mut [Cv]) {
+    let n = problem.n_modes();
+    for j in 0..border.count {
+        for r in 0..problem.n_outputs() {
+            let phi = &problem.phi_output_rows[r * n..(r + 1) * n];
+            let weight = Cv { re: border.per_lane(j, |k, _| phi[k]), im: [0.0; LANES] };
+            for c in 0..cases {
+                outputs[r * cases + c].fma(weight, border.q[j * cases + c]);
+            }
+        }
+    }
+}
+
+/// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,
+/// `src.len()` values per frequency): a transpose of 8 lanes × `src.len()` complex values. With
+/// AVX-512 four values at a time go through an 8 × 8 register transpose and leave as one 64-byte
+/// store per lane (the scalar version, two 8-byte stores per value and lane, took about a
+/// quarter of the exact sweep at n = 105).
+#[inline(always)]
+fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
+    let width = src.len();
+    let rows = &mut dst[first * width..(first + count) * width];
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx512() {
+        // SAFETY: simd_level() only reports features the CPU has; bounds are checked inside.
+        done = unsafe { scatter_lanes_avx512(src, rows, count) };
+    }
+    for l in 0..count {
+        let row = &mut rows[l * width..(l + 1) * width];
+        for (d, v) in row[done..].iter_mut().zip(&src[done..]) {
+            *d = C64::new(v.re[l], v.im[l]);
+        }
+    }
+}
+
+/// The whole blocks of four values of [`scatter_lanes`]; returns how many values it wrote.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> usize {
+    use core::arch::x86_64::*;
+    let width = src.len();
+    assert!(count <= LANES && rows.len() >= count * width);
+    let blocks = width / 4;
+    for blk in 0..blocks {
+        let v = &src[4 * blk..4 * blk + 4];
+        // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im.
+        let r: [__m512d; 8] = std::array::from_fn(|x| {
+            let lanes = if x % 2 == 0 { &v[x / 2].re } else { &v[x / 2].im };
+            _mm512_loadu_pd(lanes.as_ptr())
+        });
+        store_transposed4(r, rows, width, 4 * blk, count);
+    }
+    4 * blocks
+}
+
+/// One load case's modal coordinates `q = Δ⁻¹ (g + Φ_aᵀ v)` (v = `forces`, the 3Nm values of
+/// [`finish_batch`]; g the modal chassis load, if any), written straight into rows
+/// `0 .. count` of `rows` (n values per row, row l = lane l), and the outputs `Φ_o q` into
+/// `outputs` (k values): eight modes at a time with the sums in registers, so q never goes
+/// through the workspace. Returns Σ (Re q + Im q) per lane, for the finiteness check.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
+    use core::arch::x86_64::*;
+    let (n, m, k_out) = (problem.n_modes(), problem.n_interface(), problem.n_outputs());
+    assert!(forces.len() >= m && inv.len() >= n && outputs.len() >= k_out && count <= LANES && rows.len() >= count * n);
+    assert!(g.is_none_or(|g| g.len() >= n) && problem.phi_attach_rows.len() >= m * n && problem.phi_output_rows.len() >= k_out * n);
+    outputs[..k_out].iter_mut().for_each(|y| *y = Cv::ZERO);
+    let mut check = _mm512_setzero_pd();
+    let mut k0 = 0;
+    while k0 < n {
+        let width = 8.min(n - k0);
+        check = _mm512_add_pd(check, match width {
+            8 => modal_block_avx512::<8>(problem, forces, g, inv, outputs, rows, count, k0),
+            7 => modal_block_avx512::<7>(problem, forces, g, inv, outputs, rows, count, k0),
+            6 => modal_block_avx512::<6>(problem, forces, g, inv, outputs, rows, count, k0),
+            5 => modal_block_avx512::<5>(problem, forces, g, inv, outputs, rows, count, k0),
+            4 => modal_block_avx512::<4>(problem, forces, g, inv, outputs, rows, count, k0),
+            3 => modal_block_avx512::<3>(problem, forces, g, inv, outputs, rows, count, k0),
+            2 => modal_block_avx512::<2>(problem, forces, g, inv, outputs, rows, count, k0),
+            _ => modal_block_avx512::<1>(problem, forces, g, inv, outputs, rows, count, k0),
+        });
+        k0 += width;
+    }
+    let mut sum = [0.0; LANES];
+    _mm512_storeu_pd(sum.as_mut_ptr(), check);
+    sum
+}
+
+/// Modes `k0 .. k0 + W` of [`recover_modal_avx512`] (bounds checked there).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
+    use core::arch::x86_64::*;
+    let (n, m) = (problem.n_modes(), problem.n_interface());
+    use lane512::load;
+    let (mut t_re, mut t_im) = ([_mm512_setzero_pd(); W], [_mm512_setzero_pd(); W]);
+    if let Some(g) = g {
+        for c in 0..W {
+            (t_re[c], t_im[c]) = load(&g[k0 + c]);
+        }
+    }
+    // t += v_a Φ_a[a, k] over the interface DOFs, a row of Φ_a at a time.
+    let phi_attach = problem.phi_attach_rows.as_ptr();
+    for (a, v) in forces[..m].iter().enumerate() {
+        let (v_re, v_im) = load(v);
+        let row = phi_attach.add(a * n + k0);
+        for c in 0..W {
+            let x = _mm512_set1_pd(*row.add(c));
+            t_re[c] = _mm512_fmadd_pd(v_re, x, t_re[c]);
+            t_im[c] = _mm512_fmadd_pd(v_im, x, t_im[c]);
+        }
+    }
+    // q = Δ⁻¹ t.
+    let mut q = [_mm512_setzero_pd(); 16];
+    let mut check = _mm512_setzero_pd();
+    for c in 0..W {
+        let (re, im) = lane512::mul(load(&inv[k0 + c]), (t_re[c], t_im[c]));
+        check = _mm512_add_pd(check, _mm512_add_pd(re, im));
+        (q[2 * c], q[2 * c + 1]) = (re, im);
+    }
+    // Φ_o q.
+    let phi_output = problem.phi_output_rows.as_ptr();
+    for (r, y) in outputs.iter_mut().enumerate().take(problem.n_outputs()) {
+        let (mut y_re, mut y_im) = load(y);
+        let row = phi_output.add(r * n + k0);
+        for c in 0..W {
+            let x = _mm512_set1_pd(*row.add(c));
+            y_re = _mm512_fmadd_pd(q[2 * c], x, y_re);
+            y_im = _mm512_fmadd_pd(q[2 * c + 1], x, y_im);
+        }
+        _mm512_storeu_pd(y.re.as_mut_ptr(), y_re);
+        _mm512_storeu_pd(y.im.as_mut_ptr(), y_im);
+    }
+    // Write-back: groups of four modes through the register transpose, the rest lane by lane.
+    let mut c = 0;
+    while c + 4 <= W {
+        store_transposed4(std::array::from_fn(|x| q[2 * c + x]), rows, n, k0 + c, count);
+        c += 4;
+    }
+    while c < W {
+        let (mut re, mut im) = ([0.0; LANES], [0.0; LANES]);
+        _mm512_storeu_pd(re.as_mut_ptr(), q[2 * c]);
+        _mm512_storeu_pd(im.as_mut_ptr(), q[2 * c + 1]);
+        for l in 0..count {
+            rows[l * n + k0 + c] = C64::new(re[l], im[l]);
+        }
+        c += 1;
+    }
+    check
+}
+
+/// Four complex values of 8 lanes, `r = [re0, im0, re1, im1, re2, im2, re3, im3]`, into
+/// columns `col .. col + 4` of rows `0 .. count` (row l = lane l, `width` values per row): an
+/// 8 × 8 register transpose and one 64-byte store per row.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store_transposed4(r: [core::arch::x86_64::__m512d; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
+    use core::arch::x86_64::*;
+    assert!(count <= LANES && col + 4 <= width && rows.len() >= count * width);
+    // Stage 2 and 3 index vectors of _mm512_permutex2var_pd (0-7: first operand, 8-15: second).
+    let pick_even = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13);
+    let pick_odd = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+    let low_halves = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11);
+    let high_halves = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+    let t: [__m512d; 8] = std::array::from_fn(|x| {
+        let (a, b) = (r[2 * (x / 2)], r[2 * (x / 2) + 1]);
+        if x % 2 == 0 { _mm512_unpacklo_pd(a, b) } else { _mm512_unpackhi_pd(a, b) }
+    });
+    // t[0] = a0 b0 a2 b2 a4 b4 a6 b6, t[1] = a1 b1 a3 b3 ..., t[2], t[3] from (c, d), ...
+    let u = [
+        _mm512_permutex2var_pd(t[0], pick_even, t[2]), // a0 b0 c0 d0 a4 b4 c4 d4
+        _mm512_permutex2var_pd(t[1], pick_even, t[3]), // lanes 1, 5
+        _mm512_permutex2var_pd(t[0], pick_odd, t[2]),  // lanes 2, 6
+        _mm512_permutex2var_pd(t[1], pick_odd, t[3]),  // lanes 3, 7
+        _mm512_permutex2var_pd(t[4], pick_even, t[6]), // e0 f0 g0 h0 e4 f4 g4 h4
+        _mm512_permutex2var_pd(t[5], pick_even, t[7]),
+        _mm512_permutex2var_pd(t[4], pick_odd, t[6]),
+        _mm512_permutex2var_pd(t[5], pick_odd, t[7]),
+    ];
+    for l in 0..count {
+        let (j, hi) = (l % 4, l >= 4);
+        let out = _mm512_permutex2var_pd(u[j], if hi { high_halves } else { low_halves }, u[4 + j]);
+        _mm512_storeu_pd(rows.as_mut_ptr().add(l * width + col).cast::<f64>(), out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::lanes::lanes;
+    use crate::solve::test_support::{random_problem, Lcg};
+
+    /// The lane write-back puts lane l of value i at row l, column i, for every width and count.
+    #[test]
+    fn scatter_lanes_transposes() {
+        for width in 0..14 {
+            let src: Vec<Cv> = (0..width).map(|i| Cv { re: lanes(|l| (100 * i + l) as f64), im: lanes(|l| -((100 * i + l) as f64)) }).collect();
+            for count in 1..=LANES {
+                for first in [0, 3] {
+                    let mut dst = vec![C64::new(f64::NAN, 0.0); (first + LANES) * width];
+                    scatter_lanes(&src, &mut dst, first, count);
+                    for l in 0..LANES {
+                        for i in 0..width {
+                            let got = dst[(first + l) * width + i];
+                            if l < count {
+                                assert_eq!(got, C64::new((100 * i + l) as f64, -((100 * i + l) as f64)), "width {width} count {count} lane {l} value {i}");
+                            } else {
+                                assert!(got.re.is_nan(), "lane {l} beyond count {count} written");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The fused AVX-512 recovery of q and the outputs equals the sums written out, for mode
+    /// counts that are not whole blocks, partial batches, with and without a chassis load.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_modal_recovery_matches_plain_sums() {
+        if !std::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let mut rng = Lcg(21);
+        let mut random_cv = || Cv { re: std::array::from_fn(|_| rng.range(-1.0, 1.0)), im: std::array::from_fn(|_| rng.range(-1.0, 1.0)) };
+        for (n, mounts, outputs) in [(1, 1, 1), (7, 2, 0), (21, 3, 2), (105, 3, 1)] {
+            let (problem, _) = random_problem(n as u64, n, mounts, false, 0.02);
+            let problem = problem.with_rows(problem.phi_output.subrows(0, outputs).to_owned(), faer::Mat::zeros(0, n)).unwrap();
+            let m = problem.n_interface();
+            let forces: Vec<Cv> = (0..m).map(|_| random_cv()).collect();
+            let inv: Vec<Cv> = (0..n).map(|_| random_cv()).collect();
+            let g: Vec<Cv> = (0..n).map(|_| random_cv()).collect();
+            for (count, with_g) in [(8, false), (3, true), (1, false)] {
+                let mut rows = vec![C64::new(f64::NAN, 0.0); count * n + 5];
+                let mut y = vec![random_cv(); outputs];
+                let check = unsafe { recover_modal_avx512(&problem, &forces, with_g.then_some(&g[..]), &inv, &mut y, &mut rows, count) };
+                for l in 0..count {
+                    let mut expected_y = vec![C64::new(0.0, 0.0); outputs];
+                    let mut expected_check = 0.0;
+                    for k in 0..n {
+                        let mut t = if with_g { g[k].lane(l) } else { C64::new(0.0, 0.0) };
+                        for a in 0..m {
+                            t += forces[a].lane(l) * problem.phi_attach[(a, k)];
+                        }
+                        let q = inv[k].lane(l) * t;
+                        assert!((rows[l * n + k] - q).norm() <= 1e-13 * (1.0 + q.norm()), "n {n}, lane {l}, mode {k}");
+                        expected_check += q.re + q.im;
+                        for (r, e) in expected_y.iter_mut().enumerate() {
+                            *e += q * problem.phi_output[(r, k)];
+                        }
+                    }
+                    for (r, e) in expected_y.iter().enumerate() {
+                        assert!((y[r].lane(l) - e).norm() <= 1e-13 * (1.0 + e.norm()), "n {n}, output {r}, lane {l}");
+                    }
+                    assert!((check[l] - expected_check).abs() <= 1e-12 * (1.0 + expected_check.abs()));
+                }
+                // Nothing beyond the batch's rows.
+                assert!(rows[count * n..].iter().all(|z| z.re.is_nan()));
+            }
+            // A non-finite q shows in what the caller checks (the sum of q, the outputs): an
+            // infinite Δ⁻¹ in lane 0 of the last mode, whose output weights are zero (0 · ∞ = NaN),
+            // and a NaN in lane 1 of mode 0.
+            let mut phi_output = problem.phi_output.clone();
+            for r in 0..outputs {
+                phi_output[(r, n - 1)] = 0.0;
+            }
+            let problem = problem.with_rows(phi_output, faer::Mat::zeros(0, n)).unwrap();
+            let mut bad = inv.clone();
+            bad[n - 1].re[0] = f64::INFINITY;
+            bad[0].im[1] = f64::NAN;
+            let mut rows = vec![C64::new(0.0, 0.0); LANES * n];
+            let mut y = vec![Cv::ZERO; outputs];
+            let check = unsafe { recover_modal_avx512(&problem, &forces, None, &bad, &mut y, &mut rows, LANES) };
+            for l in 0..LANES {
+                let flagged = !check[l].is_finite() || y.iter().any(|y| !(y.re[l] + y.im[l]).is_finite());
+                assert_eq!(flagged, l < 2, "n {n}, outputs {outputs}, lane {l}");
+            }
+        }
+    }
+
+}

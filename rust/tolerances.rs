@@ -1,0 +1,61 @@
+//! Every numerical threshold of the core, in one place.
+//!
+//! How they relate. The exact solution is computed by elimination through the mount interface,
+//! which divides by the modal impedances `Δ_k = ω_k² − ω² + jωβ_kk` and factorises small
+//! systems without (or with only per-lane) pivoting. Each threshold guards one of those steps
+//! and sends a frequency to a slower, safer route rather than return a result with lost digits:
+//!
+//! - [`NEAR_RESONANCE`] decides when `Δ_k` is too small against the mount terms it meets
+//!   (`|Δ_k|₁ ≤ τ·‖k‖·Σφ²`): such a mode stays an unknown of the system (the bordered
+//!   compliance form, or the scalar route) instead of being divided by. It is a loss-of-digits
+//!   bound: at τ = 1e-3 the low-rank update loses at most about three digits to cancellation,
+//!   which leaves ten or more of the sixteen.
+//! - [`COMPLIANCE_GROWTH_LIMIT`] and [`DENSE_MAX_MULTIPLIER`] bound the growth of the unpivoted
+//!   L D Lᵀ factorisations (the compliance form's 3Nm system and the dense full-β system).
+//!   Rounding errors grow at most by these factors, so with double precision the factors keep
+//!   at least twelve digits; beyond them the pivoted LU solves the batch or frequency. The dense
+//!   bound is larger because its multipliers are checked entry by entry, the compliance bound
+//!   against the whole row sum `Σ_k |L_ik|² |d_k|` relative to `|A_ii|`.
+//! - [`RELATIVE_PIVOT_TOLERANCE`] is the pivoted LUs' test of a pivot against the largest entry
+//!   of its row (scaled partial pivoting): below it the small system (6 × 6 or 6 + 3Nm) is
+//!   treated as singular at that frequency: such a pivot leaves about three correct digits,
+//!   and below it none worth reporting. Physical mount sets stay far above it.
+//! - [`NEGLIGIBLE_PIVOT`] is the dense (n × n or 6 + n) factorisations' test of a pivot against
+//!   the largest entry of the whole matrix: a coarser, unscaled test (mixed units), so it is
+//!   set at a few ulps and the callers also check their results for finiteness.
+//! - [`TINY_LIMIT2`] is added to the squared near-resonance limit in the vector pre-test, so that
+//!   subnormal rounding can never hide a mode the exact test would flag. It is far above the
+//!   subnormals and far below any physical limit.
+//! - [`GIVENS_SAFE_RANGE`] keeps the batched QR iteration of ρ(D) on its one-square-root form of
+//!   the Givens rotation only where `|x|²·|r|²` cannot under- or overflow.
+//! - [`SERIES_DIVERGED`]: a Neumann partial sum whose increment grew this far past the first
+//!   term has diverged (and would soon overflow); the series stops and says so.
+
+/// τ of the near-resonance test: a modal impedance with `|Δ_k|₁ ≤ τ·‖k‖·Σ_a φ_ak²` (or Δ = 0) is
+/// kept out of the low-rank elimination.
+pub const NEAR_RESONANCE: f64 = 1e-3;
+
+/// The largest growth of the compliance form's unpivoted L D Lᵀ factors of A = K⁻¹ + H,
+/// `Σ_k |L_ik|² |d_k| ≤ limit·|A_ii|`: beyond it the general (pivoted) form solves the batch.
+pub const COMPLIANCE_GROWTH_LIMIT: f64 = 1e3;
+
+/// The largest multiplier |l_ij| (in |re| + |im|) the dense unpivoted L D Lᵀ accepts: beyond it
+/// faer's pivoted LU solves the frequency.
+pub const DENSE_MAX_MULTIPLIER: f64 = 1e4;
+
+/// A pivot this small relative to its row's largest original entry marks a small system
+/// (6 × 6 or the 6 + 3Nm interface system) singular at that frequency.
+pub const RELATIVE_PIVOT_TOLERANCE: f64 = 1e-13;
+
+/// A pivot this small relative to the largest entry of the whole matrix marks a dense system
+/// singular (unscaled test; the callers also check their results for finiteness).
+pub const NEGLIGIBLE_PIVOT: f64 = 1e-15;
+
+/// Added to the squared limit of the vector near-resonance pre-test.
+pub const TINY_LIMIT2: f64 = 1e-250;
+
+/// `|x|²` above this and `|x|² + |y|²` below its inverse: the Givens rotation's short form is safe.
+pub const GIVENS_SAFE_RANGE: f64 = 1e-140;
+
+/// A Neumann increment this many times the first term's size means the series diverged.
+pub const SERIES_DIVERGED: f64 = 1e100;
