@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Matrix6, SMatrix, Vector6};
 
 use crate::error::{Error, Result};
 use crate::linalg::{dense_solve_in_place, norm1, small_eigenvalues};
-use crate::mount::MountProperties;
+use crate::mount::{add_mount_blocks, MountProperties};
 use crate::problem::{ModalDamping, Problem};
 use crate::C64;
 
@@ -32,17 +32,17 @@ impl MountBlocks {
     }
 
     pub fn evaluate(&mut self, problem: &Problem, props: &[MountProperties], omega: f64) {
-        self.kp = Matrix6::zeros();
+        let mut kp = [[ZERO; 6]; 6];
         self.scale = 0.0;
         for (i, geo) in problem.mounts.iter().enumerate() {
-            let k = geo.complex_stiffness(&props[i], omega);
-            let t = geo.kinematics().map(|v| C64::new(v, 0.0));
-            let kpc = t.transpose() * k;
-            self.kp += kpc * t;
-            self.scale = self.scale.max(k.norm());
-            self.k[i] = k;
-            self.kpc[i] = kpc;
+            let k = geo.global_stiffness(&props[i], omega);
+            let mut kpc = [[ZERO; 3]; 6];
+            add_mount_blocks(&geo.offset, &k, &mut kpc, &mut kp);
+            self.k[i] = Matrix3::from_fn(|r, c| k[r][c]);
+            self.kpc[i] = SMatrix::from_fn(|r, c| kpc[r][c]);
+            self.scale = self.scale.max(self.k[i].norm());
         }
+        self.kp = Matrix6::from_fn(|r, c| kp[r][c]);
     }
 
     /// `out = K̂^cp Q` (3·Nm): the mount forces on the chassis if the chassis were fixed.

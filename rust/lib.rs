@@ -10,6 +10,7 @@
 //! [`sweep`] runs the frequency loop in parallel chunks and calls one of the [`solve`] kernels.
 
 // `!(x > tol)` is meant: it is true for NaN too. Index loops mirror the equations' subscripts.
+#![deny(unsafe_op_in_unsafe_fn)]
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod coupling;

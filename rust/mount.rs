@@ -1,9 +1,137 @@
-//! Mounts: complex stiffness k(1 + jη) + jωc along local axes, rotation to global axes, and
-//! the kinematic matrix T_i (eq. 9).
+//! Mounts: the one mount law of the package. The complex stiffness `k(1 + jη) + jωc` along the
+//! local axes, its rotation to global axes, and the kinematic matrix `T_i = [I | −S_i]` of eq. 9
+//! with the blocks it gives (`T_iᵀ k_i`, `T_iᵀ k_i T_i`).
+//!
+//! Each is written once, generic over the number type: [`Real`] and [`Complex`] are implemented
+//! for one frequency (`f64`, [`C64`]) and, in `solve::lanes`, for eight frequencies at a time
+//! (the SIMD lane types), so the scalar and the batched kernels share this code.
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
 use crate::C64;
+
+/// The real arithmetic the mount law is written in.
+pub trait Real: Copy {
+    fn add(self, other: Self) -> Self;
+    fn mul(self, other: Self) -> Self;
+}
+
+impl Real for f64 {
+    #[inline(always)]
+    fn add(self, other: Self) -> Self {
+        self + other
+    }
+    #[inline(always)]
+    fn mul(self, other: Self) -> Self {
+        self * other
+    }
+}
+
+impl<const N: usize> Real for [f64; N] {
+    #[inline(always)]
+    fn add(self, other: Self) -> Self {
+        std::array::from_fn(|l| self[l] + other[l])
+    }
+    #[inline(always)]
+    fn mul(self, other: Self) -> Self {
+        std::array::from_fn(|l| self[l] * other[l])
+    }
+}
+
+/// The complex arithmetic the rotation and the `T_i` blocks are written in.
+pub trait Complex: Copy {
+    const ZERO: Self;
+    /// `self += a·x` for a real x.
+    fn add_scaled(&mut self, a: Self, x: f64);
+}
+
+impl Complex for C64 {
+    const ZERO: Self = C64 { re: 0.0, im: 0.0 };
+    #[inline(always)]
+    fn add_scaled(&mut self, a: Self, x: f64) {
+        self.re += a.re * x;
+        self.im += a.im * x;
+    }
+}
+
+/// The local complex stiffness along one axis, `k(1 + jη) + jωc`, as (Re, Im): k in N/m, c in
+/// N s/m, η dimensionless, ω in rad/s.
+#[inline(always)]
+pub fn local_stiffness<R: Real>(stiffness: R, damping: R, loss_factor: R, omega: R) -> (R, R) {
+    (stiffness, stiffness.mul(loss_factor).add(omega.mul(damping)))
+}
+
+/// `out += local · a aᵀ` for the local axis `a` (a column of `axes`): the rotation to global axes
+/// of one local term, `R diag(·) Rᵀ` summed over the three axes. With `LOWER_ONLY` only the lower
+/// triangle (c ≤ r) is formed (the matrix is symmetric).
+#[inline(always)]
+pub fn add_rotated<C: Complex, const LOWER_ONLY: bool>(axes: &Matrix3<f64>, axis: usize, local: C, out: &mut [[C; 3]; 3]) {
+    let a = axes.column(axis);
+    for r in 0..3 {
+        for c in 0..3 {
+            if !LOWER_ONLY || c <= r {
+                out[r][c].add_scaled(local, a[r] * a[c]);
+            }
+        }
+    }
+}
+
+/// `S_i` with `S_i θ = r_i × θ` for the offset r_i of a mount from the CG: `T_i = [I | −S_i]`.
+#[inline(always)]
+pub fn skew(offset: &Vector3<f64>) -> [[f64; 3]; 3] {
+    let o = offset;
+    [[0.0, -o.z, o.y], [o.z, 0.0, -o.x], [-o.y, o.x, 0.0]]
+}
+
+/// The blocks of one mount from its global stiffness k (eqs. 8, 10, 17): `T_iᵀ k = [k; S k]`
+/// into `kpc` (6 × 3), and `T_iᵀ k T_i = [[k, −k S], [S k, −S k S]]` added to `kp` (6 × 6).
+#[inline(always)]
+pub fn add_mount_blocks<C: Complex>(offset: &Vector3<f64>, k: &[[C; 3]; 3], kpc: &mut [[C; 3]; 6], kp: &mut [[C; 6]; 6]) {
+    let s = skew(offset);
+    let mut sk = [[C::ZERO; 3]; 3];
+    let mut ks = [[C::ZERO; 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            for e in 0..3 {
+                if s[r][e] != 0.0 {
+                    sk[r][c].add_scaled(k[e][c], s[r][e]);
+                }
+                if s[e][c] != 0.0 {
+                    ks[r][c].add_scaled(k[r][e], s[e][c]);
+                }
+            }
+        }
+    }
+    for r in 0..3 {
+        for c in 0..3 {
+            kpc[r][c] = k[r][c];
+            kpc[3 + r][c] = sk[r][c];
+            kp[r][c].add_scaled(k[r][c], 1.0);
+            kp[r][3 + c].add_scaled(ks[r][c], -1.0);
+            kp[3 + r][c].add_scaled(sk[r][c], 1.0);
+            for e in 0..3 {
+                if s[e][c] != 0.0 {
+                    kp[3 + r][3 + c].add_scaled(sk[r][e], -s[e][c]);
+                }
+            }
+        }
+    }
+}
+
+/// `x S_i` for a row x (3): the rotational part of `x T_i = [x | −x S_i]`, negated.
+#[inline(always)]
+pub fn row_times_skew<C: Complex>(offset: &Vector3<f64>, x: &[C; 3]) -> [C; 3] {
+    let s = skew(offset);
+    let mut out = [C::ZERO; 3];
+    for c in 0..3 {
+        for e in 0..3 {
+            if s[e][c] != 0.0 {
+                out[c].add_scaled(x[e], s[e][c]);
+            }
+        }
+    }
+    out
+}
 
 /// Frequency-independent geometry of one mount.
 #[derive(Debug, Clone, Copy)]
@@ -26,29 +154,27 @@ pub struct MountProperties {
 }
 
 impl MountGeometry {
-    /// Global complex stiffness `k_i = R diag(k(1 + jη) + jωc) Rᵀ` (eq. 2, with P = Rᵀ).
+    /// Global complex stiffness `k_i = R diag(k(1 + jη) + jωc) Rᵀ` (eq. 2, with P = Rᵀ), N/m.
     pub fn complex_stiffness(&self, props: &MountProperties, omega: f64) -> Matrix3<C64> {
-        let mut k = Matrix3::<C64>::zeros();
+        let k = self.global_stiffness(props, omega);
+        Matrix3::from_fn(|r, c| k[r][c])
+    }
+
+    /// [`MountGeometry::complex_stiffness`] as rows.
+    #[inline(always)]
+    pub fn global_stiffness(&self, props: &MountProperties, omega: f64) -> [[C64; 3]; 3] {
+        let mut k = [[C64::new(0.0, 0.0); 3]; 3];
         for d in 0..3 {
-            let local = C64::new(props.stiffness[d], props.stiffness[d] * props.loss_factor + omega * props.damping[d]);
-            let axis = self.axes.column(d);
-            for r in 0..3 {
-                for c in 0..3 {
-                    k[(r, c)] += local * (axis[r] * axis[c]);
-                }
-            }
+            let (re, im) = local_stiffness(props.stiffness[d], props.damping[d], props.loss_factor, omega);
+            add_rotated::<C64, false>(&self.axes, d, C64::new(re, im), &mut k);
         }
         k
     }
 
     /// `T_i` (3×6, eq. 9): translation of the mount point from the CG motion (u, v, w, θx, θy, θz).
     pub fn kinematics(&self) -> SMatrix<f64, 3, 6> {
-        let (x, y, z) = (self.offset.x, self.offset.y, self.offset.z);
-        SMatrix::<f64, 3, 6>::from_row_slice(&[
-            1.0, 0.0, 0.0, 0.0, z, -y, //
-            0.0, 1.0, 0.0, -z, 0.0, x, //
-            0.0, 0.0, 1.0, y, -x, 0.0,
-        ])
+        let s = skew(&self.offset);
+        SMatrix::<f64, 3, 6>::from_fn(|r, c| if c < 3 { f64::from(u8::from(r == c)) } else { -s[r][c - 3] })
     }
 }
 

@@ -1,7 +1,17 @@
-//! Vector kernels of the frequency loop, written so that LLVM vectorises them (AXPYs over
-//! contiguous slices, fixed-width accumulators for dot products), and compiled for several
-//! instruction sets: `dispatch!` picks AVX-512 or AVX2+FMA at run time when the CPU has them,
-//! so a wheel built for generic x86-64 still uses them.
+//! SIMD dispatch: which instruction set the kernels run with, and the two ways a kernel is
+//! compiled for each.
+//!
+//! - [`dispatch!`] compiles a plain Rust function (loops over slices and lane arrays that LLVM
+//!   vectorises) three times, for AVX-512, AVX2+FMA and the baseline, and picks one at run time;
+//!   a wheel built for generic x86-64 still uses the vector units.
+//! - [`dispatch_lanes!`] does the same for a kernel written once against the [`Lanes`] trait:
+//!   eight f64 lanes (eight frequencies of a batch) in registers, with one implementation of
+//!   the trait per instruction set ([`Avx512`]: one 512-bit register; [`Avx2`]: two 256-bit
+//!   registers; [`Portable`]: an array LLVM vectorises as it can). The kernel's arithmetic is
+//!   written once; only the register operations differ.
+//!
+//! `PTCOUPLING_SIMD` (`baseline`, `avx2`, `avx512`) lowers the level, to test or benchmark the
+//! other paths on a machine that has the higher one.
 
 /// `y_re += a_re·x, y_im += a_im·x`: a complex scalar times a real vector.
 #[inline(always)]
@@ -87,6 +97,324 @@ pub fn simd_level_name() -> &'static str {
     }
 }
 
+/// Eight f64 lanes in registers, for one instruction set. A value of an implementing type is a
+/// token: it can only be made where the CPU has the instruction set (the constructors of
+/// [`Avx512`] and [`Avx2`] are target-feature functions), which is what makes the intrinsics in
+/// the methods sound.
+pub(crate) trait Lanes: Copy {
+    /// Eight lanes in registers.
+    type R: Copy;
+    /// Columns per register block of the sums over the modes (accumulators that fit in the
+    /// register file next to the loaded operands).
+    const SUM_BLOCK: usize;
+    fn splat(self, x: f64) -> Self::R;
+    fn load(self, v: &[f64; 8]) -> Self::R;
+    fn store(self, v: &mut [f64; 8], x: Self::R);
+    fn add(self, a: Self::R, b: Self::R) -> Self::R;
+    fn sub(self, a: Self::R, b: Self::R) -> Self::R;
+    fn mul(self, a: Self::R, b: Self::R) -> Self::R;
+    /// `a·b + c`, fused where the instruction set has FMA.
+    fn mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R;
+    fn abs(self, a: Self::R) -> Self::R;
+    /// `1/d`, within an ulp or two where d is finite and nonzero (NaN or ∞ elsewhere: the
+    /// callers flag those lanes).
+    fn recip(self, d: Self::R) -> Self::R;
+    /// Bit l set where `a[l] ≤ b[l]` (clear for NaN).
+    fn le(self, a: Self::R, b: Self::R) -> u8;
+    /// Bit l set where `a[l] = b[l]` (clear for NaN).
+    fn eq(self, a: Self::R, b: Self::R) -> u8;
+}
+
+/// [`Lanes`] without intrinsics: lane arrays, vectorised by LLVM as the target allows.
+#[derive(Clone, Copy)]
+pub(crate) struct Portable;
+
+impl Lanes for Portable {
+    type R = [f64; 8];
+    const SUM_BLOCK: usize = 4;
+    #[inline(always)]
+    fn splat(self, x: f64) -> Self::R {
+        [x; 8]
+    }
+    #[inline(always)]
+    fn load(self, v: &[f64; 8]) -> Self::R {
+        *v
+    }
+    #[inline(always)]
+    fn store(self, v: &mut [f64; 8], x: Self::R) {
+        *v = x;
+    }
+    #[inline(always)]
+    fn add(self, a: Self::R, b: Self::R) -> Self::R {
+        std::array::from_fn(|l| a[l] + b[l])
+    }
+    #[inline(always)]
+    fn sub(self, a: Self::R, b: Self::R) -> Self::R {
+        std::array::from_fn(|l| a[l] - b[l])
+    }
+    #[inline(always)]
+    fn mul(self, a: Self::R, b: Self::R) -> Self::R {
+        std::array::from_fn(|l| a[l] * b[l])
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
+        std::array::from_fn(|l| a[l] * b[l] + c[l])
+    }
+    #[inline(always)]
+    fn abs(self, a: Self::R) -> Self::R {
+        a.map(f64::abs)
+    }
+    #[inline(always)]
+    fn recip(self, d: Self::R) -> Self::R {
+        d.map(|x| 1.0 / x)
+    }
+    #[inline(always)]
+    fn le(self, a: Self::R, b: Self::R) -> u8 {
+        (0..8).fold(0, |m, l| m | (u8::from(a[l] <= b[l]) << l))
+    }
+    #[inline(always)]
+    fn eq(self, a: Self::R, b: Self::R) -> u8 {
+        (0..8).fold(0, |m, l| m | (u8::from(a[l] == b[l]) << l))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use x86::{Avx2, Avx512};
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::Lanes;
+    use core::arch::x86_64::*;
+
+    /// [`Lanes`] as one AVX-512 register.
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx512(());
+
+    impl Avx512 {
+        /// The token; only callable where AVX-512F (and the FMA the kernels use) is enabled.
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        #[inline]
+        pub(crate) fn new() -> Self {
+            Avx512(())
+        }
+    }
+
+    // SAFETY (every method): a value of `Avx512` exists only where the CPU has AVX-512F, since
+    // its constructor is a target-feature function; the loads and stores read and write the
+    // eight f64 of the array they are given.
+    impl Lanes for Avx512 {
+        type R = __m512d;
+        const SUM_BLOCK: usize = 12;
+        #[inline(always)]
+        fn splat(self, x: f64) -> __m512d {
+            unsafe { _mm512_set1_pd(x) }
+        }
+        #[inline(always)]
+        fn load(self, v: &[f64; 8]) -> __m512d {
+            unsafe { _mm512_loadu_pd(v.as_ptr()) }
+        }
+        #[inline(always)]
+        fn store(self, v: &mut [f64; 8], x: __m512d) {
+            unsafe { _mm512_storeu_pd(v.as_mut_ptr(), x) }
+        }
+        #[inline(always)]
+        fn add(self, a: __m512d, b: __m512d) -> __m512d {
+            unsafe { _mm512_add_pd(a, b) }
+        }
+        #[inline(always)]
+        fn sub(self, a: __m512d, b: __m512d) -> __m512d {
+            unsafe { _mm512_sub_pd(a, b) }
+        }
+        #[inline(always)]
+        fn mul(self, a: __m512d, b: __m512d) -> __m512d {
+            unsafe { _mm512_mul_pd(a, b) }
+        }
+        #[inline(always)]
+        fn mul_add(self, a: __m512d, b: __m512d, c: __m512d) -> __m512d {
+            unsafe { _mm512_fmadd_pd(a, b, c) }
+        }
+        #[inline(always)]
+        fn abs(self, a: __m512d) -> __m512d {
+            unsafe { _mm512_abs_pd(a) }
+        }
+        /// The 14-bit estimate refined by two Newton steps (relative error ≈ 2⁻⁵⁶ before
+        /// rounding) instead of a division, whose throughput is far lower.
+        #[inline(always)]
+        fn recip(self, d: __m512d) -> __m512d {
+            unsafe {
+                let one = _mm512_set1_pd(1.0);
+                let mut r = _mm512_rcp14_pd(d);
+                for _ in 0..2 {
+                    // r ← r + r(1 − d r)
+                    r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
+                }
+                r
+            }
+        }
+        #[inline(always)]
+        fn le(self, a: __m512d, b: __m512d) -> u8 {
+            unsafe { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(a, b) }
+        }
+        #[inline(always)]
+        fn eq(self, a: __m512d, b: __m512d) -> u8 {
+            unsafe { _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, b) }
+        }
+    }
+
+    /// [`Lanes`] as two AVX2 registers (lanes 0-3 and 4-7).
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx2(());
+
+    impl Avx2 {
+        /// The token; only callable where AVX2 and FMA are enabled.
+        #[target_feature(enable = "avx2,fma")]
+        #[inline]
+        pub(crate) fn new() -> Self {
+            Avx2(())
+        }
+    }
+
+    /// `f` on both halves.
+    #[inline(always)]
+    fn each(a: [__m256d; 2], b: [__m256d; 2], f: impl Fn(__m256d, __m256d) -> __m256d) -> [__m256d; 2] {
+        [f(a[0], b[0]), f(a[1], b[1])]
+    }
+
+    // SAFETY (every method): a value of `Avx2` exists only where the CPU has AVX2 and FMA, since
+    // its constructor is a target-feature function; the loads and stores read and write the
+    // eight f64 of the array they are given, four at a time.
+    impl Lanes for Avx2 {
+        type R = [__m256d; 2];
+        const SUM_BLOCK: usize = 2;
+        #[inline(always)]
+        fn splat(self, x: f64) -> Self::R {
+            unsafe { [_mm256_set1_pd(x); 2] }
+        }
+        #[inline(always)]
+        fn load(self, v: &[f64; 8]) -> Self::R {
+            unsafe { [_mm256_loadu_pd(v.as_ptr()), _mm256_loadu_pd(v.as_ptr().add(4))] }
+        }
+        #[inline(always)]
+        fn store(self, v: &mut [f64; 8], x: Self::R) {
+            unsafe {
+                _mm256_storeu_pd(v.as_mut_ptr(), x[0]);
+                _mm256_storeu_pd(v.as_mut_ptr().add(4), x[1]);
+            }
+        }
+        #[inline(always)]
+        fn add(self, a: Self::R, b: Self::R) -> Self::R {
+            each(a, b, |x, y| unsafe { _mm256_add_pd(x, y) })
+        }
+        #[inline(always)]
+        fn sub(self, a: Self::R, b: Self::R) -> Self::R {
+            each(a, b, |x, y| unsafe { _mm256_sub_pd(x, y) })
+        }
+        #[inline(always)]
+        fn mul(self, a: Self::R, b: Self::R) -> Self::R {
+            each(a, b, |x, y| unsafe { _mm256_mul_pd(x, y) })
+        }
+        #[inline(always)]
+        fn mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
+            unsafe { [_mm256_fmadd_pd(a[0], b[0], c[0]), _mm256_fmadd_pd(a[1], b[1], c[1])] }
+        }
+        #[inline(always)]
+        fn abs(self, a: Self::R) -> Self::R {
+            // Clear the sign bit.
+            let mask = unsafe { _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX)) };
+            a.map(|x| unsafe { _mm256_and_pd(x, mask) })
+        }
+        #[inline(always)]
+        fn recip(self, d: Self::R) -> Self::R {
+            let one = unsafe { _mm256_set1_pd(1.0) };
+            d.map(|x| unsafe { _mm256_div_pd(one, x) })
+        }
+        #[inline(always)]
+        fn le(self, a: Self::R, b: Self::R) -> u8 {
+            let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(x, y)) } as u8;
+            half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+        }
+        #[inline(always)]
+        fn eq(self, a: Self::R, b: Self::R) -> u8 {
+            let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(x, y)) } as u8;
+            half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+        }
+    }
+}
+
+/// Defines `$name` calling `$body(lanes, ...)`, a kernel generic over [`Lanes`], with the
+/// implementation of the instruction set [`simd_level`] reports, compiled for it.
+macro_rules! dispatch_lanes {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty => $body:path) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+                fn avx512($($arg: $ty),*) -> $ret { $body($crate::simd::Avx512::new(), $($arg),*) }
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2($($arg: $ty),*) -> $ret { $body($crate::simd::Avx2::new(), $($arg),*) }
+                match $crate::simd::simd_level() {
+                    // SAFETY: simd_level() only reports features the CPU has.
+                    $crate::simd::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    $crate::simd::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::simd::SimdLevel::Baseline => {}
+                }
+            }
+            $body($crate::simd::Portable, $($arg),*)
+        }
+    };
+}
+pub(crate) use dispatch_lanes;
+
+/// Test support: runs `$body` with `$s` bound to every [`Lanes`] implementation the CPU has,
+/// prints which ran and which were skipped, and (see [`report_levels`]) fails under `CI=true`
+/// when an x86-64 CPU ran neither vector implementation.
+#[cfg(test)]
+macro_rules! for_each_lanes {
+    ($what:expr, |$s:ident| $body:block) => {{
+        let mut ran: Vec<&str> = Vec::new();
+        let mut skipped: Vec<&str> = Vec::new();
+        {
+            let $s = $crate::simd::Portable;
+            $body
+            ran.push("portable");
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has AVX2 and FMA.
+                let $s = unsafe { $crate::simd::Avx2::new() };
+                $body
+                ran.push("avx2");
+            } else {
+                skipped.push("avx2");
+            }
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has AVX-512F, AVX2 and FMA.
+                let $s = unsafe { $crate::simd::Avx512::new() };
+                $body
+                ran.push("avx512");
+            } else {
+                skipped.push("avx512");
+            }
+        }
+        $crate::simd::report_levels($what, &ran, &skipped);
+    }};
+}
+#[cfg(test)]
+pub(crate) use for_each_lanes;
+
+/// Prints which lane implementations a test ran and skipped. Under `CI=true` on x86-64 it fails
+/// when no vector implementation ran (every CI machine has AVX2 at least, some AVX-512 too), so
+/// that a test cannot pass by comparing the portable code with itself.
+#[cfg(test)]
+pub(crate) fn report_levels(what: &str, ran: &[&str], skipped: &[&str]) {
+    println!("{what}: ran {ran:?}, skipped {skipped:?} (this CPU lacks them)");
+    if cfg!(target_arch = "x86_64") && std::env::var("CI").as_deref() == Ok("true") {
+        assert!(ran.iter().any(|r| *r != "portable"), "{what}: CI=true, but no vector implementation ran (skipped {skipped:?})");
+    }
+}
+
 /// Defines `$name` calling `$body` (an `#[inline(always)]` function) compiled for AVX-512,
 /// AVX2+FMA or the baseline, as [`simd_level`] says.
 macro_rules! dispatch {
@@ -96,9 +424,9 @@ macro_rules! dispatch {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
-                unsafe fn avx512($($arg: $ty),*) -> $ret { $body($($arg),*) }
+                fn avx512($($arg: $ty),*) -> $ret { $body($($arg),*) }
                 #[target_feature(enable = "avx2,fma")]
-                unsafe fn avx2($($arg: $ty),*) -> $ret { $body($($arg),*) }
+                fn avx2($($arg: $ty),*) -> $ret { $body($($arg),*) }
                 match $crate::simd::simd_level() {
                     // SAFETY: simd_level() only reports features the CPU has.
                     $crate::simd::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },

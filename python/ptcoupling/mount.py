@@ -6,6 +6,7 @@ from typing import Any, Optional, Tuple, Union
 
 import numpy as np
 
+from . import _native
 from ._native import InputError
 from ._validate import frequencies as _frequencies, integer, real_array, real_scalar
 from .table import Table
@@ -100,8 +101,9 @@ class Mount:
         """Global complex stiffness ``R diag(k(1 + j eta) + j omega c) R^T``, shape (F, 3, 3)."""
         f = _frequencies(frequencies)
         k, c, eta = self.local_properties(f)
-        local = k * (1 + 1j * eta[:, None]) + 1j * (2 * np.pi * f)[:, None] * c
-        return np.einsum("ad,fd,bd->fab", self.axes, local, self.axes)
+        # The core's mount law (the same code as the sweeps).
+        flat = _native.mount_stiffness(k[:, None, :], c[:, None, :], eta[:, None], self.axes[None], f)
+        return flat.reshape(f.size, 3, 3)
 
     def __repr__(self) -> str:
         label = f"{self.name!r}, " if self.name else ""

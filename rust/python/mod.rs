@@ -312,6 +312,39 @@ fn row_major(m: &Mat<Complex64>) -> Vec<Complex64> {
     (0..m.nrows()).flat_map(|i| (0..m.ncols()).map(move |j| (i, j))).map(|(i, j)| m[(i, j)]).collect()
 }
 
+/// Global complex stiffness `R diag(k(1 + jη) + jωc) Rᵀ` of mounts at given frequencies: the
+/// core's one mount law, for the Python layer. `stiffness`, `damping` (F, Nm, 3) or (1, Nm, 3),
+/// `loss_factor` (F, Nm) or (1, Nm), `axes` (Nm, 3, 3) with the local axes as columns,
+/// `frequencies` (F,) in Hz; returns (F, Nm, 3, 3) flattened, row-major.
+#[pyfunction]
+fn mount_stiffness<'py>(
+    py: Python<'py>,
+    stiffness: PyReadonlyArray3<'py, f64>,
+    damping: PyReadonlyArray3<'py, f64>,
+    loss_factor: PyReadonlyArray2<'py, f64>,
+    axes: PyReadonlyArray3<'py, f64>,
+    frequencies: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<Complex64>>> {
+    let f = slice(&frequencies, "frequencies")?;
+    let axes = axes.as_array();
+    let nm = axes.dim().0;
+    if axes.dim() != (nm, 3, 3) {
+        return Err(input_err("axes: expected (Nm, 3, 3)"));
+    }
+    let geometry: Vec<MountGeometry> = (0..nm).map(|i| MountGeometry { offset: Vector3::zeros(), axes: Matrix3::from_fn(|r, c| axes[[i, r, c]]) }).collect();
+    let props = mount_properties(&stiffness, &damping, &loss_factor, f.len(), nm)?;
+    let per_frequency = props.len() > nm;
+    let mut out = Vec::with_capacity(f.len() * nm * 9);
+    for (j, &hz) in f.iter().enumerate() {
+        let omega = 2.0 * std::f64::consts::PI * hz;
+        for (i, geo) in geometry.iter().enumerate() {
+            let p = &props[if per_frequency { j * nm + i } else { i }];
+            out.extend(geo.global_stiffness(p, omega).iter().flatten());
+        }
+    }
+    Ok(numpy::IntoPyArray::into_pyarray(out, py))
+}
+
 /// The instruction set the vector kernels run with ("avx512", "avx2+fma", "baseline"); the
 /// environment variable PTCOUPLING_SIMD can lower it.
 #[pyfunction]
@@ -326,5 +359,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InternalError", m.py().get_type::<InternalError>())?;
     m.add_class::<CoupledCore>()?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
+    m.add_function(wrap_pyfunction!(mount_stiffness, m)?)?;
     Ok(())
 }

@@ -28,6 +28,7 @@
 //! a zero local stiffness (no K⁻¹) sends the batch back to the general form, which pivots and
 //! hands resonances to the scalar kernel.
 
+use crate::mount::skew;
 use crate::problem::{Problem, SweepInput};
 use crate::solve::border::{border_modes, Border, BORDER_MAX};
 use crate::solve::lane_chassis::{chassis_load, inverse_impedances, pair_sums, resonant_lanes};
@@ -340,7 +341,7 @@ fn schur_load(y: &[Cv], inv_pivots: &[Cv], m: usize, b: &mut [Cv]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, z: &mut [Cv]) {
+fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, z: &mut [Cv]) {
     use lane512::{add_mul, load, mul, store, C};
     let zero = core::arch::x86_64::_mm512_setzero_pd();
     let mut acc: [C; 6] = [(zero, zero); 6];
@@ -479,14 +480,14 @@ fn ldl_in_place_portable(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], limits: &mut [V]) -> bool {
+fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], limits: &mut [V]) -> bool {
     use core::arch::x86_64::*;
     use lane512::{inverse, load};
     assert!(a.len() >= m * m && inv_pivots.len() >= m && pivot_size.len() >= m && limits.len() >= plain.min(m));
     let norm1 = |(re, im): lane512::C| _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
     let (zero, infinity, growth) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(COMPLIANCE_GROWTH_LIMIT));
     for (i, limit) in limits.iter_mut().enumerate().take(plain.min(m)) {
-        _mm512_storeu_pd(limit.as_mut_ptr(), _mm512_mul_pd(growth, norm1(load(&a[i * m + i]))));
+        lane512::store_lanes(limit, _mm512_mul_pd(growth, norm1(load(&a[i * m + i]))));
     }
     let mut valid: __mmask8 = 0xff;
     // Each step hands back the next pivot's inverse; the first one is formed here.
@@ -497,7 +498,7 @@ unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: 
     for k in 0..m {
         let size = norm1(load(&a[k * m + k]));
         valid &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(size, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(size, infinity);
-        _mm512_storeu_pd(pivot_size[k].as_mut_ptr(), size);
+        lane512::store_lanes(&mut pivot_size[k], size);
         inv_pivots[k] = inv_d;
         if let Some(next) = ldl_step_avx512(a, m, k, inv_d) {
             inv_d = next;
@@ -505,13 +506,13 @@ unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: 
     }
     // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against COMPLIANCE_GROWTH_LIMIT |A_ii| (|d_i| in the bordered rows).
     for i in 0..m {
-        let own = _mm512_loadu_pd(pivot_size[i].as_ptr());
+        let own = lane512::load_lanes(&pivot_size[i]);
         let mut s = own;
         for k in 0..i {
             let x = norm1(load(&a[i * m + k]));
-            s = _mm512_add_pd(s, _mm512_mul_pd(_mm512_mul_pd(x, x), _mm512_loadu_pd(pivot_size[k].as_ptr())));
+            s = _mm512_add_pd(s, _mm512_mul_pd(_mm512_mul_pd(x, x), lane512::load_lanes(&pivot_size[k])));
         }
-        let limit = if i < plain { _mm512_loadu_pd(limits[i].as_ptr()) } else { _mm512_mul_pd(growth, own) };
+        let limit = if i < plain { lane512::load_lanes(&limits[i]) } else { _mm512_mul_pd(growth, own) };
         valid &= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(s, limit);
     }
     valid == 0xff
@@ -528,7 +529,7 @@ unsafe fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) -> Option<Cv> {
+fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) -> Option<Cv> {
     use lane512::{inverse, load, mul, store, sub_mul};
     if k + 1 >= m {
         return None;
@@ -605,13 +606,13 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
         }
     }
     for (i, geo) in problem.mounts.iter().enumerate() {
-        let o = geo.offset;
-        let minus_skew = [[0.0, o.z, -o.y], [-o.z, 0.0, o.x], [o.y, -o.x, 0.0]];
+        // Row d of T_i = [I | −S_i].
+        let s = skew(&geo.offset);
         for d in 0..3 {
             let row = &mut y[(3 * i + d) * Y_COLUMNS..(3 * i + d + 1) * Y_COLUMNS];
             row[d].re = [1.0; LANES];
             for c in 0..3 {
-                row[3 + c].re = [minus_skew[d][c]; LANES];
+                row[3 + c].re = [-s[d][c]; LANES];
             }
             if with_u0 {
                 row[6] = u0[3 * i + d];
@@ -656,7 +657,7 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
-unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
+fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
     use core::arch::x86_64::{_mm512_setzero_pd, _mm512_sub_pd};
     use lane512::{add_mul, load, mul, store, sub_mul};
     let q: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
@@ -705,7 +706,7 @@ unsafe fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c0: usize) {
+fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c0: usize) {
     use lane512::{load, mul, store, sub_mul};
     let mut x: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
     for k in 0..6 {
@@ -744,7 +745,7 @@ unsafe fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mu
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn forward_substitute_avx512<const COLUMNS: usize>(l: &[Cv], m: usize, y: &mut [Cv]) {
+fn forward_substitute_avx512<const COLUMNS: usize>(l: &[Cv], m: usize, y: &mut [Cv]) {
     use lane512::{load, store, sub_mul};
     for i in 1..m {
         let mut acc: [lane512::C; COLUMNS] = std::array::from_fn(|c| load(&y[i * Y_COLUMNS + c]));

@@ -9,6 +9,7 @@
 //! along an axis, factors that would grow); a batch with a mode near resonance in any lane, or
 //! a negligible pivot, goes to the scalar route.
 
+use crate::mount::row_times_skew;
 use crate::problem::{Problem, SweepInput};
 use crate::solve::lane_chassis::{chassis_load, inverse_impedances, pair_sums};
 use crate::solve::lane_lu::lu_solve;
@@ -64,17 +65,12 @@ pub(crate) fn assemble_system(problem: &Problem, w2: &V, h: &[Cv], mounts: &Lane
                 }
                 a[row * size + 6 + 3 * i + d] = hw[d];
             }
-            let o = geo.offset;
+            // hw T_i = [hw | −hw S_i]: the row of −H K̂^cp gathers −hw T_i.
+            let hs = row_times_skew(&geo.offset, &hw);
             for d in 0..3 {
                 translation[d].axpy(hw[d], -1.0);
+                rotation[d].axpy(hs[d], 1.0);
             }
-            // hw S with S θ = o × θ.
-            rotation[0].axpy(hw[1], o.z);
-            rotation[0].axpy(hw[2], -o.y);
-            rotation[1].axpy(hw[0], -o.z);
-            rotation[1].axpy(hw[2], o.x);
-            rotation[2].axpy(hw[0], o.y);
-            rotation[2].axpy(hw[1], -o.x);
         }
         for c in 0..3 {
             a[row * size + c] = translation[c];

@@ -2,7 +2,7 @@
 //! (the general form and ρ), and the compliances K_i⁻¹ (the compliance form), from the one
 //! mount law of [`crate::mount`].
 
-use crate::mount::MountProperties;
+use crate::mount::{self, add_mount_blocks, add_rotated, MountProperties};
 use crate::problem::{Problem, SweepInput};
 #[cfg(target_arch = "x86_64")]
 use crate::solve::lanes::lane512;
@@ -33,46 +33,10 @@ pub(crate) fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &im
         let props: [_; LANES] = std::array::from_fn(|l| input.mount_properties_at(index(l), nm)[i]);
         let mut k = [[Cv::ZERO; 3]; 3];
         for d in 0..3 {
-            // k(1 + jη) + jωc along local axis d, times a_d a_dᵀ.
             let local = local_stiffness(&props, omega, d);
-            let axis = geo.axes.column(d);
-            for r in 0..3 {
-                for c in 0..3 {
-                    k[r][c].axpy(local, axis[r] * axis[c]);
-                }
-            }
+            add_rotated::<Cv, false>(&geo.axes, d, local, &mut k);
         }
-        let o = geo.offset;
-        let skew = [[0.0, -o.z, o.y], [o.z, 0.0, -o.x], [-o.y, o.x, 0.0]];
-        // S k and k S.
-        let mut sk = [[Cv::ZERO; 3]; 3];
-        let mut ks = [[Cv::ZERO; 3]; 3];
-        for r in 0..3 {
-            for c in 0..3 {
-                for e in 0..3 {
-                    if skew[r][e] != 0.0 {
-                        sk[r][c].axpy(k[e][c], skew[r][e]);
-                    }
-                    if skew[e][c] != 0.0 {
-                        ks[r][c].axpy(k[r][e], skew[e][c]);
-                    }
-                }
-            }
-        }
-        for r in 0..3 {
-            for c in 0..3 {
-                ws.kpc[i][r][c] = k[r][c];
-                ws.kpc[i][3 + r][c] = sk[r][c];
-                ws.kp[r][c].axpy(k[r][c], 1.0);
-                ws.kp[r][3 + c].axpy(ks[r][c], -1.0);
-                ws.kp[3 + r][c].axpy(sk[r][c], 1.0);
-                for e in 0..3 {
-                    if skew[e][c] != 0.0 {
-                        ws.kp[3 + r][3 + c].axpy(sk[r][e], -skew[e][c]);
-                    }
-                }
-            }
-        }
+        add_mount_blocks(&geo.offset, &k, &mut ws.kpc[i], &mut ws.kp);
         let mut norm2: V = [0.0; LANES];
         for row in &k {
             for z in row {
@@ -92,14 +56,12 @@ pub(crate) fn mount_blocks(problem: &Problem, input: &SweepInput<'_>, index: &im
 /// The complex stiffness `k(1 + jη) + jωc` of one mount along its local axis d, every lane.
 #[inline(always)]
 pub(crate) fn local_stiffness(props: &[MountProperties; LANES], omega: &V, d: usize) -> Cv {
-    Cv {
-        re: lanes(|l| props[l].stiffness[d]),
-        im: lanes(|l| props[l].stiffness[d] * props[l].loss_factor + omega[l] * props[l].damping[d]),
-    }
+    let (re, im) = mount::local_stiffness(lanes(|l| props[l].stiffness[d]), lanes(|l| props[l].damping[d]), lanes(|l| props[l].loss_factor), *omega);
+    Cv { re, im }
 }
 
 /// K_i⁻¹ = Σ_d a_d a_dᵀ / k_d per mount (k_d = k(1 + jη) + jωc along local axis d) into `out`;
-/// the largest ‖k_i‖ per lane (as [`super::batched::mount_blocks`] gives it), or `None` if a
+/// the largest ‖k_i‖ per lane (as [`mount_blocks`] gives it), or `None` if a
 /// local stiffness is zero or not finite in some lane.
 #[inline(always)]
 pub(crate) fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[usize; LANES], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
@@ -123,8 +85,8 @@ pub(crate) fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[
             let local = match &varying {
                 None => {
                     let p = &input.mount_properties[i];
-                    let (k, c) = (p.stiffness[d], p.damping[d]);
-                    Cv { re: [k; LANES], im: lanes(|l| k * p.loss_factor + omega[l] * c) }
+                    let (re, im) = mount::local_stiffness([p.stiffness[d]; LANES], [p.damping[d]; LANES], [p.loss_factor; LANES], *omega);
+                    Cv { re, im }
                 }
                 Some(props) => local_stiffness(props, omega, d),
             };
@@ -136,14 +98,8 @@ pub(crate) fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[
             for l in 0..LANES {
                 norm2[l] += size2[l];
             }
-            let inv_local = local.inv();
-            let axis = geo.axes.column(d);
             // The lower triangle only: factorise reads no more of the symmetric K_i⁻¹.
-            for r in 0..3 {
-                for c in 0..=r {
-                    kinv[r][c].axpy(inv_local, axis[r] * axis[c]);
-                }
-            }
+            add_rotated::<Cv, true>(&geo.axes, d, local.inv(), &mut kinv);
         }
         for l in 0..LANES {
             scale[l] = scale[l].max(norm2[l].sqrt());
@@ -161,12 +117,11 @@ pub(crate) fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn constant_compliances_avx512(problem: &Problem, props: &[crate::mount::MountProperties], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
+fn constant_compliances_avx512(problem: &Problem, props: &[crate::mount::MountProperties], omega: &V, out: &mut [[[Cv; 3]; 3]]) -> Option<V> {
     use core::arch::x86_64::*;
     use lane512::{inverse, store};
     let nm = problem.n_mounts();
     assert!(props.len() >= nm && out.len() >= nm);
-    let w = _mm512_loadu_pd(omega.as_ptr());
     let (zero, infinity) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY));
     let mut scale = zero;
     let mut valid: __mmask8 = 0xff;
@@ -175,9 +130,8 @@ unsafe fn constant_compliances_avx512(problem: &Problem, props: &[crate::mount::
         let mut kinv = [(zero, zero); 6];
         let mut norm2 = zero;
         for d in 0..3 {
-            let (k, c) = (p.stiffness[d], p.damping[d]);
-            let re = _mm512_set1_pd(k);
-            let im = _mm512_add_pd(_mm512_set1_pd(k * p.loss_factor), _mm512_mul_pd(w, _mm512_set1_pd(c)));
+            let (re, im) = mount::local_stiffness([p.stiffness[d]; LANES], [p.damping[d]; LANES], [p.loss_factor; LANES], *omega);
+            let (re, im) = (lane512::load_lanes(&re), lane512::load_lanes(&im));
             let size2 = _mm512_add_pd(_mm512_mul_pd(re, re), _mm512_mul_pd(im, im));
             valid &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(size2, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(size2, infinity);
             norm2 = _mm512_add_pd(norm2, size2);
@@ -206,6 +160,6 @@ unsafe fn constant_compliances_avx512(problem: &Problem, props: &[crate::mount::
         return None;
     }
     let mut lanes_scale = [0.0; LANES];
-    _mm512_storeu_pd(lanes_scale.as_mut_ptr(), scale);
+    lane512::store_lanes(&mut lanes_scale, scale);
     Some(lanes_scale)
 }

@@ -5,6 +5,7 @@
 //! AVX-512 (or AVX2) instructions; [`lane512`] holds the AVX-512 forms the hand-written kernels
 //! share. Nothing here knows the physics.
 
+use crate::mount;
 use crate::C64;
 
 /// Frequencies per batch: one AVX-512 register of f64 (two AVX2 registers).
@@ -118,40 +119,81 @@ impl Cv {
     }
 }
 
+impl mount::Complex for Cv {
+    const ZERO: Self = Cv::ZERO;
+    #[inline(always)]
+    fn add_scaled(&mut self, a: Self, x: f64) {
+        self.axpy(a, x);
+    }
+}
+
 /// A lane complex number as two AVX-512 registers, and the complex operations the hand-written
 /// kernels share (fused multiply-adds; the formulas of [`Cv::mul`], [`Cv::fma`], [`Cv::fms`]).
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod lane512 {
-    use super::Cv;
+    use super::{Cv, V};
+    use crate::C64;
     use core::arch::x86_64::*;
 
     /// (Re over the 8 lanes, Im over the 8 lanes).
     pub(crate) type C = (__m512d, __m512d);
 
+    /// The eight lanes of `v` as one register.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn load(z: &Cv) -> C {
-        (_mm512_loadu_pd(z.re.as_ptr()), _mm512_loadu_pd(z.im.as_ptr()))
+    pub(crate) fn load_lanes(v: &V) -> __m512d {
+        // SAFETY: `v` is eight readable f64 (an unaligned load needs no more).
+        unsafe { _mm512_loadu_pd(v.as_ptr()) }
+    }
+
+    /// A register into the eight lanes of `v`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) fn store_lanes(v: &mut V, x: __m512d) {
+        // SAFETY: `v` is eight writable f64 (an unaligned store needs no more).
+        unsafe { _mm512_storeu_pd(v.as_mut_ptr(), x) }
     }
 
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn store(z: &mut Cv, (re, im): C) {
-        _mm512_storeu_pd(z.re.as_mut_ptr(), re);
-        _mm512_storeu_pd(z.im.as_mut_ptr(), im);
+    pub(crate) fn load(z: &Cv) -> C {
+        (load_lanes(&z.re), load_lanes(&z.im))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) fn store(z: &mut Cv, (re, im): C) {
+        store_lanes(&mut z.re, re);
+        store_lanes(&mut z.im, im);
+    }
+
+    /// Four consecutive complex values (eight f64, interleaved) as one register.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) fn load_complex4(z: &[C64; 4]) -> __m512d {
+        // SAFETY: `z` is eight readable f64 (C64 is two f64, `repr(C)`).
+        unsafe { _mm512_loadu_pd(z.as_ptr().cast::<f64>()) }
+    }
+
+    /// A register into four consecutive complex values.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(crate) fn store_complex4(z: &mut [C64; 4], x: __m512d) {
+        // SAFETY: `z` is eight writable f64 (C64 is two f64, `repr(C)`).
+        unsafe { _mm512_storeu_pd(z.as_mut_ptr().cast::<f64>(), x) }
     }
 
     /// a·b
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn mul((a_re, a_im): C, (b_re, b_im): C) -> C {
+    pub(crate) fn mul((a_re, a_im): C, (b_re, b_im): C) -> C {
         (_mm512_fmsub_pd(a_re, b_re, _mm512_mul_pd(a_im, b_im)), _mm512_fmadd_pd(a_re, b_im, _mm512_mul_pd(a_im, b_re)))
     }
 
     /// x + a·b
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn add_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
+    pub(crate) fn add_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
         (_mm512_fnmadd_pd(a_im, b_im, _mm512_fmadd_pd(a_re, b_re, x_re)), _mm512_fmadd_pd(a_im, b_re, _mm512_fmadd_pd(a_re, b_im, x_im)))
     }
 
@@ -162,7 +204,7 @@ pub(crate) mod lane512 {
     /// overflows).
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn inverse((re, im): C) -> C {
+    pub(crate) fn inverse((re, im): C) -> C {
         let r = reciprocal(_mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im)));
         (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r))
     }
@@ -170,7 +212,7 @@ pub(crate) mod lane512 {
     /// 1/d of [`inverse`]: the 14-bit estimate and two Newton steps.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn reciprocal(d: __m512d) -> __m512d {
+    pub(crate) fn reciprocal(d: __m512d) -> __m512d {
         let one = _mm512_set1_pd(1.0);
         let mut r = _mm512_rcp14_pd(d);
         for _ in 0..2 {
@@ -183,7 +225,7 @@ pub(crate) mod lane512 {
     /// [`inverse`] of a lane complex in memory.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn inv(z: &Cv) -> Cv {
+    pub(crate) fn inv(z: &Cv) -> Cv {
         let mut out = Cv::ZERO;
         store(&mut out, inverse(load(z)));
         out
@@ -192,7 +234,7 @@ pub(crate) mod lane512 {
     /// x − a·b
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(crate) unsafe fn sub_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
+    pub(crate) fn sub_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
         (_mm512_fnmadd_pd(a_re, b_re, _mm512_fmadd_pd(a_im, b_im, x_re)), _mm512_fnmadd_pd(a_re, b_im, _mm512_fnmadd_pd(a_im, b_re, x_im)))
     }
 }

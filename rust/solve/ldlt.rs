@@ -171,17 +171,24 @@ fn subtract_combination(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
     }
 }
 
+/// Entries `at .. at + 4` of `z`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn four(z: &[C64], at: usize) -> &[C64; 4] {
+    z[at..at + 4].try_into().unwrap()
+}
+
 /// [`subtract_combination`] with AVX-512: 16 rows (eight registers of sums, enough to cover the
 /// FMA latency) at a time, then 4, then one.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn subtract_combination_avx512(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
+fn subtract_combination_avx512(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
+    use crate::solve::lanes::lane512::{load_complex4, store_complex4};
     use core::arch::x86_64::*;
     let rows = y.len();
     for xk in x {
         assert!(xk.len() >= rows);
     }
-    let yp = y.as_mut_ptr().cast::<f64>();
     // x·re(u) + swap(x·im(u)) with (−, +) signs: the complex products, interleaved.
     let combine = |by_re: __m512d, by_im: __m512d| _mm512_fmaddsub_pd(_mm512_set1_pd(1.0), by_re, _mm512_permute_pd::<0x55>(by_im));
     let mut r0 = 0;
@@ -190,28 +197,27 @@ unsafe fn subtract_combination_avx512(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
         let mut im = [_mm512_setzero_pd(); 4];
         for (xk, uk) in x.iter().zip(u) {
             let (ur, ui) = (_mm512_set1_pd(uk.re), _mm512_set1_pd(uk.im));
-            let xp = xk.as_ptr().add(r0).cast::<f64>();
             for v in 0..4 {
-                let xv = _mm512_loadu_pd(xp.add(8 * v));
+                let xv = load_complex4(four(xk, r0 + 4 * v));
                 re[v] = _mm512_fmadd_pd(xv, ur, re[v]);
                 im[v] = _mm512_fmadd_pd(xv, ui, im[v]);
             }
         }
         for v in 0..4 {
-            let at = yp.add(2 * r0 + 8 * v);
-            _mm512_storeu_pd(at, _mm512_sub_pd(_mm512_loadu_pd(at), combine(re[v], im[v])));
+            let at: &mut [C64; 4] = (&mut y[r0 + 4 * v..r0 + 4 * v + 4]).try_into().unwrap();
+            store_complex4(at, _mm512_sub_pd(load_complex4(at), combine(re[v], im[v])));
         }
         r0 += 16;
     }
     while r0 + 4 <= rows {
         let (mut re, mut im) = (_mm512_setzero_pd(), _mm512_setzero_pd());
         for (xk, uk) in x.iter().zip(u) {
-            let xv = _mm512_loadu_pd(xk.as_ptr().add(r0).cast::<f64>());
+            let xv = load_complex4(four(xk, r0));
             re = _mm512_fmadd_pd(xv, _mm512_set1_pd(uk.re), re);
             im = _mm512_fmadd_pd(xv, _mm512_set1_pd(uk.im), im);
         }
-        let at = yp.add(2 * r0);
-        _mm512_storeu_pd(at, _mm512_sub_pd(_mm512_loadu_pd(at), combine(re, im)));
+        let at: &mut [C64; 4] = (&mut y[r0..r0 + 4]).try_into().unwrap();
+        store_complex4(at, _mm512_sub_pd(load_complex4(at), combine(re, im)));
         r0 += 4;
     }
     for r in r0..rows {

@@ -171,7 +171,7 @@ fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
 /// The whole blocks of four values of [`scatter_lanes`]; returns how many values it wrote.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> usize {
+fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> usize {
     use core::arch::x86_64::*;
     let width = src.len();
     assert!(count <= LANES && rows.len() >= count * width);
@@ -181,7 +181,7 @@ unsafe fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> us
         // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im.
         let r: [__m512d; 8] = std::array::from_fn(|x| {
             let lanes = if x % 2 == 0 { &v[x / 2].re } else { &v[x / 2].im };
-            _mm512_loadu_pd(lanes.as_ptr())
+            lane512::load_lanes(&lanes)
         });
         store_transposed4(r, rows, width, 4 * blk, count);
     }
@@ -196,7 +196,7 @@ unsafe fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> us
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
+fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
     use core::arch::x86_64::*;
     let (n, m, k_out) = (problem.n_modes(), problem.n_interface(), problem.n_outputs());
     assert!(forces.len() >= m && inv.len() >= n && outputs.len() >= k_out && count <= LANES && rows.len() >= count * n);
@@ -219,7 +219,7 @@ unsafe fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]
         k0 += width;
     }
     let mut sum = [0.0; LANES];
-    _mm512_storeu_pd(sum.as_mut_ptr(), check);
+    lane512::store_lanes(&mut sum, check);
     sum
 }
 
@@ -228,7 +228,7 @@ unsafe fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
-unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
+fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
     use core::arch::x86_64::*;
     let (n, m) = (problem.n_modes(), problem.n_interface());
     use lane512::load;
@@ -239,12 +239,11 @@ unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g
         }
     }
     // t += v_a Φ_a[a, k] over the interface DOFs, a row of Φ_a at a time.
-    let phi_attach = problem.phi_attach_rows.as_ptr();
     for (a, v) in forces[..m].iter().enumerate() {
         let (v_re, v_im) = load(v);
-        let row = phi_attach.add(a * n + k0);
+        let row: &[f64; W] = problem.phi_attach_rows[a * n + k0..a * n + k0 + W].try_into().unwrap();
         for c in 0..W {
-            let x = _mm512_set1_pd(*row.add(c));
+            let x = _mm512_set1_pd(row[c]);
             t_re[c] = _mm512_fmadd_pd(v_re, x, t_re[c]);
             t_im[c] = _mm512_fmadd_pd(v_im, x, t_im[c]);
         }
@@ -258,17 +257,16 @@ unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g
         (q[2 * c], q[2 * c + 1]) = (re, im);
     }
     // Φ_o q.
-    let phi_output = problem.phi_output_rows.as_ptr();
     for (r, y) in outputs.iter_mut().enumerate().take(problem.n_outputs()) {
         let (mut y_re, mut y_im) = load(y);
-        let row = phi_output.add(r * n + k0);
+        let row: &[f64; W] = problem.phi_output_rows[r * n + k0..r * n + k0 + W].try_into().unwrap();
         for c in 0..W {
-            let x = _mm512_set1_pd(*row.add(c));
+            let x = _mm512_set1_pd(row[c]);
             y_re = _mm512_fmadd_pd(q[2 * c], x, y_re);
             y_im = _mm512_fmadd_pd(q[2 * c + 1], x, y_im);
         }
-        _mm512_storeu_pd(y.re.as_mut_ptr(), y_re);
-        _mm512_storeu_pd(y.im.as_mut_ptr(), y_im);
+        lane512::store_lanes(&mut y.re, y_re);
+        lane512::store_lanes(&mut y.im, y_im);
     }
     // Write-back: groups of four modes through the register transpose, the rest lane by lane.
     let mut c = 0;
@@ -278,8 +276,8 @@ unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g
     }
     while c < W {
         let (mut re, mut im) = ([0.0; LANES], [0.0; LANES]);
-        _mm512_storeu_pd(re.as_mut_ptr(), q[2 * c]);
-        _mm512_storeu_pd(im.as_mut_ptr(), q[2 * c + 1]);
+        lane512::store_lanes(&mut re, q[2 * c]);
+        lane512::store_lanes(&mut im, q[2 * c + 1]);
         for l in 0..count {
             rows[l * n + k0 + c] = C64::new(re[l], im[l]);
         }
@@ -294,7 +292,7 @@ unsafe fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn store_transposed4(r: [core::arch::x86_64::__m512d; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
+fn store_transposed4(r: [core::arch::x86_64::__m512d; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
     use core::arch::x86_64::*;
     assert!(count <= LANES && col + 4 <= width && rows.len() >= count * width);
     // Stage 2 and 3 index vectors of _mm512_permutex2var_pd (0-7: first operand, 8-15: second).
@@ -320,7 +318,8 @@ unsafe fn store_transposed4(r: [core::arch::x86_64::__m512d; 8], rows: &mut [C64
     for l in 0..count {
         let (j, hi) = (l % 4, l >= 4);
         let out = _mm512_permutex2var_pd(u[j], if hi { high_halves } else { low_halves }, u[4 + j]);
-        _mm512_storeu_pd(rows.as_mut_ptr().add(l * width + col).cast::<f64>(), out);
+        let at = l * width + col;
+        lane512::store_complex4((&mut rows[at..at + 4]).try_into().unwrap(), out);
     }
 }
 
