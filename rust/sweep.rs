@@ -38,8 +38,8 @@ impl Drop for JobScratch {
 
 thread_local! {
     /// The dense workspace of this thread's last job, for its next job of the same sweep: rayon
-    /// runs a sweep as several jobs per thread, and each made its own (6 + n)² system (four of
-    /// 16 MB per call on one thread at n = 1000, F = 24, a peak of 47 MB in a fresh process).
+    /// runs a sweep as several jobs per thread, and each would otherwise make its own (6 + n)²
+    /// system, several per thread and call.
     /// Emptied on every thread of the pool when a full-β sweep ends ([`release_dense_spares`]).
     static DENSE_SPARE: std::cell::RefCell<Option<dense::Workspace>> = const { std::cell::RefCell::new(None) };
 }
@@ -73,9 +73,9 @@ pub struct SweepOutput {
 }
 
 /// An output of `len` values left uninitialised here: each worker zeroes its chunk
-/// ([`init_chunk`]) just before the kernels write it, while the chunk is in cache. (Allocating it
-/// zeroed made the allocator memset the whole output up front whenever it recycled memory: 5 % of
-/// a six-case sweep, and the kernels' stores then missed the cache.)
+/// ([`init_chunk`]) just before the kernels write it, while the chunk is in cache. (Allocated
+/// zeroed, the allocator would memset the whole output up front whenever it recycles memory, and
+/// the kernels' stores would then miss the cache.)
 fn uninit_output(len: usize) -> Vec<MaybeUninit<C64>> {
     let mut v = Vec::with_capacity(len);
     // SAFETY: MaybeUninit values need no initialisation.
@@ -195,8 +195,8 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         .collect();
     let outcomes: Vec<Result<()>> = chunks
         .into_par_iter()
-        // One workspace per rayon job, not per chunk: the interface one (~100 KB at n = 105) was
-        // zeroed for every chunk of 128 frequencies; the dense one holds a (6 + n)² system.
+        // One workspace per rayon job, not per chunk: a chunk is a few batches, and the workspace
+        // grows with n (the dense one holds a (6 + n)² system).
         .map_init(JobScratch::default, |JobScratch { interface: interface_ws, dense: dense_ws }, (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
             let (powertrain, modal, outputs, forces) = (init_chunk(powertrain), init_chunk(modal), init_chunk(outputs), init_chunk(forces));
             let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms };
@@ -341,7 +341,7 @@ mod tests {
         let unloaded = problem.with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 16)).unwrap();
         pool.install(|| frequency_response(&unloaded, &input, Method::Exact)).unwrap();
         assert!(made() > made_after_first.unwrap());
-        // A workspace above the size kept (20 000 modes, 6 cases: ~20 MB) is made for every sweep.
+        // A workspace above the size kept (20 000 modes, 6 cases) is made for every sweep.
         let (big, props) = random_problem(33, 20_000, 3, false, 0.02);
         let big = big.with_rows(big.phi_output.clone(), faer::Mat::zeros(0, 20_000)).unwrap();
         let fp6 = vec![C64::new(1.0, 0.0); 36];

@@ -29,10 +29,9 @@ const KEPT_WORKSPACE_BYTES: usize = 16 << 20;
 
 thread_local! {
     /// The workspace of this thread's last sweep job, for its next job of the same sizes: rayon
-    /// runs a sweep as several jobs per thread, each made its own workspace, and making them cost
-    /// 7-8 % of a 2000-frequency sweep at n = 105 (~100 KB each). Kept for the thread's
-    /// lifetime: one workspace per thread of rayon's pool (~2.5 MB at n = 2000 with 6 cases, at
-    /// most [`KEPT_WORKSPACE_BYTES`]).
+    /// runs a sweep as several jobs per thread, and making a workspace for each is a measurable
+    /// part of a short sweep. Kept for the thread's lifetime: one workspace per thread of rayon's
+    /// pool, at most [`KEPT_WORKSPACE_BYTES`].
     static SPARE: std::cell::RefCell<Option<Workspace>> = const { std::cell::RefCell::new(None) };
 }
 

@@ -18,9 +18,8 @@
 //!
 //! A mode whose Δ_k is too small to invert without cancellation (near resonance) stays an
 //! unknown: its q_k borders A (see `factorise`), up to `BORDER_MAX` such modes per lane;
-//! with more, those lanes go to the scalar kernel. (Before the bordered form, every frequency
-//! next to a resonance went there, at about nine batched frequencies' cost each: an undamped
-//! basis swept 1.6× slower.)
+//! with more, those lanes go to the scalar route, which costs several batched frequencies each
+//! (an undamped or lightly damped basis has many frequencies next to a resonance).
 //!
 //! Without pivoting the factorisation must be watched: a lane whose factors grow
 //! (`Σ_k |L_ik|² |d_k| > COMPLIANCE_GROWTH_LIMIT · |A_ii|`, which bounds every entry of |L||D||Lᵀ|

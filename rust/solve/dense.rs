@@ -82,7 +82,7 @@ impl Workspace {
 
 dispatch!(
     /// Solves every frequency of `chunk` by the dense factorisation, in the workspace `ws` (made
-    /// on first use; the sweep keeps one per thread until it ends: at n = 1000 it is 16 MB).
+    /// on first use; the sweep keeps one per thread until it ends: it holds the (6 + n)² system).
     pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Option<Workspace>) -> Result<()> => solve_chunk_body
 );
 

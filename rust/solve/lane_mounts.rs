@@ -110,8 +110,7 @@ pub(crate) fn compliances(problem: &Problem, input: &SweepInput<'_>, indices: &[
 }
 
 /// [`compliances`] for properties given once for all frequencies, with AVX-512: every value in
-/// registers (the lane arrays of the portable code went through memory: 80 TSC cycles per
-/// frequency for the three mounts of the benchmark, 39 now). The same operations in the same
+/// registers, where the lane arrays of the portable code go through memory. The same operations in the same
 /// order as the portable code (no fused multiply-adds), so that properties given once and given
 /// per frequency give the same bits.
 #[cfg(target_arch = "x86_64")]

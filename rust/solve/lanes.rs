@@ -199,8 +199,8 @@ pub(crate) mod lane512 {
 
     /// 1/z = z̄ / |z|², the reciprocal of |z|² from the 14-bit estimate refined by two Newton
     /// steps (relative error ≈ 2⁻⁵⁶ before rounding, within an ulp or two of the division)
-    /// instead of a division, whose throughput is 16 cycles per register (Δ⁻¹ has one per mode,
-    /// a batch of the compliance form ~24 more). NaN where |z|² is 0 or infinite (or 1/|z|²
+    /// instead of a division, whose throughput is far lower (Δ⁻¹ has one per mode, a batch of
+    /// the compliance form a few dozen more). NaN where |z|² is 0 or infinite (or 1/|z|²
     /// overflows).
     #[target_feature(enable = "avx512f")]
     #[inline]
@@ -261,8 +261,7 @@ pub(crate) fn all_at_most(a: &V, b: &V) -> bool {
 /// Called at the top of a loop over lane structs (modes, rows, columns): LLVM unrolls the loops
 /// over the lanes first and would then vectorise such a loop across its iterations, with gathers
 /// and scatters over 128-byte strides. An empty `black_box` keeps it from vectorising that loop,
-/// so the SLP vectoriser packs the lanes instead (measured: the 6 × 6 product of the compliance
-/// form 508 → 310 cycles per frequency, the Δ⁻¹ loop 450 → 357).
+/// so the SLP vectoriser packs the lanes instead, which is much faster for these loops.
 #[inline(always)]
 pub(crate) fn lane_loop() {
     std::hint::black_box(());

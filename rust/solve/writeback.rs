@@ -148,8 +148,8 @@ fn add_border_outputs(problem: &Problem, border: &Border, cases: usize, outputs:
 /// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,
 /// `src.len()` values per frequency): a transpose of 8 lanes × `src.len()` complex values. With
 /// AVX-512 four values at a time go through an 8 × 8 register transpose and leave as one 64-byte
-/// store per lane (the scalar version, two 8-byte stores per value and lane, took about a
-/// quarter of the exact sweep at n = 105).
+/// store per lane (the scalar version makes two 8-byte stores per value and lane, a large part
+/// of a short exact sweep).
 #[inline(always)]
 fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
     let width = src.len();
