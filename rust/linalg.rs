@@ -355,6 +355,40 @@ pub fn small_eigenvalues<const N: usize>(mut h: [[C64; N]; N]) -> Option<[C64; N
 }
 
 
+/// `y_re += a_re·x, y_im += a_im·x`: a complex scalar times a real vector.
+#[inline(always)]
+pub fn axpy_complex(x: &[f64], a_re: f64, a_im: f64, y_re: &mut [f64], y_im: &mut [f64]) {
+    let n = x.len();
+    let (y_re, y_im) = (&mut y_re[..n], &mut y_im[..n]);
+    for i in 0..n {
+        y_re[i] += a_re * x[i];
+        y_im[i] += a_im * x[i];
+    }
+}
+
+/// `(Σ x_i re_i, Σ x_i im_i)`: a real vector dotted with a complex one held as two slices.
+#[inline(always)]
+pub fn dot_complex(x: &[f64], re: &[f64], im: &[f64]) -> (f64, f64) {
+    const W: usize = 8;
+    let n = x.len();
+    let (re, im) = (&re[..n], &im[..n]);
+    let mut acc_re = [0.0; W];
+    let mut acc_im = [0.0; W];
+    let full = n / W * W;
+    for c in (0..full).step_by(W) {
+        for l in 0..W {
+            acc_re[l] += x[c + l] * re[c + l];
+            acc_im[l] += x[c + l] * im[c + l];
+        }
+    }
+    let (mut s_re, mut s_im) = (0.0, 0.0);
+    for i in full..n {
+        s_re += x[i] * re[i];
+        s_im += x[i] * im[i];
+    }
+    (s_re + acc_re.iter().sum::<f64>(), s_im + acc_im.iter().sum::<f64>())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -447,6 +481,23 @@ mod tests {
             let mine = small_eigenvalues(rows).unwrap().iter().map(|z| z.norm()).fold(0.0, f64::max);
             let theirs = nalgebra::linalg::Schur::new(a).eigenvalues().unwrap().iter().map(|z| z.norm()).fold(0.0, f64::max);
             assert!((mine - theirs).abs() <= 1e-13 * theirs, "{mine} vs {theirs}");
+        }
+    }
+
+    #[test]
+    fn dot_and_axpy_match_plain_loops() {
+        let x: Vec<f64> = (0..37).map(|i| (i as f64 * 0.37).sin()).collect();
+        let re: Vec<f64> = (0..37).map(|i| (i as f64 * 0.11).cos()).collect();
+        let im: Vec<f64> = (0..37).map(|i| i as f64 * 0.01).collect();
+        let (a, b) = dot_complex(&x, &re, &im);
+        let ea: f64 = x.iter().zip(&re).map(|(p, q)| p * q).sum();
+        let eb: f64 = x.iter().zip(&im).map(|(p, q)| p * q).sum();
+        assert!((a - ea).abs() < 1e-13 && (b - eb).abs() < 1e-13);
+        let (mut yr, mut yi) = (re.clone(), im.clone());
+        axpy_complex(&x, 2.0, -3.0, &mut yr, &mut yi);
+        for i in 0..37 {
+            assert!((yr[i] - (re[i] + 2.0 * x[i])).abs() < 1e-15);
+            assert!((yi[i] - (im[i] - 3.0 * x[i])).abs() < 1e-15);
         }
     }
 }

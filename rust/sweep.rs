@@ -231,8 +231,8 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
     }
 }
 
-/// ρ(D) at every frequency of `input` (loads are not used): batched through the interface
-/// receptance when β is diagonal, through a dense Z^c per frequency otherwise.
+/// ρ(D) at every frequency of `input` (loads are not used), in parallel chunks; the routes are
+/// those of [`radius`].
 pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<f64>> {
     problem.check_input(input)?;
     let f = input.len();
@@ -242,13 +242,7 @@ pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<
     let outcomes: Vec<Result<()>> = rho
         .par_chunks_mut(chunk.max(1))
         .enumerate()
-        .map(|(c, out)| {
-            if full_damping {
-                series::spectral_radius_chunk(problem, input, c * chunk, out)
-            } else {
-                radius::spectral_radius_chunk(problem, input, c * chunk, out)
-            }
-        })
+        .map(|(c, out)| radius::spectral_radius_chunk(problem, input, c * chunk, out))
         .collect();
     // The error of the lowest frequency that failed.
     outcomes.into_iter().collect::<Result<Vec<()>>>()?;

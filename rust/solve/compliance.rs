@@ -170,7 +170,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     }
     forward_substitute(problem, &ws.u0, &ws.g, with_u0, cw);
 
-    // Cv::ZERO = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
+    // The powertrain system P = −ω² M + Y_Tᵀ D⁻¹ Y_T (symmetric, lower triangle), and the right-hand sides
     // F^p + Y_Tᵀ D⁻¹ Y_u0.
     let b = &mut ws.b;
     // A load given once for all frequencies is the same in every lane: broadcast, no gather.
@@ -191,41 +191,41 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             b[r * cases + c] = v;
         }
     }
-    let z = &mut cw.system;
-    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, z);
+    let system = &mut cw.system;
+    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, system);
     if with_u0 {
         schur_load(&cw.y, &cw.inv_pivots, size, b);
     }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
-    if ldl_in_place(z, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
+    if ldl_in_place(system, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
         if crate::simd::avx512() {
             #[cfg(target_arch = "x86_64")]
             {
-                assert!(z.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
+                assert!(system.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
                 for c in (0..cases).step_by(2) {
                     // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
                     unsafe {
                         if c + 1 < cases {
-                            ldl_solve6_avx512::<2>(z, &cw.system_inv_pivots, b, cases, c);
+                            ldl_solve6_avx512::<2>(system, &cw.system_inv_pivots, b, cases, c);
                         } else {
-                            ldl_solve6_avx512::<1>(z, &cw.system_inv_pivots, b, cases, c);
+                            ldl_solve6_avx512::<1>(system, &cw.system_inv_pivots, b, cases, c);
                         }
                     }
                 }
             }
         } else {
-            ldl_solve(z, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
+            ldl_solve(system, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
         }
     } else {
-        // The factors overwrote Cv::ZERO: formed again (rare; cheaper than a copy of every batch's).
-        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, z);
+        // The factors overwrote P: formed again (rare; cheaper than a copy of every batch's).
+        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, system);
         for r in 0..6 {
             for c in r + 1..6 {
-                z[r * 6 + c] = z[c * 6 + r];
+                system[r * 6 + c] = system[c * 6 + r];
             }
         }
-        let solved = if cases == 1 { lu_solve(z, b, 6, 1, &mut cw.inv_scale) } else { lu_solve(z, b, 6, cases, &mut cw.inv_scale) };
+        let solved = if cases == 1 { lu_solve(system, b, 6, 1, &mut cw.inv_scale) } else { lu_solve(system, b, 6, cases, &mut cw.inv_scale) };
         if !solved {
             return Outcome::Scalar;
         }
@@ -278,28 +278,28 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     Outcome::Solved { resonant }
 }
 
-/// `z = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
+/// `system = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
 /// (m × Y_COLUMNS) is scratch for D⁻¹ Y (the AVX-512 kernel forms it in registers instead).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, scaled: &mut [Cv], z: &mut [Cv]) {
-    assert!(y.len() >= m * Y_COLUMNS && inv_pivots.len() >= m && scaled.len() >= m * Y_COLUMNS && z.len() >= 36);
+fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, scaled: &mut [Cv], system: &mut [Cv]) {
+    assert!(y.len() >= m * Y_COLUMNS && inv_pivots.len() >= m && scaled.len() >= m * Y_COLUMNS && system.len() >= 36);
     for r in 0..6 {
         for c in 0..=r {
             let mrc = mass[(r, c)];
-            z[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
+            system[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
         }
     }
     #[cfg(target_arch = "x86_64")]
     if crate::simd::avx512() {
         // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
         unsafe {
-            schur_row_avx512::<0>(y, inv_pivots, m, z);
-            schur_row_avx512::<1>(y, inv_pivots, m, z);
-            schur_row_avx512::<2>(y, inv_pivots, m, z);
-            schur_row_avx512::<3>(y, inv_pivots, m, z);
-            schur_row_avx512::<4>(y, inv_pivots, m, z);
-            schur_row_avx512::<5>(y, inv_pivots, m, z);
+            schur_row_avx512::<0>(y, inv_pivots, m, system);
+            schur_row_avx512::<1>(y, inv_pivots, m, system);
+            schur_row_avx512::<2>(y, inv_pivots, m, system);
+            schur_row_avx512::<3>(y, inv_pivots, m, system);
+            schur_row_avx512::<4>(y, inv_pivots, m, system);
+            schur_row_avx512::<5>(y, inv_pivots, m, system);
         }
         return;
     }
@@ -314,7 +314,7 @@ fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots
         for r in 0..6 {
             for c in 0..=r {
                 lane_loop();
-                z[r * 6 + c].fma(scaled[r], row[c]);
+                system[r * 6 + c].fma(scaled[r], row[c]);
             }
         }
     }
@@ -340,12 +340,12 @@ fn schur_load(y: &[Cv], inv_pivots: &[Cv], m: usize, b: &mut [Cv]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, z: &mut [Cv]) {
+fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, system: &mut [Cv]) {
     use lane512::{add_mul, load, mul, store, C};
     let zero = core::arch::x86_64::_mm512_setzero_pd();
     let mut acc: [C; 6] = [(zero, zero); 6];
     for c in 0..=R {
-        acc[c] = load(&z[R * 6 + c]);
+        acc[c] = load(&system[R * 6 + c]);
     }
     for k in 0..m {
         let s = mul(load(&y[k * Y_COLUMNS + R]), load(&inv_pivots[k]));
@@ -354,7 +354,7 @@ fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, z: &m
         }
     }
     for c in 0..=R {
-        store(&mut z[R * 6 + c], acc[c]);
+        store(&mut system[R * 6 + c], acc[c]);
     }
 }
 

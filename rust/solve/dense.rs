@@ -16,7 +16,8 @@ use nalgebra::Vector6;
 
 use crate::coupling::{interface_displacement, modal_load, MountBlocks};
 use crate::error::{Error, Result};
-use crate::simd::{axpy_complex, dispatch};
+use crate::linalg::axpy_complex;
+use crate::simd::dispatch;
 use crate::linalg::{all_finite, norm1};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{ldlt, ChunkOut, FrequencyOut};

@@ -50,21 +50,21 @@ fn mode_sums_with<S: Lanes>(s: S, w: &ModeProducts, inv: &[Cv], h: &mut [Cv]) {
     }
 }
 
-/// `out[c] = Σ_k values[k·stride + c] Δ_k⁻¹` for c < W, the accumulators in registers.
+/// `out[c] = Σ_k values[k·stride + c] Δ_k⁻¹` for c < WIDTH, the accumulators in registers.
 #[inline(always)]
-fn mode_sums_block<S: Lanes, const W: usize>(s: S, values: &[f64], stride: usize, n: usize, inv: &[Cv], out: &mut [Cv]) {
+fn mode_sums_block<S: Lanes, const WIDTH: usize>(s: S, values: &[f64], stride: usize, n: usize, inv: &[Cv], out: &mut [Cv]) {
     let zero = s.splat(0.0);
-    let (mut acc_re, mut acc_im) = ([zero; W], [zero; W]);
+    let (mut acc_re, mut acc_im) = ([zero; WIDTH], [zero; WIDTH]);
     for (k, d) in inv[..n].iter().enumerate() {
         let (d_re, d_im) = (s.load(&d.re), s.load(&d.im));
-        let row: &[f64; W] = values[k * stride..k * stride + W].try_into().unwrap();
-        for c in 0..W {
+        let row: &[f64; WIDTH] = values[k * stride..k * stride + WIDTH].try_into().unwrap();
+        for c in 0..WIDTH {
             let x = s.splat(row[c]);
             acc_re[c] = s.mul_add(d_re, x, acc_re[c]);
             acc_im[c] = s.mul_add(d_im, x, acc_im[c]);
         }
     }
-    for c in 0..W {
+    for c in 0..WIDTH {
         s.store(&mut out[c].re, acc_re[c]);
         s.store(&mut out[c].im, acc_im[c]);
     }

@@ -1,9 +1,26 @@
-//! ρ(D) for `LANES` frequencies at once (β diagonal), without forming Cv::ZERO^c, A or B.
+//! ρ(D), the spectral radius of the coupling matrix: where each route lives and which runs.
 //!
-//! With `H = Φ_a Δ⁻¹ Φ_aᵀ` and `W = K̂^cc`, Woodbury gives `Φ_a Cv::ZERO^c Φ_aᵀ = (I + H W)⁻¹ H`, so
+//! Every route forms the 6 × 6 product AB and takes `ρ(D) = sqrt(ρ(AB))`
+//! ([`crate::coupling::spectral_radius_of_product`], the one implementation of that formula; the
+//! nonzero eigenvalues of D are ±sqrt(λ(AB)) since D² = diag(AB, BA)). [`spectral_radius_chunk`]
+//! routes each chunk of frequencies:
+//!
+//! - β diagonal: the batched route below, eight frequencies at a time through the interface
+//!   receptance H (this module);
+//! - β diagonal, a lane with more modes near resonance than the bordered form holds, or a batch
+//!   with a negligible pivot: the scalar route, one frequency at a time through the same
+//!   interface system with those modes as unknowns (`scalar::spectral_radius_at`);
+//! - β full: the series route, one frequency at a time with Z^c applied by a dense
+//!   factorisation (`series::spectral_radius_chunk`);
+//! - for inspection at one frequency, `coupling::coupling_matrices` forms Z^p, Z^c, A and B
+//!   densely (the reference of the tests).
+//!
+//! The batched route, for `LANES` frequencies at once (β diagonal), forms neither Z^c, A nor B.
+//!
+//! With `H = Φ_a Δ⁻¹ Φ_aᵀ` and `W = K̂^cc`, Woodbury gives `Φ_a Z^c Φ_aᵀ = (I + H W)⁻¹ H`, so
 //!
 //! ```text
-//! AB = Cv::ZERO^p K̂^pc Φ_a Cv::ZERO^c Φ_aᵀ K̂^cp = (K^p − ω² M^p)⁻¹ K̂^pc (I + H W)⁻¹ (H K̂^cp)
+//! AB = Z^p K̂^pc Φ_a Z^c Φ_aᵀ K̂^cp = (K^p − ω² M^p)⁻¹ K̂^pc (I + H W)⁻¹ (H K̂^cp)
 //! ```
 //! needs only the 3Nm × 3Nm receptance H (the pair sums of the exact kernel), one 3Nm × 3Nm
 //! solve with 6 right-hand sides and one 6 × 6 solve with 6, lane-wise in SIMD registers; then
@@ -65,9 +82,18 @@ thread_local! {
     static SCALAR_LANES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
-dispatch!(pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> => chunk_body);
+/// ρ(D) at frequencies `start .. start + out.len()` of the sweep into `out`, by the route the
+/// module doc gives.
+pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
+    match problem.damping {
+        ModalDamping::Diagonal(_) => batched_chunk(problem, input, start, out),
+        ModalDamping::Full(_) => crate::solve::series::spectral_radius_chunk(problem, input, start, out),
+    }
+}
 
-/// ρ(D) at frequencies `start .. start + out.len()` of the sweep into `out`.
+dispatch!(fn batched_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> => chunk_body);
+
+/// The batched route at frequencies `start .. start + out.len()` into `out`.
 #[inline(always)]
 fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
     let ModalDamping::Diagonal(beta) = &problem.damping else {
@@ -488,7 +514,7 @@ mod tests {
     use crate::coupling::coupling_matrices;
     use crate::solve::test_support::random_problem;
 
-    /// The batched ρ equals the dense route (Cv::ZERO^c by LU, A and B formed, AB's eigenvalues), near
+    /// The batched ρ equals the dense route (Z^c by LU, A and B formed, AB's eigenvalues), near
     /// resonance too (those batches take the scalar route), for 1, 3 and 5 mounts.
     #[test]
     fn batched_radius_matches_dense_coupling_matrices() {

@@ -20,7 +20,8 @@
 
 use crate::coupling::{modal_load, MountBlocks};
 use crate::error::{Error, Result};
-use crate::simd::{axpy_complex, dispatch, dot_complex};
+use crate::linalg::{axpy_complex, dot_complex};
+use crate::simd::dispatch;
 use crate::linalg::{all_finite, SmallLu};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::chassis::{modal_impedance, near_resonance};

@@ -181,7 +181,7 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: 
 
 /// `ρ(D)` at frequencies `start .. start + out.len()` from the 6×6 product
 /// `AB = Z^p K̂^pc (Φ_a Z^c Φ_aᵀ) K̂^cp`, Z^c applied as [`ChassisImpedance`] (the route for a
-/// full β; a diagonal β takes [`super::radius`]).
+/// full β; [`super::radius`] routes).
 pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
     let mut ws = Workspace::new(problem);
     for (i, rho) in out.iter_mut().enumerate() {

@@ -223,26 +223,26 @@ fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv:
     sum
 }
 
-/// Modes `k0 .. k0 + W` of [`recover_modal_avx512`] (bounds checked there).
+/// Modes `k0 .. k0 + WIDTH` of [`recover_modal_avx512`] (bounds checked there).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
-fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
+fn modal_block_avx512<const WIDTH: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
     use core::arch::x86_64::*;
     let (n, m) = (problem.n_modes(), problem.n_interface());
     use lane512::load;
-    let (mut t_re, mut t_im) = ([_mm512_setzero_pd(); W], [_mm512_setzero_pd(); W]);
+    let (mut t_re, mut t_im) = ([_mm512_setzero_pd(); WIDTH], [_mm512_setzero_pd(); WIDTH]);
     if let Some(g) = g {
-        for c in 0..W {
+        for c in 0..WIDTH {
             (t_re[c], t_im[c]) = load(&g[k0 + c]);
         }
     }
     // t += v_a Φ_a[a, k] over the interface DOFs, a row of Φ_a at a time.
     for (a, v) in forces[..m].iter().enumerate() {
         let (v_re, v_im) = load(v);
-        let row: &[f64; W] = problem.phi_attach_rows[a * n + k0..a * n + k0 + W].try_into().unwrap();
-        for c in 0..W {
+        let row: &[f64; WIDTH] = problem.phi_attach_rows[a * n + k0..a * n + k0 + WIDTH].try_into().unwrap();
+        for c in 0..WIDTH {
             let x = _mm512_set1_pd(row[c]);
             t_re[c] = _mm512_fmadd_pd(v_re, x, t_re[c]);
             t_im[c] = _mm512_fmadd_pd(v_im, x, t_im[c]);
@@ -251,7 +251,7 @@ fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Optio
     // q = Δ⁻¹ t.
     let mut q = [_mm512_setzero_pd(); 16];
     let mut check = _mm512_setzero_pd();
-    for c in 0..W {
+    for c in 0..WIDTH {
         let (re, im) = lane512::mul(load(&inv[k0 + c]), (t_re[c], t_im[c]));
         check = _mm512_add_pd(check, _mm512_add_pd(re, im));
         (q[2 * c], q[2 * c + 1]) = (re, im);
@@ -259,8 +259,8 @@ fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Optio
     // Φ_o q.
     for (r, y) in outputs.iter_mut().enumerate().take(problem.n_outputs()) {
         let (mut y_re, mut y_im) = load(y);
-        let row: &[f64; W] = problem.phi_output_rows[r * n + k0..r * n + k0 + W].try_into().unwrap();
-        for c in 0..W {
+        let row: &[f64; WIDTH] = problem.phi_output_rows[r * n + k0..r * n + k0 + WIDTH].try_into().unwrap();
+        for c in 0..WIDTH {
             let x = _mm512_set1_pd(row[c]);
             y_re = _mm512_fmadd_pd(q[2 * c], x, y_re);
             y_im = _mm512_fmadd_pd(q[2 * c + 1], x, y_im);
@@ -270,11 +270,11 @@ fn modal_block_avx512<const W: usize>(problem: &Problem, forces: &[Cv], g: Optio
     }
     // Write-back: groups of four modes through the register transpose, the rest lane by lane.
     let mut c = 0;
-    while c + 4 <= W {
+    while c + 4 <= WIDTH {
         store_transposed4(std::array::from_fn(|x| q[2 * c + x]), rows, n, k0 + c, count);
         c += 4;
     }
-    while c < W {
+    while c < WIDTH {
         let (mut re, mut im) = ([0.0; LANES], [0.0; LANES]);
         lane512::store_lanes(&mut re, q[2 * c]);
         lane512::store_lanes(&mut im, q[2 * c + 1]);
