@@ -76,6 +76,15 @@ pub fn add_rotated<C: Complex, const LOWER_ONLY: bool>(axes: &Matrix3<f64>, axis
     }
 }
 
+/// The weights `a_r a_c` of the lower triangle (c ≤ r, row by row) of `a aᵀ` for the local axis
+/// `a` (a column of `axes`): [`add_rotated`]'s products, for kernels that keep the six cells in
+/// registers.
+#[inline(always)]
+pub fn rotation_weights_lower(axes: &Matrix3<f64>, axis: usize) -> [f64; 6] {
+    let a = axes.column(axis);
+    [a[0] * a[0], a[1] * a[0], a[1] * a[1], a[2] * a[0], a[2] * a[1], a[2] * a[2]]
+}
+
 /// `S_i` with `S_i θ = r_i × θ` for the offset r_i of a mount from the CG: `T_i = [I | −S_i]`.
 #[inline(always)]
 pub fn skew(offset: &Vector3<f64>) -> [[f64; 3]; 3] {

@@ -81,12 +81,20 @@ pub(crate) trait Lanes: Copy {
     fn mul(self, a: Self::R, b: Self::R) -> Self::R;
     /// `a·b + c`, fused where the instruction set has FMA.
     fn mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R;
+    /// `a·b − c`, fused where the instruction set has FMA.
+    fn mul_sub(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R;
+    /// `c − a·b`, fused where the instruction set has FMA.
+    fn neg_mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R;
     fn abs(self, a: Self::R) -> Self::R;
+    fn max(self, a: Self::R, b: Self::R) -> Self::R;
+    fn sqrt(self, a: Self::R) -> Self::R;
     /// `1/d`, within an ulp or two where d is finite and nonzero (NaN or ∞ elsewhere: the
     /// callers flag those lanes).
     fn recip(self, d: Self::R) -> Self::R;
     /// Bit l set where `a[l] ≤ b[l]` (clear for NaN).
     fn le(self, a: Self::R, b: Self::R) -> u8;
+    /// Bit l set where `a[l] < b[l]` (clear for NaN).
+    fn lt(self, a: Self::R, b: Self::R) -> u8;
     /// Bit l set where `a[l] = b[l]` (clear for NaN).
     fn eq(self, a: Self::R, b: Self::R) -> u8;
 }
@@ -127,8 +135,25 @@ impl Lanes for Portable {
         std::array::from_fn(|l| a[l] * b[l] + c[l])
     }
     #[inline(always)]
+    fn mul_sub(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
+        std::array::from_fn(|l| a[l] * b[l] - c[l])
+    }
+    #[inline(always)]
+    fn neg_mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
+        std::array::from_fn(|l| c[l] - a[l] * b[l])
+    }
+    #[inline(always)]
     fn abs(self, a: Self::R) -> Self::R {
         a.map(f64::abs)
+    }
+    #[inline(always)]
+    fn max(self, a: Self::R, b: Self::R) -> Self::R {
+        // Not f64::max: its NaN handling defeats vectorisation (the callers test for NaN).
+        std::array::from_fn(|l| if a[l] > b[l] { a[l] } else { b[l] })
+    }
+    #[inline(always)]
+    fn sqrt(self, a: Self::R) -> Self::R {
+        a.map(f64::sqrt)
     }
     #[inline(always)]
     fn recip(self, d: Self::R) -> Self::R {
@@ -137,6 +162,10 @@ impl Lanes for Portable {
     #[inline(always)]
     fn le(self, a: Self::R, b: Self::R) -> u8 {
         (0..8).fold(0, |m, l| m | (u8::from(a[l] <= b[l]) << l))
+    }
+    #[inline(always)]
+    fn lt(self, a: Self::R, b: Self::R) -> u8 {
+        (0..8).fold(0, |m, l| m | (u8::from(a[l] < b[l]) << l))
     }
     #[inline(always)]
     fn eq(self, a: Self::R, b: Self::R) -> u8 {
@@ -200,8 +229,24 @@ mod x86 {
             unsafe { _mm512_fmadd_pd(a, b, c) }
         }
         #[inline(always)]
+        fn mul_sub(self, a: __m512d, b: __m512d, c: __m512d) -> __m512d {
+            unsafe { _mm512_fmsub_pd(a, b, c) }
+        }
+        #[inline(always)]
+        fn neg_mul_add(self, a: __m512d, b: __m512d, c: __m512d) -> __m512d {
+            unsafe { _mm512_fnmadd_pd(a, b, c) }
+        }
+        #[inline(always)]
         fn abs(self, a: __m512d) -> __m512d {
             unsafe { _mm512_abs_pd(a) }
+        }
+        #[inline(always)]
+        fn max(self, a: __m512d, b: __m512d) -> __m512d {
+            unsafe { _mm512_max_pd(a, b) }
+        }
+        #[inline(always)]
+        fn sqrt(self, a: __m512d) -> __m512d {
+            unsafe { _mm512_sqrt_pd(a) }
         }
         /// The 14-bit estimate refined by two Newton steps (relative error ≈ 2⁻⁵⁶ before
         /// rounding) instead of a division, whose throughput is far lower.
@@ -220,6 +265,10 @@ mod x86 {
         #[inline(always)]
         fn le(self, a: __m512d, b: __m512d) -> u8 {
             unsafe { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(a, b) }
+        }
+        #[inline(always)]
+        fn lt(self, a: __m512d, b: __m512d) -> u8 {
+            unsafe { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, b) }
         }
         #[inline(always)]
         fn eq(self, a: __m512d, b: __m512d) -> u8 {
@@ -284,6 +333,22 @@ mod x86 {
             unsafe { [_mm256_fmadd_pd(a[0], b[0], c[0]), _mm256_fmadd_pd(a[1], b[1], c[1])] }
         }
         #[inline(always)]
+        fn mul_sub(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
+            unsafe { [_mm256_fmsub_pd(a[0], b[0], c[0]), _mm256_fmsub_pd(a[1], b[1], c[1])] }
+        }
+        #[inline(always)]
+        fn neg_mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
+            unsafe { [_mm256_fnmadd_pd(a[0], b[0], c[0]), _mm256_fnmadd_pd(a[1], b[1], c[1])] }
+        }
+        #[inline(always)]
+        fn max(self, a: Self::R, b: Self::R) -> Self::R {
+            each(a, b, |x, y| unsafe { _mm256_max_pd(x, y) })
+        }
+        #[inline(always)]
+        fn sqrt(self, a: Self::R) -> Self::R {
+            a.map(|x| unsafe { _mm256_sqrt_pd(x) })
+        }
+        #[inline(always)]
         fn abs(self, a: Self::R) -> Self::R {
             // Clear the sign bit.
             let mask = unsafe { _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX)) };
@@ -297,6 +362,11 @@ mod x86 {
         #[inline(always)]
         fn le(self, a: Self::R, b: Self::R) -> u8 {
             let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(x, y)) } as u8;
+            half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+        }
+        #[inline(always)]
+        fn lt(self, a: Self::R, b: Self::R) -> u8 {
+            let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, y)) } as u8;
             half(a[0], b[0]) | (half(a[1], b[1]) << 4)
         }
         #[inline(always)]

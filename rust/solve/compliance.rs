@@ -33,9 +33,8 @@ use crate::solve::border::{border_modes, Border, BORDER_MAX};
 use crate::solve::lane_chassis::{chassis_load, inverse_impedances, pair_sums, resonant_lanes};
 use crate::solve::lane_lu::lu_solve;
 use crate::solve::lane_mounts::compliances;
-#[cfg(target_arch = "x86_64")]
-use crate::solve::lanes::lane512;
-use crate::solve::lanes::{all_at_most, all_positive_finite, lane_loop, lanes, Cv, LANES, V};
+use crate::simd::{dispatch_lanes, Lanes};
+use crate::solve::lanes::{lane_loop, lanes, ComplexLanes, Cv, Reg, LANES, V};
 use crate::solve::workspace::LaneWorkspace;
 
 use crate::tolerances::COMPLIANCE_GROWTH_LIMIT;
@@ -74,9 +73,8 @@ pub(crate) struct Workspace {
     pivot_size: Vec<V>,
     /// D⁻¹.
     inv_pivots: Vec<Cv>,
-    /// Y = L⁻¹ [T | u0], row-major 3Nm × 7, and D⁻¹ Y.
+    /// Y = L⁻¹ [T | u0], row-major 3Nm × 7.
     y: Vec<Cv>,
-    scaled: Vec<Cv>,
     /// The 6 × 6 system, D⁻¹ of its factors, and the back-substitution vector.
     system: Vec<Cv>,
     system_inv_pivots: Vec<Cv>,
@@ -107,7 +105,6 @@ impl Workspace {
             pivot_size: vec![[0.0; LANES]; size.max(6)],
             inv_pivots: vec![Cv::ZERO; size],
             y: vec![Cv::ZERO; size * Y_COLUMNS],
-            scaled: vec![Cv::ZERO; size * Y_COLUMNS],
             system: vec![Cv::ZERO; 36],
             system_inv_pivots: vec![Cv::ZERO; 6],
             // Two load cases at a time (the AVX-512 mount-force kernel interleaves them).
@@ -192,34 +189,17 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         }
     }
     let system = &mut cw.system;
-    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, system);
+    powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, system);
     if with_u0 {
         schur_load(&cw.y, &cw.inv_pivots, size, b);
     }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
     if ldl_in_place(system, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
-        if crate::simd::avx512() {
-            #[cfg(target_arch = "x86_64")]
-            {
-                assert!(system.len() >= 36 && cw.system_inv_pivots.len() >= 6 && b.len() >= 6 * cases);
-                for c in (0..cases).step_by(2) {
-                    // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-                    unsafe {
-                        if c + 1 < cases {
-                            ldl_solve6_avx512::<2>(system, &cw.system_inv_pivots, b, cases, c);
-                        } else {
-                            ldl_solve6_avx512::<1>(system, &cw.system_inv_pivots, b, cases, c);
-                        }
-                    }
-                }
-            }
-        } else {
-            ldl_solve(system, 6, &cw.system_inv_pivots, &mut b[..6 * cases], cases);
-        }
+        ldl_solve6(system, &cw.system_inv_pivots, b, cases);
     } else {
         // The factors overwrote P: formed again (rare; cheaper than a copy of every batch's).
-        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, &mut cw.scaled, system);
+        powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, system);
         for r in 0..6 {
             for c in r + 1..6 {
                 system[r * 6 + c] = system[c * 6 + r];
@@ -232,91 +212,54 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     }
 
     // [f; q_S] = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0), per load case: f into ws.forces, q_S into the border.
-    let border_q = &mut cw.border.q;
-    if crate::simd::avx512() {
-        #[cfg(target_arch = "x86_64")]
-        {
-            assert!(cw.y.len() >= size * Y_COLUMNS && cw.factors.len() >= size * size && cw.inv_pivots.len() >= size && cw.v.len() >= 2 * size);
-            assert!(b.len() >= 6 * cases && ws.forces.len() >= m * cases && border_q.len() >= (size - m) * cases);
-            for c in (0..cases).step_by(2) {
-                // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-                unsafe {
-                    if c + 1 < cases {
-                        mount_forces_avx512::<2>(&cw.y, &cw.factors, &cw.inv_pivots, size, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces, border_q);
-                    } else {
-                        mount_forces_avx512::<1>(&cw.y, &cw.factors, &cw.inv_pivots, size, m, with_u0, b, cases, c, &mut cw.v, &mut ws.forces, border_q);
-                    }
-                }
-            }
-        }
-    } else {
-        for c in 0..cases {
-            for k in 0..size {
-                let row = &cw.y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
-                let mut s = if with_u0 { row[6].neg() } else { Cv::ZERO };
-                for r in 0..6 {
-                    lane_loop();
-                    s.fma(row[r], b[r * cases + c]);
-                }
-                cw.v[k] = s.mul(cw.inv_pivots[k]);
-            }
-            for k in (0..size).rev() {
-                let mut s = cw.v[k];
-                for i in k + 1..size {
-                    lane_loop();
-                    s.fms(cw.factors[i * size + k], cw.v[i]);
-                }
-                cw.v[k] = s;
-                if k < m {
-                    ws.forces[k * cases + c] = s;
-                } else {
-                    border_q[(k - m) * cases + c] = s;
-                }
-            }
-        }
-    }
+    mount_forces(&cw.y, &cw.factors, &cw.inv_pivots, size, m, with_u0, b, cases, &mut cw.v, &mut ws.forces, &mut cw.border.q);
     Outcome::Solved { resonant }
 }
 
-/// `system = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system); `scaled`
-/// (m × Y_COLUMNS) is scratch for D⁻¹ Y (the AVX-512 kernel forms it in registers instead).
+/// `system = −ω² M + Y_Tᵀ D⁻¹ Y_T` (lower triangle of the 6 × 6 powertrain system).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, scaled: &mut [Cv], system: &mut [Cv]) {
-    assert!(y.len() >= m * Y_COLUMNS && inv_pivots.len() >= m && scaled.len() >= m * Y_COLUMNS && system.len() >= 36);
+fn powertrain_system(mass: &nalgebra::Matrix6<f64>, w2: &V, y: &[Cv], inv_pivots: &[Cv], m: usize, system: &mut [Cv]) {
+    assert!(y.len() >= m * Y_COLUMNS && inv_pivots.len() >= m && system.len() >= 36);
     for r in 0..6 {
         for c in 0..=r {
             let mrc = mass[(r, c)];
             system[r * 6 + c] = Cv { re: lanes(|l| -w2[l] * mrc), im: [0.0; LANES] };
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::avx512() {
-        // SAFETY: simd_level() only reports features the CPU has; lengths were checked above.
-        unsafe {
-            schur_row_avx512::<0>(y, inv_pivots, m, system);
-            schur_row_avx512::<1>(y, inv_pivots, m, system);
-            schur_row_avx512::<2>(y, inv_pivots, m, system);
-            schur_row_avx512::<3>(y, inv_pivots, m, system);
-            schur_row_avx512::<4>(y, inv_pivots, m, system);
-            schur_row_avx512::<5>(y, inv_pivots, m, system);
-        }
-        return;
+    schur_product(y, inv_pivots, m, system);
+}
+
+dispatch_lanes!(
+    /// `system += Y_Tᵀ D⁻¹ Y_T`, lower triangle (callers check the lengths).
+    fn schur_product(y: &[Cv], inv_pivots: &[Cv], m: usize, system: &mut [Cv]) -> () => schur_product_with
+);
+
+#[inline(always)]
+fn schur_product_with<S: Lanes>(s: S, y: &[Cv], inv_pivots: &[Cv], m: usize, system: &mut [Cv]) {
+    schur_row::<S, 0>(s, y, inv_pivots, m, system);
+    schur_row::<S, 1>(s, y, inv_pivots, m, system);
+    schur_row::<S, 2>(s, y, inv_pivots, m, system);
+    schur_row::<S, 3>(s, y, inv_pivots, m, system);
+    schur_row::<S, 4>(s, y, inv_pivots, m, system);
+    schur_row::<S, 5>(s, y, inv_pivots, m, system);
+}
+
+/// Row R of [`schur_product`]: the R + 1 sums of the row in registers over k, with fused
+/// multiply-adds, and D⁻¹ Y's entry formed in registers too.
+#[inline(always)]
+fn schur_row<S: Lanes, const R: usize>(s: S, y: &[Cv], inv_pivots: &[Cv], m: usize, system: &mut [Cv]) {
+    let mut acc = [s.czero(); 6];
+    for c in 0..=R {
+        acc[c] = s.cload(&system[R * 6 + c]);
     }
     for k in 0..m {
-        for c in 0..Y_COLUMNS {
-            lane_loop();
-            scaled[k * Y_COLUMNS + c] = y[k * Y_COLUMNS + c].mul(inv_pivots[k]);
+        let scaled = s.cmul(s.cload(&y[k * Y_COLUMNS + R]), s.cload(&inv_pivots[k]));
+        for c in 0..=R {
+            acc[c] = s.cadd_mul(acc[c], scaled, s.cload(&y[k * Y_COLUMNS + c]));
         }
     }
-    for k in 0..m {
-        let (row, scaled) = (&y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS], &scaled[k * Y_COLUMNS..(k + 1) * Y_COLUMNS]);
-        for r in 0..6 {
-            for c in 0..=r {
-                lane_loop();
-                system[r * 6 + c].fma(scaled[r], row[c]);
-            }
-        }
+    for c in 0..=R {
+        s.cstore(&mut system[R * 6 + c], acc[c]);
     }
 }
 
@@ -331,30 +274,6 @@ fn schur_load(y: &[Cv], inv_pivots: &[Cv], m: usize, b: &mut [Cv]) {
             lane_loop();
             b[r].fma(y[k * Y_COLUMNS + r], scaled);
         }
-    }
-}
-
-/// Row R of [`powertrain_system`] with AVX-512: the R + 1 sums of the row in registers over k,
-/// with fused multiply-adds (the lane code, which Rust never fuses, kept them in memory), and
-/// D⁻¹ Y's entry formed in registers too (a pass through memory before).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn schur_row_avx512<const R: usize>(y: &[Cv], inv_pivots: &[Cv], m: usize, system: &mut [Cv]) {
-    use lane512::{add_mul, load, mul, store, C};
-    let zero = core::arch::x86_64::_mm512_setzero_pd();
-    let mut acc: [C; 6] = [(zero, zero); 6];
-    for c in 0..=R {
-        acc[c] = load(&system[R * 6 + c]);
-    }
-    for k in 0..m {
-        let s = mul(load(&y[k * Y_COLUMNS + R]), load(&inv_pivots[k]));
-        for c in 0..=R {
-            acc[c] = add_mul(acc[c], s, load(&y[k * Y_COLUMNS + c]));
-        }
-    }
-    for c in 0..=R {
-        store(&mut system[R * 6 + c], acc[c]);
     }
 }
 
@@ -408,187 +327,92 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
     ldl_in_place(a, size, m, &mut ws.inv_pivots, &mut ws.pivot_size, &mut ws.diagonal)
 }
 
-/// The lower triangle of the complex symmetric `a` (row-major m × m, every lane) factorised in
-/// place as L D Lᵀ without pivoting (L below the diagonal, D⁻¹ into `inv_pivots`); `false` if a
-/// pivot vanishes or the factors grow beyond [`COMPLIANCE_GROWTH_LIMIT`] in some lane: relative to the
-/// diagonal of a in the rows before `plain`, relative to the row's own pivot from there on (the
-/// bordered rows of [`factorise`], whose diagonal −Δ is small by construction: there the test
-/// is that forming the pivot cancelled no digits). `pivot_size` and `diagonal` are m-long
-/// scratch.
-#[inline(always)]
-fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::avx512() {
-        // SAFETY: simd_level() only reports features the CPU has; lengths are checked inside.
-        return unsafe { ldl_in_place_avx512(a, m, plain, inv_pivots, pivot_size, diagonal) };
-    }
-    ldl_in_place_portable(a, m, plain, inv_pivots, pivot_size, diagonal)
-}
+dispatch_lanes!(
+    /// The lower triangle of the complex symmetric `a` (row-major m × m, every lane) factorised in
+    /// place as L D Lᵀ without pivoting (L below the diagonal, D⁻¹ into `inv_pivots`); `false` if a
+    /// pivot vanishes or the factors grow beyond [`COMPLIANCE_GROWTH_LIMIT`] in some lane: relative to the
+    /// diagonal of a in the rows before `plain`, relative to the row's own pivot from there on (the
+    /// bordered rows of [`factorise`], whose diagonal −Δ is small by construction: there the test
+    /// is that forming the pivot cancelled no digits). `pivot_size` and `limits` are m-long
+    /// scratch.
+    fn ldl_in_place(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], limits: &mut [V]) -> bool => ldl_in_place_with
+);
 
-/// [`ldl_in_place`] without the vector kernels.
+/// [`ldl_in_place`] with the lanes of `s`: the pivot tests as lane masks, without a branch per
+/// column (`false` at the end if one failed), and the growth test in registers. `limits` holds
+/// COMPLIANCE_GROWTH_LIMIT |A_ii|, read before the factors overwrite the diagonal.
 #[inline(always)]
-fn ldl_in_place_portable(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
-    for i in 0..m {
-        diagonal[i] = a[i * m + i].norm1();
-    }
-    for k in 0..m {
-        let d = a[k * m + k];
-        let size = d.norm1();
-        if !all_positive_finite(&size) {
-            return false;
-        }
-        pivot_size[k] = size;
-        let inv_d = d.inv();
-        inv_pivots[k] = inv_d;
-        // Rows from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
-        // i's update needs are still in place when it runs.
-        for i in (k + 1..m).rev() {
-            let w = a[i * m + k];
-            let l_ik = w.mul(inv_d);
-            let (upper, row_i) = a.split_at_mut(i * m);
-            for j in k + 1..i {
-                lane_loop();
-                row_i[j].fms(l_ik, upper[j * m + k]);
-            }
-            row_i[i].fms(l_ik, w);
-            row_i[k] = l_ik;
-        }
-    }
-    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against |A_ii|: it bounds row i of |L||D||Lᵀ|.
-    for i in 0..m {
-        let mut s = pivot_size[i];
-        for k in 0..i {
-            let x = a[i * m + k].norm1();
-            for l in 0..LANES {
-                s[l] += x[l] * x[l] * pivot_size[k][l];
-            }
-        }
-        let reference = if i < plain { &diagonal[i] } else { &pivot_size[i] };
-        let limit = lanes(|l| COMPLIANCE_GROWTH_LIMIT * reference[l]);
-        if !all_at_most(&s, &limit) {
-            return false;
-        }
-    }
-    true
-}
-
-/// [`ldl_in_place`] with AVX-512: the pivot tests as lane masks, without a branch per column
-/// (`false` at the end if one failed), and the growth test in registers. `pivot_size` and
-/// `limits` are m-long scratch (the latter for COMPLIANCE_GROWTH_LIMIT |A_ii|, read before the factors
-/// overwrite the diagonal).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn ldl_in_place_avx512(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], limits: &mut [V]) -> bool {
-    use core::arch::x86_64::*;
-    use lane512::{inverse, load};
+fn ldl_in_place_with<S: Lanes>(s: S, a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], limits: &mut [V]) -> bool {
     assert!(a.len() >= m * m && inv_pivots.len() >= m && pivot_size.len() >= m && limits.len() >= plain.min(m));
-    let norm1 = |(re, im): lane512::C| _mm512_add_pd(_mm512_abs_pd(re), _mm512_abs_pd(im));
-    let (zero, infinity, growth) = (_mm512_setzero_pd(), _mm512_set1_pd(f64::INFINITY), _mm512_set1_pd(COMPLIANCE_GROWTH_LIMIT));
+    let (zero, infinity, growth) = (s.splat(0.0), s.splat(f64::INFINITY), s.splat(COMPLIANCE_GROWTH_LIMIT));
     for (i, limit) in limits.iter_mut().enumerate().take(plain.min(m)) {
-        lane512::store_lanes(limit, _mm512_mul_pd(growth, norm1(load(&a[i * m + i]))));
+        s.store(limit, s.mul(growth, s.cnorm1(s.cload(&a[i * m + i]))));
     }
-    let mut valid: __mmask8 = 0xff;
+    let mut valid = 0xff_u8;
     // Each step hands back the next pivot's inverse; the first one is formed here.
     let mut inv_d = Cv::ZERO;
     if m > 0 {
-        lane512::store(&mut inv_d, inverse(load(&a[0])));
+        s.cstore(&mut inv_d, s.cinverse(s.cload(&a[0])));
     }
     for k in 0..m {
-        let size = norm1(load(&a[k * m + k]));
-        valid &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(size, zero) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(size, infinity);
-        lane512::store_lanes(&mut pivot_size[k], size);
+        let size = s.cnorm1(s.cload(&a[k * m + k]));
+        valid &= s.lt(zero, size) & s.lt(size, infinity);
+        s.store(&mut pivot_size[k], size);
         inv_pivots[k] = inv_d;
-        if let Some(next) = ldl_step_avx512(a, m, k, inv_d) {
+        if let Some(next) = ldl_step(s, a, m, k, inv_d) {
             inv_d = next;
         }
     }
-    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against COMPLIANCE_GROWTH_LIMIT |A_ii| (|d_i| in the bordered rows).
+    // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against the limit: it bounds row i of |L||D||Lᵀ|.
     for i in 0..m {
-        let own = lane512::load_lanes(&pivot_size[i]);
-        let mut s = own;
+        let own = s.load(&pivot_size[i]);
+        let mut sum = own;
         for k in 0..i {
-            let x = norm1(load(&a[i * m + k]));
-            s = _mm512_add_pd(s, _mm512_mul_pd(_mm512_mul_pd(x, x), lane512::load_lanes(&pivot_size[k])));
+            let x = s.cnorm1(s.cload(&a[i * m + k]));
+            sum = s.add(sum, s.mul(s.mul(x, x), s.load(&pivot_size[k])));
         }
-        let limit = if i < plain { lane512::load_lanes(&limits[i]) } else { _mm512_mul_pd(growth, own) };
-        valid &= _mm512_cmp_pd_mask::<_CMP_LE_OQ>(s, limit);
+        let limit = if i < plain { s.load(&limits[i]) } else { s.mul(growth, own) };
+        valid &= s.le(sum, limit);
     }
     valid == 0xff
 }
 
-/// Step k of [`ldl_in_place`] with AVX-512 (fused multiply-adds): column k scaled into L and
-/// the trailing lower triangle updated; returns the inverse of the next pivot (`None` after
-/// the last column). `a.len() ≥ m²`.
+/// Step k of [`ldl_in_place`]: column k scaled into L and the trailing lower triangle updated;
+/// returns the inverse of the next pivot (`None` after the last column). `a.len() ≥ m²`.
 ///
 /// Row k + 1's diagonal, the next pivot, is updated first and inverted at once, so that the
 /// reciprocal's latency overlaps the other rows' updates instead of delaying the next step;
 /// its L entry is stored last, since the rows below still read the unscaled value. The other
-/// rows run from the bottom up, as in [`ldl_in_place`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn ldl_step_avx512(a: &mut [Cv], m: usize, k: usize, inv_d: Cv) -> Option<Cv> {
-    use lane512::{inverse, load, mul, store, sub_mul};
+/// rows run from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
+/// i's update needs are still in place when it runs.
+#[inline(always)]
+fn ldl_step<S: Lanes>(s: S, a: &mut [Cv], m: usize, k: usize, inv_d: Cv) -> Option<Cv> {
     if k + 1 >= m {
         return None;
     }
-    let d = load(&inv_d);
+    let d = s.cload(&inv_d);
     let next = k + 1;
-    let w_next = load(&a[next * m + k]);
-    let l_next = mul(w_next, d);
-    let pivot = sub_mul(load(&a[next * m + next]), l_next, w_next);
-    store(&mut a[next * m + next], pivot);
+    let w_next = s.cload(&a[next * m + k]);
+    let l_next = s.cmul(w_next, d);
+    let pivot = s.csub_mul(s.cload(&a[next * m + next]), l_next, w_next);
+    s.cstore(&mut a[next * m + next], pivot);
     let mut next_inv = Cv::ZERO;
-    store(&mut next_inv, inverse(pivot));
+    s.cstore(&mut next_inv, s.cinverse(pivot));
     for i in (k + 2..m).rev() {
         // Row i (j ≤ i) and the rows above it (j < i) are disjoint parts of a.
         let (upper, row_i) = a.split_at_mut(i * m);
-        let w = load(&row_i[k]);
-        let l = mul(w, d);
+        let w = s.cload(&row_i[k]);
+        let l = s.cmul(w, d);
         for j in k + 1..i {
-            let cell = sub_mul(load(&row_i[j]), l, load(&upper[j * m + k]));
-            store(&mut row_i[j], cell);
+            let cell = s.csub_mul(s.cload(&row_i[j]), l, s.cload(&upper[j * m + k]));
+            s.cstore(&mut row_i[j], cell);
         }
-        let diagonal = sub_mul(load(&row_i[i]), l, w);
-        store(&mut row_i[i], diagonal);
-        store(&mut row_i[k], l);
+        let diagonal = s.csub_mul(s.cload(&row_i[i]), l, w);
+        s.cstore(&mut row_i[i], diagonal);
+        s.cstore(&mut row_i[k], l);
     }
-    store(&mut a[next * m + k], l_next);
+    s.cstore(&mut a[next * m + k], l_next);
     Some(next_inv)
-}
-
-/// Solves `L D Lᵀ x = b` in place for `nrhs` right-hand sides (`b` row-major m × nrhs), from
-/// the factors of [`ldl_in_place`].
-#[inline(always)]
-fn ldl_solve(a: &[Cv], m: usize, inv_pivots: &[Cv], b: &mut [Cv], nrhs: usize) {
-    for k in 0..m {
-        let (done, rest) = b.split_at_mut((k + 1) * nrhs);
-        let bk = &done[k * nrhs..];
-        for (i, bi) in (k + 1..m).zip(rest.chunks_exact_mut(nrhs)) {
-            lane_loop();
-            let l_ik = a[i * m + k];
-            for (x, &y) in bi.iter_mut().zip(bk) {
-                x.fms(l_ik, y);
-            }
-        }
-    }
-    for k in 0..m {
-        for x in &mut b[k * nrhs..(k + 1) * nrhs] {
-            *x = x.mul(inv_pivots[k]);
-        }
-    }
-    for k in (0..m).rev() {
-        let (head, tail) = b.split_at_mut((k + 1) * nrhs);
-        let bk = &mut head[k * nrhs..];
-        for (i, bi) in (k + 1..m).zip(tail.chunks_exact(nrhs)) {
-            lane_loop();
-            let l_ik = a[i * m + k];
-            for (x, &y) in bk.iter_mut().zip(bi) {
-                x.fms(l_ik, y);
-            }
-        }
-    }
 }
 
 /// Y = L⁻¹ [T | u0] (T_i = [I | −S_i], S_i θ = r_i × θ; u0 only if `with_u0`), with the rows
@@ -618,144 +442,152 @@ fn forward_substitute(problem: &Problem, u0: &[Cv], g: &[Cv], with_u0: bool, ws:
             }
         }
     }
-    let columns = if with_u0 { Y_COLUMNS } else { 6 };
-    let l = &ws.factors;
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::avx512() {
-        assert!(l.len() >= size * size && y.len() >= size * Y_COLUMNS);
-        // SAFETY: simd_level() only reports features the CPU has; lengths checked above.
-        unsafe {
-            if with_u0 {
-                forward_substitute_avx512::<Y_COLUMNS>(l, size, y);
-            } else {
-                forward_substitute_avx512::<6>(l, size, y);
+    forward_substitution(&ws.factors, size, with_u0, y);
+}
+
+dispatch_lanes!(
+    /// `y ← L⁻¹ y` for the first 6 columns of Y (7 with a chassis load: its u0 column is
+    /// otherwise zero and unread), L the unit lower factor in `l` (m × m).
+    fn forward_substitution(l: &[Cv], m: usize, with_u0: bool, y: &mut [Cv]) -> () => forward_substitution_with
+);
+
+#[inline(always)]
+fn forward_substitution_with<S: Lanes>(s: S, l: &[Cv], m: usize, with_u0: bool, y: &mut [Cv]) {
+    assert!(l.len() >= m * m && y.len() >= m * Y_COLUMNS);
+    if with_u0 {
+        forward_substitution_columns::<S, Y_COLUMNS>(s, l, m, y);
+    } else {
+        forward_substitution_columns::<S, 6>(s, l, m, y);
+    }
+}
+
+/// Row by row ("left-looking": `y_i = y_i − Σ_{k<i} L_ik y_k`), the first `COLUMNS` columns of
+/// row i in registers.
+#[inline(always)]
+fn forward_substitution_columns<S: Lanes, const COLUMNS: usize>(s: S, l: &[Cv], m: usize, y: &mut [Cv]) {
+    for i in 1..m {
+        let mut acc: [Reg<S>; COLUMNS] = std::array::from_fn(|c| s.cload(&y[i * Y_COLUMNS + c]));
+        for k in 0..i {
+            let l_ik = s.cload(&l[i * m + k]);
+            for (c, acc_c) in acc.iter_mut().enumerate() {
+                *acc_c = s.csub_mul(*acc_c, l_ik, s.cload(&y[k * Y_COLUMNS + c]));
             }
         }
-        return;
-    }
-    for k in 0..size {
-        let (done, rest) = y.split_at_mut((k + 1) * Y_COLUMNS);
-        let yk = &done[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
-        for (i, yi) in (k + 1..size).zip(rest.chunks_exact_mut(Y_COLUMNS)) {
-            let l_ik = l[i * size + k];
-            for c in 0..columns {
-                lane_loop();
-                yi[c].fms(l_ik, yk[c]);
-            }
+        for (c, &acc_c) in acc.iter().enumerate() {
+            s.cstore(&mut y[i * Y_COLUMNS + c], acc_c);
         }
     }
 }
 
-/// Load cases `c0 .. c0 + NC` of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` with AVX-512 (Q = those columns of
-/// `b`, 6 × cases): fused multiply-adds, the cases interleaved so that their independent chains
-/// hide each other's FMA latency (the substitution is a chain per case); rows below `m_forces`
-/// into those columns of `forces` (3Nm × cases), the bordered rows after them into `border`
-/// (slots × cases); `v` is NC·m-long scratch (m the size of the system). Callers check the
-/// lengths.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
+dispatch_lanes!(
+    /// Every load case of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` (Q the columns of `b`, 6 × cases): rows
+    /// below `m_forces` into `forces` (3Nm × cases), the bordered rows after them into `border`
+    /// (slots × cases); `v` is 2m-long scratch (m the size of the system).
+    #[allow(clippy::too_many_arguments)]
+    fn mount_forces(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) -> () => mount_forces_with
+);
+
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn mount_forces_avx512<const NC: usize>(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
-    use core::arch::x86_64::{_mm512_setzero_pd, _mm512_sub_pd};
-    use lane512::{add_mul, load, mul, store, sub_mul};
-    let q: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
-    let zero = _mm512_setzero_pd();
+fn mount_forces_with<S: Lanes>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
+    assert!(y.len() >= m * Y_COLUMNS && l.len() >= m * m && inv_pivots.len() >= m && v.len() >= 2 * m);
+    assert!(b.len() >= 6 * cases && forces.len() >= m_forces * cases && border.len() >= (m - m_forces) * cases);
+    for c in (0..cases).step_by(2) {
+        if c + 1 < cases {
+            mount_forces_cases::<S, 2>(s, y, l, inv_pivots, m, m_forces, with_u0, b, cases, c, v, forces, border);
+        } else {
+            mount_forces_cases::<S, 1>(s, y, l, inv_pivots, m, m_forces, with_u0, b, cases, c, v, forces, border);
+        }
+    }
+}
+
+/// Load cases `c0 .. c0 + NC` of [`mount_forces`], interleaved so that their independent chains
+/// hide each other's FMA latency (the substitution is a chain per case).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn mount_forces_cases<S: Lanes, const NC: usize>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
+    let q: [[Reg<S>; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| s.cload(&b[r * cases + c0 + j])));
     for k in 0..m {
         let row = &y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
-        let start = if with_u0 {
-            let (u_re, u_im) = load(&row[6]);
-            (_mm512_sub_pd(zero, u_re), _mm512_sub_pd(zero, u_im))
-        } else {
-            (zero, zero)
-        };
-        let mut s = [start; NC];
+        let start = if with_u0 { s.cneg(s.cload(&row[6])) } else { s.czero() };
+        let mut sum = [start; NC];
         for r in 0..6 {
-            let y_kr = load(&row[r]);
+            let y_kr = s.cload(&row[r]);
             for j in 0..NC {
-                s[j] = add_mul(s[j], y_kr, q[j][r]);
+                sum[j] = s.cadd_mul(sum[j], y_kr, q[j][r]);
             }
         }
-        let inv = load(&inv_pivots[k]);
+        let inv = s.cload(&inv_pivots[k]);
         for j in 0..NC {
-            store(&mut v[k * NC + j], mul(s[j], inv));
+            s.cstore(&mut v[k * NC + j], s.cmul(sum[j], inv));
         }
     }
     for k in (0..m).rev() {
-        let mut s: [lane512::C; NC] = std::array::from_fn(|j| load(&v[k * NC + j]));
+        let mut sum: [Reg<S>; NC] = std::array::from_fn(|j| s.cload(&v[k * NC + j]));
         for i in k + 1..m {
-            let l_ik = load(&l[i * m + k]);
+            let l_ik = s.cload(&l[i * m + k]);
             for j in 0..NC {
-                s[j] = sub_mul(s[j], l_ik, load(&v[i * NC + j]));
+                sum[j] = s.csub_mul(sum[j], l_ik, s.cload(&v[i * NC + j]));
             }
         }
         for j in 0..NC {
-            store(&mut v[k * NC + j], s[j]);
+            s.cstore(&mut v[k * NC + j], sum[j]);
             if k < m_forces {
-                store(&mut forces[k * cases + c0 + j], s[j]);
+                s.cstore(&mut forces[k * cases + c0 + j], sum[j]);
             } else {
-                store(&mut border[(k - m_forces) * cases + c0 + j], s[j]);
+                s.cstore(&mut border[(k - m_forces) * cases + c0 + j], sum[j]);
             }
         }
     }
 }
 
-/// [`ldl_solve`] of the 6 × 6 system for columns `c0 .. c0 + NC` of `b` (6 × cases) with
-/// AVX-512: the columns in registers, interleaved, fused multiply-adds. Callers check the lengths.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn ldl_solve6_avx512<const NC: usize>(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c0: usize) {
-    use lane512::{load, mul, store, sub_mul};
-    let mut x: [[lane512::C; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| load(&b[r * cases + c0 + j])));
+dispatch_lanes!(
+    /// Solves `L D Lᵀ x = b` in place for the 6 × 6 system (factors of [`ldl_in_place`] in `a`,
+    /// D⁻¹ in `inv_pivots`), every column of `b` (6 × cases).
+    fn ldl_solve6(a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize) -> () => ldl_solve6_with
+);
+
+#[inline(always)]
+fn ldl_solve6_with<S: Lanes>(s: S, a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize) {
+    assert!(a.len() >= 36 && inv_pivots.len() >= 6 && b.len() >= 6 * cases);
+    for c in (0..cases).step_by(2) {
+        if c + 1 < cases {
+            ldl_solve6_columns::<S, 2>(s, a, inv_pivots, b, cases, c);
+        } else {
+            ldl_solve6_columns::<S, 1>(s, a, inv_pivots, b, cases, c);
+        }
+    }
+}
+
+/// Columns `c0 .. c0 + NC` of [`ldl_solve6`], in registers and interleaved.
+#[inline(always)]
+fn ldl_solve6_columns<S: Lanes, const NC: usize>(s: S, a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c0: usize) {
+    let mut x: [[Reg<S>; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| s.cload(&b[r * cases + c0 + j])));
     for k in 0..6 {
         for i in k + 1..6 {
-            let a_ik = load(&a[i * 6 + k]);
+            let a_ik = s.cload(&a[i * 6 + k]);
             for xj in x.iter_mut() {
-                xj[i] = sub_mul(xj[i], a_ik, xj[k]);
+                xj[i] = s.csub_mul(xj[i], a_ik, xj[k]);
             }
         }
     }
     for k in 0..6 {
-        let inv = load(&inv_pivots[k]);
+        let inv = s.cload(&inv_pivots[k]);
         for xj in x.iter_mut() {
-            xj[k] = mul(xj[k], inv);
+            xj[k] = s.cmul(xj[k], inv);
         }
     }
     for k in (0..6).rev() {
         for i in k + 1..6 {
-            let a_ik = load(&a[i * 6 + k]);
+            let a_ik = s.cload(&a[i * 6 + k]);
             for xj in x.iter_mut() {
-                xj[k] = sub_mul(xj[k], a_ik, xj[i]);
+                xj[k] = s.csub_mul(xj[k], a_ik, xj[i]);
             }
         }
     }
     for (j, xj) in x.iter().enumerate() {
         for (r, &xr) in xj.iter().enumerate() {
-            store(&mut b[r * cases + c0 + j], xr);
-        }
-    }
-}
-
-/// The substitution of [`forward_substitute`] with AVX-512, row by row ("left-looking":
-/// `y_i = y_i − Σ_{k<i} L_ik y_k`, the first `COLUMNS` columns of row i in registers, fused
-/// multiply-adds): 6 without a chassis load, whose u0 column is then zero and unread (a
-/// seventh of the work). Callers check the lengths.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn forward_substitute_avx512<const COLUMNS: usize>(l: &[Cv], m: usize, y: &mut [Cv]) {
-    use lane512::{load, store, sub_mul};
-    for i in 1..m {
-        let mut acc: [lane512::C; COLUMNS] = std::array::from_fn(|c| load(&y[i * Y_COLUMNS + c]));
-        for k in 0..i {
-            let l_ik = load(&l[i * m + k]);
-            for (c, acc_c) in acc.iter_mut().enumerate() {
-                *acc_c = sub_mul(*acc_c, l_ik, load(&y[k * Y_COLUMNS + c]));
-            }
-        }
-        for (c, &acc_c) in acc.iter().enumerate() {
-            store(&mut y[i * Y_COLUMNS + c], acc_c);
+            s.cstore(&mut b[r * cases + c0 + j], xr);
         }
     }
 }
@@ -763,20 +595,76 @@ fn forward_substitute_avx512<const COLUMNS: usize>(l: &[Cv], m: usize, y: &mut [
 #[cfg(test)]
 mod tests {
     use crate::mount::MountProperties;
+    use crate::solve::lanes::{lanes, Cv, LANES, V};
+    use crate::tolerances::COMPLIANCE_GROWTH_LIMIT;
     use crate::problem::SweepInput;
     use crate::solve::test_support::random_problem;
     use crate::solve::Method;
     use crate::sweep::{frequency_response_with, SweepOutput};
     use crate::C64;
 
-    /// The AVX-512 L D Lᵀ (masks instead of a branch per column, the growth test in registers)
-    /// gives the portable factors and declines the same lanes: random damped complex symmetric
+    /// The L D Lᵀ of [`super::ldl_in_place`] written out lane by lane, with a branch per column:
+    /// the reference of the tests.
+        fn ldl_reference(a: &mut [Cv], m: usize, plain: usize, inv_pivots: &mut [Cv], pivot_size: &mut [V], diagonal: &mut [V]) -> bool {
+        for i in 0..m {
+            diagonal[i] = a[i * m + i].norm1();
+        }
+        for k in 0..m {
+            let d = a[k * m + k];
+            let size = d.norm1();
+            if !crate::solve::lanes::all_positive_finite(&size) {
+                return false;
+            }
+            pivot_size[k] = size;
+            let inv_d = d.inv();
+            inv_pivots[k] = inv_d;
+            // Rows from the bottom up, so that the unscaled column entries a[j][k] (j ≤ i) that row
+            // i's update needs are still in place when it runs.
+            for i in (k + 1..m).rev() {
+                let w = a[i * m + k];
+                let l_ik = w.mul(inv_d);
+                let (upper, row_i) = a.split_at_mut(i * m);
+                for j in k + 1..i {
+                    crate::solve::lanes::lane_loop();
+                    row_i[j].fms(l_ik, upper[j * m + k]);
+                }
+                row_i[i].fms(l_ik, w);
+                row_i[k] = l_ik;
+            }
+        }
+        // Σ_k |L_ik|² |d_k| (k ≤ i, L_ii = 1) against |A_ii|: it bounds row i of |L||D||Lᵀ|.
+        for i in 0..m {
+            let mut s = pivot_size[i];
+            for k in 0..i {
+                let x = a[i * m + k].norm1();
+                for l in 0..LANES {
+                    s[l] += x[l] * x[l] * pivot_size[k][l];
+                }
+            }
+            let reference = if i < plain { &diagonal[i] } else { &pivot_size[i] };
+            let limit = lanes(|l| COMPLIANCE_GROWTH_LIMIT * reference[l]);
+            if !lanes_at_most(&s, &limit) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Whether `a[l] ≤ b[l]` in every lane (NaN fails).
+    fn lanes_at_most(a: &V, b: &V) -> bool {
+        a.iter().zip(b).all(|(x, y)| x <= y)
+    }
+
+    /// The L D Lᵀ of every lane implementation the CPU has (masks instead of a branch per
+    /// column, the growth test in registers) gives the reference's factors and declines the
+    /// same lanes: random damped complex symmetric
     /// matrices (with and without bordered rows, whose growth is judged against their own
     /// pivot), one lane with a vanishing pivot, one whose factors grow past the limit. The
     /// factors are also checked against A itself (L D Lᵀ = A).
     #[test]
     fn vector_ldl_matches_the_portable_factors_and_declines_the_same_lanes() {
-        use super::{ldl_in_place, ldl_in_place_portable, Cv, LANES, V};
+        use super::ldl_in_place_with;
+        use crate::simd::for_each_lanes;
         use crate::solve::test_support::Lcg;
         let mut rng = Lcg(5);
         for (m, plain) in [(6, 6), (9, 9), (13, 9), (36, 36)] {
@@ -811,16 +699,18 @@ mod tests {
                     _ => None,
                 };
                 let a0 = a.clone();
-                let (mut fast, mut plain_a) = (a.clone(), a.clone());
                 let scratch = || (vec![Cv::ZERO; m], vec![[0.0; LANES]; m], vec![[0.0; LANES]; m]);
-                let (mut inv_f, mut size_f, mut diag_f) = scratch();
+                let mut plain_a = a.clone();
                 let (mut inv_p, mut size_p, mut diag_p) = scratch();
-                let ok_fast = ldl_in_place(&mut fast, m, plain, &mut inv_f, &mut size_f, &mut diag_f);
-                let ok_plain = ldl_in_place_portable(&mut plain_a, m, plain, &mut inv_p, &mut size_p, &mut diag_p);
+                let ok_plain = ldl_reference(&mut plain_a, m, plain, &mut inv_p, &mut size_p, &mut diag_p);
+                for_each_lanes!("compliance L D Lᵀ", |lanes_impl| {
+                let mut fast = a.clone();
+                let (mut inv_f, mut size_f, mut diag_f) = scratch();
+                let ok_fast = ldl_in_place_with(lanes_impl, &mut fast, m, plain, &mut inv_f, &mut size_f, &mut diag_f);
                 assert_eq!(ok_fast, ok_plain, "m {m}, case {case}");
                 assert_eq!(ok_fast, broken.is_none(), "m {m}, case {case}: the broken lane must be declined");
                 if !ok_fast {
-                    continue;
+                    return;
                 }
                 for l in 0..LANES {
                     let at = |x: &Cv| C64::new(x.re[l], x.im[l]);
@@ -829,13 +719,14 @@ mod tests {
                         for j in 0..=i {
                             let (fi, pi) = (at(&fast[i * m + j]), at(&plain_a[i * m + j]));
                             assert!((fi - pi).norm() <= 1e-13 * (1.0 + pi.norm()), "m {m}, lane {l}: factor ({i}, {j}) {fi} against {pi}");
-                            // (L D Lᵀ)_ij from the AVX-512 factors against the original A.
+                            // (L D Lᵀ)_ij from the vector factors against the original A.
                             let s: C64 = (0..=j).map(|k| lower(&fast, i, k) * lower(&fast, j, k) / at(&inv_f[k])).sum();
                             let want = at(&a0[i * m + j]);
                             assert!((s - want).norm() <= 1e-12 * (1.0 + want.norm()), "m {m}, lane {l}: (L D Lᵀ)({i}, {j}) {s} against {want}");
                         }
                     }
                 }
+                });
             }
         }
     }

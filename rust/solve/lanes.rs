@@ -6,6 +6,7 @@
 //! share. Nothing here knows the physics.
 
 use crate::mount;
+use crate::simd::Lanes;
 use crate::C64;
 
 /// Frequencies per batch: one AVX-512 register of f64 (two AVX2 registers).
@@ -85,18 +86,28 @@ impl Cv {
         }
     }
 
-    /// 1/z per lane. With AVX-512 without a division (see [`lane512::inverse`]): NaN where |z|²
-    /// is 0 or overflows (a division gives 0 for the latter); the callers' checks of the pivots
-    /// and of the results' finiteness send such lanes to the slower paths.
+    /// 1/z per lane ([`ComplexLanes::cinverse`]; with AVX-512 without a division): NaN or ∞
+    /// where |z|² is 0 or overflows; the callers' checks of the pivots and of the results'
+    /// finiteness send such lanes to the slower paths.
     #[inline(always)]
     pub(crate) fn inv(self) -> Cv {
         #[cfg(target_arch = "x86_64")]
         if crate::simd::avx512() {
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            fn inv_avx512(z: Cv) -> Cv {
+                z.inv_with(crate::simd::Avx512::new())
+            }
             // SAFETY: avx512() only reports features the CPU has.
-            return unsafe { lane512::inv(&self) };
+            return unsafe { inv_avx512(self) };
         }
-        let d = lanes(|l| 1.0 / (self.re[l] * self.re[l] + self.im[l] * self.im[l]));
-        Cv { re: lanes(|l| self.re[l] * d[l]), im: lanes(|l| -self.im[l] * d[l]) }
+        self.inv_with(crate::simd::Portable)
+    }
+
+    #[inline(always)]
+    fn inv_with<S: Lanes>(self, s: S) -> Cv {
+        let mut out = Cv::ZERO;
+        s.cstore(&mut out, s.cinverse(s.cload(&self)));
+        out
     }
 
     #[inline(always)]
@@ -126,6 +137,63 @@ impl mount::Complex for Cv {
         self.axpy(a, x);
     }
 }
+
+/// A lane complex number in the registers of a [`Lanes`] implementation: (Re, Im).
+pub(crate) type Reg<S> = (<S as Lanes>::R, <S as Lanes>::R);
+
+/// Complex arithmetic on lane registers, for the kernels written once against [`Lanes`]: the
+/// formulas of [`Cv::mul`], [`Cv::fma`] and [`Cv::fms`] with fused multiply-adds, and the
+/// inverse through the instruction set's reciprocal.
+pub(crate) trait ComplexLanes: Lanes {
+    #[inline(always)]
+    fn cload(self, z: &Cv) -> Reg<Self> {
+        (self.load(&z.re), self.load(&z.im))
+    }
+    #[inline(always)]
+    fn cstore(self, z: &mut Cv, (re, im): Reg<Self>) {
+        self.store(&mut z.re, re);
+        self.store(&mut z.im, im);
+    }
+    #[inline(always)]
+    fn czero(self) -> Reg<Self> {
+        (self.splat(0.0), self.splat(0.0))
+    }
+    /// a·b
+    #[inline(always)]
+    fn cmul(self, (a_re, a_im): Reg<Self>, (b_re, b_im): Reg<Self>) -> Reg<Self> {
+        (self.mul_sub(a_re, b_re, self.mul(a_im, b_im)), self.mul_add(a_re, b_im, self.mul(a_im, b_re)))
+    }
+    /// x + a·b
+    #[inline(always)]
+    fn cadd_mul(self, (x_re, x_im): Reg<Self>, (a_re, a_im): Reg<Self>, (b_re, b_im): Reg<Self>) -> Reg<Self> {
+        (self.neg_mul_add(a_im, b_im, self.mul_add(a_re, b_re, x_re)), self.mul_add(a_im, b_re, self.mul_add(a_re, b_im, x_im)))
+    }
+    /// x − a·b
+    #[inline(always)]
+    fn csub_mul(self, (x_re, x_im): Reg<Self>, (a_re, a_im): Reg<Self>, (b_re, b_im): Reg<Self>) -> Reg<Self> {
+        (self.neg_mul_add(a_re, b_re, self.mul_add(a_im, b_im, x_re)), self.neg_mul_add(a_re, b_im, self.neg_mul_add(a_im, b_re, x_im)))
+    }
+    /// −z
+    #[inline(always)]
+    fn cneg(self, (re, im): Reg<Self>) -> Reg<Self> {
+        let zero = self.splat(0.0);
+        (self.sub(zero, re), self.sub(zero, im))
+    }
+    /// 1/z = z̄ / |z|² with the instruction set's reciprocal of |z|²: NaN or ∞ where |z|² is 0
+    /// or infinite (the callers' pivot and finiteness checks send such lanes elsewhere).
+    #[inline(always)]
+    fn cinverse(self, (re, im): Reg<Self>) -> Reg<Self> {
+        let r = self.recip(self.mul_add(re, re, self.mul(im, im)));
+        (self.mul(re, r), self.mul(self.sub(self.splat(0.0), im), r))
+    }
+    /// |Re z| + |Im z|
+    #[inline(always)]
+    fn cnorm1(self, (re, im): Reg<Self>) -> Self::R {
+        self.add(self.abs(re), self.abs(im))
+    }
+}
+
+impl<S: Lanes> ComplexLanes for S {}
 
 /// A lane complex number as two AVX-512 registers, and the complex operations the hand-written
 /// kernels share (fused multiply-adds; the formulas of [`Cv::mul`], [`Cv::fma`], [`Cv::fms`]).
@@ -160,13 +228,6 @@ pub(crate) mod lane512 {
         (load_lanes(&z.re), load_lanes(&z.im))
     }
 
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn store(z: &mut Cv, (re, im): C) {
-        store_lanes(&mut z.re, re);
-        store_lanes(&mut z.im, im);
-    }
-
     /// Four consecutive complex values (eight f64, interleaved) as one register.
     #[target_feature(enable = "avx512f")]
     #[inline]
@@ -189,54 +250,6 @@ pub(crate) mod lane512 {
     pub(crate) fn mul((a_re, a_im): C, (b_re, b_im): C) -> C {
         (_mm512_fmsub_pd(a_re, b_re, _mm512_mul_pd(a_im, b_im)), _mm512_fmadd_pd(a_re, b_im, _mm512_mul_pd(a_im, b_re)))
     }
-
-    /// x + a·b
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn add_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
-        (_mm512_fnmadd_pd(a_im, b_im, _mm512_fmadd_pd(a_re, b_re, x_re)), _mm512_fmadd_pd(a_im, b_re, _mm512_fmadd_pd(a_re, b_im, x_im)))
-    }
-
-    /// 1/z = z̄ / |z|², the reciprocal of |z|² from the 14-bit estimate refined by two Newton
-    /// steps (relative error ≈ 2⁻⁵⁶ before rounding, within an ulp or two of the division)
-    /// instead of a division, whose throughput is far lower (Δ⁻¹ has one per mode, a batch of
-    /// the compliance form a few dozen more). NaN where |z|² is 0 or infinite (or 1/|z|²
-    /// overflows).
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn inverse((re, im): C) -> C {
-        let r = reciprocal(_mm512_fmadd_pd(re, re, _mm512_mul_pd(im, im)));
-        (_mm512_mul_pd(re, r), _mm512_mul_pd(_mm512_sub_pd(_mm512_setzero_pd(), im), r))
-    }
-
-    /// 1/d of [`inverse`]: the 14-bit estimate and two Newton steps.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn reciprocal(d: __m512d) -> __m512d {
-        let one = _mm512_set1_pd(1.0);
-        let mut r = _mm512_rcp14_pd(d);
-        for _ in 0..2 {
-            // r ← r + r(1 − d r)
-            r = _mm512_fmadd_pd(r, _mm512_fnmadd_pd(d, r, one), r);
-        }
-        r
-    }
-
-    /// [`inverse`] of a lane complex in memory.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn inv(z: &Cv) -> Cv {
-        let mut out = Cv::ZERO;
-        store(&mut out, inverse(load(z)));
-        out
-    }
-
-    /// x − a·b
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn sub_mul((x_re, x_im): C, (a_re, a_im): C, (b_re, b_im): C) -> C {
-        (_mm512_fnmadd_pd(a_re, b_re, _mm512_fmadd_pd(a_im, b_im, x_re)), _mm512_fnmadd_pd(a_re, b_im, _mm512_fnmadd_pd(a_im, b_re, x_im)))
-    }
 }
 
 /// Whether every lane of `v` is > 0 and finite (NaN fails): a branch-free reduction, which
@@ -250,12 +263,6 @@ pub(crate) fn all_positive_finite(v: &V) -> bool {
 #[inline(always)]
 pub(crate) fn all_above(v: &V, floor: f64) -> bool {
     v.iter().fold(true, |ok, &x| ok & (x > floor))
-}
-
-/// Whether `a[l] ≤ b[l]` in every lane (NaN fails), branch-free as [`all_positive_finite`].
-#[inline(always)]
-pub(crate) fn all_at_most(a: &V, b: &V) -> bool {
-    a.iter().zip(b).fold(true, |ok, (&x, &y)| ok & (x <= y))
 }
 
 /// Called at the top of a loop over lane structs (modes, rows, columns): LLVM unrolls the loops
