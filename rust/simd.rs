@@ -440,14 +440,49 @@ macro_rules! for_each_lanes {
 #[cfg(test)]
 pub(crate) use for_each_lanes;
 
-/// Prints which lane implementations a test ran and skipped. Under `CI=true` on x86-64 it fails
-/// when no vector implementation ran (every CI machine has AVX2 at least, some AVX-512 too), so
-/// that a test cannot pass by comparing the portable code with itself.
+/// Prints (once per test name and process) which lane implementations a test ran and skipped.
+/// Under `CI=true` on x86-64 it fails when no vector implementation ran (every CI machine has
+/// AVX2 at least, some AVX-512 too), so that a test cannot pass by comparing the portable code
+/// with itself.
 #[cfg(test)]
 pub(crate) fn report_levels(what: &str, ran: &[&str], skipped: &[&str]) {
-    println!("{what}: ran {ran:?}, skipped {skipped:?} (this CPU lacks them)");
+    static REPORTED: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let mut reported = REPORTED.lock().unwrap_or_else(|e| e.into_inner());
+    if !reported.iter().any(|r| r == what) {
+        reported.push(what.to_string());
+        println!("{what}: ran {ran:?}, skipped {skipped:?} (this CPU lacks them)");
+    }
     if cfg!(target_arch = "x86_64") && std::env::var("CI").as_deref() == Ok("true") {
         assert!(ran.iter().any(|r| *r != "portable"), "{what}: CI=true, but no vector implementation ran (skipped {skipped:?})");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The level is the best the CPU has unless `PTCOUPLING_SIMD` lowers it; the test prints
+    /// which, and under `CI=true` an x86-64 machine must reach AVX2 unless told otherwise.
+    #[test]
+    fn simd_level_is_the_best_the_cpu_has_unless_lowered() {
+        let level = simd_level();
+        let requested = std::env::var("PTCOUPLING_SIMD").ok();
+        println!("SIMD level: {} (PTCOUPLING_SIMD={requested:?})", simd_level_name());
+        #[cfg(target_arch = "x86_64")]
+        {
+            let has_avx512 = std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") && std::is_x86_feature_detected!("avx512vl");
+            let has_avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+            let best = if has_avx512 { SimdLevel::Avx512 } else if has_avx2 { SimdLevel::Avx2 } else { SimdLevel::Baseline };
+            let cap = match requested.as_deref() {
+                Some("baseline") => SimdLevel::Baseline,
+                Some("avx2") => SimdLevel::Avx2,
+                _ => SimdLevel::Avx512,
+            };
+            assert_eq!(level, best.min(cap));
+            if std::env::var("CI").as_deref() == Ok("true") && requested.as_deref() != Some("baseline") {
+                assert!(level >= SimdLevel::Avx2, "CI=true: the vector kernels do not run on this machine ({})", simd_level_name());
+            }
+        }
     }
 }
 

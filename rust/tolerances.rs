@@ -30,6 +30,9 @@
 //!   the Givens rotation only where `|x|²·|r|²` cannot under- or overflow.
 //! - [`SERIES_DIVERGED`]: a Neumann partial sum whose increment grew this far past the first
 //!   term has diverged (and would soon overflow); the series stops and says so.
+//! - [`NEUMANN_TOLERANCE`] and [`NEUMANN_MAX_TERMS`] are the default stopping rule of the
+//!   Neumann series (the Python layer passes them, and a caller may give others): the
+//!   increment relative to the partial sum, near the precision the exact solution reaches.
 
 /// τ of the near-resonance test: a modal impedance with `|Δ_k|₁ ≤ τ·‖k‖·Σ_a φ_ak²` (or Δ = 0) is
 /// kept out of the low-rank elimination.
@@ -59,3 +62,9 @@ pub const GIVENS_SAFE_RANGE: f64 = 1e-140;
 
 /// A Neumann increment this many times the first term's size means the series diverged.
 pub const SERIES_DIVERGED: f64 = 1e100;
+
+/// Default stopping rule of the Neumann series: the increment below this, relative to the sum.
+pub const NEUMANN_TOLERANCE: f64 = 1e-12;
+
+/// Default bound on the number of terms of the Neumann series.
+pub const NEUMANN_MAX_TERMS: usize = 200;

@@ -12,6 +12,12 @@ if os.environ.get("CI") == "true":
         importlib.import_module(_name)
 
 
+def pytest_report_header(config):
+    """Which instruction set the kernels of this test process run with."""
+    from ptcoupling import _native
+    return f"ptcoupling kernels: {_native.simd_level()} (PTCOUPLING_SIMD={os.environ.get('PTCOUPLING_SIMD')!r})"
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _one_blas_thread():
     """Small dense problems in the tests: a multithreaded BLAS on busy shared cores was measured

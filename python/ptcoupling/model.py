@@ -19,10 +19,11 @@ from .response import CouplingMatrix, Response
 from .table import Table
 
 METHODS = ("exact", "neumann", "second_order", "diagonal")
-#: Default stopping rule of the Neumann series: increment below this, relative to the sum.
-NEUMANN_TOLERANCE = 1e-12
+#: Default stopping rule of the Neumann series: increment below this, relative to the sum (the
+#: core's ``tolerances`` module, where every threshold lives).
+NEUMANN_TOLERANCE: float = _native.NEUMANN_TOLERANCE
 #: At most this many terms of the Neumann series.
-NEUMANN_MAX_TERMS = 200
+NEUMANN_MAX_TERMS: int = _native.NEUMANN_MAX_TERMS
 
 
 class ConvergenceWarning(UserWarning):
