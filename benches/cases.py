@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Load-case benchmark (issue 5, target 4): the 6 unit loads at the CG in one sweep
+"""Load-case benchmark: the 6 unit loads at the CG in one sweep
 (CoupledModel.load_cases, giving the k × 6 transfer matrix) against one load case, same run.
 
     python benches/cases.py                       # n in {105, 270, 1000}, F = 2000, 1 output
@@ -25,7 +25,7 @@ import sweep  # noqa: E402
 
 
 def case_calls(model, freqs, outs):
-    """The four sweeps of the table whose memory is measured (target 6)."""
+    """The four sweeps of the table whose memory is measured (the memory goal)."""
     eye = np.eye(6)
     return {"1 case, frequency_response": lambda: model.frequency_response(freqs, powertrain_load=sweep.LOAD,
                                                                               outputs=outs),
@@ -124,7 +124,7 @@ def main(argv=None):
         if diff > 1e-10:
             ok = False
             print("- FAIL n = %d: max rel diff %.1e > 1e-10" % (n, diff))
-        print("- target 4 at n = %d: cost of 6 load cases <= 1.5x one: with the F x n x L modal array %.2fx "
+        print("- load-case goal at n = %d: cost of 6 load cases <= 1.5x one: with the F x n x L modal array %.2fx "
               "(%s); outputs only (modal=False, both sides) %.2fx (%s)"
               % (n, ratio, "met" if ratio <= 1.5 else "NOT met", ratio_out, "met" if ratio_out <= 1.5 else "NOT met"))
         print("  (allocating and filling an array the size of the 6-case modal output alone takes %.2fx the one-case "

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Full-β benchmark (issue 5, target 2): the dense (6 + n) factorisation of eq. 25 per frequency,
+"""Full-β benchmark: the dense (6 + n) factorisation of eq. 25 per frequency,
 ptcoupling against numpy's batched np.linalg.solve on the same systems, in one run.
 
     python benches/dense.py                       # n in {105, 270, 1000}
@@ -118,7 +118,7 @@ def main(argv=None):
             ok = False
             print("- FAIL n = %d: max rel diff %.1e > 1e-10" % (n, diff))
         target = 1.5 if n < 1000 else 1.0
-        print("- target 2 at n = %d: >= %.1fx numpy's batched solve, measured %.2fx: %s"
+        print("- full-β goal at n = %d: >= %.1fx numpy's batched solve, measured %.2fx: %s"
               % (n, target, ratio, "met" if ratio >= target else "NOT met"))
     if hasattr(os, "getloadavg"):
         print("- load average at end: %s" % " ".join("%.2f" % x for x in os.getloadavg()))

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Full-field recovery benchmark (issue 5, target 5): Φ real × q complex against numpy's real GEMM.
+"""Full-field recovery benchmark: Φ real × q complex against numpy's real GEMM.
 
     python benches/field.py                    # N = 64 146, n = 105, F = 2000, 3 rounds
     python benches/field.py --n 270 --freqs 4000

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Spectral-radius benchmark (issue 5, target 3): ρ(D) over F frequencies, ptcoupling against
+"""Spectral-radius benchmark: ρ(D) over F frequencies, ptcoupling against
 two batched numpy routes through the 6×6 product AB, all in one run.
 
     python benches/radius.py                     # n in {105, 270, 1000}, F = 2000
@@ -183,7 +183,7 @@ def main(argv=None):
             ok = False
             print("- FAIL n = %d %s: max rel diff %.1e > 1e-10" % (n, v, diff))
         if v == "woodbury":
-            print("- target 3 at n = %d: >= 5x the batched numpy route (Woodbury), measured %.1fx: %s"
+            print("- ρ goal at n = %d: >= 5x the batched numpy route (Woodbury), measured %.1fx: %s"
                   % (n, ratio, "met" if ratio >= 5 else "NOT met"))
     if hasattr(os, "getloadavg"):
         print("- load average at end: %s" % " ".join("%.2f" % x for x in os.getloadavg()))

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""How the exact sweep's cost grows with the number of modes n and of mounts (issue 5, target 1).
+"""How the exact sweep's cost grows with the number of modes n and of mounts.
 
     python benches/scaling.py                  # n in {105, 270, 1000, 2000} with 3 mounts; 3, 6, 12 mounts at n = 105
     python benches/scaling.py --quick

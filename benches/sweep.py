@@ -5,6 +5,8 @@
     python benches/sweep.py --quick              # smoke run (F = 200, fewer repeats)
     python benches/sweep.py --n 105 --freqs 4000 --repeat 5
     env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/sweep.py   # fair numpy baseline
+    python benches/sweep.py --n 105 --simd avx512 avx2                    # both vector paths
+    python benches/sweep.py --n 105 --other-python /path/to/venv/bin/python  # and another build
 
 Model (synthetic, bus-scale): N = 64 146 chassis DOF (10 691 nodes x 6, node-major rows), n random
 real modes scaled like mass-normalised shapes, modal frequencies spread from 1 Hz (to 60 Hz at
@@ -26,6 +28,11 @@ Variants (each runs in a fresh subprocess so its peak memory can be measured):
                   complex data viewed as reals, one batched np.linalg.solve of the (6+9) systems,
                   recovery q = Delta^-1 (-Phi_a^T f) as a real GEMM, output = Phi[row] q.
                   Frequencies are processed in chunks with reused buffers (no page faults).
+
+SIMD: the ptcoupling variants run once per instruction set of --simd (default: every vector path
+the CPU has, AVX-512 and AVX2, through PTCOUPLING_SIMD), each row labelled with the path that ran.
+With --other-python they also run under that interpreter (another build of the package, e.g. the
+previous commit's wheel in a venv), in the same rounds, so that two builds compare in one run.
 
 Agreement: per frequency, ||x_variant - x_ptc|| / ||x_ptc|| for the modal vector q (n) and for the
 output DOF; the table gives the max over the frequencies the variant computed (target <= 1e-10).
@@ -369,7 +376,9 @@ def worker(args):
     sel = np.arange(nf)
     if args.worker in ("ptc", "ptc_out"):
         import ptcoupling
+        from ptcoupling import _native
         info["ptc_version"] = getattr(ptcoupling, "__version__", "?")
+        info["simd"] = _native.simd_level()
         rss0 = rss_kib()
         model = setup_ptc(inp)
         info["setup_mb"] = (rss_kib() - rss0) / KIB  # model construction (e.g. copies of Phi)
@@ -418,6 +427,18 @@ def worker(args):
 # --------------------------------------------------------------------------------------------
 # Driver
 # --------------------------------------------------------------------------------------------
+def cpu_vector_levels():
+    """The vector paths this CPU has, best first (from /proc/cpuinfo; AVX2 where unknown)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            flags = next((set(line.split(":", 1)[1].split()) for line in fh if line.startswith("flags")), set())
+    except OSError:
+        return ["avx2"]
+    levels = [name for name, need in (("avx512", {"avx512f", "avx512dq", "avx512vl"}), ("avx2", {"avx2", "fma"}))
+              if need <= flags]
+    return levels or ["baseline"]
+
+
 def machine_header():
     cpu = "?"
     try:
@@ -483,7 +504,7 @@ def best_of_rounds(fns, rounds, repeat):
 
 
 # --------------------------------------------------------------------------------------------
-# Peak memory of one ptcoupling call, for the in-process benchmarks (issue 5, target 6)
+# Peak memory of one ptcoupling call, for the in-process benchmarks
 # --------------------------------------------------------------------------------------------
 def peak_rss_kib():
     """VmHWM (KiB): peak resident set since the last reset_peak(); ru_maxrss where it is absent.
@@ -559,7 +580,7 @@ def print_memory(mem) -> None:
 
 
 def memory_target(label, fn, inputs, n_freq, n_mounts=len(MOUNT_POSITIONS), warmup=True):
-    """Measure fn's peak extra memory (measure_peak) and compare it with target 6.
+    """Measure fn's peak extra memory (measure_peak) and compare it with the memory goal.
 
     inputs: the arrays the call reads (Phi, frequencies, ...), resident before it; outputs are the
     arrays of fn's result that are not inputs. Returns (one report line in MB, within: bool or None).
@@ -579,7 +600,7 @@ def memory_target(label, fn, inputs, n_freq, n_mounts=len(MOUNT_POSITIONS), warm
         within = in_b / MB + extra <= bound_mb
         measured = ("peak extra %s MB (inputs + peak extra = %s MB; beyond the outputs %.2f x F (3Nm)^2 x 16 B)"
                     % (mb(extra), mb(in_b / MB + extra), (extra * MB - out_b) / allow_b))
-    line = ("memory (target 6), %s: %s; inputs + outputs %s + %s = %s MB; bound inputs + outputs + "
+    line = ("memory goal, %s: %s; inputs + outputs %s + %s = %s MB; bound inputs + outputs + "
             "F (3Nm)^2 x 16 B (F = %d, 3Nm = %d: %s MB) = %s MB: %s"
             % (label, measured, mb(in_b / MB), mb(out_b / MB), mb(io_mb), n_freq, 3 * n_mounts, mb(allow_b / MB),
                mb(bound_mb), "n/a" if within is None else "within" if within else "NOT within"))
@@ -627,9 +648,20 @@ def rel_diff(a, b):
     return float(np.max(np.linalg.norm(a - b, axis=1) / np.linalg.norm(b, axis=1)))
 
 
-def run_variant(variant, n, args, tmpdir):
-    out = os.path.join(tmpdir, "%s_%d.npz" % (variant, n))
-    cmd = [sys.executable, os.path.abspath(__file__), "--worker", variant, "--n", str(n),
+def split_variant(key):
+    """("ptc", "avx2", "other") from "ptc@avx2@other": the variant, its SIMD level, its build."""
+    parts = key.split("@")
+    return parts[0], (parts[1] if len(parts) > 1 else None), (len(parts) > 2)
+
+
+def run_variant(key, n, args, tmpdir):
+    variant, level, other = split_variant(key)
+    out = os.path.join(tmpdir, "%s_%d.npz" % (key.replace("@", "_"), n))
+    python = args.other_python if other else sys.executable
+    env = dict(os.environ)
+    if level:
+        env["PTCOUPLING_SIMD"] = level
+    cmd = [python, os.path.abspath(__file__), "--worker", variant, "--n", str(n),
            "--freqs", str(args.freqs), "--repeat", str(args.repeat), "--threads", str(args.threads),
            "--out", out]
     if args.dense_freqs:
@@ -638,10 +670,10 @@ def run_variant(variant, n, args, tmpdir):
         cmd += ["--dense-chunk", str(args.dense_chunk)]
     if args.chunk:
         cmd += ["--chunk", str(args.chunk)]
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if p.returncode != 0 or not os.path.exists(out):
         msg = (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]
-        print("  [%s n=%d failed: %s]" % (variant, n, msg), file=sys.stderr, flush=True)
+        print("  [%s n=%d failed: %s]" % (key, n, msg), file=sys.stderr, flush=True)
         if args.verbose:
             print(p.stderr, file=sys.stderr)
         return None
@@ -674,29 +706,41 @@ def driver(args):
     sys.stdout.flush()
     rows, notes, checks = [], [], []
     rates, rates_out, rates_iface = {}, {}, {}
+    # The ptcoupling variants once per SIMD level (and build); the first of them is the reference.
+    keys = []
+    for v in args.variants:
+        if v in ("ptc", "ptc_out"):
+            builds = [""] + (["@other"] if args.other_python else [])
+            keys += ["%s@%s%s" % (v, level, b) for level in args.simd for b in builds]
+        else:
+            keys.append(v)
+    ref_key = next((k for k in keys if split_variant(k)[0] == "ptc"), None)
     with tempfile.TemporaryDirectory(prefix="ptc_sweep_") as tmp:
         for n in args.n:
             res = {}
             # Rounds of all variants in turn, best rate kept per variant: a slow drift of the
             # shared machine's load then hits every variant alike instead of one of them.
             for rnd in range(args.rounds):
-                for v in args.variants:
-                    print("  round %d: running %s, n = %d ..." % (rnd + 1, v, n), file=sys.stderr, flush=True)
-                    r = run_variant(v, n, args, tmp)
-                    if r is not None and (res.get(v) is None or r["info"]["rate"] > res[v]["info"]["rate"]):
-                        res[v] = r
-                    res.setdefault(v, None)
-            ref = res.get("ptc")
-            for v in args.variants:
-                r = res[v]
+                for key in keys:
+                    print("  round %d: running %s, n = %d ..." % (rnd + 1, key, n), file=sys.stderr, flush=True)
+                    r = run_variant(key, n, args, tmp)
+                    if r is not None and (res.get(key) is None or r["info"]["rate"] > res[key]["info"]["rate"]):
+                        res[key] = r
+                    res.setdefault(key, None)
+            ref = res.get(ref_key) if ref_key else None
+            for key in keys:
+                v, level, other = split_variant(key)
+                r = res[key]
+                label = NAMES[v]
+                if level:
+                    label += " [%s%s]" % ("?" if r is None else r["info"].get("simd", "?"), ", other build" if other else "")
                 if r is None:
-                    rows.append([str(n), NAMES[v], "failed", "", "", "", ""])
+                    rows.append([str(n), label, "failed", "", "", "", ""])
                     continue
                 info = r["info"]
-                label = NAMES[v]
                 if v == "dense" and info["n_computed"] < info["F"]:
                     label += " [%d of %d freqs, extrapolated]" % (info["n_computed"], info["F"])
-                if ref is not None and v != "ptc":
+                if ref is not None and key != ref_key:
                     sel = r["sel"]
                     do = rel_diff(r["out"], ref["out"][sel])
                     if v == "ptc_out":
@@ -707,19 +751,19 @@ def driver(args):
                         diff = "%.1e / %.1e" % (dq, do)
                     ratio = "%.1fx" % (ref["info"]["rate"] / info["rate"])
                     checks.append((n, v, ref["info"]["rate"] / info["rate"], max(dq, do)))
-                elif v == "ptc":
+                elif key == ref_key:
                     diff, ratio = "(reference)", "1.0x"
                 else:
                     diff, ratio = "n/a", "n/a"
                 rows.append([str(n), label, fmt_rate(info["rate"]), ratio,
                              "%.1f" % info["peak_extra_mb"], "%.0f" % info["peak_total_mb"], diff])
-                if v == "ptc":
-                    rates[n] = info["rate"]
-                if v == "ptc_out":
-                    rates_out[n] = info["rate"]
+                if v == "ptc" and not other:
+                    rates.setdefault(n, {})[info.get("simd")] = info["rate"]
+                if v == "ptc_out" and not other:
+                    rates_out.setdefault(n, {})[info.get("simd")] = info["rate"]
                 if v == "iface":
                     rates_iface[n] = info["rate"]
-                if v == "ptc":
+                if key == ref_key:
                     notes.append("n = %d: building the ptcoupling model (not timed, not in peak extra) added "
                                  "%.0f MB RSS (inputs %.0f MB); peak RSS up to then %.0f MB"
                                  % (n, info["setup_mb"], info["inputs_mb"], info["peak_before_mb"]))
@@ -758,16 +802,17 @@ def driver(args):
             target = 100.0 if v == "dense" else 3.0
             status = "met" if ratio >= target else "NOT met"
             print("- core-engine target at n = 105 vs %s: >= %gx, measured %.1fx: %s" % (NAMES[v], target, ratio, status))
-    # Issue 5, target 1: >= 1e6 frequencies/s and >= 10x the vectorised interface numpy at n = 105.
+    # The throughput goal of the exact sweep: >= 1e6 frequencies/s and >= 10x the vectorised
+    # interface numpy at n = 105, for each SIMD path that ran.
     for label, table in (('"exact"', rates), ('"exact", output DOF only', rates_out)):
-        if 105 in table:
-            r = table[105]
+        for simd, r in sorted(table.get(105, {}).items(), key=lambda kv: str(kv[0])):
             vs = ("%.1fx the interface numpy" % (r / rates_iface[105])) if 105 in rates_iface else "no interface run"
             met = r >= 1e6 and 105 in rates_iface and r / rates_iface[105] >= 10.0
-            print("- target 1 (issue 5) at n = 105, ptcoupling %s: %s frequencies/s (>= 1,000,000), %s (>= 10x): %s"
-                  % (label, fmt_rate(r), vs, "met" if met else "NOT met"))
+            print("- goal at n = 105, ptcoupling %s [%s]: %s frequencies/s (>= 1,000,000), %s (>= 10x): %s"
+                  % (label, simd, fmt_rate(r), vs, "met" if met else "not met"))
     if 105 in rates_iface and 105 in rates_out:
-        print("- " + modal_write_floor(args.freqs, 105, rates_out[105], rates_iface[105]))
+        best_out = max(rates_out[105].values())
+        print("- " + modal_write_floor(args.freqs, 105, best_out, rates_iface[105]))
     return 0 if ok else 1
 
 
@@ -783,7 +828,7 @@ def modal_write_floor(n_freq, n, rate_out, rate_iface, repeat=20):
         del a
     budget = n_freq / (10.0 * rate_iface)
     out = n_freq / rate_out
-    return ("target 1 with the modal array, n = %d: 10x the interface numpy allows %.0f us per sweep; the "
+    return ("the goal with the modal array, n = %d: 10x the interface numpy allows %.0f us per sweep; the "
             "outputs-only sweep takes %.0f us, and numpy allocating and filling an array the size of the "
             "F x n modal output alone takes %.0f us on one thread (%.0f us if split perfectly over 2 cores), "
             "so the two together leave %.0f us (%.0f us)"
@@ -809,6 +854,10 @@ def main(argv=None):
                          "at most 256, so that a chunk's (n x chunk) complex arrays stay in L2)")
     ap.add_argument("--threads", type=int, default=None,
                     help="Python threads for the numpy variants (default: usable cores)")
+    ap.add_argument("--simd", nargs="+", default=None, choices=["avx512", "avx2", "baseline"],
+                    help="instruction sets for the ptcoupling variants (default: every vector path the CPU has)")
+    ap.add_argument("--other-python", default=None,
+                    help="also run the ptcoupling variants with this interpreter (another build), same rounds")
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
@@ -821,6 +870,8 @@ def main(argv=None):
         args.rounds = 1 if args.quick else 3
     if args.threads is None:
         args.threads = usable_cores()
+    if args.simd is None:
+        args.simd = cpu_vector_levels()
     if args.worker:
         worker(args)
         return 0
