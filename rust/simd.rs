@@ -97,7 +97,30 @@ pub(crate) trait Lanes: Copy {
     fn lt(self, a: Self::R, b: Self::R) -> u8;
     /// Bit l set where `a[l] = b[l]` (clear for NaN).
     fn eq(self, a: Self::R, b: Self::R) -> u8;
+
+    /// Modes per block of the fused recovery of q (accumulators that fit in the registers).
+    const MODAL_BLOCK: usize;
+
+    /// Four complex values of the eight lanes, `r = [re0, im0, re1, im1, re2, im2, re3, im3]`,
+    /// into `rows[l·width + col .. l·width + col + 4]` for the lanes l < `count` (row l = lane
+    /// l): a transpose. This default goes through memory, value by value; the vector
+    /// implementations transpose in registers and store each row's four values at once.
+    #[inline(always)]
+    fn store_transposed4(self, r: [Self::R; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
+        assert!(count <= 8 && col + 4 <= width && rows.len() >= count * width);
+        let mut values = [[0.0; 8]; 8];
+        for (v, x) in values.iter_mut().zip(r) {
+            self.store(v, x);
+        }
+        for l in 0..count {
+            for j in 0..4 {
+                rows[l * width + col + j] = C64::new(values[2 * j][l], values[2 * j + 1][l]);
+            }
+        }
+    }
 }
+
+use crate::C64;
 
 /// [`Lanes`] without intrinsics: lane arrays, vectorised by LLVM as the target allows.
 #[derive(Clone, Copy)]
@@ -106,6 +129,7 @@ pub(crate) struct Portable;
 impl Lanes for Portable {
     type R = [f64; 8];
     const SUM_BLOCK: usize = 4;
+    const MODAL_BLOCK: usize = 4;
     #[inline(always)]
     fn splat(self, x: f64) -> Self::R {
         [x; 8]
@@ -179,6 +203,7 @@ pub(crate) use x86::{Avx2, Avx512};
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::Lanes;
+    use crate::C64;
     use core::arch::x86_64::*;
 
     /// [`Lanes`] as one AVX-512 register.
@@ -200,6 +225,7 @@ mod x86 {
     impl Lanes for Avx512 {
         type R = __m512d;
         const SUM_BLOCK: usize = 12;
+        const MODAL_BLOCK: usize = 8;
         #[inline(always)]
         fn splat(self, x: f64) -> __m512d {
             unsafe { _mm512_set1_pd(x) }
@@ -274,6 +300,41 @@ mod x86 {
         fn eq(self, a: __m512d, b: __m512d) -> u8 {
             unsafe { _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, b) }
         }
+        /// An 8 × 8 register transpose and one 64-byte store per row.
+        #[inline(always)]
+        fn store_transposed4(self, r: [__m512d; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
+            assert!(count <= 8 && col + 4 <= width && rows.len() >= count * width);
+            unsafe {
+                // Stage 2 and 3 index vectors of _mm512_permutex2var_pd (0-7: first operand, 8-15: second).
+                let pick_even = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13);
+                let pick_odd = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+                let low_halves = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11);
+                let high_halves = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+                let t: [__m512d; 8] = std::array::from_fn(|x| {
+                    let (a, b) = (r[2 * (x / 2)], r[2 * (x / 2) + 1]);
+                    if x % 2 == 0 { _mm512_unpacklo_pd(a, b) } else { _mm512_unpackhi_pd(a, b) }
+                });
+                // t[0] = a0 b0 a2 b2 a4 b4 a6 b6, t[1] = a1 b1 a3 b3 ..., t[2], t[3] from (c, d), ...
+                let u = [
+                    _mm512_permutex2var_pd(t[0], pick_even, t[2]), // a0 b0 c0 d0 a4 b4 c4 d4
+                    _mm512_permutex2var_pd(t[1], pick_even, t[3]), // lanes 1, 5
+                    _mm512_permutex2var_pd(t[0], pick_odd, t[2]),  // lanes 2, 6
+                    _mm512_permutex2var_pd(t[1], pick_odd, t[3]),  // lanes 3, 7
+                    _mm512_permutex2var_pd(t[4], pick_even, t[6]), // e0 f0 g0 h0 e4 f4 g4 h4
+                    _mm512_permutex2var_pd(t[5], pick_even, t[7]),
+                    _mm512_permutex2var_pd(t[4], pick_odd, t[6]),
+                    _mm512_permutex2var_pd(t[5], pick_odd, t[7]),
+                ];
+                for l in 0..count {
+                    let (j, hi) = (l % 4, l >= 4);
+                    let out = _mm512_permutex2var_pd(u[j], if hi { high_halves } else { low_halves }, u[4 + j]);
+                    // The four values of row l: eight f64 (C64 is two f64, repr(C)), in bounds
+                    // by the assertion above.
+                    let at: &mut [C64; 4] = (&mut rows[l * width + col..l * width + col + 4]).try_into().unwrap();
+                    _mm512_storeu_pd(at.as_mut_ptr().cast::<f64>(), out);
+                }
+            }
+        }
     }
 
     /// [`Lanes`] as two AVX2 registers (lanes 0-3 and 4-7).
@@ -301,6 +362,7 @@ mod x86 {
     impl Lanes for Avx2 {
         type R = [__m256d; 2];
         const SUM_BLOCK: usize = 2;
+        const MODAL_BLOCK: usize = 4;
         #[inline(always)]
         fn splat(self, x: f64) -> Self::R {
             unsafe { [_mm256_set1_pd(x); 2] }
@@ -373,6 +435,36 @@ mod x86 {
         fn eq(self, a: Self::R, b: Self::R) -> u8 {
             let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(x, y)) } as u8;
             half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+        }
+        /// Per half (lanes 0-3, 4-7): unpacks pair each value's Re and Im, 128-bit permutes
+        /// gather a lane's four values, two 32-byte stores per row.
+        #[inline(always)]
+        fn store_transposed4(self, r: [Self::R; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
+            assert!(count <= 8 && col + 4 <= width && rows.len() >= count * width);
+            unsafe {
+                for h in 0..2 {
+                    // lo[j] = (re_j, im_j) of lanes 4h and 4h + 2; hi[j] of lanes 4h + 1, 4h + 3.
+                    let lo: [__m256d; 4] = std::array::from_fn(|j| _mm256_unpacklo_pd(r[2 * j][h], r[2 * j + 1][h]));
+                    let hi: [__m256d; 4] = std::array::from_fn(|j| _mm256_unpackhi_pd(r[2 * j][h], r[2 * j + 1][h]));
+                    for (offset, pair, upper) in [(0, &lo, false), (1, &hi, false), (2, &lo, true), (3, &hi, true)] {
+                        let l = 4 * h + offset;
+                        if l >= count {
+                            continue;
+                        }
+                        let (first, second) = if upper {
+                            (_mm256_permute2f128_pd::<0x31>(pair[0], pair[1]), _mm256_permute2f128_pd::<0x31>(pair[2], pair[3]))
+                        } else {
+                            (_mm256_permute2f128_pd::<0x20>(pair[0], pair[1]), _mm256_permute2f128_pd::<0x20>(pair[2], pair[3]))
+                        };
+                        // The four values of row l: eight f64 (C64 is two f64, repr(C)), in
+                        // bounds by the assertion above.
+                        let at: &mut [C64; 4] = (&mut rows[l * width + col..l * width + col + 4]).try_into().unwrap();
+                        let p = at.as_mut_ptr().cast::<f64>();
+                        _mm256_storeu_pd(p, first);
+                        _mm256_storeu_pd(p.add(4), second);
+                    }
+                }
+            }
         }
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! A complex number per lane ([`Cv`]) is stored as separate real and imaginary lane arrays, so
 //! every step of the batched solve is a sequence of lane-wise multiply-adds that LLVM turns into
-//! AVX-512 (or AVX2) instructions; [`lane512`] holds the AVX-512 forms the hand-written kernels
+//! AVX-512 (or AVX2) instructions; [`ComplexLanes`] is the complex arithmetic of the kernels
 //! share. Nothing here knows the physics.
 
 use crate::mount;
@@ -194,63 +194,6 @@ pub(crate) trait ComplexLanes: Lanes {
 }
 
 impl<S: Lanes> ComplexLanes for S {}
-
-/// A lane complex number as two AVX-512 registers, and the complex operations the hand-written
-/// kernels share (fused multiply-adds; the formulas of [`Cv::mul`], [`Cv::fma`], [`Cv::fms`]).
-#[cfg(target_arch = "x86_64")]
-pub(crate) mod lane512 {
-    use super::{Cv, V};
-    use crate::C64;
-    use core::arch::x86_64::*;
-
-    /// (Re over the 8 lanes, Im over the 8 lanes).
-    pub(crate) type C = (__m512d, __m512d);
-
-    /// The eight lanes of `v` as one register.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn load_lanes(v: &V) -> __m512d {
-        // SAFETY: `v` is eight readable f64 (an unaligned load needs no more).
-        unsafe { _mm512_loadu_pd(v.as_ptr()) }
-    }
-
-    /// A register into the eight lanes of `v`.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn store_lanes(v: &mut V, x: __m512d) {
-        // SAFETY: `v` is eight writable f64 (an unaligned store needs no more).
-        unsafe { _mm512_storeu_pd(v.as_mut_ptr(), x) }
-    }
-
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn load(z: &Cv) -> C {
-        (load_lanes(&z.re), load_lanes(&z.im))
-    }
-
-    /// Four consecutive complex values (eight f64, interleaved) as one register.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn load_complex4(z: &[C64; 4]) -> __m512d {
-        // SAFETY: `z` is eight readable f64 (C64 is two f64, `repr(C)`).
-        unsafe { _mm512_loadu_pd(z.as_ptr().cast::<f64>()) }
-    }
-
-    /// A register into four consecutive complex values.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn store_complex4(z: &mut [C64; 4], x: __m512d) {
-        // SAFETY: `z` is eight writable f64 (C64 is two f64, `repr(C)`).
-        unsafe { _mm512_storeu_pd(z.as_mut_ptr().cast::<f64>(), x) }
-    }
-
-    /// a·b
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn mul((a_re, a_im): C, (b_re, b_im): C) -> C {
-        (_mm512_fmsub_pd(a_re, b_re, _mm512_mul_pd(a_im, b_im)), _mm512_fmadd_pd(a_re, b_im, _mm512_mul_pd(a_im, b_re)))
-    }
-}
 
 /// Whether every lane of `v` is > 0 and finite (NaN fails): a branch-free reduction, which
 /// LLVM turns into one vector compare, where a short-circuiting `any` is a branch per lane.

@@ -171,6 +171,24 @@ fn subtract_combination(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
     }
 }
 
+/// Four consecutive complex values (eight f64, interleaved) as one register.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn load_complex4(z: &[C64; 4]) -> core::arch::x86_64::__m512d {
+    // SAFETY: `z` is eight readable f64 (C64 is two f64, `repr(C)`).
+    unsafe { core::arch::x86_64::_mm512_loadu_pd(z.as_ptr().cast::<f64>()) }
+}
+
+/// A register into four consecutive complex values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn store_complex4(z: &mut [C64; 4], x: core::arch::x86_64::__m512d) {
+    // SAFETY: `z` is eight writable f64 (C64 is two f64, `repr(C)`).
+    unsafe { core::arch::x86_64::_mm512_storeu_pd(z.as_mut_ptr().cast::<f64>(), x) }
+}
+
 /// Entries `at .. at + 4` of `z`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
@@ -183,7 +201,6 @@ fn four(z: &[C64], at: usize) -> &[C64; 4] {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn subtract_combination_avx512(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
-    use crate::solve::lanes::lane512::{load_complex4, store_complex4};
     use core::arch::x86_64::*;
     let rows = y.len();
     for xk in x {

@@ -5,9 +5,8 @@
 use crate::problem::Problem;
 use crate::solve::border::Border;
 use crate::solve::lane_chassis::mode_sums;
-#[cfg(target_arch = "x86_64")]
-use crate::solve::lanes::lane512;
-use crate::solve::lanes::{lane_loop, Cv, LANES, V};
+use crate::simd::{dispatch_lanes, Lanes};
+use crate::solve::lanes::{lane_loop, ComplexLanes, Cv, LANES, V};
 use crate::solve::workspace::LaneWorkspace;
 use crate::solve::ChunkOut;
 use crate::C64;
@@ -30,8 +29,8 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
     // load cases by the pair-sum kernel (k·3Nm sums over the modes, FMAs in registers), when that
     // costs less than q itself (3Nm·n AXPYs per case through memory, then k·n).
     let receptance_route = !with_modal && n_loads == 0 && problem.output_pairs.count == k_out * m && k_out * m <= 2 * cases * (m + k_out);
-    // With AVX-512, one case's q is written to the output as it is formed (see the kernel).
-    let fused_modal = with_modal && cases == 1 && crate::simd::avx512();
+    // One case's q is written to the output as it is formed (see the kernel).
+    let fused_modal = with_modal && cases == 1;
     let mut modal_check: V = [0.0; LANES];
     if receptance_route {
         let receptance = &mut ws.output_receptance;
@@ -50,11 +49,9 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
             add_border_outputs(problem, border, cases, outputs);
         }
     } else if fused_modal {
-        #[cfg(target_arch = "x86_64")]
         {
             let rows = &mut chunk.modal[first * n..(first + count) * n];
-            // SAFETY: fused_modal only when simd_level() reports AVX-512; bounds are checked inside.
-            modal_check = unsafe { recover_modal_avx512(problem, forces, (n_loads > 0).then_some(&ws.g[..]), &ws.inv, outputs, rows, count) };
+            modal_check = recover_modal(problem, forces, (n_loads > 0).then_some(&ws.g[..]), &ws.inv, outputs, rows, count);
             if let Some(border) = border {
                 // One load case: q of the bordered modes into their rows (the kernel wrote 0).
                 for (modes, q) in border.modes[..border.count].iter().zip(&border.q) {
@@ -145,139 +142,125 @@ fn add_border_outputs(problem: &Problem, border: &Border, cases: usize, outputs:
     }
 }
 
-/// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,
-/// `src.len()` values per frequency): a transpose of 8 lanes × `src.len()` complex values. With
-/// AVX-512 four values at a time go through an 8 × 8 register transpose and leave as one 64-byte
-/// store per lane (the scalar version makes two 8-byte stores per value and lane, a large part
-/// of a short exact sweep).
+dispatch_lanes!(
+    /// Lane l of every value of `src` into the row of frequency `first + l` of `dst` (row-major,
+    /// `src.len()` values per frequency): a transpose of 8 lanes × `src.len()` complex values,
+    /// four values at a time through [`Lanes::store_transposed4`] (one or two vector stores per
+    /// lane where a plain transpose makes two 8-byte stores per value and lane).
+    fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) -> () => scatter_lanes_with
+);
+
 #[inline(always)]
-fn scatter_lanes(src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
+fn scatter_lanes_with<S: Lanes>(s: S, src: &[Cv], dst: &mut [C64], first: usize, count: usize) {
     let width = src.len();
     let rows = &mut dst[first * width..(first + count) * width];
-    let mut done = 0;
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::avx512() {
-        // SAFETY: simd_level() only reports features the CPU has; bounds are checked inside.
-        done = unsafe { scatter_lanes_avx512(src, rows, count) };
+    let blocks = width / 4;
+    for blk in 0..blocks {
+        let v = &src[4 * blk..4 * blk + 4];
+        // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im.
+        let r = std::array::from_fn(|x| s.load(if x % 2 == 0 { &v[x / 2].re } else { &v[x / 2].im }));
+        s.store_transposed4(r, rows, width, 4 * blk, count);
     }
     for l in 0..count {
         let row = &mut rows[l * width..(l + 1) * width];
-        for (d, v) in row[done..].iter_mut().zip(&src[done..]) {
+        for (d, v) in row[4 * blocks..].iter_mut().zip(&src[4 * blocks..]) {
             *d = C64::new(v.re[l], v.im[l]);
         }
     }
 }
 
-/// The whole blocks of four values of [`scatter_lanes`]; returns how many values it wrote.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn scatter_lanes_avx512(src: &[Cv], rows: &mut [C64], count: usize) -> usize {
-    use core::arch::x86_64::*;
-    let width = src.len();
-    assert!(count <= LANES && rows.len() >= count * width);
-    let blocks = width / 4;
-    for blk in 0..blocks {
-        let v = &src[4 * blk..4 * blk + 4];
-        // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im.
-        let r: [__m512d; 8] = std::array::from_fn(|x| {
-            let lanes = if x % 2 == 0 { &v[x / 2].re } else { &v[x / 2].im };
-            lane512::load_lanes(&lanes)
-        });
-        store_transposed4(r, rows, width, 4 * blk, count);
-    }
-    4 * blocks
-}
+dispatch_lanes!(
+    /// One load case's modal coordinates `q = Δ⁻¹ (g + Φ_aᵀ v)` (v = `forces`, the 3Nm values of
+    /// [`finish_batch`]; g the modal chassis load, if any), written straight into rows
+    /// `0 .. count` of `rows` (n values per row, row l = lane l), and the outputs `Φ_o q` into
+    /// `outputs` (k values): [`Lanes::MODAL_BLOCK`] modes at a time with the sums in registers,
+    /// so q never goes through the workspace. Returns Σ (Re q + Im q) per lane, for the
+    /// finiteness check.
+    #[allow(clippy::too_many_arguments)]
+    fn recover_modal(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V => recover_modal_with
+);
 
-/// One load case's modal coordinates `q = Δ⁻¹ (g + Φ_aᵀ v)` (v = `forces`, the 3Nm values of
-/// [`finish_batch`]; g the modal chassis load, if any), written straight into rows
-/// `0 .. count` of `rows` (n values per row, row l = lane l), and the outputs `Φ_o q` into
-/// `outputs` (k values): eight modes at a time with the sums in registers, so q never goes
-/// through the workspace. Returns Σ (Re q + Im q) per lane, for the finiteness check.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn recover_modal_avx512(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
-    use core::arch::x86_64::*;
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn recover_modal_with<S: Lanes>(s: S, problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
     let (n, m, k_out) = (problem.n_modes(), problem.n_interface(), problem.n_outputs());
     assert!(forces.len() >= m && inv.len() >= n && outputs.len() >= k_out && count <= LANES && rows.len() >= count * n);
     assert!(g.is_none_or(|g| g.len() >= n) && problem.phi_attach_rows.len() >= m * n && problem.phi_output_rows.len() >= k_out * n);
     outputs[..k_out].iter_mut().for_each(|y| *y = Cv::ZERO);
-    let mut check = _mm512_setzero_pd();
+    let mut check = s.splat(0.0);
     let mut k0 = 0;
     while k0 < n {
-        let width = 8.min(n - k0);
-        check = _mm512_add_pd(check, match width {
-            8 => modal_block_avx512::<8>(problem, forces, g, inv, outputs, rows, count, k0),
-            7 => modal_block_avx512::<7>(problem, forces, g, inv, outputs, rows, count, k0),
-            6 => modal_block_avx512::<6>(problem, forces, g, inv, outputs, rows, count, k0),
-            5 => modal_block_avx512::<5>(problem, forces, g, inv, outputs, rows, count, k0),
-            4 => modal_block_avx512::<4>(problem, forces, g, inv, outputs, rows, count, k0),
-            3 => modal_block_avx512::<3>(problem, forces, g, inv, outputs, rows, count, k0),
-            2 => modal_block_avx512::<2>(problem, forces, g, inv, outputs, rows, count, k0),
-            _ => modal_block_avx512::<1>(problem, forces, g, inv, outputs, rows, count, k0),
-        });
+        let width = S::MODAL_BLOCK.min(n - k0);
+        let block = match width {
+            8 => modal_block::<S, 8>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            7 => modal_block::<S, 7>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            6 => modal_block::<S, 6>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            5 => modal_block::<S, 5>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            4 => modal_block::<S, 4>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            3 => modal_block::<S, 3>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            2 => modal_block::<S, 2>(s, problem, forces, g, inv, outputs, rows, count, k0),
+            _ => modal_block::<S, 1>(s, problem, forces, g, inv, outputs, rows, count, k0),
+        };
+        check = s.add(check, block);
         k0 += width;
     }
     let mut sum = [0.0; LANES];
-    lane512::store_lanes(&mut sum, check);
+    s.store(&mut sum, check);
     sum
 }
 
-/// Modes `k0 .. k0 + WIDTH` of [`recover_modal_avx512`] (bounds checked there).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
+/// Modes `k0 .. k0 + WIDTH` of [`recover_modal`] (bounds checked there).
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn modal_block_avx512<const WIDTH: usize>(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> core::arch::x86_64::__m512d {
-    use core::arch::x86_64::*;
+fn modal_block<S: Lanes, const WIDTH: usize>(s: S, problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> S::R {
     let (n, m) = (problem.n_modes(), problem.n_interface());
-    use lane512::load;
-    let (mut t_re, mut t_im) = ([_mm512_setzero_pd(); WIDTH], [_mm512_setzero_pd(); WIDTH]);
+    let zero = s.splat(0.0);
+    let (mut t_re, mut t_im) = ([zero; WIDTH], [zero; WIDTH]);
     if let Some(g) = g {
         for c in 0..WIDTH {
-            (t_re[c], t_im[c]) = load(&g[k0 + c]);
+            (t_re[c], t_im[c]) = s.cload(&g[k0 + c]);
         }
     }
     // t += v_a Φ_a[a, k] over the interface DOFs, a row of Φ_a at a time.
     for (a, v) in forces[..m].iter().enumerate() {
-        let (v_re, v_im) = load(v);
+        let (v_re, v_im) = s.cload(v);
         let row: &[f64; WIDTH] = problem.phi_attach_rows[a * n + k0..a * n + k0 + WIDTH].try_into().unwrap();
         for c in 0..WIDTH {
-            let x = _mm512_set1_pd(row[c]);
-            t_re[c] = _mm512_fmadd_pd(v_re, x, t_re[c]);
-            t_im[c] = _mm512_fmadd_pd(v_im, x, t_im[c]);
+            let x = s.splat(row[c]);
+            t_re[c] = s.mul_add(v_re, x, t_re[c]);
+            t_im[c] = s.mul_add(v_im, x, t_im[c]);
         }
     }
     // q = Δ⁻¹ t.
-    let mut q = [_mm512_setzero_pd(); 16];
-    let mut check = _mm512_setzero_pd();
+    let mut q = [(zero, zero); WIDTH];
+    let mut check = zero;
     for c in 0..WIDTH {
-        let (re, im) = lane512::mul(load(&inv[k0 + c]), (t_re[c], t_im[c]));
-        check = _mm512_add_pd(check, _mm512_add_pd(re, im));
-        (q[2 * c], q[2 * c + 1]) = (re, im);
+        let (re, im) = s.cmul(s.cload(&inv[k0 + c]), (t_re[c], t_im[c]));
+        check = s.add(check, s.add(re, im));
+        q[c] = (re, im);
     }
     // Φ_o q.
     for (r, y) in outputs.iter_mut().enumerate().take(problem.n_outputs()) {
-        let (mut y_re, mut y_im) = load(y);
+        let (mut y_re, mut y_im) = s.cload(y);
         let row: &[f64; WIDTH] = problem.phi_output_rows[r * n + k0..r * n + k0 + WIDTH].try_into().unwrap();
         for c in 0..WIDTH {
-            let x = _mm512_set1_pd(row[c]);
-            y_re = _mm512_fmadd_pd(q[2 * c], x, y_re);
-            y_im = _mm512_fmadd_pd(q[2 * c + 1], x, y_im);
+            let x = s.splat(row[c]);
+            y_re = s.mul_add(q[c].0, x, y_re);
+            y_im = s.mul_add(q[c].1, x, y_im);
         }
-        lane512::store_lanes(&mut y.re, y_re);
-        lane512::store_lanes(&mut y.im, y_im);
+        s.cstore(y, (y_re, y_im));
     }
     // Write-back: groups of four modes through the register transpose, the rest lane by lane.
     let mut c = 0;
     while c + 4 <= WIDTH {
-        store_transposed4(std::array::from_fn(|x| q[2 * c + x]), rows, n, k0 + c, count);
+        let r = [q[c].0, q[c].1, q[c + 1].0, q[c + 1].1, q[c + 2].0, q[c + 2].1, q[c + 3].0, q[c + 3].1];
+        s.store_transposed4(r, rows, n, k0 + c, count);
         c += 4;
     }
     while c < WIDTH {
         let (mut re, mut im) = ([0.0; LANES], [0.0; LANES]);
-        lane512::store_lanes(&mut re, q[2 * c]);
-        lane512::store_lanes(&mut im, q[2 * c + 1]);
+        s.store(&mut re, q[c].0);
+        s.store(&mut im, q[c].1);
         for l in 0..count {
             rows[l * n + k0 + c] = C64::new(re[l], im[l]);
         }
@@ -286,58 +269,24 @@ fn modal_block_avx512<const WIDTH: usize>(problem: &Problem, forces: &[Cv], g: O
     check
 }
 
-/// Four complex values of 8 lanes, `r = [re0, im0, re1, im1, re2, im2, re3, im3]`, into
-/// columns `col .. col + 4` of rows `0 .. count` (row l = lane l, `width` values per row): an
-/// 8 × 8 register transpose and one 64-byte store per row.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn store_transposed4(r: [core::arch::x86_64::__m512d; 8], rows: &mut [C64], width: usize, col: usize, count: usize) {
-    use core::arch::x86_64::*;
-    assert!(count <= LANES && col + 4 <= width && rows.len() >= count * width);
-    // Stage 2 and 3 index vectors of _mm512_permutex2var_pd (0-7: first operand, 8-15: second).
-    let pick_even = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13);
-    let pick_odd = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
-    let low_halves = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11);
-    let high_halves = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
-    let t: [__m512d; 8] = std::array::from_fn(|x| {
-        let (a, b) = (r[2 * (x / 2)], r[2 * (x / 2) + 1]);
-        if x % 2 == 0 { _mm512_unpacklo_pd(a, b) } else { _mm512_unpackhi_pd(a, b) }
-    });
-    // t[0] = a0 b0 a2 b2 a4 b4 a6 b6, t[1] = a1 b1 a3 b3 ..., t[2], t[3] from (c, d), ...
-    let u = [
-        _mm512_permutex2var_pd(t[0], pick_even, t[2]), // a0 b0 c0 d0 a4 b4 c4 d4
-        _mm512_permutex2var_pd(t[1], pick_even, t[3]), // lanes 1, 5
-        _mm512_permutex2var_pd(t[0], pick_odd, t[2]),  // lanes 2, 6
-        _mm512_permutex2var_pd(t[1], pick_odd, t[3]),  // lanes 3, 7
-        _mm512_permutex2var_pd(t[4], pick_even, t[6]), // e0 f0 g0 h0 e4 f4 g4 h4
-        _mm512_permutex2var_pd(t[5], pick_even, t[7]),
-        _mm512_permutex2var_pd(t[4], pick_odd, t[6]),
-        _mm512_permutex2var_pd(t[5], pick_odd, t[7]),
-    ];
-    for l in 0..count {
-        let (j, hi) = (l % 4, l >= 4);
-        let out = _mm512_permutex2var_pd(u[j], if hi { high_halves } else { low_halves }, u[4 + j]);
-        let at = l * width + col;
-        lane512::store_complex4((&mut rows[at..at + 4]).try_into().unwrap(), out);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::for_each_lanes;
     use crate::solve::lanes::lanes;
     use crate::solve::test_support::{random_problem, Lcg};
 
-    /// The lane write-back puts lane l of value i at row l, column i, for every width and count.
+    /// The lane write-back of every implementation the CPU has puts lane l of value i at row l,
+    /// column i, for every width and count, and writes nothing beyond.
     #[test]
     fn scatter_lanes_transposes() {
+        for_each_lanes!("lane write-back", |lanes_impl| {
         for width in 0..14 {
             let src: Vec<Cv> = (0..width).map(|i| Cv { re: lanes(|l| (100 * i + l) as f64), im: lanes(|l| -((100 * i + l) as f64)) }).collect();
             for count in 1..=LANES {
                 for first in [0, 3] {
                     let mut dst = vec![C64::new(f64::NAN, 0.0); (first + LANES) * width];
-                    scatter_lanes(&src, &mut dst, first, count);
+                    scatter_lanes_with(lanes_impl, &src, &mut dst, first, count);
                     for l in 0..LANES {
                         for i in 0..width {
                             let got = dst[(first + l) * width + i];
@@ -351,16 +300,15 @@ mod tests {
                 }
             }
         }
+        });
     }
 
-    /// The fused AVX-512 recovery of q and the outputs equals the sums written out, for mode
-    /// counts that are not whole blocks, partial batches, with and without a chassis load.
-    #[cfg(target_arch = "x86_64")]
+    /// The fused recovery of q and the outputs, with every implementation the CPU has, equals
+    /// the sums written out, for mode counts that are not whole blocks, partial batches, with
+    /// and without a chassis load.
     #[test]
     fn fused_modal_recovery_matches_plain_sums() {
-        if !std::is_x86_feature_detected!("avx512f") {
-            return;
-        }
+        for_each_lanes!("fused modal recovery", |lanes_impl| {
         let mut rng = Lcg(21);
         let mut random_cv = || Cv { re: std::array::from_fn(|_| rng.range(-1.0, 1.0)), im: std::array::from_fn(|_| rng.range(-1.0, 1.0)) };
         for (n, mounts, outputs) in [(1, 1, 1), (7, 2, 0), (21, 3, 2), (105, 3, 1)] {
@@ -373,7 +321,7 @@ mod tests {
             for (count, with_g) in [(8, false), (3, true), (1, false)] {
                 let mut rows = vec![C64::new(f64::NAN, 0.0); count * n + 5];
                 let mut y = vec![random_cv(); outputs];
-                let check = unsafe { recover_modal_avx512(&problem, &forces, with_g.then_some(&g[..]), &inv, &mut y, &mut rows, count) };
+                let check = recover_modal_with(lanes_impl, &problem, &forces, with_g.then_some(&g[..]), &inv, &mut y, &mut rows, count);
                 for l in 0..count {
                     let mut expected_y = vec![C64::new(0.0, 0.0); outputs];
                     let mut expected_check = 0.0;
@@ -410,12 +358,13 @@ mod tests {
             bad[0].im[1] = f64::NAN;
             let mut rows = vec![C64::new(0.0, 0.0); LANES * n];
             let mut y = vec![Cv::ZERO; outputs];
-            let check = unsafe { recover_modal_avx512(&problem, &forces, None, &bad, &mut y, &mut rows, LANES) };
+            let check = recover_modal_with(lanes_impl, &problem, &forces, None, &bad, &mut y, &mut rows, LANES);
             for l in 0..LANES {
                 let flagged = !check[l].is_finite() || y.iter().any(|y| !(y.re[l] + y.im[l]).is_finite());
                 assert_eq!(flagged, l < 2, "n {n}, outputs {outputs}, lane {l}");
             }
         }
+        });
     }
 
 }
