@@ -30,12 +30,13 @@ pub fn simd_level() -> SimdLevel {
         let mut detected = SimdLevel::Baseline;
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f")
-                && std::is_x86_feature_detected!("avx512dq")
-                && std::is_x86_feature_detected!("avx512vl")
-            {
+            // Each level includes the lower one's features (the AVX-512 kernels use AVX2 and FMA
+            // too): a CPU, or a virtual machine's masked CPUID, without them stays lower.
+            let avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+            let avx512 = std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") && std::is_x86_feature_detected!("avx512vl");
+            if avx2 && avx512 {
                 detected = SimdLevel::Avx512;
-            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            } else if avx2 {
                 detected = SimdLevel::Avx2;
             }
         }
@@ -48,8 +49,8 @@ pub fn simd_level() -> SimdLevel {
     })
 }
 
-/// Whether the AVX-512 kernels run (x86-64 only), for the hand-written kernels that exist
-/// only at that level.
+/// Whether the AVX-512 kernels run (x86-64 only), for the kernels that have an AVX-512 form
+/// only.
 #[inline(always)]
 pub(crate) fn avx512() -> bool {
     cfg!(target_arch = "x86_64") && simd_level() == SimdLevel::Avx512
@@ -88,8 +89,9 @@ pub(crate) trait Lanes: Copy {
     fn abs(self, a: Self::R) -> Self::R;
     fn max(self, a: Self::R, b: Self::R) -> Self::R;
     fn sqrt(self, a: Self::R) -> Self::R;
-    /// `1/d`, within an ulp or two where d is finite and nonzero (NaN or ∞ elsewhere: the
-    /// callers flag those lanes).
+    /// `1/d`, within an ulp or two where d is finite and nonzero. Elsewhere the implementations
+    /// differ: a division gives ±∞ for d = 0 and ±0 for d = ±∞, the AVX-512 estimate NaN for
+    /// both; the callers flag d = 0 lanes and check their results for finiteness.
     fn recip(self, d: Self::R) -> Self::R;
     /// Bit l set where `a[l] ≤ b[l]` (clear for NaN).
     fn le(self, a: Self::R, b: Self::R) -> u8;
@@ -310,10 +312,11 @@ mod x86 {
                 let pick_odd = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
                 let low_halves = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11);
                 let high_halves = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
-                let t: [__m512d; 8] = std::array::from_fn(|x| {
-                    let (a, b) = (r[2 * (x / 2)], r[2 * (x / 2) + 1]);
-                    if x % 2 == 0 { _mm512_unpacklo_pd(a, b) } else { _mm512_unpackhi_pd(a, b) }
-                });
+                let mut t = [_mm512_setzero_pd(); 8];
+                for j in 0..4 {
+                    t[2 * j] = _mm512_unpacklo_pd(r[2 * j], r[2 * j + 1]);
+                    t[2 * j + 1] = _mm512_unpackhi_pd(r[2 * j], r[2 * j + 1]);
+                }
                 // t[0] = a0 b0 a2 b2 a4 b4 a6 b6, t[1] = a1 b1 a3 b3 ..., t[2], t[3] from (c, d), ...
                 let u = [
                     _mm512_permutex2var_pd(t[0], pick_even, t[2]), // a0 b0 c0 d0 a4 b4 c4 d4
@@ -408,18 +411,18 @@ mod x86 {
         }
         #[inline(always)]
         fn sqrt(self, a: Self::R) -> Self::R {
-            a.map(|x| unsafe { _mm256_sqrt_pd(x) })
+            unsafe { [_mm256_sqrt_pd(a[0]), _mm256_sqrt_pd(a[1])] }
         }
         #[inline(always)]
         fn abs(self, a: Self::R) -> Self::R {
             // Clear the sign bit.
             let mask = unsafe { _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX)) };
-            a.map(|x| unsafe { _mm256_and_pd(x, mask) })
+            unsafe { [_mm256_and_pd(a[0], mask), _mm256_and_pd(a[1], mask)] }
         }
         #[inline(always)]
         fn recip(self, d: Self::R) -> Self::R {
             let one = unsafe { _mm256_set1_pd(1.0) };
-            d.map(|x| unsafe { _mm256_div_pd(one, x) })
+            unsafe { [_mm256_div_pd(one, d[0]), _mm256_div_pd(one, d[1])] }
         }
         #[inline(always)]
         fn le(self, a: Self::R, b: Self::R) -> u8 {
@@ -444,8 +447,11 @@ mod x86 {
             unsafe {
                 for h in 0..2 {
                     // lo[j] = (re_j, im_j) of lanes 4h and 4h + 2; hi[j] of lanes 4h + 1, 4h + 3.
-                    let lo: [__m256d; 4] = std::array::from_fn(|j| _mm256_unpacklo_pd(r[2 * j][h], r[2 * j + 1][h]));
-                    let hi: [__m256d; 4] = std::array::from_fn(|j| _mm256_unpackhi_pd(r[2 * j][h], r[2 * j + 1][h]));
+                    let (mut lo, mut hi) = ([_mm256_setzero_pd(); 4], [_mm256_setzero_pd(); 4]);
+                    for j in 0..4 {
+                        lo[j] = _mm256_unpacklo_pd(r[2 * j][h], r[2 * j + 1][h]);
+                        hi[j] = _mm256_unpackhi_pd(r[2 * j][h], r[2 * j + 1][h]);
+                    }
                     for (offset, pair, upper) in [(0, &lo, false), (1, &hi, false), (2, &lo, true), (3, &hi, true)] {
                         let l = 4 * h + offset;
                         if l >= count {
@@ -564,7 +570,7 @@ mod tests {
         {
             let has_avx512 = std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") && std::is_x86_feature_detected!("avx512vl");
             let has_avx2 = std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
-            let best = if has_avx512 { SimdLevel::Avx512 } else if has_avx2 { SimdLevel::Avx2 } else { SimdLevel::Baseline };
+            let best = if has_avx512 && has_avx2 { SimdLevel::Avx512 } else if has_avx2 { SimdLevel::Avx2 } else { SimdLevel::Baseline };
             let cap = match requested.as_deref() {
                 Some("baseline") => SimdLevel::Baseline,
                 Some("avx2") => SimdLevel::Avx2,

@@ -265,6 +265,33 @@ mod tests {
         (num / den).sqrt()
     }
 
+    /// A chassis basis without modes holds the mounts fixed: every form of the exact sweep gives
+    /// the grounded powertrain's response `(K^p − ω² M^p)⁻¹ F^p` (the dense Z^p of
+    /// `coupling::powertrain_impedance`), with one mount and with five (pair sums of 6 and 120
+    /// columns, more than one register block of any lane implementation).
+    #[test]
+    fn a_basis_without_modes_gives_the_grounded_powertrain() {
+        use crate::coupling::{powertrain_impedance, MountBlocks};
+        for mounts in [1, 5] {
+            let (problem, props) = random_problem(41, 0, mounts, false, 0.02);
+            let freqs: Vec<f64> = (0..13).map(|i| 0.7 + 3.1 * i as f64).collect();
+            let load = [C64::new(10.0, 1.0), C64::new(-3.0, 0.0), C64::new(5.0, 2.0), C64::new(220.0, 0.0), C64::new(3.0, -1.0), C64::new(1.0, 0.0)];
+            let fp: Vec<C64> = freqs.iter().flat_map(|_| load).collect();
+            let fc = vec![C64::new(0.0, 0.0); freqs.len()];
+            for try_compliance in [true, false] {
+                let out = frequency_response_with(&problem, &sweep_input(&freqs, &props, &fp, &fc), Method::Exact, try_compliance).unwrap();
+                let mut blocks = MountBlocks::new(mounts);
+                for (j, &f) in freqs.iter().enumerate() {
+                    let omega = 2.0 * std::f64::consts::PI * f;
+                    blocks.evaluate(&problem, &props, omega);
+                    let zp = powertrain_impedance(&blocks, &problem, omega, f).unwrap();
+                    let want = zp * nalgebra::Vector6::from_column_slice(&load);
+                    assert!(rel_err(&out.powertrain[6 * j..6 * j + 6], want.as_slice()) < 1e-12, "{mounts} mounts, {f} Hz");
+                }
+            }
+        }
+    }
+
     /// Mount properties given once per mount and a powertrain load given once (both
     /// frequency-independent) give the same sweep as the same values repeated at every frequency.
     #[test]

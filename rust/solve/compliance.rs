@@ -466,7 +466,12 @@ fn forward_substitution_with<S: Lanes>(s: S, l: &[Cv], m: usize, with_u0: bool, 
 #[inline(always)]
 fn forward_substitution_columns<S: Lanes, const COLUMNS: usize>(s: S, l: &[Cv], m: usize, y: &mut [Cv]) {
     for i in 1..m {
-        let mut acc: [Reg<S>; COLUMNS] = std::array::from_fn(|c| s.cload(&y[i * Y_COLUMNS + c]));
+        // Explicit loops, not array::from_fn: its closures may be left out of line, without the
+        // target features, in builds with several codegen units.
+        let mut acc = [s.czero(); COLUMNS];
+        for (c, acc_c) in acc.iter_mut().enumerate() {
+            *acc_c = s.cload(&y[i * Y_COLUMNS + c]);
+        }
         for k in 0..i {
             let l_ik = s.cload(&l[i * m + k]);
             for (c, acc_c) in acc.iter_mut().enumerate() {
@@ -506,7 +511,7 @@ fn mount_forces_with<S: Lanes>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: u
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn mount_forces_cases<S: Lanes, const NC: usize>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
-    let q: [[Reg<S>; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| s.cload(&b[r * cases + c0 + j])));
+    let q = load_columns::<S, NC>(s, b, cases, c0);
     for k in 0..m {
         let row = &y[k * Y_COLUMNS..(k + 1) * Y_COLUMNS];
         let start = if with_u0 { s.cneg(s.cload(&row[6])) } else { s.czero() };
@@ -523,7 +528,10 @@ fn mount_forces_cases<S: Lanes, const NC: usize>(s: S, y: &[Cv], l: &[Cv], inv_p
         }
     }
     for k in (0..m).rev() {
-        let mut sum: [Reg<S>; NC] = std::array::from_fn(|j| s.cload(&v[k * NC + j]));
+        let mut sum = [s.czero(); NC];
+        for (j, sum_j) in sum.iter_mut().enumerate() {
+            *sum_j = s.cload(&v[k * NC + j]);
+        }
         for i in k + 1..m {
             let l_ik = s.cload(&l[i * m + k]);
             for j in 0..NC {
@@ -559,10 +567,24 @@ fn ldl_solve6_with<S: Lanes>(s: S, a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], ca
     }
 }
 
+/// Columns `c0 .. c0 + NC` of the 6 × cases `b`, in registers. Explicit loops, not
+/// array::from_fn: its closures may be left out of line, without the target features, in builds
+/// with several codegen units.
+#[inline(always)]
+fn load_columns<S: Lanes, const NC: usize>(s: S, b: &[Cv], cases: usize, c0: usize) -> [[Reg<S>; 6]; NC] {
+    let mut x = [[s.czero(); 6]; NC];
+    for (j, xj) in x.iter_mut().enumerate() {
+        for (r, xr) in xj.iter_mut().enumerate() {
+            *xr = s.cload(&b[r * cases + c0 + j]);
+        }
+    }
+    x
+}
+
 /// Columns `c0 .. c0 + NC` of [`ldl_solve6`], in registers and interleaved.
 #[inline(always)]
 fn ldl_solve6_columns<S: Lanes, const NC: usize>(s: S, a: &[Cv], inv_pivots: &[Cv], b: &mut [Cv], cases: usize, c0: usize) {
-    let mut x: [[Reg<S>; 6]; NC] = std::array::from_fn(|j| std::array::from_fn(|r| s.cload(&b[r * cases + c0 + j])));
+    let mut x = load_columns::<S, NC>(s, b, cases, c0);
     for k in 0..6 {
         for i in k + 1..6 {
             let a_ik = s.cload(&a[i * 6 + k]);

@@ -26,8 +26,14 @@ dispatch_lanes!(
 /// remainder (no work on the padding columns).
 #[inline(always)]
 fn mode_sums_with<S: Lanes>(s: S, w: &ModeProducts, inv: &[Cv], h: &mut [Cv]) {
+    const { assert!(S::SUM_BLOCK <= 12, "the blocks below go up to 12 columns") };
     let n = w.values.len() / w.stride.max(1);
     assert!(inv.len() >= n && h.len() >= w.count && w.values.len() == n * w.stride && w.count <= w.stride);
+    if n == 0 {
+        // No modes: every sum is empty.
+        h[..w.count].fill(Cv::ZERO);
+        return;
+    }
     let mut p0 = 0;
     while p0 < w.count {
         let width = S::SUM_BLOCK.min(w.count - p0);
@@ -115,7 +121,9 @@ fn resonant_lanes_with<S: Lanes>(s: S, problem: &Problem, beta: &[f64], omega: &
         let size2 = s.mul_add(re, re, s.mul(minus_im, minus_im));
         let limit = s.mul(tau_sqrt2, s.splat(problem.attach_weight[k]));
         let limit2 = s.mul_add(limit, limit, tiny);
-        maybe |= s.le(size2, limit2);
+        // Δ = 0 is flagged here too: where the limit is NaN (an infinite mount scale on a mode
+        // the mounts do not move, ∞·0) the comparison alone would miss it.
+        maybe |= s.le(size2, limit2) | s.eq(size2, s.splat(0.0));
         let r = s.recip(size2);
         s.store(&mut out.re, s.mul(re, r));
         s.store(&mut out.im, s.mul(minus_im, r));

@@ -183,6 +183,7 @@ dispatch_lanes!(
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn recover_modal_with<S: Lanes>(s: S, problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
+    const { assert!(S::MODAL_BLOCK <= 8, "the blocks below go up to 8 modes") };
     let (n, m, k_out) = (problem.n_modes(), problem.n_interface(), problem.n_outputs());
     assert!(forces.len() >= m && inv.len() >= n && outputs.len() >= k_out && count <= LANES && rows.len() >= count * n);
     assert!(g.is_none_or(|g| g.len() >= n) && problem.phi_attach_rows.len() >= m * n && problem.phi_output_rows.len() >= k_out * n);
