@@ -35,7 +35,7 @@ def case_calls(model, freqs, outs):
 
 
 def memory_results(n, nf):
-    """Target 6 for the four sweeps at n and nf frequencies (in a --memory-child process)."""
+    """The memory goal for the four sweeps at n and nf frequencies (in a --memory-child process)."""
     inp = sweep.build_inputs(n, nf)
     model = sweep.setup_ptc(inp)
     calls = case_calls(model, inp["freqs"], [inp["output"]])

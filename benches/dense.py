@@ -50,7 +50,7 @@ def setup_ptc_full(inp, beta):
 
 
 def memory_results(n, nf):
-    """Target 6 for the full-β sweep at n and nf frequencies (in a --memory-child process)."""
+    """The memory goal for the full-β sweep at n and nf frequencies (in a --memory-child process)."""
     inp = sweep.build_inputs(n, nf)
     beta = full_beta(inp)
     model = setup_ptc_full(inp, beta)

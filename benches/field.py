@@ -129,7 +129,7 @@ def main():
           f"{flops / t_mm / 1e9:.1f} | (includes writing {16 * work / 2**30:.2f} GiB to disk) |")
     print()
     ratio = best["numpy real GEMM (same shapes)"] / best["ptcoupling.recover_field"]
-    print(f"Target 5: recover_field throughput / numpy real GEMM = {ratio:.2f} (target >= 0.9); "
+    print(f"Goal: recover_field throughput / numpy real GEMM = {ratio:.2f} (target >= 0.9); "
           f"max rel diff vs the upcast product {err:.1e}")
     print(f"Streamed run: peak extra anonymous memory {mm_extra:.0f} MB over its inputs (budget 64 MiB, plus "
           f"q transposed: {16 * q.size / 2**20:.0f} MB) for a {16 * work / 2**20:.0f} MB field on disk")

@@ -109,7 +109,7 @@ NAMES = {"ptc": "ptcoupling spectral_radius", "dense": "numpy dense B (n×n solv
 
 
 def memory_results(n, nf):
-    """Target 6 for ρ(D) at n and nf frequencies (in a --memory-child process)."""
+    """The memory goal for ρ(D) at n and nf frequencies (in a --memory-child process)."""
     inp = sweep.build_inputs(n, nf)
     model = sweep.setup_ptc(inp)
     return [sweep.memory_target("n = %d, %s" % (n, NAMES["ptc"]), lambda: np.asarray(model.spectral_radius(inp["freqs"])),

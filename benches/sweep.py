@@ -434,7 +434,7 @@ def cpu_vector_levels():
             flags = next((set(line.split(":", 1)[1].split()) for line in fh if line.startswith("flags")), set())
     except OSError:
         return ["avx2"]
-    levels = [name for name, need in (("avx512", {"avx512f", "avx512dq", "avx512vl"}), ("avx2", {"avx2", "fma"}))
+    levels = [name for name, need in (("avx512", {"avx512f", "avx512dq", "avx512vl", "avx2", "fma"}), ("avx2", {"avx2", "fma"}))
               if need <= flags]
     return levels or ["baseline"]
 
@@ -568,7 +568,7 @@ def measure_peak(fn, warmup=True):
 MEMORY_NOTE = ("peak extra = VmHWM during one call (after a warm-up call) minus VmRSS just before it, peak "
                "counter reset via /proc/self/clear_refs, free heap trimmed first, in a fresh Python process per n "
                "that builds its own inputs (so that no earlier case's resident heap pages hide any); the inputs are resident "
-               "before the call, so a sweep's peak is inputs + peak extra. Target 6: peak <= inputs + outputs + "
+               "before the call, so a sweep's peak is inputs + peak extra. The memory goal: peak <= inputs + outputs + "
                "O(F (3Nm)^2), taken here with constant 1: F complex128 3Nm x 3Nm matrices (16 B each entry).")
 
 
@@ -614,9 +614,9 @@ def memory_in_fresh_process(script, argv):
     """The memory_target results of `script --memory-child argv`, run in a new Python process.
 
     Measured in the process that had run the previous cases, a call could reuse heap pages those
-    left resident, unseen by the RSS counters even after malloc_trim: after the n = 270 case the
-    n = 1000 dense sweep showed 0.8 MB of peak extra instead of the 16 MB of its (6 + n)^2 system.
-    A fresh process per case starts from a clean heap (it builds its own inputs)."""
+    left resident, unseen by the RSS counters even after malloc_trim, and so report far less than
+    the call allocated. A fresh process per case starts from a clean heap (it builds its own
+    inputs)."""
     cmd = [sys.executable, script, "--memory-child", *argv]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
@@ -699,7 +699,7 @@ def driver(args):
         blas = "BLAS limited to 1 thread in every worker"
     except ImportError:
         # Without the limit each numpy thread's BLAS calls spawn more threads: the baselines
-        # then oversubscribe the cores and run slower than they can (seen: 2-4x).
+        # then oversubscribe the cores and run slower than they can.
         blas = "WARNING: threadpoolctl not installed, BLAS threads NOT limited (numpy baselines oversubscribed)"
     print("Threads: numpy variants split the frequencies over %d Python threads, %s; ptcoupling uses its "
           "own thread pool (RAYON_NUM_THREADS=%s)" % (args.threads, blas, os.environ.get("RAYON_NUM_THREADS", "unset")))

@@ -245,7 +245,7 @@ pub fn small_eigenvalues<const N: usize>(mut h: [[C64; N]; N]) -> Option<[C64; N
     if N == 0 {
         return Some(eig);
     }
-    let ulp = f64::EPSILON;
+    let ulp = crate::tolerances::QR_DEFLATION;
     let mut hi = N - 1;
     let mut its = 0;
     while hi > 0 {
@@ -291,12 +291,12 @@ pub fn small_eigenvalues<const N: usize>(mut h: [[C64; N]; N]) -> Option<[C64; N
             continue;
         }
         its += 1;
-        if its > 30 * N.max(10) {
+        if its > crate::tolerances::QR_SWEEPS_PER_ORDER * N.max(10) {
             return None;
         }
         let shift = if its % 10 == 0 {
             // Exceptional shift.
-            h[hi][hi] + 0.75 * h[hi][hi - 1].re.abs()
+            h[hi][hi] + crate::tolerances::QR_EXCEPTIONAL_SHIFT * h[hi][hi - 1].re.abs()
         } else {
             // The eigenvalue of the trailing 2×2 nearer h[hi][hi] (zlahqr's formula).
             let t = h[hi][hi];

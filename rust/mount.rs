@@ -2,9 +2,9 @@
 //! local axes, its rotation to global axes, and the kinematic matrix `T_i = [I | −S_i]` of eq. 9
 //! with the blocks it gives (`T_iᵀ k_i`, `T_iᵀ k_i T_i`).
 //!
-//! Each is written once, generic over the number type: [`Real`] and [`Complex`] are implemented
-//! for one frequency (`f64`, [`C64`]) and, in `solve::lanes`, for eight frequencies at a time
-//! (the SIMD lane types), so the scalar and the batched kernels share this code.
+//! Each is written once, generic over the number type: [`Real`] is implemented here for `f64`
+//! and lane arrays `[f64; N]`, [`Complex`] here for [`C64`] and in `solve::lanes` for the lane
+//! complex type, so the scalar and the batched kernels share this code.
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
@@ -66,19 +66,22 @@ pub fn local_stiffness<R: Real>(stiffness: R, damping: R, loss_factor: R, omega:
 /// triangle (c ≤ r) is formed (the matrix is symmetric).
 #[inline(always)]
 pub fn add_rotated<C: Complex, const LOWER_ONLY: bool>(axes: &Matrix3<f64>, axis: usize, local: C, out: &mut [[C; 3]; 3]) {
-    let a = axes.column(axis);
+    let weights = rotation_weights_lower(axes, axis);
+    let mut cell = 0;
     for r in 0..3 {
-        for c in 0..3 {
-            if !LOWER_ONLY || c <= r {
-                out[r][c].add_scaled(local, a[r] * a[c]);
+        for c in 0..=r {
+            out[r][c].add_scaled(local, weights[cell]);
+            if !LOWER_ONLY && c < r {
+                out[c][r].add_scaled(local, weights[cell]);
             }
+            cell += 1;
         }
     }
 }
 
 /// The weights `a_r a_c` of the lower triangle (c ≤ r, row by row) of `a aᵀ` for the local axis
-/// `a` (a column of `axes`): [`add_rotated`]'s products, for kernels that keep the six cells in
-/// registers.
+/// `a` (a column of `axes`): the products of [`add_rotated`], also for kernels that keep the six
+/// cells in registers.
 #[inline(always)]
 pub fn rotation_weights_lower(axes: &Matrix3<f64>, axis: usize) -> [f64; 6] {
     let a = axes.column(axis);

@@ -353,12 +353,6 @@ mod x86 {
         }
     }
 
-    /// `f` on both halves.
-    #[inline(always)]
-    fn each(a: [__m256d; 2], b: [__m256d; 2], f: impl Fn(__m256d, __m256d) -> __m256d) -> [__m256d; 2] {
-        [f(a[0], b[0]), f(a[1], b[1])]
-    }
-
     // SAFETY (every method): a value of `Avx2` exists only where the CPU has AVX2 and FMA, since
     // its constructor is a target-feature function; the loads and stores read and write the
     // eight f64 of the array they are given, four at a time.
@@ -383,15 +377,15 @@ mod x86 {
         }
         #[inline(always)]
         fn add(self, a: Self::R, b: Self::R) -> Self::R {
-            each(a, b, |x, y| unsafe { _mm256_add_pd(x, y) })
+            unsafe { [_mm256_add_pd(a[0], b[0]), _mm256_add_pd(a[1], b[1])] }
         }
         #[inline(always)]
         fn sub(self, a: Self::R, b: Self::R) -> Self::R {
-            each(a, b, |x, y| unsafe { _mm256_sub_pd(x, y) })
+            unsafe { [_mm256_sub_pd(a[0], b[0]), _mm256_sub_pd(a[1], b[1])] }
         }
         #[inline(always)]
         fn mul(self, a: Self::R, b: Self::R) -> Self::R {
-            each(a, b, |x, y| unsafe { _mm256_mul_pd(x, y) })
+            unsafe { [_mm256_mul_pd(a[0], b[0]), _mm256_mul_pd(a[1], b[1])] }
         }
         #[inline(always)]
         fn mul_add(self, a: Self::R, b: Self::R, c: Self::R) -> Self::R {
@@ -407,7 +401,7 @@ mod x86 {
         }
         #[inline(always)]
         fn max(self, a: Self::R, b: Self::R) -> Self::R {
-            each(a, b, |x, y| unsafe { _mm256_max_pd(x, y) })
+            unsafe { [_mm256_max_pd(a[0], b[0]), _mm256_max_pd(a[1], b[1])] }
         }
         #[inline(always)]
         fn sqrt(self, a: Self::R) -> Self::R {
@@ -426,18 +420,18 @@ mod x86 {
         }
         #[inline(always)]
         fn le(self, a: Self::R, b: Self::R) -> u8 {
-            let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(x, y)) } as u8;
-            half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+            let (lo, hi) = unsafe { (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(a[0], b[0])), _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(a[1], b[1]))) };
+            (lo | (hi << 4)) as u8
         }
         #[inline(always)]
         fn lt(self, a: Self::R, b: Self::R) -> u8 {
-            let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, y)) } as u8;
-            half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+            let (lo, hi) = unsafe { (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(a[0], b[0])), _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(a[1], b[1]))) };
+            (lo | (hi << 4)) as u8
         }
         #[inline(always)]
         fn eq(self, a: Self::R, b: Self::R) -> u8 {
-            let half = |x, y| unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(x, y)) } as u8;
-            half(a[0], b[0]) | (half(a[1], b[1]) << 4)
+            let (lo, hi) = unsafe { (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(a[0], b[0])), _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(a[1], b[1]))) };
+            (lo | (hi << 4)) as u8
         }
         /// Per half (lanes 0-3, 4-7): unpacks pair each value's Re and Im, 128-bit permutes
         /// gather a lane's four values, two 32-byte stores per row.

@@ -21,13 +21,13 @@ fn interface_chunk(frequencies: usize) -> usize {
 /// `batched::Workspace::keep_for_next_job`), the dense one, O(n²), only until the sweep ends.
 #[derive(Default)]
 struct JobScratch {
-    interface: Option<batched::Workspace>,
+    batched: Option<batched::Workspace>,
     dense: Option<dense::Workspace>,
 }
 
 impl Drop for JobScratch {
     fn drop(&mut self) {
-        if let Some(ws) = self.interface.take() {
+        if let Some(ws) = self.batched.take() {
             ws.keep_for_next_job();
         }
         if let Some(ws) = self.dense.take() {
@@ -197,11 +197,11 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         .into_par_iter()
         // One workspace per rayon job, not per chunk: a chunk is a few batches, and the workspace
         // grows with n (the dense one holds a (6 + n)² system).
-        .map_init(JobScratch::default, |JobScratch { interface: interface_ws, dense: dense_ws }, (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
+        .map_init(JobScratch::default, |JobScratch { batched: batched_ws, dense: dense_ws }, (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
             let (powertrain, modal, outputs, forces) = (init_chunk(powertrain), init_chunk(modal), init_chunk(outputs), init_chunk(forces));
             let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms };
             if interface_path {
-                return batched::solve_chunk(problem, input, &mut chunk, try_compliance, interface_ws);
+                return batched::solve_chunk(problem, input, &mut chunk, try_compliance, batched_ws);
             }
             if dense_path {
                 if dense_ws.is_none() {

@@ -19,7 +19,10 @@
 //! - [`RELATIVE_PIVOT_TOLERANCE`] is the pivoted LUs' test of a pivot against the largest entry
 //!   of its row (scaled partial pivoting): below it the small system (6 × 6 or 6 + 3Nm) is
 //!   treated as singular at that frequency: such a pivot leaves about three correct digits,
-//!   and below it none worth reporting. Physical mount sets stay far above it.
+//!   and below it none worth reporting. Physical mount sets stay far above it. The grounded
+//!   powertrain impedance Z^p (`coupling::powertrain_impedance`, the dense and series routes)
+//!   applies the same bound to the pivots of its 6 × 6 LU against the largest entry of
+//!   K^p − ω² M^p.
 //! - [`NEGLIGIBLE_PIVOT`] is the dense (n × n or 6 + n) factorisations' test of a pivot against
 //!   the largest entry of the whole matrix: a coarser, unscaled test (mixed units), so it is
 //!   set at a few ulps and the callers also check their results for finiteness.
@@ -28,6 +31,11 @@
 //!   subnormals and far below any physical limit.
 //! - [`GIVENS_SAFE_RANGE`] keeps the batched QR iteration of ρ(D) on its one-square-root form of
 //!   the Givens rotation only where `|x|²·|r|²` cannot under- or overflow.
+//! - [`QR_DEFLATION`], [`QR_SWEEPS_PER_ORDER`] and [`QR_EXCEPTIONAL_SHIFT`] are the QR
+//!   iteration's own (LAPACK's zlahqr): a subdiagonal entry below an ulp of its neighbours is
+//!   zero, an iteration that has not converged after that many sweeps per order has failed,
+//!   and a stalled one gets an exceptional shift. The scalar eigenvalues (`linalg`) and the
+//!   batched ones of ρ (`solve::radius`) share them.
 //! - [`SERIES_DIVERGED`]: a Neumann partial sum whose increment grew this far past the first
 //!   term has diverged (and would soon overflow); the series stops and says so.
 //! - [`NEUMANN_TOLERANCE`] and [`NEUMANN_MAX_TERMS`] are the default stopping rule of the
@@ -59,6 +67,16 @@ pub const TINY_LIMIT2: f64 = 1e-250;
 
 /// `|x|²` above this and `|x|² + |y|²` below its inverse: the Givens rotation's short form is safe.
 pub const GIVENS_SAFE_RANGE: f64 = 1e-140;
+
+/// A subdiagonal entry this small relative to its two diagonal neighbours deflates the QR
+/// iteration (one ulp).
+pub const QR_DEFLATION: f64 = f64::EPSILON;
+
+/// Sweeps per order (times at least 10) after which the QR iteration has failed to converge.
+pub const QR_SWEEPS_PER_ORDER: usize = 30;
+
+/// The exceptional shift of a stalled QR iteration, in units of the last subdiagonal entry.
+pub const QR_EXCEPTIONAL_SHIFT: f64 = 0.75;
 
 /// A Neumann increment this many times the first term's size means the series diverged.
 pub const SERIES_DIVERGED: f64 = 1e100;

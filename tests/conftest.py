@@ -20,8 +20,8 @@ def pytest_report_header(config):
 
 @pytest.fixture(scope="module", autouse=True)
 def _one_blas_thread():
-    """Small dense problems in the tests: a multithreaded BLAS on busy shared cores was measured
-    10-100x slower than one thread. threadpoolctl is optional; without it nothing changes."""
+    """Small dense problems in the tests: a multithreaded BLAS on busy shared cores is far slower
+    than one thread for them. threadpoolctl is optional; without it nothing changes."""
     try:
         import threadpoolctl
     except ImportError:      # pragma: no cover

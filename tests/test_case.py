@@ -248,7 +248,7 @@ def test_cli_demo_beam_writes_everything(tmp_path):
         exact = data["exact_full_basis_outputs"]
     np.testing.assert_array_equal(f, example.frequencies)
     # ρ against the eigenvalues of the dense coupling matrix D. The demo ran in another process,
-    # which extracted the modes again with a multithreaded BLAS: round-off apart (2e-10 seen).
+    # which extracted the modes again with a multithreaded BLAS: round-off apart.
     model = example.model()
     for i in (0, 300, 700, 990):
         assert abs(rho[i] - np.abs(np.linalg.eigvals(model.coupling_matrix(f[i]).D)).max()) <= 1e-8 * rho[i]

@@ -44,7 +44,7 @@ for k in (1, 12):
 
 
 #: The CPU flags each path needs, and the name `simd_level()` gives it.
-PATHS = {"avx512": ({"avx512f", "avx512dq", "avx512vl"}, "avx512"),
+PATHS = {"avx512": ({"avx512f", "avx512dq", "avx512vl", "avx2", "fma"}, "avx512"),
          "avx2": ({"avx2", "fma"}, "avx2+fma"),
          "baseline": (set(), "baseline")}
 

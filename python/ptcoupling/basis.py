@@ -244,10 +244,9 @@ class ModalBasis:
 
         Notes
         -----
-        On the city-bus example (89 modes to 60 Hz, mounts and driver's seat), keeping 50 modes
-        by flexibility gave a median error of 19 % on the seat response against 20 % for the
-        50 lowest and a maximum error of 0.8 % of the peak, against 99 % by amplitude (which
-        dropped a suspension mode).
+        On the city-bus example (mounts and driver's seat), selecting by flexibility kept the
+        seat response's peaks far better than selecting by amplitude, which dropped a
+        suspension mode.
         """
         rows = self.rows(dofs, "dofs")
         if rows.size == 0:

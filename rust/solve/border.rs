@@ -38,7 +38,7 @@ thread_local! {
 }
 
 /// The modes near resonance of every lane into `border` (at most [`BORDER_MAX`] per lane, the
-/// same test as [`resonant_lanes`]), their Δ⁻¹ set to zero in `inv` so that H, u0 and the
+/// same test as `lane_chassis::resonant_lanes`), their Δ⁻¹ set to zero in `inv` so that H, u0 and the
 /// recovery of q leave them out; `false` (nothing changed) if some lane has more.
 #[inline(always)]
 pub(crate) fn border_modes(problem: &Problem, beta: &[f64], omega: &V, scale: &V, inv: &mut [Cv], border: &mut Border) -> bool {

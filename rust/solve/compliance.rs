@@ -1,5 +1,5 @@
-//! The batched exact solve in the mount-compliance form: the same solution as
-//! [`super::batched`]'s interface system, with fewer operations and no pivot search.
+//! The batched exact solve in the mount-compliance form: the same solution as the interface
+//! system of [`super::general`], with fewer operations and no pivot search.
 //!
 //! With f the forces of the mounts on the chassis (3Nm), `f_i = k_i (T_i Q − u_i)` and the
 //! chassis interface motion `u = H f + u0` (`H = Φ_a Δ⁻¹ Φ_aᵀ`, `u0 = Φ_a Δ⁻¹ g` from the chassis
@@ -11,8 +11,9 @@
 //! ```
 //!
 //! (the powertrain feels −Tᵀ f). A is factorised as L D Lᵀ without pivoting, Y = L⁻¹ [T | u0],
-//! so that `Tᵀ A⁻¹ T = Y_Tᵀ D⁻¹ Y_T` is a 6 × 6 product, then the 6 × 6 system is solved with
-//! partial pivoting and `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)`. For 3 mounts that is a 9 × 9 symmetric
+//! so that `Tᵀ A⁻¹ T = Y_Tᵀ D⁻¹ Y_T` is a 6 × 6 product, then the 6 × 6 system is solved (L D Lᵀ
+//! where its factors stay small, the per-lane pivoted LU otherwise) and
+//! `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)`. For 3 mounts that is a 9 × 9 symmetric
 //! factorisation (~120 complex multiply-adds) and a 6 × 6 one, against the 15 × 15 pivoted LU
 //! of the general form (~1 100 and a per-lane pivot search).
 //!
@@ -42,7 +43,7 @@ use crate::tolerances::COMPLIANCE_GROWTH_LIMIT;
 /// What [`solve_batch`] did with a batch.
 pub(crate) enum Outcome {
     /// Solved: the powertrain motion is in the lane workspace's `b`, the mount forces in its
-    /// `forces`, the bordered modes' q in [`Workspace::border`], for the write-back. The lanes
+    /// `forces`, the bordered modes' q in the compliance workspace's border, for the write-back. The lanes
     /// marked resonant (a mode near resonance) hold another lane's solution and must be solved
     /// by the scalar route.
     Solved { resonant: [bool; LANES] },
@@ -68,8 +69,8 @@ pub(crate) struct Workspace {
     compliance: Vec<[[Cv; 3]; 3]>,
     /// A and then its factors, lower triangle row-major (3Nm × 3Nm): L below the diagonal.
     factors: Vec<Cv>,
-    /// |A_ii|₁ before the factorisation, and |d_k|₁.
-    diagonal: Vec<V>,
+    /// COMPLIANCE_GROWTH_LIMIT |A_ii|₁ before the factorisation, and |d_k|₁.
+    limits: Vec<V>,
     pivot_size: Vec<V>,
     /// D⁻¹.
     inv_pivots: Vec<Cv>,
@@ -82,17 +83,15 @@ pub(crate) struct Workspace {
     inv_scale: Vec<V>,
 }
 
+/// Columns of Y: the 6 of T, then u0.
+const Y_COLUMNS: usize = 7;
+
 impl Workspace {
     /// The bordered unknowns of the batch just solved, if any.
     pub(crate) fn border(&self) -> Option<&Border> {
         (self.border.count > 0).then_some(&self.border)
     }
-}
 
-/// Columns of Y: the 6 of T, then u0.
-const Y_COLUMNS: usize = 7;
-
-impl Workspace {
     pub(crate) fn new(problem: &Problem, cases: usize) -> Self {
         let m = problem.n_interface();
         // Room for the bordered unknowns: A is (3Nm + BORDER_MAX)² at most.
@@ -101,13 +100,13 @@ impl Workspace {
             border: Border { q: vec![Cv::ZERO; BORDER_MAX * cases], ..Border::default() },
             compliance: vec![[[Cv::ZERO; 3]; 3]; problem.n_mounts()],
             factors: vec![Cv::ZERO; size * size],
-            diagonal: vec![[0.0; LANES]; size.max(6)],
+            limits: vec![[0.0; LANES]; size.max(6)],
             pivot_size: vec![[0.0; LANES]; size.max(6)],
             inv_pivots: vec![Cv::ZERO; size],
             y: vec![Cv::ZERO; size * Y_COLUMNS],
             system: vec![Cv::ZERO; 36],
             system_inv_pivots: vec![Cv::ZERO; 6],
-            // Two load cases at a time (the AVX-512 mount-force kernel interleaves them).
+            // Two load cases at a time (the mount-force kernel interleaves them).
             v: vec![Cv::ZERO; 2 * size],
             inv_scale: vec![[0.0; LANES]; 6],
         }
@@ -195,7 +194,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts).
-    if ldl_in_place(system, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.diagonal) {
+    if ldl_in_place(system, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.limits) {
         ldl_solve6(system, &cw.system_inv_pivots, b, cases);
     } else {
         // The factors overwrote P: formed again (rare; cheaper than a copy of every batch's).
@@ -324,7 +323,7 @@ fn factorise(problem: &Problem, h: &[Cv], ws: &mut Workspace) -> bool {
             }
         }
     }
-    ldl_in_place(a, size, m, &mut ws.inv_pivots, &mut ws.pivot_size, &mut ws.diagonal)
+    ldl_in_place(a, size, m, &mut ws.inv_pivots, &mut ws.pivot_size, &mut ws.limits)
 }
 
 dispatch_lanes!(
@@ -488,12 +487,10 @@ dispatch_lanes!(
     /// Every load case of `f = L⁻ᵀ D⁻¹ (Y_T Q − Y_u0)` (Q the columns of `b`, 6 × cases): rows
     /// below `m_forces` into `forces` (3Nm × cases), the bordered rows after them into `border`
     /// (slots × cases); `v` is 2m-long scratch (m the size of the system).
-    #[allow(clippy::too_many_arguments)]
-    fn mount_forces(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) -> () => mount_forces_with
+        fn mount_forces(y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) -> () => mount_forces_with
 );
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn mount_forces_with<S: Lanes>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
     assert!(y.len() >= m * Y_COLUMNS && l.len() >= m * m && inv_pivots.len() >= m && v.len() >= 2 * m);
     assert!(b.len() >= 6 * cases && forces.len() >= m_forces * cases && border.len() >= (m - m_forces) * cases);
@@ -509,7 +506,6 @@ fn mount_forces_with<S: Lanes>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: u
 /// Load cases `c0 .. c0 + NC` of [`mount_forces`], interleaved so that their independent chains
 /// hide each other's FMA latency (the substitution is a chain per case).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn mount_forces_cases<S: Lanes, const NC: usize>(s: S, y: &[Cv], l: &[Cv], inv_pivots: &[Cv], m: usize, m_forces: usize, with_u0: bool, b: &[Cv], cases: usize, c0: usize, v: &mut [Cv], forces: &mut [Cv], border: &mut [Cv]) {
     let q = load_columns::<S, NC>(s, b, cases, c0);
     for k in 0..m {
@@ -684,7 +680,7 @@ mod tests {
     /// pivot), one lane with a vanishing pivot, one whose factors grow past the limit. The
     /// factors are also checked against A itself (L D Lᵀ = A).
     #[test]
-    fn vector_ldl_matches_the_portable_factors_and_declines_the_same_lanes() {
+    fn vector_ldl_matches_the_reference_factors_and_declines_the_same_lanes() {
         use super::ldl_in_place_with;
         use crate::simd::for_each_lanes;
         use crate::solve::test_support::Lcg;
@@ -731,20 +727,20 @@ mod tests {
                 let ok_fast = ldl_in_place_with(lanes_impl, &mut fast, m, plain, &mut inv_f, &mut size_f, &mut diag_f);
                 assert_eq!(ok_fast, ok_plain, "m {m}, case {case}");
                 assert_eq!(ok_fast, broken.is_none(), "m {m}, case {case}: the broken lane must be declined");
-                if !ok_fast {
-                    return;
-                }
-                for l in 0..LANES {
-                    let at = |x: &Cv| C64::new(x.re[l], x.im[l]);
-                    let lower = |f: &[Cv], i: usize, k: usize| if i == k { C64::new(1.0, 0.0) } else { at(&f[i * m + k]) };
-                    for i in 0..m {
-                        for j in 0..=i {
-                            let (fi, pi) = (at(&fast[i * m + j]), at(&plain_a[i * m + j]));
-                            assert!((fi - pi).norm() <= 1e-13 * (1.0 + pi.norm()), "m {m}, lane {l}: factor ({i}, {j}) {fi} against {pi}");
-                            // (L D Lᵀ)_ij from the vector factors against the original A.
-                            let s: C64 = (0..=j).map(|k| lower(&fast, i, k) * lower(&fast, j, k) / at(&inv_f[k])).sum();
-                            let want = at(&a0[i * m + j]);
-                            assert!((s - want).norm() <= 1e-12 * (1.0 + want.norm()), "m {m}, lane {l}: (L D Lᵀ)({i}, {j}) {s} against {want}");
+                // Factors to compare only where the lanes were accepted.
+                if ok_fast {
+                    for l in 0..LANES {
+                        let at = |x: &Cv| C64::new(x.re[l], x.im[l]);
+                        let lower = |f: &[Cv], i: usize, k: usize| if i == k { C64::new(1.0, 0.0) } else { at(&f[i * m + k]) };
+                        for i in 0..m {
+                            for j in 0..=i {
+                                let (fi, pi) = (at(&fast[i * m + j]), at(&plain_a[i * m + j]));
+                                assert!((fi - pi).norm() <= 1e-13 * (1.0 + pi.norm()), "m {m}, lane {l}: factor ({i}, {j}) {fi} against {pi}");
+                                // (L D Lᵀ)_ij from the vector factors against the original A.
+                                let s: C64 = (0..=j).map(|k| lower(&fast, i, k) * lower(&fast, j, k) / at(&inv_f[k])).sum();
+                                let want = at(&a0[i * m + j]);
+                                assert!((s - want).norm() <= 1e-12 * (1.0 + want.norm()), "m {m}, lane {l}: (L D Lᵀ)({i}, {j}) {s} against {want}");
+                            }
                         }
                     }
                 }

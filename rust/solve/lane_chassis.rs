@@ -26,7 +26,7 @@ dispatch_lanes!(
 /// remainder (no work on the padding columns).
 #[inline(always)]
 fn mode_sums_with<S: Lanes>(s: S, w: &ModeProducts, inv: &[Cv], h: &mut [Cv]) {
-    const { assert!(S::SUM_BLOCK <= 12, "the blocks below go up to 12 columns") };
+    const { assert!(S::SUM_BLOCK >= 1 && S::SUM_BLOCK <= 12, "the blocks below have 1 to 12 columns") };
     let n = w.values.len() / w.stride.max(1);
     assert!(inv.len() >= n && h.len() >= w.count && w.values.len() == n * w.stride && w.count <= w.stride);
     if n == 0 {

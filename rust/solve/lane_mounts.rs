@@ -84,15 +84,15 @@ fn compliances_with<S: Lanes>(s: S, problem: &Problem, input: &SweepInput<'_>, i
         let mut kinv = [s.czero(); 6];
         let mut norm2 = zero;
         for d in 0..3 {
-            let (k, c, eta): (V, V, V) = match &varying {
+            let local = match &varying {
                 None => {
                     let p = &input.mount_properties[i];
-                    ([p.stiffness[d]; LANES], [p.damping[d]; LANES], [p.loss_factor; LANES])
+                    let (re, im) = mount::local_stiffness([p.stiffness[d]; LANES], [p.damping[d]; LANES], [p.loss_factor; LANES], *omega);
+                    Cv { re, im }
                 }
-                Some(props) => (lanes(|l| props[l].stiffness[d]), lanes(|l| props[l].damping[d]), lanes(|l| props[l].loss_factor)),
+                Some(props) => local_stiffness(props, omega, d),
             };
-            let (re, im) = mount::local_stiffness(k, c, eta, *omega);
-            let local = (s.load(&re), s.load(&im));
+            let local = s.cload(&local);
             let size2 = s.add(s.mul(local.0, local.0), s.mul(local.1, local.1));
             valid &= s.lt(zero, size2) & s.lt(size2, infinity);
             // The axes are orthonormal: ‖k_i‖_F² = Σ_d |k_d|².

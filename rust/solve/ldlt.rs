@@ -140,7 +140,7 @@ fn factor_panel(mut a: MatMut<'_, C64>, c0: usize, c1: usize) -> bool {
 fn subtract_combination(y: &mut [C64], x: &[&[C64]], u: &[C64]) {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::avx512() {
-        // SAFETY: avx512() checked the CPU; every x_k has at least y.len() entries.
+        // SAFETY: avx512() checked the CPU.
         return unsafe { subtract_combination_avx512(y, x, u) };
     }
     const ROWS: usize = 8;

@@ -1,18 +1,19 @@
-//! Per-frequency solvers of the coupled problem.
+//! Per-frequency solvers of the coupled problem (`docs/architecture.md` has the map).
 //!
-//! - [`batched`]: the exact solution by elimination through the 3·Nm interface DOFs (β
-//!   diagonal), eight frequencies at a time, one per SIMD lane;
-//! - [`compliance`]: the same solution in the mount-compliance form `(K⁻¹ + H) f = T Q − u0`,
-//!   symmetric and unpivoted, tried first by [`batched`] (which keeps the general form for the
-//!   batches it declines);
-//! - [`interface`]: the same elimination one frequency at a time, keeping modes near resonance
-//!   as unknowns (the batched kernel hands such frequencies to it);
+//! - [`batched`]: the driver of the exact solution by elimination through the 3·Nm interface
+//!   DOFs (β diagonal), eight frequencies at a time, one per SIMD lane: the [`compliance`] form
+//!   `(K⁻¹ + H) f = T Q − u0` first (symmetric, unpivoted), the [`general`] form for the batches
+//!   it declines, [`writeback`] for q, the outputs and the rows; the lane types, buffers and
+//!   kernels they share are in [`lanes`], [`workspace`], [`lane_lu`], [`lane_mounts`],
+//!   [`lane_chassis`] and [`border`] (the modes near resonance kept as unknowns);
+//! - [`scalar`]: the same elimination one frequency at a time, keeping modes near resonance
+//!   as unknowns (the batched route hands it what it cannot batch);
 //! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full), through
 //!   [`ldlt`]'s unpivoted `L D Lᵀ` of the complex symmetric system where it holds;
 //! - [`series`]: the coupling-matrix approximations — Neumann series (eq. 33), second order
 //!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D) one frequency at a time, through the chassis
 //!   impedance of [`chassis`];
-//! - [`radius`]: ρ(D) for eight frequencies at a time through the interface receptance (β diagonal).
+//! - [`radius`]: ρ(D), which routes each chunk (batched for a diagonal β, else [`series`]).
 
 pub mod batched;
 pub(crate) mod border;

@@ -52,7 +52,7 @@ use crate::solve::lane_chassis::{pair_sums, resonant_lanes};
 use crate::solve::lane_lu::lu_solve;
 use crate::solve::lane_mounts::{mount_blocks, LaneMounts};
 use crate::solve::lanes::{lanes, Cv, LANES, V};
-use crate::tolerances::GIVENS_SAFE_RANGE;
+use crate::tolerances::{GIVENS_SAFE_RANGE, QR_DEFLATION, QR_EXCEPTIONAL_SHIFT, QR_SWEEPS_PER_ORDER};
 use crate::solve::scalar;
 
 /// Buffers reused across the batches of a chunk.
@@ -85,20 +85,17 @@ thread_local! {
 /// ρ(D) at frequencies `start .. start + out.len()` of the sweep into `out`, by the route the
 /// module doc gives.
 pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
-    match problem.damping {
-        ModalDamping::Diagonal(_) => batched_chunk(problem, input, start, out),
+    match &problem.damping {
+        ModalDamping::Diagonal(beta) => batched_chunk(problem, beta, input, start, out),
         ModalDamping::Full(_) => crate::solve::series::spectral_radius_chunk(problem, input, start, out),
     }
 }
 
-dispatch!(fn batched_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> => chunk_body);
+dispatch!(fn batched_chunk(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> => chunk_body);
 
 /// The batched route at frequencies `start .. start + out.len()` into `out`.
 #[inline(always)]
-fn chunk_body(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
-    let ModalDamping::Diagonal(beta) = &problem.damping else {
-        return Err(crate::error::invalid("the batched spectral radius needs a diagonal modal damping matrix"));
-    };
+fn chunk_body(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
     let (n, m) = (problem.n_modes(), problem.n_interface());
     let size = 6 + m;
     let mut ws = Workspace {
@@ -343,7 +340,7 @@ fn negligible<const N: usize>(h: &[[Cv; N]; N], k: usize) -> [bool; LANES] {
     // The matrices are scaled to a unit largest entry: 1 stands in for a zero neighbourhood.
     std::array::from_fn(|l| {
         let s = a[l] + b[l];
-        sub[l] <= f64::EPSILON * if s == 0.0 { 1.0 } else { s }
+        sub[l] <= QR_DEFLATION * if s == 0.0 { 1.0 } else { s }
     })
 }
 
@@ -417,12 +414,12 @@ fn lane_spectral_radius<const N: usize>(h: &mut [[Cv; N]; N]) -> Option<V> {
             continue;
         }
         its += 1;
-        if its > 30 * N.max(10) || h[hi][hi - 1].norm1().iter().any(|v| v.is_nan()) {
+        if its > QR_SWEEPS_PER_ORDER * N.max(10) || h[hi][hi - 1].norm1().iter().any(|v| v.is_nan()) {
             return None;
         }
         let t = h[hi][hi];
         let shift = if its % 10 == 0 {
-            Cv { re: lanes(|l| t.re[l] + 0.75 * h[hi][hi - 1].re[l].abs()), im: t.im }
+            Cv { re: lanes(|l| t.re[l] + QR_EXCEPTIONAL_SHIFT * h[hi][hi - 1].re[l].abs()), im: t.im }
         } else {
             // The eigenvalue of the trailing 2×2 nearer h[hi][hi] (zlahqr's formula).
             let u = csqrt(h[hi - 1][hi]).mul(csqrt(h[hi][hi - 1]));

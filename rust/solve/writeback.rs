@@ -49,21 +49,19 @@ pub(crate) fn finish_batch(problem: &Problem, chunk: &mut ChunkOut<'_>, first: u
             add_border_outputs(problem, border, cases, outputs);
         }
     } else if fused_modal {
-        {
-            let rows = &mut chunk.modal[first * n..(first + count) * n];
-            modal_check = recover_modal(problem, forces, (n_loads > 0).then_some(&ws.g[..]), &ws.inv, outputs, rows, count);
-            if let Some(border) = border {
-                // One load case: q of the bordered modes into their rows (the kernel wrote 0).
-                for (modes, q) in border.modes[..border.count].iter().zip(&border.q) {
-                    for l in 0..count {
-                        if modes[l] != usize::MAX {
-                            rows[l * n + modes[l]] = q.lane(l);
-                            modal_check[l] += q.re[l] + q.im[l];
-                        }
+        let rows = &mut chunk.modal[first * n..(first + count) * n];
+        modal_check = recover_modal(problem, forces, (n_loads > 0).then_some(&ws.g[..]), &ws.inv, outputs, rows, count);
+        if let Some(border) = border {
+            // One load case: q of the bordered modes into their rows (the kernel wrote 0).
+            for (modes, q) in border.modes[..border.count].iter().zip(&border.q) {
+                for l in 0..count {
+                    if modes[l] != usize::MAX {
+                        rows[l * n + modes[l]] = q.lane(l);
+                        modal_check[l] += q.re[l] + q.im[l];
                     }
                 }
-                add_border_outputs(problem, border, cases, outputs);
             }
+            add_border_outputs(problem, border, cases, outputs);
         }
     } else {
         // q = Δ⁻¹ (g + Φ_aᵀ(−f)), then the outputs Φ_o q.
@@ -157,8 +155,13 @@ fn scatter_lanes_with<S: Lanes>(s: S, src: &[Cv], dst: &mut [C64], first: usize,
     let blocks = width / 4;
     for blk in 0..blocks {
         let v = &src[4 * blk..4 * blk + 4];
-        // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im.
-        let r = std::array::from_fn(|x| s.load(if x % 2 == 0 { &v[x / 2].re } else { &v[x / 2].im }));
+        // r[2j] = Re of value j over the 8 lanes, r[2j+1] = Im (explicit loop, not from_fn: its
+        // closures may be left out of line, without the target features).
+        let mut r = [s.splat(0.0); 8];
+        for (j, value) in v.iter().enumerate() {
+            r[2 * j] = s.load(&value.re);
+            r[2 * j + 1] = s.load(&value.im);
+        }
         s.store_transposed4(r, rows, width, 4 * blk, count);
     }
     for l in 0..count {
@@ -176,14 +179,12 @@ dispatch_lanes!(
     /// `outputs` (k values): [`Lanes::MODAL_BLOCK`] modes at a time with the sums in registers,
     /// so q never goes through the workspace. Returns Σ (Re q + Im q) per lane, for the
     /// finiteness check.
-    #[allow(clippy::too_many_arguments)]
-    fn recover_modal(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V => recover_modal_with
+        fn recover_modal(problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V => recover_modal_with
 );
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn recover_modal_with<S: Lanes>(s: S, problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize) -> V {
-    const { assert!(S::MODAL_BLOCK <= 8, "the blocks below go up to 8 modes") };
+    const { assert!(S::MODAL_BLOCK >= 1 && S::MODAL_BLOCK <= 8, "the blocks below have 1 to 8 modes") };
     let (n, m, k_out) = (problem.n_modes(), problem.n_interface(), problem.n_outputs());
     assert!(forces.len() >= m && inv.len() >= n && outputs.len() >= k_out && count <= LANES && rows.len() >= count * n);
     assert!(g.is_none_or(|g| g.len() >= n) && problem.phi_attach_rows.len() >= m * n && problem.phi_output_rows.len() >= k_out * n);
@@ -212,7 +213,6 @@ fn recover_modal_with<S: Lanes>(s: S, problem: &Problem, forces: &[Cv], g: Optio
 
 /// Modes `k0 .. k0 + WIDTH` of [`recover_modal`] (bounds checked there).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn modal_block<S: Lanes, const WIDTH: usize>(s: S, problem: &Problem, forces: &[Cv], g: Option<&[Cv]>, inv: &[Cv], outputs: &mut [Cv], rows: &mut [C64], count: usize, k0: usize) -> S::R {
     let (n, m) = (problem.n_modes(), problem.n_interface());
     let zero = s.splat(0.0);

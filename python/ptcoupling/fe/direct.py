@@ -23,7 +23,10 @@ from .frame import COMPONENTS, Frame
 
 
 def transfer_matrix(offset: np.ndarray) -> np.ndarray:
-    """``T_i`` (3, 6) of eq. 9: CG motion to the translation of a point at ``offset`` = p − G."""
+    """``T_i`` (3, 6) of eq. 9: CG motion to the translation of a point at ``offset`` = p − G.
+
+    Written here on purpose, apart from the core's: the direct physical solution is the
+    independent reference the coupled solution is checked against."""
     x, y, z = offset
     return np.array([[1, 0, 0, 0, z, -y],
                      [0, 1, 0, -z, 0, x],

@@ -98,8 +98,8 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
                              f"({8 * nf * nf / 2**30:.1f} GiB per matrix); ask for fewer modes (count < {nf - 1})")
         bar.stage(f"{frame.n_dofs} DOF ({nf} free), {'dense' if dense else 'shift-invert Lanczos'}")
         if dense:
-            # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²):
-            # measured 10x smaller errors of the coupled solution than the unscaled problem.
+            # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²),
+            # which makes the coupled solution's errors much smaller than the unscaled problem's.
             lam, vec = _dense_modes(kf, mf, dm)
         else:
             lam, vec = _lanczos(kf, mf, count, max_frequency, bar)
@@ -111,7 +111,7 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         k_norm = spla.norm(kf, 1)
         m_norm = spla.norm(mf, 1)
         # A rigid-body eigenvalue is round-off of the mode's own stiffness scale |φ|ᵀ|K||φ|
-        # (measured <= 3e-15 of it; elastic modes >= 6e-9), not of a global ‖K‖/‖M‖ which
+        # (a few ulps of it, elastic modes many orders more), not of a global ‖K‖/‖M‖ which
         # would zero the first elastic modes of a slender or finely meshed frame.
         tol = 1e3 * np.finfo(float).eps * np.einsum("ik,ik->k", np.abs(vec), abs(kf) @ np.abs(vec))
         if (lam < -tol).any():
@@ -163,8 +163,8 @@ def _dense_modes(kf: sp.csc_matrix, mf: sp.csc_matrix, dm: np.ndarray) -> "tuple
             raise InputError("frame: the DOFs without mass are not held by any stiffness (a mechanism)") from None
         k_dense = k_dense[np.ix_(has_mass, has_mass)] + k_dense[np.ix_(has_mass, slave)] @ recover
         m_dense = m_dense[np.ix_(has_mass, has_mass)]
-    # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²):
-    # measured 10x smaller errors of the coupled solution than the unscaled problem.
+    # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²), which
+    # makes the coupled solution's errors much smaller than the unscaled problem's.
     scale = 1.0 / np.sqrt(dm[has_mass])
     ks = k_dense * scale[:, None] * scale[None, :]
     ms = m_dense * scale[:, None] * scale[None, :]
