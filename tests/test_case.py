@@ -362,3 +362,21 @@ def test_csv_header_cells_are_not_formulas(folder):
     with open(folder / "out" / "mount_forces.csv", newline="", encoding="utf-8") as fh:
         header = next(csv_module.reader(fh))
     assert header[1] == "'@mount | Fx | |F| (N)"
+
+
+def test_case_file_with_a_byte_order_mark_reads_as_without(folder):
+    """A UTF-8 byte-order mark (as some editors write) is not part of the TOML."""
+    plain, marked = folder / "plain.toml", folder / "marked.toml"
+    plain.write_text(GOOD, encoding="utf-8")
+    marked.write_bytes(b"\xef\xbb\xbf" + GOOD.encode("utf-8"))
+    assert read_case(marked).title == read_case(plain).title
+    assert read_case(marked).frequencies.tolist() == read_case(plain).frequencies.tolist()
+    assert read_case(marked).outputs == read_case(plain).outputs
+
+
+def test_csv_cells_starting_with_tab_or_cr_are_quoted():
+    """TAB and CR lead a formula too in some spreadsheets (OWASP's list): quoted like '='."""
+    from ptcoupling.study import _csv_text
+    for lead in ("=", "+", "-", "@", "\t", "\r"):
+        assert _csv_text(lead + "SUM(A1)") == "'" + lead + "SUM(A1)"
+    assert _csv_text("seat z") == "seat z"

@@ -237,6 +237,13 @@ def test_basis_row_absent_raises_valueerror(node, component):
         b.row(node, component)
 
 
+@pytest.mark.parametrize("node,component", [(1.7, 3.9), (1, 3.0), (2.0, 1), (True, 1), ("1", 3)])
+def test_basis_row_refuses_what_is_not_an_integer(node, component):
+    """Non-integral ids or components are refused, not truncated to another DOF."""
+    with pytest.raises(ptc.InputError, match="integer"):
+        make_basis().row(node, component)
+
+
 def test_basis_row_dofs_absent_raises_valueerror():
     db = dofs_basis()
     with pytest.raises(ValueError):

@@ -147,8 +147,8 @@ class ModalBasis:
         return np.diag(self._beta_diag) if self._beta_full is None else self._beta_full.copy()
 
     def row(self, node: int, component: int, name: str = "node") -> int:
-        """Row of Φ holding (node, component 1..6); :class:`InputError` if absent."""
-        node, component = int(node), int(component)
+        """Row of Φ holding (node, component 1..6); :class:`InputError` if absent or not integers."""
+        node, component = integer(node, f"{name} id"), integer(component, f"{name} component")
         if not 1 <= component <= 6:
             raise InputError(f"{name}: component must be 1..6 (T1 T2 T3 R1 R2 R3), got {component}")
         if self._node_index is not None:

@@ -409,7 +409,8 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
     if text is None:
         if not path.is_file():
             raise CaseError(f"case file: {str(path)!r} does not exist or is not a file")
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: a byte-order mark (as some Windows editors write) is not part of the TOML.
+        text = path.read_text(encoding="utf-8-sig")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

@@ -314,8 +314,9 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
 
 
 def _csv_text(text: str) -> str:
-    """A header cell from user text: a leading = + - @ would make a spreadsheet evaluate it."""
-    return "'" + text if text[:1] in ("=", "+", "-", "@") else text
+    """A header cell from user text: a leading = + - @, TAB or CR would make a spreadsheet
+    evaluate it (the characters OWASP lists for CSV injection)."""
+    return "'" + text if text[:1] in ("=", "+", "-", "@", "\t", "\r") else text
 
 
 def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
