@@ -380,3 +380,13 @@ def test_csv_cells_starting_with_tab_or_cr_are_quoted():
     for lead in ("=", "+", "-", "@", "\t", "\r"):
         assert _csv_text(lead + "SUM(A1)") == "'" + lead + "SUM(A1)"
     assert _csv_text("seat z") == "seat z"
+
+
+def test_cli_refuses_an_empty_output_folder(folder):
+    """`-o ''` would write into the current folder: refused, exit status 2, nothing written."""
+    (folder / "case.toml").write_text(GOOD)
+    before = sorted(p.name for p in folder.iterdir())
+    proc = run_cli("run", str(folder / "case.toml"), "-o", "", cwd=folder)
+    assert proc.returncode == 2
+    assert "--output" in proc.stderr and "empty" in proc.stderr
+    assert sorted(p.name for p in folder.iterdir()) == before

@@ -716,3 +716,11 @@ def test_undamped_resonance_coupling_matrix():
     # next to it everything is fine
     cm = model.coupling_matrix(12.0)
     assert all_finite(cm.D)
+
+
+@pytest.mark.parametrize("value", ["bogus", "AVX2", "avx-512"])
+def test_unknown_simd_request_is_refused(monkeypatch, value):
+    """A PTCOUPLING_SIMD the core does not understand is named, not silently ignored."""
+    monkeypatch.setenv("PTCOUPLING_SIMD", value)
+    with pytest.raises(ptc.InputError, match="PTCOUPLING_SIMD"):
+        ptc.CoupledModel(make_powertrain(), make_mounts(), make_basis())

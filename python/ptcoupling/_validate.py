@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numbers
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any, List, Optional, Tuple
 
@@ -65,6 +66,18 @@ def real_scalar(value: Any, name: str, *, positive: bool = False, nonnegative: b
     if nonnegative and v < 0:
         raise InputError(f"{name}: expected a value >= 0{_unit(unit)}, got {v:g}")
     return v
+
+
+#: The values of ``PTCOUPLING_SIMD`` the core understands (unset or empty: the CPU's best).
+SIMD_LEVELS = ("avx512", "avx2", "baseline")
+
+
+def simd_request() -> None:
+    """Refuse a ``PTCOUPLING_SIMD`` the core would not understand (it would run the CPU's best
+    level without a word, which is not what the user asked for)."""
+    value = os.environ.get("PTCOUPLING_SIMD")
+    if value not in (None, "") and value not in SIMD_LEVELS:
+        raise InputError(f"PTCOUPLING_SIMD: expected one of {', '.join(SIMD_LEVELS)} (or unset), got {value!r}")
 
 
 def integer(value: Any, name: str) -> int:

@@ -27,6 +27,13 @@ from ._native import InputError
 DEMOS = ("city_bus", "beam_validation")
 
 
+def _folder(text: str) -> Path:
+    """An output folder: an empty name would mean the current folder, which is never meant."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder name, got an empty string")
+    return Path(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ptcoupling", description="Powertrain-chassis coupling by the coupling-matrix "
                                 "method: case files, the city-bus demo, modal basis files.")
@@ -36,12 +43,12 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a TOML case file", description="Run a TOML case file (see "
                          "`python -c 'import ptcoupling.case; help(ptcoupling.case)'` for its fields).")
     run.add_argument("case", type=Path, help="the case file (.toml)")
-    run.add_argument("-o", "--output", type=Path, default=Path("out"), help="output folder (default: out/)")
+    run.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
     run.add_argument("--no-plots", action="store_true", help="skip the figures and report.html")
 
     demo = sub.add_parser("demo", help="run a built-in example end to end (default: the city bus)")
-    demo.add_argument("-o", "--output", type=Path, default=Path("out"), help="output folder (default: out/)")
+    demo.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
     demo.add_argument("--example", choices=DEMOS, default="city_bus", help="which example (default: city_bus)")
     demo.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
     demo.add_argument("--print-case", action="store_true", help="print the demo's case file and exit")

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import _native
 from ._native import InputError
-from ._validate import chassis_loads, complex_array, dof_label, frequencies as _frequencies, integer
+from ._validate import chassis_loads, complex_array, dof_label, frequencies as _frequencies, integer, simd_request
 from ._validate import powertrain_load as powertrain_load_array
 from .basis import ModalBasis
 from .mount import Mount, mount_list
@@ -59,6 +59,7 @@ class CoupledModel:
     """
 
     def __init__(self, powertrain: Powertrain, mounts: Sequence[Mount], chassis: ModalBasis) -> None:
+        simd_request()
         if not isinstance(powertrain, Powertrain):
             raise InputError(f"powertrain: expected a ptcoupling.Powertrain, got {type(powertrain).__name__}")
         if not isinstance(chassis, ModalBasis):
