@@ -301,3 +301,26 @@ def test_non_finite_members_refused(tmp_path, beam):
     _edit_npz(path, mount_axes=np.full((4, 3, 3), np.nan))
     with pytest.raises(InputError, match="path: .*'mount_axes'"):
         load_response(path)
+
+
+def test_a_failed_save_leaves_the_previous_file_intact(tmp_path, monkeypatch):
+    """A save that fails half-way (a full disk, here a writer that dies after some bytes) leaves
+    the good file already there readable and unchanged, and no temporary file behind."""
+    import ptcoupling.io.native as native
+    path = tmp_path / "basis.npz"
+    good = ptc.ModalBasis(np.eye(12)[:, :3], [1.0, 2.0, 3.0], damping=0.02)
+    good.save(path)
+
+    def dying_savez(handle, **members):
+        handle.write(b"PK\x03\x04 half a zip")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(native.np, "savez", dying_savez)
+    other = ptc.ModalBasis(2 * np.eye(12)[:, :3], [4.0, 5.0, 6.0], damping=0.02)
+    with pytest.raises(OSError, match="No space left"):
+        other.save(path)
+    monkeypatch.undo()
+    back = ptc.ModalBasis.load(path)
+    np.testing.assert_array_equal(back.shapes, good.shapes)
+    np.testing.assert_array_equal(back.frequencies, good.frequencies)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["basis.npz"]

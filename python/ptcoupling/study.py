@@ -26,6 +26,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from . import _progress
+from ._files import replaced_atomically
 from ._native import InputError, SingularSystemError
 from .basis import ModalBasis
 from .case import Case, CaseError
@@ -336,7 +337,8 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
         path = out / "responses" / f"{slug}.npz"
         r.save(path)
         result.files[f"response {key}"] = path
-    np.savez(out / "results.npz", **arrays)
+    with replaced_atomically(out / "results.npz") as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **arrays)
     result.files["results"] = out / "results.npz"
 
     labels = result.responses[result.reference].output_labels

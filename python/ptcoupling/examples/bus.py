@@ -9,13 +9,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .._files import replaced_atomically
 from .._native import InputError
 from .._progress import Progress, enabled
 from .._validate import real_scalar
@@ -394,23 +394,12 @@ _CACHE_KEYS = ("format", "shapes", "frequencies", "damping_matrix", "node_ids", 
 
 
 def _save(path: Path, basis: ModalBasis) -> None:
-    """Write the basis atomically: a temporary file in the same folder, then os.replace."""
+    """Write the basis atomically (a temporary file in the same folder, then os.replace)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, format=np.int64(CACHE_FORMAT), shapes=basis.shapes, frequencies=basis.frequencies,
-                     damping_matrix=basis.modal_damping_matrix(), node_ids=basis.node_ids,
-                     coordinates=basis.coordinates, residuals=basis.residuals)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with replaced_atomically(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, format=np.int64(CACHE_FORMAT), shapes=basis.shapes, frequencies=basis.frequencies,
+                 damping_matrix=basis.modal_damping_matrix(), node_ids=basis.node_ids,
+                 coordinates=basis.coordinates, residuals=basis.residuals)
 
 
 def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:

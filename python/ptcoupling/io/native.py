@@ -31,6 +31,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
+from .._files import replaced_atomically
 from .._native import InputError
 
 #: Format names and the version written (files of a higher version are refused).
@@ -81,11 +82,11 @@ def _write(path: str, kind: str, fmt: str, meta: Dict[str, Any], arrays: Dict[st
     if kind == "npz":
         members = {name: np.asarray(a) for name, a in arrays.items()}
         members[_META_KEY] = np.array(text)          # a unicode array, not an object array
-        with open(path, "wb") as fh:
+        with replaced_atomically(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, **members)
         return
     h5py = _h5py()
-    with h5py.File(path, "w") as fh:
+    with replaced_atomically(path) as tmp, h5py.File(tmp, "w") as fh:
         fh.attrs["format"] = fmt
         fh.attrs["version"] = VERSION
         fh.attrs["meta"] = text

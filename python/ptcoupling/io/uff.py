@@ -27,6 +27,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .._files import replaced_atomically
 from .._native import InputError
 from .._validate import integer, integer_array
 
@@ -603,7 +604,7 @@ def write_uff_response(response: Any, path: Any, quantity: str = "displacement",
                                    for j in range(0, values.size, 3))
                 chunks.append(body.encode("ascii"))
             chunks.append(b"%6i\n" % -1)
-    with open(text, "wb") as fh:
+    with replaced_atomically(text) as tmp, open(tmp, "wb") as fh:
         fh.write(b"".join(chunks))
 
 
