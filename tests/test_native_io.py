@@ -324,3 +324,20 @@ def test_a_failed_save_leaves_the_previous_file_intact(tmp_path, monkeypatch):
     np.testing.assert_array_equal(back.shapes, good.shapes)
     np.testing.assert_array_equal(back.frequencies, good.frequencies)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["basis.npz"]
+
+
+@pytest.mark.parametrize("component", [0, 7, 9, -1])
+def test_response_file_with_an_impossible_output_component_is_refused(tmp_path, beam, component):
+    """An output label whose component is not 1..6 (a hand-edited or foreign file) names the
+    member instead of loading a response whose labels no basis can hold."""
+    r = beam.frequency_response([5.0, 10.0])
+    labels = np.asarray(r.output_labels, dtype=np.int64)
+    path = tmp_path / "r.npz"
+    save_response(r, path)
+    bad = labels.copy()
+    bad[-1, 1] = component
+    _edit_npz(path, output_labels=bad)
+    with pytest.raises(InputError, match="output_labels.*component"):
+        load_response(path)
+    _edit_npz(path, output_labels=labels)
+    assert load_response(path).output_labels == [tuple(map(int, x)) for x in labels]
