@@ -5,6 +5,7 @@ expected. The whole path TOML -> model -> results.npz is checked against the ful
 solution (fe.direct_response) on the full modal basis, where the modal solution is exact.
 """
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -390,3 +391,23 @@ def test_cli_refuses_an_empty_output_folder(folder):
     assert proc.returncode == 2
     assert "--output" in proc.stderr and "empty" in proc.stderr
     assert sorted(p.name for p in folder.iterdir()) == before
+
+
+def test_paths_that_are_folders_or_devices_are_named_as_such(folder):
+    """A folder or a device where a file is expected is not reported as missing."""
+    sub = folder / "a_folder.toml"
+    sub.mkdir()
+    with pytest.raises(CaseError, match="is a folder, not a file"):
+        read_case(sub)
+    with pytest.raises(CaseError, match="does not exist"):
+        read_case(folder / "absent.toml")
+    if os.path.exists("/dev/null"):
+        with pytest.raises(CaseError, match="is not a regular file"):
+            read_case("/dev/null")
+    other = folder / "other"
+    (other / "basis.npz").mkdir(parents=True)
+    (other / "case.toml").write_text(GOOD)
+    with pytest.raises(CaseError, match="chassis.source: .*is a folder, not a file"):
+        read_case(other / "case.toml")
+    proc = run_cli("info", str(other / "basis.npz"))
+    assert proc.returncode == 2 and "is a folder, not a file" in proc.stderr

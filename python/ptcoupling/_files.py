@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from typing import Any, Iterator
+from typing import Any, Iterator, Optional
 
 
 @contextlib.contextmanager
@@ -37,3 +37,16 @@ def replaced_atomically(path: Any) -> Iterator[str]:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def file_problem(path: Any) -> Optional[str]:
+    """Why ``path`` cannot be read as a file: None for a regular file, else "does not exist",
+    "is a folder, not a file" or "is not a regular file" (a device, a pipe, a socket)."""
+    p = os.fspath(path)
+    if os.path.isfile(p):
+        return None
+    if os.path.isdir(p):
+        return "is a folder, not a file"
+    if os.path.exists(p):
+        return "is not a regular file"
+    return "does not exist"

@@ -64,6 +64,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ._files import file_problem
 from ._native import InputError
 from .mount import Mount
 from .powertrain import Powertrain
@@ -407,8 +408,9 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
     """
     path = Path(source)
     if text is None:
-        if not path.is_file():
-            raise CaseError(f"case file: {str(path)!r} does not exist or is not a file")
+        problem = file_problem(path)
+        if problem:
+            raise CaseError(f"case file: {str(path)!r} {problem}")
         # utf-8-sig: a byte-order mark (as some Windows editors write) is not part of the TOML.
         text = path.read_text(encoding="utf-8-sig")
     try:
@@ -432,8 +434,9 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
         if file.suffix.lower() not in BASIS_SUFFIXES:
             raise CaseError(f"chassis.source: expected a modal basis file ({', '.join(BASIS_SUFFIXES)}) or "
                             f"'example:<name>', got {src!r}")
-        if not file.is_file():
-            raise CaseError(f"chassis.source: file {str(file)!r} does not exist")
+        problem = file_problem(file)
+        if problem:
+            raise CaseError(f"chassis.source: file {str(file)!r} {problem}")
         src = str(file)
     case = Case(title=title, source=src, path=path if path.suffix else None)
     case.subcase = chassis.integer("subcase", minimum=1)

@@ -22,6 +22,7 @@ from typing import List, Optional
 import numpy as np
 
 from . import __version__
+from ._files import file_problem
 from ._native import InputError
 
 DEMOS = ("city_bus", "beam_validation")
@@ -102,8 +103,9 @@ def _run(case, output: Path, quiet: bool, plots: bool = True) -> int:
 
 def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
     from .basis import ModalBasis
-    if not path.is_file():
-        raise InputError(f"file: {str(path)!r} does not exist")
+    problem = file_problem(path)
+    if problem:
+        raise InputError(f"file: {str(path)!r} {problem}")
     suffix = path.suffix.lower()
     if suffix != ".op2" and (subcase is not None or scale is not None):
         raise InputError(f"--{'subcase' if subcase is not None else 'scale'}: only for OP2 files, not {path.name!r}")
