@@ -724,3 +724,17 @@ def test_unknown_simd_request_is_refused(monkeypatch, value):
     monkeypatch.setenv("PTCOUPLING_SIMD", value)
     with pytest.raises(ptc.InputError, match="PTCOUPLING_SIMD"):
         ptc.CoupledModel(make_powertrain(), make_mounts(), make_basis())
+
+
+@pytest.mark.parametrize("bad, message", [(["1", "2"], "text"), (np.array(["1.0", "2.0"]), "text"),
+                                          ([1.0, "2"], "text"),
+                                          (np.ma.masked_array([1.0, 2.0], mask=[False, True]), "masked")])
+def test_numeric_strings_and_masked_entries_are_not_numbers(bad, message):
+    """Text that looks like numbers, and masked entries (whose hidden values a conversion would
+    use), are refused where numbers are expected."""
+    model = ptc.CoupledModel(make_powertrain(), make_mounts(), make_basis())
+    with pytest.raises(ptc.InputError, match=f"frequencies: .*{message}"):
+        model.frequency_response(bad, powertrain_load=[1, 0, 0, 0, 0, 0])
+    with pytest.raises(ptc.InputError, match=f"powertrain_load.*{message}"):
+        model.frequency_response([1.0, 2.0], powertrain_load=np.ma.masked_array([1.0] * 6, mask=[0, 1, 0, 0, 0, 0])
+                                 if message == "masked" else ["1", 0, 0, 0, 0, 0])

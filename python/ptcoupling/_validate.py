@@ -18,11 +18,31 @@ def _shape_text(shape: Shape) -> str:
     return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
 
 
+def _numeric(value: Any, name: str, what: str) -> Any:
+    """``value`` unless it holds text (numeric strings are not numbers) or masked entries (their
+    mask would be dropped by the conversion and the hidden values used)."""
+    if np.ma.isMaskedArray(value):
+        if np.ma.getmaskarray(value).any():
+            raise InputError(f"{name}: expected {what}, got a masked array with masked entries")
+        value = np.ma.getdata(value)
+    if isinstance(value, np.ndarray):
+        raw = value
+    else:
+        try:
+            raw = np.asarray(value)
+        except (TypeError, ValueError, OverflowError):
+            return value          # the conversion below says what is wrong
+    if raw.dtype.kind in "USV" or (raw.dtype.kind == "O" and any(isinstance(x, (str, bytes)) for x in raw.flat)):
+        raise InputError(f"{name}: expected {what}, got text")
+    return value
+
+
 def real_array(value: Any, name: str, shape: Optional[Shape] = None, *, nonnegative: bool = False,
                unit: str = "") -> np.ndarray:
     """``value`` as a finite float64 array (no copy when it already is one) of ``shape``."""
     if isinstance(value, (str, bytes)) or value is None:
         raise InputError(f"{name}: expected a real array{_unit(unit)}, got {type(value).__name__}")
+    value = _numeric(value, name, f"a real array{_unit(unit)}")
     try:
         if np.iscomplexobj(value):
             raise InputError(f"{name}: expected real values{_unit(unit)}, got a complex array")
@@ -44,6 +64,7 @@ def complex_array(value: Any, name: str, shape: Optional[Shape] = None, unit: st
     """``value`` as a finite complex128 array of ``shape``."""
     if isinstance(value, (str, bytes)) or value is None:
         raise InputError(f"{name}: expected a numeric array{_unit(unit)}, got {type(value).__name__}")
+    value = _numeric(value, name, f"a numeric array{_unit(unit)}")
     try:
         arr = np.asarray(value, dtype=np.complex128)
     except (TypeError, ValueError, OverflowError) as exc:
