@@ -738,3 +738,17 @@ def test_numeric_strings_and_masked_entries_are_not_numbers(bad, message):
     with pytest.raises(ptc.InputError, match=f"powertrain_load.*{message}"):
         model.frequency_response([1.0, 2.0], powertrain_load=np.ma.masked_array([1.0] * 6, mask=[0, 1, 0, 0, 0, 0])
                                  if message == "masked" else ["1", 0, 0, 0, 0, 0])
+
+
+def test_results_do_not_follow_a_reused_frequency_buffer():
+    """A Response keeps its own frequencies: the caller reusing the buffer afterwards changes
+    neither its frequencies nor what derives from them (acceleration −ω² x, the lazy ρ)."""
+    model = ptc.CoupledModel(make_powertrain(), make_mounts(), make_basis())
+    f = np.array([2.0, 5.0, 9.0])
+    r = model.frequency_response(f, powertrain_load=[1, 0, 0, 0, 0, 0], outputs=[(2, 3)])
+    rho_wanted = model.spectral_radius([2.0, 5.0, 9.0])
+    f[:] = [100.0, 200.0, 300.0]
+    np.testing.assert_array_equal(r.frequencies, [2.0, 5.0, 9.0])
+    omega = 2 * np.pi * np.array([2.0, 5.0, 9.0])
+    np.testing.assert_allclose(r.acceleration, -(omega ** 2)[:, None] * r.outputs, rtol=1e-15)
+    np.testing.assert_allclose(r.spectral_radius, rho_wanted, rtol=1e-15)

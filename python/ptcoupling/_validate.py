@@ -138,13 +138,15 @@ def integer_array(value: Any, name: str, shape: Optional[Shape] = None) -> np.nd
 
 
 def frequencies(value: Any, name: str = "frequencies") -> np.ndarray:
-    """A 1-D array of frequencies in Hz, finite and >= 0 (a scalar becomes one frequency)."""
+    """A 1-D array of frequencies in Hz, finite and >= 0 (a scalar becomes one frequency): always
+    a copy, so that results which keep it (a Response, its lazy ρ) do not change when the caller
+    reuses the buffer."""
     arr = real_array(value, name, unit=" Hz", nonnegative=True)
     if arr.ndim == 0:
         arr = arr.reshape(1)
     if arr.ndim != 1:
         raise InputError(f"{name}: expected a 1-D array of frequencies in Hz, got shape {arr.shape}")
-    return np.ascontiguousarray(arr)
+    return np.array(arr, dtype=np.float64, order="C", copy=True)
 
 
 def dof_label(value: Any, name: str) -> Tuple[int, int]:
