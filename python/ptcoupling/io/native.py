@@ -385,8 +385,9 @@ def load_response(path: Any) -> Any:
         raise InputError(f"path: {text!r} member 'frequencies' holds negative or non-finite values")
     if not np.isfinite(axes).all():
         raise InputError(f"path: {text!r} member 'mount_axes' holds non-finite values")
-    if labels.size and not ((labels[:, 1] >= 1) & (labels[:, 1] <= 6)).all():
-        bad = labels[~((labels[:, 1] >= 1) & (labels[:, 1] <= 6))][0]
+    valid = (labels[:, 1] >= 1) & (labels[:, 1] <= 6)
+    if not valid.all():
+        bad = labels[~valid][0]
         raise InputError(f"path: {text!r} member 'output_labels' has component {int(bad[1])} (node {int(bad[0])}), expected 1..6")
     label_list = [(int(a), int(b)) for a, b in labels]
     response = Response(frequencies=f, powertrain=pt, modal=modal, outputs=out, output_labels=label_list,
