@@ -86,17 +86,24 @@ impl MountBlocks {
     }
 }
 
-/// `Z^p = (K^p − ω² M^p)⁻¹`, or an error naming the frequency.
+/// `Z^p = (K^p − ω² M^p)⁻¹`, or an error naming the frequency where K^p − ω² M^p is singular
+/// (a pivot vanishes, or its equilibrated condition number is beyond the limit).
 pub fn powertrain_impedance(blocks: &MountBlocks, problem: &Problem, omega: f64, frequency_hz: f64) -> Result<Matrix6<C64>> {
     let a = blocks.powertrain_dynamic_stiffness(problem, omega);
     let scale = a.iter().fold(0.0_f64, |m, &z| m.max(norm1(z)));
+    let singular = Error::Singular { what: "the grounded powertrain impedance K^p - omega^2 M^p", frequency_hz };
+    let (mut row, mut col) = ([0.0; 6], [0.0; 6]);
+    let norm = crate::condition::equilibrate(6, |i, j| norm1(a[(i, j)]), &mut row, &mut col);
     let lu = a.lu();
     let u = lu.u();
-    let singular = Error::Singular { what: "the grounded powertrain impedance K^p - omega^2 M^p", frequency_hz };
-    if !(scale > 0.0) || (0..6).any(|i| !(norm1(u[(i, i)]) > crate::tolerances::RELATIVE_PIVOT_TOLERANCE * scale)) {
+    if !(scale > 0.0) || !norm.is_finite() || (0..6).any(|i| !(norm1(u[(i, i)]) > crate::tolerances::RELATIVE_PIVOT_TOLERANCE * scale)) {
         return Err(singular);
     }
-    lu.try_inverse().ok_or(singular)
+    let inverse = lu.try_inverse().ok_or(singular.clone())?;
+    if crate::condition::is_singular(crate::condition::condition_from_inverse(6, &row, &col, norm, |i, j| norm1(inverse[(i, j)]))) {
+        return Err(singular);
+    }
+    Ok(inverse)
 }
 
 /// Φ_aᵀ X for a complex interface vector X (3·Nm) into `out` (n): real × complex.

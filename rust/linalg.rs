@@ -24,9 +24,16 @@ pub struct SmallLu {
     a: Vec<C64>,
     pivots: Vec<usize>,
     row_scale: Vec<f64>,
+    /// |a_ij| as set (row-major), and the equilibration and scratch of the condition estimate.
+    magnitude: Vec<f64>,
+    equilibrated_rows: Vec<f64>,
+    equilibrated_cols: Vec<f64>,
+    scratch: Vec<C64>,
 }
 
-/// Returned by [`SmallLu::factor`] when a pivot vanishes.
+/// Returned by [`SmallLu::factor`] (and the other factorisations here) when the matrix is
+/// singular: a pivot vanished, or its equilibrated condition number is beyond
+/// [`crate::tolerances::CONDITION_LIMIT`] (see [`crate::condition`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SingularMatrix;
 
@@ -40,6 +47,14 @@ impl SmallLu {
         self.pivots.resize(size, 0);
         self.row_scale.clear();
         self.row_scale.resize(size, 0.0);
+        for v in [&mut self.magnitude, &mut self.equilibrated_rows, &mut self.equilibrated_cols] {
+            v.clear();
+        }
+        self.magnitude.resize(size * size, 0.0);
+        self.equilibrated_rows.resize(size, 0.0);
+        self.equilibrated_cols.resize(size, 0.0);
+        self.scratch.clear();
+        self.scratch.resize(size, C64::new(0.0, 0.0));
     }
 
     #[inline(always)]
@@ -59,9 +74,32 @@ impl SmallLu {
     }
 
     /// Factors in place with scaled partial pivoting (rows have mixed units: N/m, N·m/rad and
-    /// dimensionless interface rows, so pivots are compared relative to their row).
+    /// dimensionless interface rows, so pivots are compared relative to their row), then
+    /// refuses a matrix whose estimated equilibrated condition number is beyond the limit.
     #[inline(always)]
     pub fn factor(&mut self) -> Result<(), SingularMatrix> {
+        let n = self.size;
+        for (m, z) in self.magnitude.iter_mut().zip(&self.a) {
+            *m = norm1(*z);
+        }
+        let size = self.size;
+        let norm = crate::condition::equilibrate(n, |i, j| self.magnitude[i * size + j], &mut self.equilibrated_rows, &mut self.equilibrated_cols);
+        if !norm.is_finite() {
+            return Err(SingularMatrix);
+        }
+        self.eliminate()?;
+        let mut x = std::mem::take(&mut self.scratch);
+        let condition = crate::condition::estimate_condition(n, &self.equilibrated_rows, &self.equilibrated_cols, norm, &mut x, |x| self.solve(x), |x| self.solve_adjoint(x));
+        self.scratch = x;
+        if crate::condition::is_singular(condition) {
+            return Err(SingularMatrix);
+        }
+        Ok(())
+    }
+
+    /// The LU factorisation proper (see [`SmallLu::factor`]).
+    #[inline(always)]
+    fn eliminate(&mut self) -> Result<(), SingularMatrix> {
         let n = self.size;
         for i in 0..n {
             let row = &self.a[i * n..(i + 1) * n];
@@ -132,22 +170,68 @@ impl SmallLu {
             b[i] = s / row[i];
         }
     }
+
+    /// Solves `Aᴴ x = b` in place after [`SmallLu::factor`]: `A = Pᵀ L U`, so `Uᴴ w = b`,
+    /// `Lᴴ v = w`, `x = Pᵀ v`.
+    pub fn solve_adjoint(&self, b: &mut [C64]) {
+        let n = self.size;
+        debug_assert_eq!(b.len(), n);
+        for i in 0..n {
+            let mut s = b[i];
+            for j in 0..i {
+                s -= self.a[j * n + i].conj() * b[j];
+            }
+            b[i] = s / self.a[i * n + i].conj();
+        }
+        for i in (0..n).rev() {
+            let mut s = b[i];
+            for j in i + 1..n {
+                s -= self.a[j * n + i].conj() * b[j];
+            }
+            b[i] = s;
+        }
+        for k in (0..n).rev() {
+            b.swap(k, self.pivots[k]);
+        }
+    }
 }
 
 /// faer's partial-pivoting LU of A, or `Err` when a pivot of U is negligible against the
-/// largest entry of A (mixed units make this a coarse test, so the callers also check their
-/// results for finiteness).
+/// largest entry of A or the equilibrated condition number (estimated, see
+/// [`crate::condition`]) is beyond the limit.
 pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatrix> {
     let scale = max_norm1(a);
     if !(scale > 0.0) || !scale.is_finite() {
         return Err(SingularMatrix);
     }
+    let n = a.nrows();
+    let (mut row, mut col) = (vec![0.0; n], vec![0.0; n]);
+    let norm = crate::condition::equilibrate(n, |i, j| norm1(a[(i, j)]), &mut row, &mut col);
     let lu = a.partial_piv_lu();
     let u = lu.U();
-    if (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > NEGLIGIBLE_PIVOT * scale)) {
+    if !norm.is_finite() || (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > NEGLIGIBLE_PIVOT * scale)) {
+        return Err(SingularMatrix);
+    }
+    let mut x = vec![C64::new(0.0, 0.0); n];
+    let condition = crate::condition::estimate_condition(
+        n,
+        &row,
+        &col,
+        norm,
+        &mut x,
+        |x| lu.solve_in_place(column_mut(x)),
+        |x| lu.solve_adjoint_in_place(column_mut(x)),
+    );
+    if crate::condition::is_singular(condition) {
         return Err(SingularMatrix);
     }
     Ok(lu)
+}
+
+/// A vector as a one-column faer matrix.
+pub fn column_mut(x: &mut [C64]) -> faer::MatMut<'_, C64> {
+    let n = x.len();
+    faer::MatMut::from_column_major_slice_mut(x, n, 1)
 }
 
 /// Solves `A X = B` in place (see [`checked_lu`]).

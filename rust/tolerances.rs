@@ -16,6 +16,11 @@
 //!   at least twelve digits; beyond them the pivoted LU solves the batch or frequency. The dense
 //!   bound is larger because its multipliers are checked entry by entry, the compliance bound
 //!   against the whole row sum `Σ_k |L_ik|² |d_k|` relative to `|A_ii|`.
+//! - [`CONDITION_LIMIT`] is the singularity test of every route (`condition`): a system whose
+//!   condition number, rows and columns equilibrated, exceeds it is singular at that frequency.
+//!   κ·ε bounds the solution's relative error, so the limit leaves about three digits. The
+//!   pivot tests below remain as early exits (a zero pivot cannot be divided by); the decision
+//!   is the condition number's.
 //! - [`RELATIVE_PIVOT_TOLERANCE`] is the pivoted LUs' test of a pivot against the largest entry
 //!   of its row (scaled partial pivoting): below it the small system (6 × 6 or 6 + 3Nm) is
 //!   treated as singular at that frequency: such a pivot leaves about three correct digits,
@@ -53,6 +58,9 @@ pub const COMPLIANCE_GROWTH_LIMIT: f64 = 1e3;
 /// The largest multiplier |l_ij| (in |re| + |im|) the dense unpivoted L D Lᵀ accepts: beyond it
 /// faer's pivoted LU solves the frequency.
 pub const DENSE_MAX_MULTIPLIER: f64 = 1e4;
+
+/// The largest condition number (rows and columns equilibrated) of a system still solved.
+pub const CONDITION_LIMIT: f64 = 1e13;
 
 /// A pivot this small relative to its row's largest original entry marks a small system
 /// (6 × 6 or the 6 + 3Nm interface system) singular at that frequency.

@@ -30,6 +30,7 @@ class CoupledCore:
                         loss_factor: F64) -> Tuple[C128, C128, C128, C128, float]: ...
 
 NEUMANN_TOLERANCE: float
+CONDITION_LIMIT: float
 NEUMANN_MAX_TERMS: int
 
 def simd_level() -> str: ...

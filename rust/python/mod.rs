@@ -361,6 +361,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(mount_stiffness, m)?)?;
     m.add("NEUMANN_TOLERANCE", crate::tolerances::NEUMANN_TOLERANCE)?;
+    m.add("CONDITION_LIMIT", crate::tolerances::CONDITION_LIMIT)?;
     m.add("NEUMANN_MAX_TERMS", crate::tolerances::NEUMANN_MAX_TERMS)?;
     Ok(())
 }

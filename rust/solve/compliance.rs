@@ -32,7 +32,7 @@ use crate::mount::skew;
 use crate::problem::{Problem, SweepInput};
 use crate::solve::border::{border_modes, Border, BORDER_MAX};
 use crate::solve::lane_chassis::{chassis_load, inverse_impedances, pair_sums, resonant_lanes};
-use crate::solve::lane_lu::lu_solve;
+use crate::solve::lane_lu::{equilibrate_lanes, lanes_regular, lu_solve, LuScratch};
 use crate::solve::lane_mounts::compliances;
 use crate::simd::{dispatch_lanes, Lanes};
 use crate::solve::lanes::{lane_loop, lanes, ComplexLanes, Cv, Reg, LANES, V};
@@ -80,7 +80,12 @@ pub(crate) struct Workspace {
     system: Vec<Cv>,
     system_inv_pivots: Vec<Cv>,
     v: Vec<Cv>,
-    inv_scale: Vec<V>,
+    lu: LuScratch,
+    /// The equilibration of P per lane (lane-major) and its norm, and P⁻¹ for its condition.
+    rows: Vec<f64>,
+    cols: Vec<f64>,
+    norm: V,
+    inverse: Vec<Cv>,
 }
 
 /// Columns of Y: the 6 of T, then u0.
@@ -108,7 +113,11 @@ impl Workspace {
             system_inv_pivots: vec![Cv::ZERO; 6],
             // Two load cases at a time (the mount-force kernel interleaves them).
             v: vec![Cv::ZERO; 2 * size],
-            inv_scale: vec![[0.0; LANES]; 6],
+            lu: LuScratch::new(6),
+            rows: vec![0.0; 6 * LANES],
+            cols: vec![0.0; 6 * LANES],
+            norm: [0.0; LANES],
+            inverse: vec![Cv::ZERO; 36],
         }
     }
 }
@@ -193,9 +202,23 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         schur_load(&cw.y, &cw.inv_pivots, size, b);
     }
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
-    // rigid-body resonances of the powertrain on its mounts).
+    // rigid-body resonances of the powertrain on its mounts). Either way each lane's condition
+    // number decides whether P is singular there (a semi-definite P keeps positive pivots).
+    let entry = |s: &[Cv], i: usize, j: usize| if i >= j { s[i * 6 + j] } else { s[j * 6 + i] };
+    if !equilibrate_lanes(6, |i, j| entry(system, i, j), &mut cw.rows, &mut cw.cols, &mut cw.norm) {
+        return Outcome::Scalar;
+    }
     if ldl_in_place(system, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.limits) {
         ldl_solve6(system, &cw.system_inv_pivots, b, cases);
+        let inverse = &mut cw.inverse;
+        for (i, row) in inverse.chunks_exact_mut(6).enumerate() {
+            row.fill(Cv::ZERO);
+            row[i] = Cv { re: [1.0; LANES], im: [0.0; LANES] };
+        }
+        ldl_solve6(system, &cw.system_inv_pivots, inverse, 6);
+        if !lanes_regular(6, |i, j| inverse[i * 6 + j], &cw.rows, &cw.cols, &cw.norm) {
+            return Outcome::Scalar;
+        }
     } else {
         // The factors overwrote P: formed again (rare; cheaper than a copy of every batch's).
         powertrain_system(&problem.mass_matrix, &w2, &cw.y, &cw.inv_pivots, size, system);
@@ -204,7 +227,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
                 system[r * 6 + c] = system[c * 6 + r];
             }
         }
-        let solved = if cases == 1 { lu_solve(system, b, 6, 1, &mut cw.inv_scale) } else { lu_solve(system, b, 6, cases, &mut cw.inv_scale) };
+        let solved = if cases == 1 { lu_solve(system, b, 6, 1, &mut cw.lu) } else { lu_solve(system, b, 6, cases, &mut cw.lu) };
         if !solved {
             return Outcome::Scalar;
         }

@@ -18,9 +18,10 @@ use crate::coupling::{interface_displacement, modal_load, MountBlocks};
 use crate::error::{Error, Result};
 use crate::linalg::axpy_complex;
 use crate::simd::dispatch;
-use crate::linalg::{all_finite, norm1};
+use crate::linalg::{all_finite, column_mut, norm1};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{ldlt, ChunkOut, FrequencyOut};
+use crate::condition;
 use crate::C64;
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
@@ -41,6 +42,10 @@ pub struct Workspace {
     perm: Vec<usize>,
     perm_inv: Vec<usize>,
     scratch: MemBuffer,
+    /// The equilibration of the system and a vector for the condition estimate.
+    rows: Vec<f64>,
+    cols: Vec<f64>,
+    x: Vec<C64>,
 }
 
 #[cfg(test)]
@@ -71,6 +76,9 @@ impl Workspace {
             perm: vec![0; size],
             perm_inv: vec![0; size],
             scratch: MemBuffer::new(req),
+            rows: vec![0.0; size],
+            cols: vec![0.0; size],
+            x: vec![ZERO; size],
         }
     }
 
@@ -243,16 +251,48 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     // The system is complex symmetric: L D Lᵀ first (half the work of LU), the pivoted LU when it
     // declines (growth) or a pivot is negligible against the largest entry.
     let negligible = |system: &Mat<C64>| (0..6 + n).any(|i| !(norm1(system[(i, i)]) > crate::tolerances::NEGLIGIBLE_PIVOT * scale));
-    if ldlt::factor_in_place(ws.system.as_mut()) && !negligible(&ws.system) {
+    // The singularity test proper: the estimated equilibrated condition number. The system is
+    // complex symmetric, so A⁻ᴴ x = conj(A⁻¹ conj(x)) and solves with A are enough.
+    let size = 6 + n;
+    let norm = {
+        let s = &ws.system;
+        condition::equilibrate(size, |i, j| if i >= j { norm1(s[(i, j)]) } else { norm1(s[(j, i)]) }, &mut ws.rows, &mut ws.cols)
+    };
+    if !norm.is_finite() {
+        return Err(singular);
+    }
+    let mut x = std::mem::take(&mut ws.x);
+    let conjugate = |x: &mut [C64]| x.iter_mut().for_each(|v| *v = v.conj());
+    let condition = if ldlt::factor_in_place(ws.system.as_mut()) && !negligible(&ws.system) {
         ldlt::solve_in_place(ws.system.as_ref(), ws.rhs.as_mut());
+        let f = ws.system.as_ref();
+        let solve = |x: &mut [C64]| ldlt::solve_in_place(f, column_mut(x));
+        condition::estimate_condition(size, &ws.rows, &ws.cols, norm, &mut x, solve, |x: &mut [C64]| {
+            conjugate(x);
+            solve(x);
+            conjugate(x);
+        })
     } else {
         assemble(problem, omega, ws, false);
         let stack = MemStack::new(&mut ws.scratch);
         let (_, perm) = factor::lu_in_place(ws.system.as_mut(), &mut ws.perm, &mut ws.perm_inv, Par::Seq, stack, Default::default());
         if negligible(&ws.system) {
+            ws.x = x;
             return Err(singular);
         }
-        solve::solve_in_place(ws.system.as_ref(), ws.system.as_ref(), perm, ws.rhs.as_mut(), Par::Seq, stack);
+        let f = ws.system.as_ref();
+        solve::solve_in_place(f, f, perm, ws.rhs.as_mut(), Par::Seq, &mut *stack);
+        let solve = |x: &mut [C64]| solve::solve_in_place(f, f, perm, column_mut(x), Par::Seq, &mut *stack);
+        let solve = std::cell::RefCell::new(solve);
+        condition::estimate_condition(size, &ws.rows, &ws.cols, norm, &mut x, |x| (solve.borrow_mut())(x), |x: &mut [C64]| {
+            conjugate(x);
+            (solve.borrow_mut())(x);
+            conjugate(x);
+        })
+    };
+    ws.x = x;
+    if condition::is_singular(condition) {
+        return Err(singular);
     }
 
     for c in 0..cases {

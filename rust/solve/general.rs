@@ -124,7 +124,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
         b[6..size].copy_from_slice(&ws.u0);
     }
     // One load case is the common case: a constant right-hand-side count lets the solve unroll.
-    let solved = if cases == 1 { lu_solve(a, b, size, 1, &mut ws.inv_scale) } else { lu_solve(a, b, size, cases, &mut ws.inv_scale) };
+    let solved = if cases == 1 { lu_solve(a, b, size, 1, &mut ws.lu) } else { lu_solve(a, b, size, cases, &mut ws.lu) };
     if !solved {
         return false;
     }

@@ -1,16 +1,73 @@
 //! The per-lane LU with scaled partial pivoting of the batched kernels: the general form's
 //! (6 + 3Nm) interface system, and the compliance form's 6 × 6 system where its symmetric
-//! factors would grow.
+//! factors would grow. Beside the right-hand sides it solves for the identity, so that each
+//! lane's equilibrated condition number is known exactly (`crate::condition`).
 
+use crate::condition::{condition_from_inverse, equilibrate, is_singular};
 use crate::solve::lanes::{all_above, all_positive_finite, lanes, Cv, LANES, V};
 use crate::tolerances::RELATIVE_PIVOT_TOLERANCE;
 
+/// Buffers of [`lu_solve`] for systems up to `size × size`.
+pub(crate) struct LuScratch {
+    /// Per-row 1/scale of the pivot search.
+    inv_scale: Vec<V>,
+    /// The equilibration of each lane's matrix (lane-major, `size` per lane) and its norm.
+    rows: Vec<f64>,
+    cols: Vec<f64>,
+    norm: V,
+    /// A⁻¹, row-major.
+    inverse: Vec<Cv>,
+}
+
+impl LuScratch {
+    pub(crate) fn new(size: usize) -> Self {
+        LuScratch { inv_scale: vec![[0.0; LANES]; size], rows: vec![0.0; size * LANES], cols: vec![0.0; size * LANES], norm: [0.0; LANES], inverse: vec![Cv::ZERO; size * size] }
+    }
+
+    pub(crate) fn bytes(&self) -> usize {
+        self.inverse.len() * std::mem::size_of::<Cv>() + (self.rows.len() + self.cols.len()) * 8 + self.inv_scale.len() * std::mem::size_of::<V>()
+    }
+}
+
+/// Records the equilibration of each lane's `size × size` matrix (`a` row-major; `entry(i, j)`
+/// gives it) in `rows`, `cols` and `norm`; `false` when a lane's matrix has a zero row or column
+/// or an entry that is not finite.
+#[inline(always)]
+pub(crate) fn equilibrate_lanes(size: usize, entry: impl Fn(usize, usize) -> Cv, rows: &mut [f64], cols: &mut [f64], norm: &mut V) -> bool {
+    for l in 0..LANES {
+        let (r, c) = (&mut rows[l * size..(l + 1) * size], &mut cols[l * size..(l + 1) * size]);
+        norm[l] = equilibrate(size, |i, j| entry(i, j).norm1()[l], r, c);
+        if !norm[l].is_finite() {
+            return false;
+        }
+    }
+    true
+}
+
+/// Whether every lane's matrix is regular by its condition number, from the equilibration of
+/// [`equilibrate_lanes`] and the inverse (`inverse(i, j)`).
+#[inline(always)]
+pub(crate) fn lanes_regular(size: usize, inverse: impl Fn(usize, usize) -> Cv, rows: &[f64], cols: &[f64], norm: &V) -> bool {
+    (0..LANES).all(|l| {
+        let condition = condition_from_inverse(size, &rows[l * size..(l + 1) * size], &cols[l * size..(l + 1) * size], norm[l], |i, j| inverse(i, j).norm1()[l]);
+        !is_singular(condition)
+    })
+}
 
 /// Solves the lane systems `A X = B` in place (`a` row-major `size × size`, `b` row-major
 /// `size × nrhs`), partial pivoting per lane scaled by the row magnitude. `false` if any lane
-/// has a negligible pivot.
+/// has a negligible pivot or an equilibrated condition number beyond the limit.
 #[inline(always)]
-pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv_scale: &mut [V]) -> bool {
+pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, scratch: &mut LuScratch) -> bool {
+    if !equilibrate_lanes(size, |i, j| a[i * size + j], &mut scratch.rows, &mut scratch.cols, &mut scratch.norm) {
+        return false;
+    }
+    let inv_scale = &mut scratch.inv_scale;
+    let inverse = &mut scratch.inverse[..size * size];
+    for (i, row) in inverse.chunks_exact_mut(size).enumerate() {
+        row.fill(Cv::ZERO);
+        row[i] = Cv { re: [1.0; LANES], im: [0.0; LANES] };
+    }
     for i in 0..size {
         let mut s: V = [0.0; LANES];
         for j in 0..size {
@@ -57,6 +114,11 @@ pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv
                 b[k * nrhs + r] = Cv::select(&mask, y, x);
                 b[i * nrhs + r] = Cv::select(&mask, x, y);
             }
+            for r in 0..size {
+                let (x, y) = (inverse[k * size + r], inverse[i * size + r]);
+                inverse[k * size + r] = Cv::select(&mask, y, x);
+                inverse[i * size + r] = Cv::select(&mask, x, y);
+            }
             let (x, y) = (inv_scale[k], inv_scale[i]);
             inv_scale[k] = lanes(|l| if mask[l] { y[l] } else { x[l] });
             inv_scale[i] = lanes(|l| if mask[l] { x[l] } else { y[l] });
@@ -66,12 +128,17 @@ pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv
         let pivot_tail = &upper[k * size + k + 1..(k + 1) * size];
         let (b_upper, b_lower) = b.split_at_mut((k + 1) * nrhs);
         let bk = &b_upper[k * nrhs..(k + 1) * nrhs];
-        for (row, bi) in lower.chunks_exact_mut(size).zip(b_lower.chunks_exact_mut(nrhs)) {
+        let (x_upper, x_lower) = inverse.split_at_mut((k + 1) * size);
+        let xk = &x_upper[k * size..(k + 1) * size];
+        for ((row, bi), xi) in lower.chunks_exact_mut(size).zip(b_lower.chunks_exact_mut(nrhs)).zip(x_lower.chunks_exact_mut(size)) {
             let f = row[k].mul(inv_pivot);
             for (cell, &akj) in row[k + 1..].iter_mut().zip(pivot_tail) {
                 cell.fms(f, akj);
             }
             for (x, &y) in bi.iter_mut().zip(bk) {
+                x.fms(f, y);
+            }
+            for (x, &y) in xi.iter_mut().zip(xk) {
                 x.fms(f, y);
             }
         }
@@ -85,6 +152,13 @@ pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, inv
             }
             b[i * nrhs + r] = s.mul(inv_diag);
         }
+        for r in 0..size {
+            let mut s = inverse[i * size + r];
+            for j in i + 1..size {
+                s.fms(a[i * size + j], inverse[j * size + r]);
+            }
+            inverse[i * size + r] = s.mul(inv_diag);
+        }
     }
-    true
+    lanes_regular(size, |i, j| inverse[i * size + j], &scratch.rows, &scratch.cols, &scratch.norm)
 }

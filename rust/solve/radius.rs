@@ -49,7 +49,7 @@ use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::border::{border_modes, Border, BORDER_MAX};
 use crate::solve::general::assemble_system;
 use crate::solve::lane_chassis::{pair_sums, resonant_lanes};
-use crate::solve::lane_lu::lu_solve;
+use crate::solve::lane_lu::{lu_solve, LuScratch};
 use crate::solve::lane_mounts::{mount_blocks, LaneMounts};
 use crate::solve::lanes::{lanes, Cv, LANES, V};
 use crate::tolerances::{GIVENS_SAFE_RANGE, QR_DEFLATION, QR_EXCEPTIONAL_SHIFT, QR_SWEEPS_PER_ORDER};
@@ -73,7 +73,7 @@ struct Workspace {
     /// `K^p − ω² M^p` and `K̂^pc (…)`, then AB (6 × 6 each).
     powertrain: Vec<Cv>,
     product: Vec<Cv>,
-    inv_scale: Vec<V>,
+    lu: LuScratch,
 }
 
 #[cfg(test)]
@@ -109,7 +109,7 @@ fn chunk_body(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, start: us
         border_shape: vec![[0.0; LANES]; m],
         powertrain: vec![Cv::ZERO; 36],
         product: vec![Cv::ZERO; 36],
-        inv_scale: vec![[0.0; LANES]; size.max(m + BORDER_MAX)],
+        lu: LuScratch::new(size.max(m + BORDER_MAX)),
     };
     // The scalar route's buffers, made on first need.
     let mut scalar: Option<scalar::Workspace> = None;
@@ -191,7 +191,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
     if bordered > 0 {
         border_rows(problem, &ws.mounts, &ws.border, &mut ws.border_shape, &mut ws.interface, &mut ws.rhs);
     }
-    if !lu_solve(&mut ws.interface, &mut ws.rhs, mm, 6, &mut ws.inv_scale) {
+    if !lu_solve(&mut ws.interface, &mut ws.rhs, mm, 6, &mut ws.lu) {
         return Ok(None);
     }
     // (K^p − ω² M^p) AB = K̂^pc Y, the upper blocks (the upper-right one is −K̂^pc).
@@ -205,7 +205,7 @@ fn radius_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, first: 
             ws.product[r * 6 + c] = x;
         }
     }
-    if !lu_solve(&mut ws.powertrain, &mut ws.product, 6, 6, &mut ws.inv_scale) {
+    if !lu_solve(&mut ws.powertrain, &mut ws.product, 6, 6, &mut ws.lu) {
         return Ok(None);
     }
     // ρ(AB) per lane, AB scaled to a unit largest entry (keeps the QR iteration's squares away

@@ -3,7 +3,8 @@
 
 use crate::problem::Problem;
 use crate::solve::lane_mounts::LaneMounts;
-use crate::solve::lanes::{Cv, LANES, V};
+use crate::solve::lane_lu::LuScratch;
+use crate::solve::lanes::Cv;
 use crate::C64;
 
 /// Lane buffers of a batch. Every batch overwrites what it reads, so nothing here carries over.
@@ -24,8 +25,8 @@ pub(crate) struct LaneWorkspace {
     pub(crate) system: Vec<Cv>,
     /// The powertrain motion Q (6 × cases; the general form's whole right-hand side before it).
     pub(crate) b: Vec<Cv>,
-    /// Per-row 1/scale of the pivoted LU.
-    pub(crate) inv_scale: Vec<V>,
+    /// The pivoted LU's buffers.
+    pub(crate) lu: LuScratch,
     /// One lane's modal load, before it is spread over the lanes.
     pub(crate) load: Vec<C64>,
     /// Forces of the mounts on the chassis (3Nm × cases).
@@ -51,7 +52,7 @@ impl LaneWorkspace {
             q: vec![zero; n * cases],
             system: vec![zero; size * size],
             b: vec![zero; size * cases],
-            inv_scale: vec![[0.0; LANES]; size],
+            lu: LuScratch::new(size),
             load: vec![C64::default(); n],
             forces: vec![zero; m * cases],
             outputs: vec![zero; problem.n_outputs() * cases],
@@ -62,6 +63,6 @@ impl LaneWorkspace {
     /// The bytes of the buffers that grow with the problem (the mode-length ones dominate).
     pub(crate) fn bytes(&self) -> usize {
         let lanes = [&self.inv, &self.h, &self.g, &self.u0, &self.q, &self.system, &self.b, &self.forces, &self.outputs, &self.output_receptance];
-        lanes.iter().map(|v| v.len()).sum::<usize>() * std::mem::size_of::<Cv>() + self.load.len() * std::mem::size_of::<C64>()
+        lanes.iter().map(|v| v.len()).sum::<usize>() * std::mem::size_of::<Cv>() + self.load.len() * std::mem::size_of::<C64>() + self.lu.bytes()
     }
 }

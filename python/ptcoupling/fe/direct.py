@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .._native import InputError, SingularSystemError
+from .._native import CONDITION_LIMIT, InputError, SingularSystemError
 from .._progress import Progress, enabled
 from .._validate import chassis_loads, dof_label, frequencies as _frequencies
 from .._validate import powertrain_load as powertrain_load_array
@@ -208,7 +208,9 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
 def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
     """Sparse LU keeping the symmetric structure (threshold pivoting on the diagonal first),
     one step of iterative refinement, and SuperLU's full partial pivoting if the residual is
-    still large (or not finite). RuntimeError when neither gives an acceptable solution."""
+    still large (or not finite). RuntimeError when neither gives an acceptable solution, or when
+    the matrix is singular by its condition number (see `_condition`): a small residual alone
+    does not show that the solution means anything."""
     def refined(lu: Any) -> Tuple[np.ndarray, float]:
         x = lu.solve(rhs)
         x = x + lu.solve(rhs - a @ x)
@@ -220,17 +222,45 @@ def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
 
     abs_max = np.abs(a.data).max() if a.nnz else 0.0
     tolerance = 1e-12
+    lu = None
     try:
-        x, residual = refined(spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01,
-                                        options=dict(SymmetricMode=True)))
-        if np.isfinite(residual) and residual <= tolerance:
-            return x
+        lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
+        x, residual = refined(lu)
+        if not (np.isfinite(residual) and residual <= tolerance):
+            lu = None
     except RuntimeError:
-        pass
-    x, residual = refined(spla.splu(a, permc_spec="MMD_AT_PLUS_A"))
-    if not (np.isfinite(residual) and residual <= tolerance):
-        raise RuntimeError(f"residual {residual:.1e} after refinement")
+        lu = None
+    if lu is None:
+        lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A")
+        x, residual = refined(lu)
+        if not (np.isfinite(residual) and residual <= tolerance):
+            raise RuntimeError(f"residual {residual:.1e} after refinement")
+    condition = _condition(a, lu)
+    if not condition <= CONDITION_LIMIT:
+        raise RuntimeError(f"condition number {condition:.1e}")
     return x
+
+
+def _condition(a: sp.csc_matrix, lu: Any) -> float:
+    """κ₁ of the matrix with its rows, then its columns, scaled by their largest entries (the
+    unknowns and equations have mixed units), estimated by scipy's `onenormest` from solves with
+    the factors: the same test, and the same limit, as the core's routes."""
+    magnitude = abs(a).tocsr()
+    rows = magnitude.max(axis=1).toarray().ravel()
+    if not (rows > 0).all():
+        return np.inf
+    scaled = sp.diags(1.0 / rows) @ magnitude
+    cols = scaled.max(axis=0).toarray().ravel()
+    if not (cols > 0).all():
+        return np.inf
+    norm = (scaled @ sp.diags(1.0 / cols)).sum(axis=0).max()
+    # (R⁻¹ A C⁻¹)⁻¹ = C A⁻¹ R and its adjoint R A⁻ᴴ C.
+    inverse = spla.LinearOperator(
+        a.shape, dtype=complex,
+        matvec=lambda v: cols * lu.solve(rows * np.asarray(v, dtype=complex).ravel()),
+        rmatvec=lambda v: rows * lu.solve(cols * np.asarray(v, dtype=complex).ravel(), trans="H"))
+    with np.errstate(all="ignore"):
+        return float(norm * spla.onenormest(inverse))
 
 
 def _chassis_load(frame: Frame, asm: _Assembly, value: Any, nfreq: int) -> Tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,226 @@
+//! The singularity test every route applies to the system it solves: at a frequency where the
+//! condition number of that system, with its rows and columns equilibrated, exceeds
+//! [`CONDITION_LIMIT`], the system is singular and the route says so instead of returning a
+//! solution.
+//!
+//! Why a condition number and not a pivot. Elimination with pivoting is backward stable, so on a
+//! singular system (a powertrain held by two mounts at 0 Hz, an undamped mode at its resonance)
+//! it returns the exact solution of a system within rounding of the given one: a solution of
+//! 1e10 m for a 100 N load, or an ordinary-looking one whose every digit is rounding. Its pivots
+//! often fall to rounding size but need not (an unpivoted symmetric factorisation of a
+//! semi-definite matrix keeps its pivots positive; a rank-deficient matrix can keep every pivot
+//! at a fair fraction of its row). The condition number κ bounds the relative error of the
+//! solution by about κ·ε; beyond the limit fewer than three digits would be right.
+//!
+//! Why equilibrated. The unknowns have mixed units (m, rad, modal coordinates), and so do the
+//! rows; κ of the matrix as assembled would change with the units. Each row is scaled by its
+//! largest entry, then each column by its largest: κ₁(R⁻¹ A C⁻¹) is what is left, the
+//! conditioning of the physics, unchanged when the units of a row or an unknown change.
+//!
+//! Two ways to `‖(R⁻¹ A C⁻¹)⁻¹‖₁ = ‖C A⁻¹ R‖₁`: exactly from the inverse (the batched routes'
+//! 6 × 6 and interface systems, which solve for identity columns next to their loads), or by
+//! Higham's estimator (LAPACK's `zlacn2`) from a few solves with A and Aᴴ (the larger systems of
+//! the scalar and dense routes). The estimate is a lower bound, almost always within a factor of
+//! three of the norm.
+
+use crate::C64;
+
+use crate::tolerances::CONDITION_LIMIT;
+
+/// Whether a system of equilibrated condition number `condition` is treated as singular (also
+/// when the condition is NaN: an entry was not finite).
+#[inline]
+pub fn is_singular(condition: f64) -> bool {
+    !(condition <= CONDITION_LIMIT)
+}
+
+/// The row and column scales of the equilibration of an `n × n` matrix given by the magnitudes
+/// of its entries (any magnitude within a constant of the modulus: the callers use
+/// `|re| + |im|`, which cannot overflow), into `row` (largest entry of each row) and `col` (largest entry of each
+/// column once the rows are scaled); returns `‖R⁻¹ A C⁻¹‖₁`, or ∞ when a row or a column is zero
+/// or an entry is not finite (the matrix is singular, or nothing can be said of it).
+pub fn equilibrate(n: usize, magnitude: impl Fn(usize, usize) -> f64, row: &mut [f64], col: &mut [f64]) -> f64 {
+    for i in 0..n {
+        let mut r = 0.0_f64;
+        for j in 0..n {
+            let v = magnitude(i, j);
+            if !v.is_finite() {
+                return f64::INFINITY;
+            }
+            r = r.max(v);
+        }
+        if !(r > 0.0) {
+            return f64::INFINITY;
+        }
+        row[i] = r;
+    }
+    col[..n].fill(0.0);
+    for i in 0..n {
+        let inv = 1.0 / row[i];
+        for (j, c) in col[..n].iter_mut().enumerate() {
+            *c = c.max(magnitude(i, j) * inv);
+        }
+    }
+    if col[..n].iter().any(|&c| !(c > 0.0)) {
+        return f64::INFINITY;
+    }
+    let mut norm = 0.0_f64;
+    for (j, &c) in col[..n].iter().enumerate() {
+        let s: f64 = (0..n).map(|i| magnitude(i, j) / row[i]).sum::<f64>() / c;
+        norm = norm.max(s);
+    }
+    norm
+}
+
+/// κ₁ of the equilibrated matrix from its norm (from [`equilibrate`]) and the magnitudes of the
+/// entries of `A⁻¹`.
+pub fn condition_from_inverse(n: usize, row: &[f64], col: &[f64], norm: f64, inverse_magnitude: impl Fn(usize, usize) -> f64) -> f64 {
+    let mut inverse_norm = 0.0_f64;
+    for j in 0..n {
+        let s: f64 = (0..n).map(|i| col[i] * inverse_magnitude(i, j)).sum::<f64>() * row[j];
+        // NaN (an overflowed inverse) must not be dropped by max.
+        if !(s <= inverse_norm) {
+            inverse_norm = s;
+        }
+    }
+    norm * inverse_norm
+}
+
+/// κ₁ of the equilibrated matrix, estimated from its norm (from [`equilibrate`]) and solves:
+/// `solve(x)` overwrites x with `A⁻¹ x`, `solve_adjoint(x)` with `A⁻ᴴ x`. `x` is n-long scratch.
+pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut [C64], mut solve: impl FnMut(&mut [C64]), mut solve_adjoint: impl FnMut(&mut [C64])) -> f64 {
+    let x = &mut x[..n];
+    // B = C A⁻¹ R and Bᴴ = R A⁻ᴴ C, applied in place.
+    let mut apply = |x: &mut [C64]| {
+        for (v, &r) in x.iter_mut().zip(row) {
+            *v *= r;
+        }
+        solve(x);
+        for (v, &c) in x.iter_mut().zip(col) {
+            *v *= c;
+        }
+    };
+    let norm1 = |x: &[C64]| x.iter().map(|z| z.norm()).sum::<f64>();
+    x.fill(C64::new(1.0 / n as f64, 0.0));
+    apply(x);
+    let mut estimate = norm1(x);
+    if n > 1 {
+        let mut last = usize::MAX;
+        for _ in 0..5 {
+            // x ← Bᴴ sign(B x); the largest entry points at the column of B to try next.
+            for v in x.iter_mut() {
+                let a = v.norm();
+                *v = if a > 0.0 { *v / a } else { C64::new(1.0, 0.0) };
+            }
+            for (v, &c) in x.iter_mut().zip(col) {
+                *v *= c;
+            }
+            solve_adjoint(x);
+            let mut j = 0;
+            let mut best = -1.0;
+            for (i, v) in x.iter().enumerate() {
+                let a = v.norm() * row[i];
+                if !(a <= best) {
+                    best = a;
+                    j = i;
+                }
+            }
+            if j == last {
+                break;
+            }
+            last = j;
+            x.fill(C64::new(0.0, 0.0));
+            x[j] = C64::new(1.0, 0.0);
+            apply(x);
+            let next = norm1(x);
+            if !(next > estimate) {
+                estimate = estimate.max(next);
+                break;
+            }
+            estimate = next;
+        }
+        // Higham's alternating vector, which catches the matrices the iteration misses.
+        for (i, v) in x.iter_mut().enumerate() {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            *v = C64::new(sign * (1.0 + i as f64 / (n - 1) as f64), 0.0);
+        }
+        apply(x);
+        let alternative = 2.0 * norm1(x) / (3.0 * n as f64);
+        if !(alternative <= estimate) {
+            estimate = alternative;
+        }
+    }
+    norm * estimate
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::Mat;
+
+    fn inverse(a: &Mat<C64>) -> Mat<C64> {
+        let n = a.nrows();
+        let lu = a.partial_piv_lu();
+        use faer::linalg::solvers::Solve;
+        let mut x = Mat::<C64>::identity(n, n);
+        lu.solve_in_place(x.as_mut());
+        x
+    }
+
+    /// κ₁ of R⁻¹ A C⁻¹ formed explicitly, against the two routes to it.
+    #[test]
+    fn exact_and_estimated_conditions_match_the_explicit_equilibrated_matrix() {
+        let mut rng = crate::solve::test_support::Lcg(7);
+        for n in [1, 2, 6, 15] {
+            // Mixed units: rows and columns scaled over eight decades.
+            let rs: Vec<f64> = (0..n).map(|_| 10f64.powf(rng.range(-4.0, 4.0))).collect();
+            let cs: Vec<f64> = (0..n).map(|_| 10f64.powf(rng.range(-4.0, 4.0))).collect();
+            let a = Mat::from_fn(n, n, |i, j| C64::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * rs[i] * cs[j]);
+            let (mut row, mut col) = (vec![0.0; n], vec![0.0; n]);
+            let norm = equilibrate(n, |i, j| a[(i, j)].norm(), &mut row, &mut col);
+            let scaled = Mat::from_fn(n, n, |i, j| a[(i, j)] / (row[i] * col[j]));
+            let norm1 = |m: &Mat<C64>| (0..n).map(|j| (0..n).map(|i| m[(i, j)].norm()).sum::<f64>()).fold(0.0, f64::max);
+            let explicit = norm1(&scaled) * norm1(&inverse(&scaled));
+            assert!((norm - norm1(&scaled)).abs() <= 1e-12 * norm);
+            let ainv = inverse(&a);
+            let exact = condition_from_inverse(n, &row, &col, norm, |i, j| ainv[(i, j)].norm());
+            assert!((exact - explicit).abs() <= 1e-9 * explicit, "n = {n}: {exact} against {explicit}");
+            let adjoint = inverse(&a.adjoint().to_owned());
+            let mut x = vec![C64::new(0.0, 0.0); n];
+            let apply = |m: &Mat<C64>, x: &mut [C64]| {
+                let y: Vec<C64> = (0..n).map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum()).collect();
+                x.copy_from_slice(&y);
+            };
+            let estimate = estimate_condition(n, &row, &col, norm, &mut x, |x| apply(&ainv, x), |x| apply(&adjoint, x));
+            assert!(estimate <= explicit * (1.0 + 1e-9) && estimate >= explicit / 3.0, "n = {n}: {estimate} against {explicit}");
+        }
+    }
+
+    /// A rank-deficient matrix, however its rows and columns are scaled, is singular; the same
+    /// matrix with its last diagonal entry moved off rounding is not.
+    #[test]
+    fn rank_deficient_matrices_are_singular_at_any_scaling() {
+        let n = 6;
+        let u: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+        let v: Vec<f64> = (0..n).map(|i| 2.0 - 0.3 * i as f64).collect();
+        for scale in [1e-8, 1.0, 1e8] {
+            for shift in [0.0, 1e-3] {
+                // Rank n − 1: (I − u vᵀ / vᵀu) scaled; shifted by `shift` along u vᵀ.
+                let vu: f64 = u.iter().zip(&v).map(|(a, b)| a * b).sum();
+                let a = Mat::from_fn(n, n, |i, j| {
+                    let id = if i == j { 1.0 } else { 0.0 };
+                    C64::new((id - (1.0 - shift) * u[i] * v[j] / vu) * scale * (1.0 + i as f64), 0.0)
+                });
+                let (mut row, mut col) = (vec![0.0; n], vec![0.0; n]);
+                let norm = equilibrate(n, |i, j| a[(i, j)].norm(), &mut row, &mut col);
+                let ainv = inverse(&a);
+                let exact = condition_from_inverse(n, &row, &col, norm, |i, j| ainv[(i, j)].norm());
+                assert_eq!(is_singular(exact), shift == 0.0, "scale {scale}, shift {shift}: κ = {exact:e}");
+            }
+        }
+        // A zero row, a NaN: singular.
+        let zero_row = |i: usize, j: usize| if i == 2 { 0.0 } else { (i + j) as f64 + 1.0 };
+        assert!(is_singular(equilibrate(3, zero_row, &mut [0.0; 3], &mut [0.0; 3])));
+        assert!(is_singular(equilibrate(2, |i, _| if i == 0 { f64::NAN } else { 1.0 }, &mut [0.0; 2], &mut [0.0; 2])));
+    }
+}
