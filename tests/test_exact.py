@@ -235,24 +235,36 @@ def test_modal_basis_damping(ptc, full_beta):
 
 
 @pytest.mark.parametrize("case", ["diag_beta", "full_beta"])
-def test_output_rows_follow_shapes_changed_in_place(ptc, case):
-    # The core reuses the last call's output and load rows while their values are unchanged: a
-    # change made in place to the shapes (kept without a copy) between calls must still be seen.
-    model = ref.random_model(**CASES[case])
+def test_a_model_keeps_the_inputs_it_was_built_from(ptc, case):
+    # The model and its results depend on what was validated: changing the caller's arrays in
+    # place afterwards (shapes, frequencies, damping, a mount's stiffness, a table, the inertia)
+    # must change nothing, and the package's own copies refuse to be changed in place.
+    model = ref.random_model(**CASES[case], tables=True)
     Fp, _ = ref.random_loads(400 + CASES[case]["seed"], model, len(SWEEP))
-    pm = ref.to_package(model, ptc)
     outs = outputs_for(model)
+    Q, q = ref.solve_dense(model, SWEEP, Fp)
+    shapes, freqs = model.shapes.copy(), np.asarray(model.frequencies, float).copy()
+    if model.beta_full is not None:
+        damping = np.asarray(model.beta_full, float).copy()
+        basis = ptc.ModalBasis(shapes, freqs, damping_matrix=damping, nodes=model.nodes)
+    else:
+        damping = np.asarray(model.zeta, float).copy()
+        basis = ptc.ModalBasis(shapes, freqs, damping=damping, nodes=model.nodes)
+    tables = [(m.stiffness.frequencies.copy(), m.stiffness.values.copy()) for m in model.mounts]
+    positions = [np.asarray(m.position, float).copy() for m in model.mounts]
+    mounts = [ptc.Mount(p, ptc.Table(tf, tv), damping=ptc.Table(m.damping.frequencies, m.damping.values),
+                        loss_factor=ptc.Table(m.loss_factor.frequencies, m.loss_factor.values),
+                        axes=m.axes, node=m.node) for p, (tf, tv), m in zip(positions, tables, model.mounts)]
+    inertia, cg = np.asarray(model.inertia, float).copy(), np.asarray(model.cg, float).copy()
+    pm = ptc.CoupledModel(ptc.Powertrain(model.mass, cg, inertia), mounts, basis)
     first = pm.frequency_response(SWEEP, powertrain_load=Fp, outputs=outs)
+    for a in [shapes, freqs, damping, inertia, cg, *positions, *(v for t in tables for v in t)]:
+        a *= 1.5
     again = pm.frequency_response(SWEEP, powertrain_load=Fp, outputs=outs)
     np.testing.assert_array_equal(again.outputs, first.outputs)
-    row = pm.chassis.row(*outs[1])
-    shapes = pm.chassis.shapes
-    shapes[row] *= 2.0
-    try:
-        changed = pm.frequency_response(SWEEP, powertrain_load=Fp, outputs=outs)
-    finally:
-        shapes[row] /= 2.0
-    # Output 1 is Φ[row] q, and q does not change (the mount rows were taken when the model was
-    # built, and there is no chassis load): exactly doubled.
-    np.testing.assert_allclose(changed.outputs[:, 1], 2.0 * first.outputs[:, 1], rtol=1e-14, atol=0)
-    np.testing.assert_array_equal(changed.outputs[:, 0], first.outputs[:, 0])
+    np.testing.assert_array_equal(again.powertrain, first.powertrain)
+    ref.assert_close(again.powertrain, Q, 1e-10, "Q^p after the caller changed its arrays")
+    ref.assert_close(again.outputs, ref.outputs(model, q, outs), 1e-10, "outputs after the caller changed its arrays")
+    for own in [pm.chassis.shapes, pm.chassis.frequencies, mounts[0].stiffness.values, pm.powertrain.inertia]:
+        with pytest.raises(ValueError, match="read-only"):
+            own[0] *= 2.0

@@ -39,7 +39,8 @@ def _numeric(value: Any, name: str, what: str) -> Any:
 
 def real_array(value: Any, name: str, shape: Optional[Shape] = None, *, nonnegative: bool = False,
                unit: str = "") -> np.ndarray:
-    """``value`` as a finite float64 array (no copy when it already is one) of ``shape``."""
+    """``value`` as a finite float64 array of ``shape``: the package's own read-only copy (see
+    `_snapshot`)."""
     if isinstance(value, (str, bytes)) or value is None:
         raise InputError(f"{name}: expected a real array{_unit(unit)}, got {type(value).__name__}")
     value = _numeric(value, name, f"a real array{_unit(unit)}")
@@ -57,11 +58,11 @@ def real_array(value: Any, name: str, shape: Optional[Shape] = None, *, nonnegat
         raise InputError(f"{name}: contains NaN or infinite values")
     if nonnegative and (arr < 0).any():
         raise InputError(f"{name}: expected values >= 0{_unit(unit)}, got a minimum of {arr.min():g}")
-    return arr
+    return _snapshot(arr, value)
 
 
 def complex_array(value: Any, name: str, shape: Optional[Shape] = None, unit: str = "") -> np.ndarray:
-    """``value`` as a finite complex128 array of ``shape``."""
+    """``value`` as a finite complex128 array of ``shape``: the package's own read-only copy."""
     if isinstance(value, (str, bytes)) or value is None:
         raise InputError(f"{name}: expected a numeric array{_unit(unit)}, got {type(value).__name__}")
     value = _numeric(value, name, f"a numeric array{_unit(unit)}")
@@ -73,6 +74,22 @@ def complex_array(value: Any, name: str, shape: Optional[Shape] = None, unit: st
         _check_shape(arr, name, shape)
     if not np.isfinite(arr).all():
         raise InputError(f"{name}: contains NaN or infinite values")
+    return _snapshot(arr, value)
+
+
+def _snapshot(arr: np.ndarray, value: Any) -> np.ndarray:
+    """``arr`` (converted from the caller's ``value``) as an array nobody else can change.
+
+    A model and its results depend on what was validated: if they kept the caller's buffer, a
+    later ``shapes *= 2`` or a reused stiffness array would change them after the checks, and
+    parts computed before and after would mix. So the array is copied unless the conversion
+    already made a new one (from a list, or a change of dtype), and the copy is made read-only
+    (an attempt to change it in place raises instead of going unseen)."""
+    if arr.flags.writeable or arr.base is not None:
+        fresh = not isinstance(value, np.ndarray) or not np.may_share_memory(arr, value)
+        if not (fresh and isinstance(value, (list, tuple, int, float, complex, np.number, np.ndarray))):
+            arr = arr.copy()
+        arr.flags.writeable = False
     return arr
 
 

@@ -33,8 +33,8 @@ class Powertrain:
 
     def __init__(self, mass: float, cg: Any, inertia: Any) -> None:
         self.mass = real_scalar(mass, "mass", positive=True, unit="kg")
-        self.cg = real_array(cg, "cg", (3,), unit="m").copy()
-        tensor = real_array(inertia, "inertia", (3, 3), unit="kg m^2").copy()
+        self.cg = real_array(cg, "cg", (3,), unit="m")
+        tensor = real_array(inertia, "inertia", (3, 3), unit="kg m^2")
         scale = np.abs(tensor).max()
         if np.abs(tensor - tensor.T).max() > 1e-10 * max(scale, 1e-300):
             raise InputError("inertia: expected a symmetric 3x3 tensor")
@@ -42,6 +42,7 @@ class Powertrain:
         eig = np.linalg.eigvalsh(tensor)
         if not eig.min() > 1e-12 * max(eig.max(), 0.0) or not eig.min() > 0:
             raise InputError(f"inertia: expected a positive definite tensor, got eigenvalues {eig.tolist()}")
+        tensor.flags.writeable = False
         self.inertia = tensor
 
     @property
