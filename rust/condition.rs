@@ -28,72 +28,125 @@ use crate::C64;
 use crate::tolerances::CONDITION_LIMIT;
 
 /// Whether a system of equilibrated condition number `condition` is treated as singular (also
-/// when the condition is NaN: an entry was not finite).
+/// when the condition is NaN: an entry was not finite, or a row or a column was zero).
 #[inline]
 pub fn is_singular(condition: f64) -> bool {
     !(condition <= CONDITION_LIMIT)
 }
 
+/// The arithmetic of [`equilibrate`] and [`condition_from_inverse`]: `f64` for one matrix, a
+/// lane array for the batched kernels' eight matrices at once (the same formulas, vectorised).
+pub trait Magnitude: Copy {
+    const ZERO: Self;
+    fn max(self, other: Self) -> Self;
+    fn add(self, other: Self) -> Self;
+    fn mul(self, other: Self) -> Self;
+    fn recip(self) -> Self;
+}
+
+impl Magnitude for f64 {
+    const ZERO: f64 = 0.0;
+    // Not f64::max, whose NaN handling defeats vectorisation: a NaN still reaches the norm
+    // through the sums.
+    #[inline(always)]
+    fn max(self, other: f64) -> f64 {
+        if other > self { other } else { self }
+    }
+    #[inline(always)]
+    fn add(self, other: f64) -> f64 {
+        self + other
+    }
+    #[inline(always)]
+    fn mul(self, other: f64) -> f64 {
+        self * other
+    }
+    #[inline(always)]
+    fn recip(self) -> f64 {
+        1.0 / self
+    }
+}
+
+impl<const L: usize> Magnitude for [f64; L] {
+    const ZERO: [f64; L] = [0.0; L];
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        std::array::from_fn(|l| self[l].max(other[l]))
+    }
+    #[inline(always)]
+    fn add(self, other: Self) -> Self {
+        std::array::from_fn(|l| self[l] + other[l])
+    }
+    #[inline(always)]
+    fn mul(self, other: Self) -> Self {
+        std::array::from_fn(|l| self[l] * other[l])
+    }
+    #[inline(always)]
+    fn recip(self) -> Self {
+        std::array::from_fn(|l| 1.0 / self[l])
+    }
+}
+
 /// The row and column scales of the equilibration of an `n × n` matrix given by the magnitudes
 /// of its entries (any magnitude within a constant of the modulus: the callers use
-/// `|re| + |im|`, which cannot overflow), into `row` (largest entry of each row) and `col` (largest entry of each
-/// column once the rows are scaled); returns `‖R⁻¹ A C⁻¹‖₁`, or ∞ when a row or a column is zero
-/// or an entry is not finite (the matrix is singular, or nothing can be said of it).
-pub fn equilibrate(n: usize, magnitude: impl Fn(usize, usize) -> f64, row: &mut [f64], col: &mut [f64]) -> f64 {
+/// `|re| + |im|`, which cannot overflow), into `row` (1 / the largest entry of each row) and
+/// `col` (the largest entry of each column once the rows are scaled); returns
+/// `‖R⁻¹ A C⁻¹‖₁`: ∞ or NaN when a row or a column is zero or an entry is not finite (the
+/// matrix is singular, or nothing can be said of it), which [`is_singular`] refuses.
+#[inline(always)]
+pub fn equilibrate<T: Magnitude>(n: usize, magnitude: impl Fn(usize, usize) -> T, row: &mut [T], col: &mut [T]) -> T {
     for i in 0..n {
-        let mut r = 0.0_f64;
+        let mut r = T::ZERO;
         for j in 0..n {
-            let v = magnitude(i, j);
-            if !v.is_finite() {
-                return f64::INFINITY;
-            }
-            r = r.max(v);
+            r = r.max(magnitude(i, j));
         }
-        if !(r > 0.0) {
-            return f64::INFINITY;
-        }
-        row[i] = r;
+        row[i] = r.recip();
     }
-    col[..n].fill(0.0);
+    col[..n].fill(T::ZERO);
     for i in 0..n {
-        let inv = 1.0 / row[i];
         for (j, c) in col[..n].iter_mut().enumerate() {
-            *c = c.max(magnitude(i, j) * inv);
+            *c = c.max(magnitude(i, j).mul(row[i]));
         }
     }
-    if col[..n].iter().any(|&c| !(c > 0.0)) {
-        return f64::INFINITY;
-    }
-    let mut norm = 0.0_f64;
-    for (j, &c) in col[..n].iter().enumerate() {
-        let s: f64 = (0..n).map(|i| magnitude(i, j) / row[i]).sum::<f64>() / c;
-        norm = norm.max(s);
+    let mut norm = T::ZERO;
+    for j in 0..n {
+        let mut s = T::ZERO;
+        for i in 0..n {
+            s = s.add(magnitude(i, j).mul(row[i]));
+        }
+        // A NaN column term (0 · ∞ from a zero row or column) makes the norm NaN, not
+        // dropped by max (t · 0 is NaN for t = NaN or ∞, else 0).
+        let t = s.mul(col[j].recip());
+        norm = norm.max(t).add(t.mul(T::ZERO));
     }
     norm
 }
 
-/// κ₁ of the equilibrated matrix from its norm (from [`equilibrate`]) and the magnitudes of the
-/// entries of `A⁻¹`.
-pub fn condition_from_inverse(n: usize, row: &[f64], col: &[f64], norm: f64, inverse_magnitude: impl Fn(usize, usize) -> f64) -> f64 {
-    let mut inverse_norm = 0.0_f64;
+/// κ₁ of the equilibrated matrix from its norm (from [`equilibrate`], with its `row` and `col`)
+/// and the magnitudes of the entries of `A⁻¹`: `‖C A⁻¹ R‖₁ · ‖R⁻¹ A C⁻¹‖₁`.
+#[inline(always)]
+pub fn condition_from_inverse<T: Magnitude>(n: usize, row: &[T], col: &[T], norm: T, inverse_magnitude: impl Fn(usize, usize) -> T) -> T {
+    let mut inverse_norm = T::ZERO;
     for j in 0..n {
-        let s: f64 = (0..n).map(|i| col[i] * inverse_magnitude(i, j)).sum::<f64>() * row[j];
-        // NaN (an overflowed inverse) must not be dropped by max.
-        if !(s <= inverse_norm) {
-            inverse_norm = s;
+        let mut s = T::ZERO;
+        for i in 0..n {
+            s = s.add(inverse_magnitude(i, j).mul(col[i]));
         }
+        // An overflowed inverse (∞, NaN) must not be dropped by max.
+        let t = s.mul(row[j].recip());
+        inverse_norm = inverse_norm.max(t).add(t.mul(T::ZERO));
     }
-    norm * inverse_norm
+    norm.mul(inverse_norm)
 }
 
-/// κ₁ of the equilibrated matrix, estimated from its norm (from [`equilibrate`]) and solves:
+/// κ₁ of the equilibrated matrix, estimated from its norm (from [`equilibrate`], with its `row`
+/// and `col`) and solves:
 /// `solve(x)` overwrites x with `A⁻¹ x`, `solve_adjoint(x)` with `A⁻ᴴ x`. `x` is n-long scratch.
 pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut [C64], mut solve: impl FnMut(&mut [C64]), mut solve_adjoint: impl FnMut(&mut [C64])) -> f64 {
     let x = &mut x[..n];
-    // B = C A⁻¹ R and Bᴴ = R A⁻ᴴ C, applied in place.
+    // B = C A⁻¹ R and Bᴴ = R A⁻ᴴ C, applied in place (`row` holds R⁻¹, `col` C).
     let mut apply = |x: &mut [C64]| {
         for (v, &r) in x.iter_mut().zip(row) {
-            *v *= r;
+            *v /= r;
         }
         solve(x);
         for (v, &c) in x.iter_mut().zip(col) {
@@ -119,7 +172,7 @@ pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut
             let mut j = 0;
             let mut best = -1.0;
             for (i, v) in x.iter().enumerate() {
-                let a = v.norm() * row[i];
+                let a = v.norm() / row[i];
                 if !(a <= best) {
                     best = a;
                     j = i;
@@ -178,7 +231,7 @@ mod tests {
             let a = Mat::from_fn(n, n, |i, j| C64::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * rs[i] * cs[j]);
             let (mut row, mut col) = (vec![0.0; n], vec![0.0; n]);
             let norm = equilibrate(n, |i, j| a[(i, j)].norm(), &mut row, &mut col);
-            let scaled = Mat::from_fn(n, n, |i, j| a[(i, j)] / (row[i] * col[j]));
+            let scaled = Mat::from_fn(n, n, |i, j| a[(i, j)] * (row[i] / col[j]));
             let norm1 = |m: &Mat<C64>| (0..n).map(|j| (0..n).map(|i| m[(i, j)].norm()).sum::<f64>()).fold(0.0, f64::max);
             let explicit = norm1(&scaled) * norm1(&inverse(&scaled));
             assert!((norm - norm1(&scaled)).abs() <= 1e-12 * norm);
@@ -218,9 +271,15 @@ mod tests {
                 assert_eq!(is_singular(exact), shift == 0.0, "scale {scale}, shift {shift}: κ = {exact:e}");
             }
         }
-        // A zero row, a NaN: singular.
+        // A zero row, a zero column, a NaN, an infinity: singular; in lanes, only the lane that has it.
         let zero_row = |i: usize, j: usize| if i == 2 { 0.0 } else { (i + j) as f64 + 1.0 };
+        let zero_col = |i: usize, j: usize| if j == 1 { 0.0 } else { (i + j) as f64 + 1.0 };
         assert!(is_singular(equilibrate(3, zero_row, &mut [0.0; 3], &mut [0.0; 3])));
-        assert!(is_singular(equilibrate(2, |i, _| if i == 0 { f64::NAN } else { 1.0 }, &mut [0.0; 2], &mut [0.0; 2])));
+        assert!(is_singular(equilibrate(3, zero_col, &mut [0.0; 3], &mut [0.0; 3])));
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert!(is_singular(equilibrate(2, |i, _| if i == 0 { bad } else { 1.0 }, &mut [0.0; 2], &mut [0.0; 2])));
+            let lanes = equilibrate(2, |i, j| [if i == 0 && j == 1 { bad } else { 1.0 + (i * j) as f64 }, 1.0 + (i * j) as f64], &mut [[0.0; 2]; 2], &mut [[0.0; 2]; 2]);
+            assert!(is_singular(lanes[0]) && !is_singular(lanes[1]), "{bad}: {lanes:?}");
+        }
     }
 }

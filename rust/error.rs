@@ -4,8 +4,9 @@ use thiserror::Error as ThisError;
 
 /// Everything the kernels can refuse or fail at.
 ///
-/// The bindings map [`Error::InvalidInput`] to `ptcoupling.InputError` and the others to
-/// `ptcoupling.SingularSystemError`; both derive from `ValueError`.
+/// The bindings map [`Error::InvalidInput`] to `ptcoupling.InputError`, [`Error::Diverged`] to
+/// `ptcoupling.DivergenceError` and the others to `ptcoupling.SingularSystemError`; all derive
+/// from `ValueError`.
 #[derive(Debug, ThisError, Clone, PartialEq)]
 pub enum Error {
     /// Shapes or values the Python layer should have caught (kept as a safety net: the
@@ -15,6 +16,9 @@ pub enum Error {
     /// A linear system that has no unique solution at one frequency.
     #[error("{what} is singular at {frequency_hz:?} Hz")]
     Singular { what: &'static str, frequency_hz: f64 },
+    /// A Neumann series whose terms overflowed (ρ(D) ≥ 1 at that frequency).
+    #[error("the Neumann series (eq. 33) diverges at {frequency_hz:?} Hz: its terms overflowed after {terms} terms (rho(D) >= 1 there; the exact method solves it)")]
+    Diverged { frequency_hz: f64, terms: u32 },
     /// A result that overflowed to inf or NaN at one frequency.
     #[error("{what} is not finite at {frequency_hz:?} Hz (the system is singular or overflows there)")]
     NonFinite { what: &'static str, frequency_hz: f64 },

@@ -213,6 +213,37 @@ def test_neumann_all_diverging_warns(ptc):
     assert np.all(ref.rel_err(ref.stack(r.powertrain, r.modal), ref.stack(Q, q)) > 1.0)
 
 
+@pytest.mark.parametrize("scale", [1e-170, 1e-100, 1e100, 1e170])
+@pytest.mark.parametrize("name", ["weak", "weak_full_beta"])
+def test_neumann_stopping_test_means_the_same_at_any_load_level(ptc, name, scale):
+    # The series is linear in the load: the same number of terms, the same sum scaled, and the
+    # exact solution, whether the load is 1 N or 1e-170 N (squares would underflow) or 1e170 N
+    # (squares would overflow).
+    model, Fp, cl = make(name)
+    pm = ref.to_package(model, ptc)
+    unit = pm.frequency_response(SWEEP, powertrain_load=Fp, method="neumann")
+    scaled = pm.frequency_response(SWEEP, powertrain_load=Fp * scale, method="neumann")
+    np.testing.assert_array_equal(scaled.terms, unit.terms)
+    assert np.all(scaled.converged)
+    Q, q = ref.solve_dense(model, SWEEP, Fp)
+    ref.assert_close(ref.stack(scaled.powertrain, scaled.modal) / scale, ref.stack(Q, q), RTOL,
+                     f"Neumann at {scale:g} x the load")
+
+
+def test_neumann_series_that_overflows_says_it_diverged(ptc):
+    # A fixed high order where rho(D) > 1: the partial sums grow as rho^K until they overflow.
+    # That is a divergence (DivergenceError naming the frequency), not a singular system.
+    model, Fp, cl = make("strong")
+    rho = np.array([ref.spectral_radius_full(model, f) for f in SWEEP])
+    f = SWEEP[rho > 1.2][:2]
+    # Enough terms for rho^K |F| to pass the largest double (about 1e308).
+    growth = (np.log(1e300) + np.log(1e10) - np.log(np.abs(Fp).max())) / np.log(rho[rho > 1.2][:2].min())
+    terms = int(np.ceil(growth)) + 50
+    with pytest.raises(ptc.DivergenceError, match=r"diverges at %s" % f[0]):
+        ref.to_package(model, ptc).frequency_response(f, powertrain_load=Fp, method="neumann", order=terms)
+    assert not issubclass(ptc.DivergenceError, ptc.SingularSystemError)
+
+
 # =============================================================================================
 # second order (eq. 36-39)
 # =============================================================================================

@@ -6,7 +6,7 @@ the Neumann series, the second-order and diagonal approximations. SI units throu
 frequencies in Hz.
 """
 
-from ._native import InputError, InternalError, SingularSystemError
+from ._native import DivergenceError, InputError, InternalError, SingularSystemError
 from .basis import ModalBasis
 from .field import field_response, recover_field
 from .model import ConvergenceWarning, CoupledModel
@@ -19,6 +19,7 @@ __all__ = [
     "ConvergenceWarning",
     "CoupledModel",
     "CouplingMatrix",
+    "DivergenceError",
     "InputError",
     "InternalError",
     "ModalBasis",

@@ -157,7 +157,10 @@ class CoupledModel:
         InputError
             Bad arguments (the message names the argument).
         SingularSystemError
-            The system is singular at some frequency (the message names it).
+            The system is singular at some frequency (the message names it): its condition
+            number, rows and columns equilibrated, is beyond ``CONDITION_LIMIT``.
+        DivergenceError
+            ``"neumann"``: the series' terms overflowed at some frequency (ρ(D) ≥ 1 there).
         """
         f = _frequencies(frequencies)
         if not isinstance(method, str) or method not in METHODS:

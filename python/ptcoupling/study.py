@@ -27,7 +27,7 @@ import numpy as np
 
 from . import _progress
 from ._files import replaced_atomically
-from ._native import InputError, SingularSystemError
+from ._native import DivergenceError, InputError, SingularSystemError
 from .basis import ModalBasis
 from .case import Case, CaseError
 from .model import ConvergenceWarning, CoupledModel
@@ -228,7 +228,7 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
         except SingularSystemError as err:
             raise CaseError(f"frequencies: {err} (a free chassis or powertrain has rigid-body modes at 0 Hz: "
                             f"start the sweep above 0)") from None
-        except InputError as err:
+        except (InputError, DivergenceError) as err:
             raise CaseError(f"analysis: {method} failed: {err}") from None
         for w in caught:
             notes.append(f"{method}: {w.message}")

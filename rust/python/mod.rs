@@ -26,11 +26,18 @@ create_exception!(
     PyValueError,
     "The system has no unique solution at some frequency; the message names the frequency."
 );
+create_exception!(
+    _native,
+    DivergenceError,
+    PyValueError,
+    "A Neumann series diverged (rho(D) >= 1) at some frequency; the message names the frequency."
+);
 create_exception!(_native, InternalError, PyRuntimeError, "A bug in ptcoupling's core: please report it.");
 
 fn to_py_err(e: Error) -> PyErr {
     match e {
         Error::InvalidInput(msg) => InputError::new_err(msg),
+        Error::Diverged { .. } => DivergenceError::new_err(e.to_string()),
         other => SingularSystemError::new_err(other.to_string()),
     }
 }
@@ -357,6 +364,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InputError", m.py().get_type::<InputError>())?;
     m.add("SingularSystemError", m.py().get_type::<SingularSystemError>())?;
     m.add("InternalError", m.py().get_type::<InternalError>())?;
+    m.add("DivergenceError", m.py().get_type::<DivergenceError>())?;
     m.add_class::<CoupledCore>()?;
     m.add_function(wrap_pyfunction!(simd_level, m)?)?;
     m.add_function(wrap_pyfunction!(mount_stiffness, m)?)?;

@@ -81,9 +81,9 @@ pub(crate) struct Workspace {
     system_inv_pivots: Vec<Cv>,
     v: Vec<Cv>,
     lu: LuScratch,
-    /// The equilibration of P per lane (lane-major) and its norm, and P⁻¹ for its condition.
-    rows: Vec<f64>,
-    cols: Vec<f64>,
+    /// The equilibration of P per lane and its norm, and P⁻¹ for its condition.
+    rows: Vec<V>,
+    cols: Vec<V>,
     norm: V,
     inverse: Vec<Cv>,
 }
@@ -114,8 +114,8 @@ impl Workspace {
             // Two load cases at a time (the mount-force kernel interleaves them).
             v: vec![Cv::ZERO; 2 * size],
             lu: LuScratch::new(6),
-            rows: vec![0.0; 6 * LANES],
-            cols: vec![0.0; 6 * LANES],
+            rows: vec![[0.0; LANES]; 6],
+            cols: vec![[0.0; LANES]; 6],
             norm: [0.0; LANES],
             inverse: vec![Cv::ZERO; 36],
         }

@@ -11,9 +11,9 @@ use crate::tolerances::RELATIVE_PIVOT_TOLERANCE;
 pub(crate) struct LuScratch {
     /// Per-row 1/scale of the pivot search.
     inv_scale: Vec<V>,
-    /// The equilibration of each lane's matrix (lane-major, `size` per lane) and its norm.
-    rows: Vec<f64>,
-    cols: Vec<f64>,
+    /// The equilibration of each lane's matrix and its norm.
+    rows: Vec<V>,
+    cols: Vec<V>,
     norm: V,
     /// A⁻¹, row-major.
     inverse: Vec<Cv>,
@@ -21,37 +21,29 @@ pub(crate) struct LuScratch {
 
 impl LuScratch {
     pub(crate) fn new(size: usize) -> Self {
-        LuScratch { inv_scale: vec![[0.0; LANES]; size], rows: vec![0.0; size * LANES], cols: vec![0.0; size * LANES], norm: [0.0; LANES], inverse: vec![Cv::ZERO; size * size] }
+        LuScratch { inv_scale: vec![[0.0; LANES]; size], rows: vec![[0.0; LANES]; size], cols: vec![[0.0; LANES]; size], norm: [0.0; LANES], inverse: vec![Cv::ZERO; size * size] }
     }
 
     pub(crate) fn bytes(&self) -> usize {
-        self.inverse.len() * std::mem::size_of::<Cv>() + (self.rows.len() + self.cols.len()) * 8 + self.inv_scale.len() * std::mem::size_of::<V>()
+        self.inverse.len() * std::mem::size_of::<Cv>() + (self.rows.len() + self.cols.len()) * std::mem::size_of::<V>() + self.inv_scale.len() * std::mem::size_of::<V>()
     }
 }
 
-/// Records the equilibration of each lane's `size × size` matrix (`a` row-major; `entry(i, j)`
-/// gives it) in `rows`, `cols` and `norm`; `false` when a lane's matrix has a zero row or column
-/// or an entry that is not finite.
+/// Records the equilibration of each lane's `size × size` matrix (`entry(i, j)` gives it) in
+/// `rows`, `cols` and `norm` (see [`crate::condition::equilibrate`]); `false` when a lane's
+/// matrix is singular already by that (a zero row or column, an entry not finite).
 #[inline(always)]
-pub(crate) fn equilibrate_lanes(size: usize, entry: impl Fn(usize, usize) -> Cv, rows: &mut [f64], cols: &mut [f64], norm: &mut V) -> bool {
-    for l in 0..LANES {
-        let (r, c) = (&mut rows[l * size..(l + 1) * size], &mut cols[l * size..(l + 1) * size]);
-        norm[l] = equilibrate(size, |i, j| entry(i, j).norm1()[l], r, c);
-        if !norm[l].is_finite() {
-            return false;
-        }
-    }
-    true
+pub(crate) fn equilibrate_lanes(size: usize, entry: impl Fn(usize, usize) -> Cv, rows: &mut [V], cols: &mut [V], norm: &mut V) -> bool {
+    *norm = equilibrate(size, |i, j| entry(i, j).norm1(), rows, cols);
+    !norm.iter().any(|&v| !v.is_finite())
 }
 
 /// Whether every lane's matrix is regular by its condition number, from the equilibration of
 /// [`equilibrate_lanes`] and the inverse (`inverse(i, j)`).
 #[inline(always)]
-pub(crate) fn lanes_regular(size: usize, inverse: impl Fn(usize, usize) -> Cv, rows: &[f64], cols: &[f64], norm: &V) -> bool {
-    (0..LANES).all(|l| {
-        let condition = condition_from_inverse(size, &rows[l * size..(l + 1) * size], &cols[l * size..(l + 1) * size], norm[l], |i, j| inverse(i, j).norm1()[l]);
-        !is_singular(condition)
-    })
+pub(crate) fn lanes_regular(size: usize, inverse: impl Fn(usize, usize) -> Cv, rows: &[V], cols: &[V], norm: &V) -> bool {
+    let condition = condition_from_inverse(size, rows, cols, *norm, |i, j| inverse(i, j).norm1());
+    !condition.iter().any(|&c| is_singular(c))
 }
 
 /// Solves the lane systems `A X = B` in place (`a` row-major `size × size`, `b` row-major

@@ -79,8 +79,18 @@ impl CouplingOperators<'_> {
     }
 }
 
+/// ‖[Q; q]‖₂, scaled by the largest entry first so that the squares neither underflow (a load
+/// of 1e-170 N) nor overflow (1e170 N): the stopping test compares two such norms and must
+/// mean the same at any load level.
 fn norm2(q: &Vector6<C64>, modal: &[C64]) -> f64 {
-    (q.norm_squared() + modal.iter().map(|z| z.norm_sqr()).sum::<f64>()).sqrt()
+    let entries = || q.iter().chain(modal.iter());
+    let scale = entries().fold(0.0_f64, |m, z| m.max(z.re.abs()).max(z.im.abs()));
+    if !(scale > 0.0) || !scale.is_finite() {
+        // 0, or ∞/NaN: returned as is (the caller's finiteness checks see the latter).
+        return if scale == 0.0 { 0.0 } else { scale + f64::NAN };
+    }
+    let inv = 1.0 / scale;
+    scale * entries().map(|z| (z * inv).norm_sqr()).sum::<f64>().sqrt()
 }
 
 /// The operators at angular frequency ω, for the mount blocks already in `ws.blocks`.
@@ -161,8 +171,12 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: 
                     out.modal[k] += term_c[k];
                 }
                 terms += 1;
-                let increment = norm2(&term_p, term_c);
-                converged = increment <= tolerance * norm2(&q_p, out.modal);
+                let (increment, sum) = (norm2(&term_p, term_c), norm2(&q_p, out.modal));
+                if !increment.is_finite() || !sum.is_finite() {
+                    // The terms or their sum overflowed: ρ(D) ≥ 1 here, the series diverges.
+                    return Err(Error::Diverged { frequency_hz, terms });
+                }
+                converged = increment <= tolerance * sum;
                 if order.is_none() && increment > SERIES_DIVERGED * start.max(f64::MIN_POSITIVE) {
                     break;
                 }
