@@ -21,6 +21,8 @@
 //!   κ·ε bounds the solution's relative error, so the limit leaves about three digits. The
 //!   pivot tests below remain as early exits (a zero pivot cannot be divided by); the decision
 //!   is the condition number's.
+//! - [`RIGID_MOUNT_RATIO`] is not a test of the solve: when a system is singular, the Python
+//!   layer names a mount whose stiffness exceeds the chassis's by this ratio as the cause.
 //! - [`RELATIVE_PIVOT_TOLERANCE`] is the pivoted LUs' test of a pivot against the largest entry
 //!   of its row (scaled partial pivoting): below it the small system (6 × 6 or 6 + 3Nm) is
 //!   treated as singular at that frequency: such a pivot leaves about three correct digits,
@@ -61,6 +63,11 @@ pub const DENSE_MAX_MULTIPLIER: f64 = 1e4;
 
 /// The largest condition number (rows and columns equilibrated) of a system still solved.
 pub const CONDITION_LIMIT: f64 = 1e13;
+
+/// A mount whose dynamic stiffness exceeds the chassis's static stiffness at its node by more
+/// than this is named when a system is singular (the Python layer's explanation): the coupled
+/// system's condition number grows with that ratio, so past it such a mount is the likely cause.
+pub const RIGID_MOUNT_RATIO: f64 = 1e9;
 
 /// A pivot this small relative to its row's largest original entry marks a small system
 /// (6 × 6 or the 6 + 3Nm interface system) singular at that frequency.

@@ -149,3 +149,27 @@ def test_free_free_chassis_at_zero_hz_is_singular_in_the_modal_and_the_direct_so
     modal = ptc.CoupledModel(powertrain, mounts, frame.modes(max_frequency=4000.0)).frequency_response(
         freqs, powertrain_load=LOAD, outputs=[(7, 3)])
     ref.assert_close(modal.powertrain, full.powertrain, 1e-3, "free-free frame above 0 Hz")
+
+
+@pytest.mark.parametrize("field, value", [("stiffness", 1e19), ("stiffness", 1e100), ("stiffness", 1e154),
+                                          ("stiffness", 1e300), ("damping", 1e300), ("loss_factor", 1e300)])
+def test_a_mount_too_stiff_for_double_precision_is_named(field, value):
+    # Such a mount used to give exact zeros (the response of a rigid link is not zero) or
+    # "singular": now the error names the mount and says what to do.
+    model = _model("three mounts")
+    m = ref.replace(model.mounts[1], **{field: np.full(3, value) if field != "loss_factor" else value})
+    pm = ref.to_package(ref.replace(model, mounts=[model.mounts[0], m, model.mounts[2]]), ptc)
+    for call in (lambda: pm.frequency_response([5.0, 20.0], powertrain_load=LOAD),
+                 lambda: pm.load_cases([5.0, 20.0], powertrain_loads=np.eye(6))):
+        with pytest.raises(ptc.InputError, match=r"mounts\[1\] \('m1'\): its dynamic stiffness reaches"):
+            call()
+
+
+def test_stiff_mounts_within_double_precision_are_solved():
+    # A thousand times stiffer than the chassis at its node is an ordinary, if stiff, mount.
+    model = _model("three mounts")
+    model = ref.replace(model, mounts=[ref.replace(m, stiffness=np.full(3, 1e10)) for m in model.mounts])
+    freqs = np.array([5.0, 20.0])
+    r = ref.to_package(model, ptc).frequency_response(freqs, powertrain_load=LOAD)
+    Q, q = ref.solve_dense(model, freqs, LOAD)
+    ref.assert_close(r.powertrain, Q, 1e-8, "stiff mounts")

@@ -32,6 +32,7 @@ class CoupledCore:
 
 NEUMANN_TOLERANCE: float
 CONDITION_LIMIT: float
+RIGID_MOUNT_RATIO: float
 NEUMANN_MAX_TERMS: int
 
 def simd_level() -> str: ...

@@ -94,6 +94,47 @@ class CoupledModel:
         loss = np.ascontiguousarray(np.stack([p[2] for p in props], axis=1), dtype=np.float64)
         return stiffness, damping, loss
 
+    def _solve(self, f: np.ndarray, stiffness: np.ndarray, damping: np.ndarray, loss: np.ndarray,
+               kernel: Any, *args: Any, **kwargs: Any) -> Any:
+        """``kernel(*args, **kwargs)``; a SingularSystemError that a mount far stiffer than the
+        chassis explains becomes an InputError naming that mount."""
+        try:
+            return kernel(*args, **kwargs)
+        except _native.SingularSystemError as err:
+            explanation = self._rigid_mount(f, stiffness, damping, loss)
+            if explanation is None:
+                raise
+            raise InputError(f"{explanation} ({err})") from None
+
+    def _rigid_mount(self, f: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
+                     loss: np.ndarray) -> Optional[str]:
+        """The stiffest mount, if its dynamic stiffness is more than ``RIGID_MOUNT_RATIO`` times
+        the chassis's static stiffness at its node (from the elastic modes: 1 / Σ φ²/ω_k²):
+        double precision cannot hold both in one system; the mount is a rigid link in effect."""
+        elastic = self.chassis.omega > 0
+        if not elastic.any():
+            return None
+        phi = self.chassis.shapes[self._attach_rows][:, elastic]
+        with np.errstate(divide="ignore"):
+            chassis = 1.0 / ((phi / self.chassis.omega[elastic]) ** 2).sum(axis=1)
+        chassis = chassis.reshape(len(self.mounts), 3).max(axis=1)            # N/m, per mount
+        omega = 2 * np.pi * np.broadcast_to(f[:, None, None], (f.size,) + stiffness.shape[1:])
+        if stiffness.shape[0] == 1:
+            omega = omega[-1:]
+        with np.errstate(over="ignore", invalid="ignore"):
+            dynamic = np.abs(stiffness * (1 + 1j * loss[..., None]) + 1j * omega * damping)
+        dynamic = np.nan_to_num(dynamic, nan=np.inf).max(axis=(0, 2))       # N/m, per mount
+        ratio = dynamic / chassis
+        i = int(np.argmax(ratio))
+        if not ratio[i] > _native.RIGID_MOUNT_RATIO:
+            return None
+        m = self.mounts[i]
+        name = f"mounts[{i}]" + (f" ({m.name!r})" if m.name else "")
+        return (f"{name}: its dynamic stiffness reaches {dynamic[i]:.3g} N/m, {ratio[i]:.1e} times the chassis's "
+                f"static stiffness at node {m.node} ({chassis[i]:.3g} N/m): double precision cannot solve both "
+                f"in one system. A mount that stiff is a rigid link: give it at most "
+                f"{_native.RIGID_MOUNT_RATIO:.0e} times the chassis's stiffness")
+
     def _powertrain_load(self, value: Any, f: int) -> np.ndarray:
         # A constant load goes to the core as one row (it broadcasts it), not F copies.
         return powertrain_load_array(value, f, constant_rows=1)
@@ -181,7 +222,7 @@ class CoupledModel:
         load_rows, load_amps = self._chassis_load(chassis_load, f.size)
         out_rows, labels = self._output_rows(outputs)
         stiffness, damping, loss = self._mount_arrays(f)
-        pt, q, out, forces, converged, terms = self._core.frequency_response(
+        pt, q, out, forces, converged, terms = self._solve(f, stiffness, damping, loss, self._core.frequency_response,
             self.chassis.shapes, out_rows, load_rows, f, stiffness, damping, loss, fp[:, :, None], load_amps, method,
             order, NEUMANN_TOLERANCE, NEUMANN_MAX_TERMS, modal=bool(modal))
         nf, n = f.size, self.chassis.n_modes
@@ -275,7 +316,7 @@ class CoupledModel:
             raise InputError(f"modal: expected True or False, got {modal!r}")
         out_rows, labels = self._output_rows(outputs)
         stiffness, damping, loss = self._mount_arrays(f)
-        pt, q, out, forces, _, _ = self._core.frequency_response(
+        pt, q, out, forces, _, _ = self._solve(f, stiffness, damping, loss, self._core.frequency_response,
             self.chassis.shapes, out_rows, np.zeros(0, dtype=np.int64), f, stiffness, damping, loss,
             loads, np.zeros((f.size, 0), dtype=complex), "exact", None, NEUMANN_TOLERANCE,
             NEUMANN_MAX_TERMS, bool(modal))
@@ -293,7 +334,7 @@ class CoupledModel:
         """
         f = _frequencies(frequencies)
         stiffness, damping, loss = self._mount_arrays(f)
-        return self._core.spectral_radius(f, stiffness, damping, loss)
+        return self._solve(f, stiffness, damping, loss, self._core.spectral_radius, f, stiffness, damping, loss)
 
     def coupling_matrix(self, frequency: float) -> CouplingMatrix:
         """Z^p, Z^c, A, B, D and ρ(D) at one frequency (Hz), dense (Z^c is n × n)."""
@@ -301,7 +342,7 @@ class CoupledModel:
         if f.size != 1:
             raise InputError(f"frequency: expected one frequency in Hz, got {f.size}")
         stiffness, damping, loss = self._mount_arrays(f)
-        zp, zc, a, b, rho = self._core.coupling_matrix(float(f[0]), stiffness, damping, loss)
+        zp, zc, a, b, rho = self._solve(f, stiffness, damping, loss, self._core.coupling_matrix, float(f[0]), stiffness, damping, loss)
         n = self.chassis.n_modes
         return CouplingMatrix(float(f[0]), zp.reshape(6, 6), zc.reshape(n, n), a.reshape(6, n),
                               b.reshape(n, 6), float(rho))

@@ -370,6 +370,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mount_stiffness, m)?)?;
     m.add("NEUMANN_TOLERANCE", crate::tolerances::NEUMANN_TOLERANCE)?;
     m.add("CONDITION_LIMIT", crate::tolerances::CONDITION_LIMIT)?;
+    m.add("RIGID_MOUNT_RATIO", crate::tolerances::RIGID_MOUNT_RATIO)?;
     m.add("NEUMANN_MAX_TERMS", crate::tolerances::NEUMANN_MAX_TERMS)?;
     Ok(())
 }
