@@ -411,3 +411,22 @@ def test_paths_that_are_folders_or_devices_are_named_as_such(folder):
         read_case(other / "case.toml")
     proc = run_cli("info", str(other / "basis.npz"))
     assert proc.returncode == 2 and "is a folder, not a file" in proc.stderr
+
+
+def test_chassis_damping_applies_only_to_the_modes_the_file_leaves_undamped(folder):
+    # "modal damping ratio when the file has none": a ratio the file holds is kept, and the
+    # response is the one a basis built with those ratios directly gives.
+    from ptcoupling.study import run_case
+    zeta_file = np.array([0.0, 0.05, 0.0])
+    ptc.ModalBasis(np.eye(6 * 300)[:, :3], [1.0, 2.0, 3.0], damping=zeta_file).save(folder / "basis.npz")
+    path = folder / "case.toml"
+    path.write_text(GOOD.replace('source = "basis.npz"', 'source = "basis.npz"\ndamping = 0.02'))
+    result = run_case(read_case(path), folder / "out", progress=False, plots=False)
+    want = np.array([0.02, 0.05, 0.02])
+    np.testing.assert_allclose(result.basis.modal_damping_diagonal(), 2 * want * result.basis.omega, rtol=1e-15)
+    direct = ptc.ModalBasis(np.eye(6 * 300)[:, :3], [1.0, 2.0, 3.0], damping=want)
+    case = read_case(path)
+    model = ptc.CoupledModel(case.powertrain, case.mounts, direct)
+    r = model.frequency_response(result.frequencies, powertrain_load=case.powertrain_load, outputs=case.outputs)
+    np.testing.assert_allclose(result.responses["exact (full basis)"].outputs, r.outputs, rtol=1e-13)
+    assert any("the 2 of 3 modes" in n for n in result.notes), result.notes

@@ -455,7 +455,7 @@ BASIS_CASES = [
     ("zeta_matrix", {"damping": np.eye(N_MODES) * 0.02}, "damping"),
     ("damping_matrix_shape", {"damping": 0.0, "damping_matrix": np.eye(N_MODES + 1)},
      "damping_matrix"),
-    ("damping_matrix_vector", {"damping": 0.0, "damping_matrix": np.ones(N_MODES)},
+    ("damping_matrix_vector", {"damping": 0.0, "damping_matrix": np.ones(N_MODES + 1)},
      "damping_matrix"),
     ("damping_matrix_nan", {"damping": 0.0,
                             "damping_matrix": _with(np.eye(N_MODES), (1, 2), NAN)},

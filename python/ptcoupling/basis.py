@@ -10,6 +10,41 @@ from ._native import InputError
 from ._validate import dof_label, integer, integer_array, real_array, real_scalar
 
 
+def _modal_damping(damping_matrix: Any, n: int) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+    """(full β or None, diagonal β or None) from a ``damping_matrix`` argument: (n, n), or (n,)
+    for the diagonal, in rad/s; symmetric and positive semi-definite (a negative direction
+    would feed energy in)."""
+    beta = real_array(damping_matrix, "damping_matrix", unit="rad/s")
+    if beta.shape == (n,):
+        if (beta < 0).any():
+            raise InputError("damping_matrix: expected diagonal entries >= 0 (negative damping)")
+        return None, beta
+    if beta.shape != (n, n):
+        raise InputError(f"damping_matrix: expected shape ({n}, {n}) or ({n},) (the diagonal of β) in rad/s, "
+                         f"got {beta.shape}")
+    scale = max(np.abs(beta).max(), 1e-300)
+    if np.abs(beta - beta.T).max() > 1e-9 * scale:
+        raise InputError("damping_matrix: expected a symmetric matrix (β = Φᵀ C Φ)")
+    if (np.diag(beta) < 0).any():
+        raise InputError("damping_matrix: expected diagonal entries >= 0 (negative damping)")
+    if np.count_nonzero(beta - np.diag(np.diag(beta))) == 0:
+        # A diagonal β given as a matrix takes the fast diagonal path.
+        return None, _read_only(np.diag(beta).copy())
+    # Positive semi-definite up to rounding: Cholesky of β shifted by a few ulps of its size.
+    try:
+        np.linalg.cholesky(0.5 * (beta + beta.T) + (n * 1e-13 * scale) * np.eye(n))
+    except np.linalg.LinAlgError:
+        low = float(np.linalg.eigvalsh(0.5 * (beta + beta.T))[0])
+        raise InputError(f"damping_matrix: expected a positive semi-definite matrix (β = Φᵀ C Φ with C >= 0); "
+                         f"its smallest eigenvalue is {low:.3g} rad/s, negative damping") from None
+    return beta, None
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 class ModalBasis:
     """Mass-normalised mode shapes of the chassis (with its suspension, without the mounts).
 
@@ -17,15 +52,18 @@ class ModalBasis:
     ----------
     shapes : array_like, shape (N, n)
         Real mode shapes Φ, mass-normalised (``Φᵀ M Φ = I``), translations in m and rotations in
-        rad per unit modal coordinate, global axes. Kept as given (no copy for a float64 array,
-        C or Fortran order).
+        rad per unit modal coordinate, global axes. The basis keeps its own read-only copy, so
+        that changing the caller's array afterwards changes nothing; a read-only float64 array
+        (``a.flags.writeable = False``, a read-only memory map) is kept without the copy.
     frequencies : array_like, shape (n,)
         Natural frequencies in Hz, >= 0 (rigid-body modes at 0).
     damping : float or array_like of shape (n,), default 0
         Modal damping ratio ζ_k, >= 0: ``β = diag(2 ζ_k ω_k)``.
-    damping_matrix : array_like, shape (n, n), optional
-        The full modal damping matrix ``β = Φᵀ C Φ`` in rad/s (symmetric), for non-proportional
-        damping such as discrete dampers. Excludes a nonzero ``damping``.
+    damping_matrix : array_like, shape (n, n) or (n,), optional
+        The full modal damping matrix ``β = Φᵀ C Φ`` in rad/s (symmetric, positive
+        semi-definite), for non-proportional damping such as discrete dampers; or, shape (n,),
+        the diagonal of a diagonal β in rad/s (``β_kk = 2 ζ_k ω_k``, also for 0 Hz modes, which
+        have no ratio). Excludes a nonzero ``damping``.
     nodes : array_like of int, shape (N/6,), optional
         Node ids, rows node-major ``T1 T2 T3 R1 R2 R3`` per node.
     dofs : array_like of int, shape (N, 2), optional
@@ -70,19 +108,7 @@ class ModalBasis:
         if damping_matrix is not None:
             if (zeta != 0).any():
                 raise InputError("damping: give either modal damping ratios or damping_matrix, not both")
-            beta = real_array(damping_matrix, "damping_matrix", (n, n), unit="rad/s")
-            scale = max(np.abs(beta).max(), 1e-300)
-            if np.abs(beta - beta.T).max() > 1e-9 * scale:
-                raise InputError("damping_matrix: expected a symmetric matrix (β = Φᵀ C Φ)")
-            if (np.diag(beta) < 0).any():
-                raise InputError("damping_matrix: expected diagonal entries >= 0 (negative damping)")
-            if np.count_nonzero(beta - np.diag(np.diag(beta))) == 0:
-                # A diagonal β given as a matrix takes the fast diagonal path.
-                self._beta_full: Optional[np.ndarray] = None
-                self._beta_diag: Optional[np.ndarray] = np.diag(beta).copy()
-            else:
-                self._beta_full = beta
-                self._beta_diag = None
+            self._beta_full, self._beta_diag = _modal_damping(damping_matrix, n)
         else:
             self._beta_full = None
             self._beta_diag = 2.0 * zeta * self.omega
@@ -138,9 +164,20 @@ class ModalBasis:
         return 2.0 * np.pi * self.frequencies
 
     @property
+    def layout(self) -> str:
+        """How the rows are labelled: ``"nodes"`` (six rows per node, node-major, see
+        :attr:`node_ids`) or ``"dofs"`` (a ``(node, component)`` per row, see :attr:`dofs`)."""
+        return "nodes" if self._node_index is not None else "dofs"
+
+    @property
     def is_diagonal_damping(self) -> bool:
         """True when β is diagonal (ratios given, or a damping_matrix with no off-diagonal entry)."""
         return self._beta_full is None
+
+    def modal_damping_diagonal(self) -> np.ndarray:
+        """The diagonal of β (n,) in rad/s (``2 ζ_k ω_k`` for damping ratios), a copy; with
+        :attr:`is_diagonal_damping` the whole of β, without forming the n × n matrix."""
+        return (self._beta_diag if self._beta_full is None else np.diag(self._beta_full)).copy()
 
     def modal_damping_matrix(self) -> np.ndarray:
         """β (n, n) in rad/s: ``diag(2 ζ_k ω_k)`` or the full matrix given."""
@@ -171,6 +208,53 @@ class ModalBasis:
             out.append(self.row(node, comp, f"{name}[{i}]"))
         return np.asarray(out, dtype=np.int64)
 
+    def with_damping(self, zeta: Any = None, damping_matrix: Any = None, *,
+                     only_undamped: bool = False) -> "ModalBasis":
+        """The same basis with another modal damping (this one is left as it is).
+
+        Parameters
+        ----------
+        zeta : float or array_like of shape (n,), optional
+            Modal damping ratios ζ_k >= 0: ``β = diag(2 ζ_k ω_k)``.
+        damping_matrix : array_like, shape (n, n) or (n,), optional
+            β in rad/s, as for the constructor. Give ``zeta`` or ``damping_matrix``.
+        only_undamped : bool, default False
+            Give the new damping only to the modes that have none (a zero row and column of
+            β; ``zeta`` only): what a reader's ``damping=`` and a case file's
+            ``chassis.damping`` mean, so that damping the file holds is kept.
+
+        Examples
+        --------
+        >>> import numpy as np, ptcoupling as ptc
+        >>> basis = ptc.ModalBasis(np.eye(12)[:, :2], [5.0, 8.0], damping=[0.0, 0.05])
+        >>> basis.with_damping(0.02, only_undamped=True).modal_damping_matrix().diagonal() / (2 * basis.omega)
+        array([0.02, 0.05])
+        """
+        if (zeta is None) == (damping_matrix is None):
+            raise InputError("zeta: give either zeta or damping_matrix")
+        n = self.n_modes
+        if zeta is not None:
+            ratios = real_array(zeta, "zeta", nonnegative=True)
+            if ratios.shape not in ((), (n,)):
+                raise InputError(f"zeta: expected a scalar or shape ({n},) modal damping ratios, got {ratios.shape}")
+            new = np.diag(np.broadcast_to(2.0 * ratios * self.omega, (n,)))
+        else:
+            if only_undamped:
+                raise InputError("only_undamped: applies to zeta (damping ratios), not to a damping_matrix")
+            full, diagonal = _modal_damping(damping_matrix, n)
+            new = full if full is not None else np.diag(diagonal)
+        if only_undamped:
+            if self.is_diagonal_damping:
+                old = self.modal_damping_diagonal()
+                new = np.diag(np.where(old == 0, new.diagonal(), old))
+            else:
+                old = self.modal_damping_matrix()
+                undamped = ~(old != 0).any(axis=0)
+                new = np.where(np.outer(undamped, undamped), new, old)
+        out = self._derived(self.shapes, self.frequencies, new)
+        out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
+        return out
+
     def with_diagonal_damping(self) -> "ModalBasis":
         """The same basis with only the diagonal of β kept (the assumption of the paper's §4.3).
 
@@ -185,18 +269,24 @@ class ModalBasis:
     # Readers and writers live in ptcoupling.io (optional dependencies load on first use).
     @classmethod
     def from_op2(cls, path: Any, subcase: Optional[int] = None, nodes: Any = None,
-                 scale: Any = None) -> "ModalBasis":
+                 scale: Any = None, damping: Any = None) -> "ModalBasis":
         """Read a Nastran SOL 103 OP2 file (needs the ``nastran`` extra); see
-        :func:`ptcoupling.io.op2.read_op2`."""
+        :func:`ptcoupling.io.op2.read_op2`. SOL 103 eigenvectors carry no damping:
+        ``damping`` (ζ, a scalar or one per mode) gives it, as
+        ``with_damping(damping, only_undamped=True)``."""
         from .io.op2 import read_op2
-        return read_op2(path, subcase=subcase, nodes=nodes, scale=scale)
+        basis = read_op2(path, subcase=subcase, nodes=nodes, scale=scale)
+        return basis if damping is None else basis.with_damping(damping, only_undamped=True)
 
     @classmethod
-    def from_uff(cls, path: Any, **options: Any) -> "ModalBasis":
+    def from_uff(cls, path: Any, damping: Any = None, **options: Any) -> "ModalBasis":
         """Read a Universal File (datasets 15/2411 nodes, 55 modes, 164 units; needs the ``uff``
-        extra); see :func:`ptcoupling.io.uff.read_uff_basis` for the options."""
+        extra); see :func:`ptcoupling.io.uff.read_uff_basis` for the options. ``damping`` (ζ)
+        is given only to the modes whose damping ratio in the file is zero (the file's own
+        ratios are kept): ``with_damping(damping, only_undamped=True)``."""
         from .io.uff import read_uff_basis
-        return read_uff_basis(path, **options)
+        basis = read_uff_basis(path, **options)
+        return basis if damping is None else basis.with_damping(damping, only_undamped=True)
 
     def to_uff(self, path: Any, **options: Any) -> None:
         """Write the basis as Universal File datasets 164, 2411 and 55; see

@@ -11,7 +11,7 @@ unit; :mod:`ptcoupling.study` runs it. A complete example::
     [chassis]
     source = "chassis.op2"         # .op2 .uff/.unv .npz .h5, or "example:city_bus"
     scale = "in-lbf-s"             # OP2 only: unit system of the file (default: SI)
-    damping = 0.02                 # modal damping ratio when the file has none
+    damping = 0.02                 # modal damping ratio of the modes the file leaves undamped
 
     [chassis.select]               # optional condensation (ModalBasis.select)
     band = [0.0, 200.0]            # Hz

@@ -68,13 +68,6 @@ def _quantity(response: Response, quantity: str) -> np.ndarray:
             "acceleration": response.acceleration}[quantity]
 
 
-def _with_damping(basis: ModalBasis, zeta: float) -> ModalBasis:
-    """The same basis with modal damping ratio ζ on every mode (replacing what it had)."""
-    out = basis._derived(basis.shapes, basis.frequencies, np.diag(2.0 * zeta * basis.omega))
-    out.residuals = basis.residuals
-    return out
-
-
 def _node_fields(case: Case) -> Dict[int, str]:
     """Chassis node id -> the first case field that names it (for error messages)."""
     fields: Dict[int, str] = {}
@@ -186,8 +179,10 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
     names = case.output_names or (["driver seat, vertical"] if case.example == "city_bus" and not case.outputs
                                   else [f"node {n} component {c}" for n, c in outputs])
     if case.damping is not None:
-        basis = _with_damping(basis, case.damping)
-        notes.append(f"Modal damping ratio {case.damping:g} on every mode (chassis.damping).")
+        undamped = int(np.count_nonzero(basis.modal_damping_diagonal() == 0))
+        basis = basis.with_damping(case.damping, only_undamped=True)
+        notes.append(f"Modal damping ratio {case.damping:g} on the {undamped} of {basis.n_modes} modes the "
+                     f"basis had no damping for (chassis.damping); the others keep theirs.")
     elif not np.any(basis.modal_damping_matrix()):
         notes.append("The chassis basis has no damping: responses are unbounded at the coupled resonances "
                      "(set chassis.damping).")

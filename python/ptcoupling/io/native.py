@@ -220,12 +220,12 @@ def save_basis(basis: Any, path: Any) -> None:
     if not isinstance(basis, ModalBasis):
         raise InputError(f"basis: expected a ptcoupling.ModalBasis, got {type(basis).__name__}")
     text, kind = _path(path)
-    layout = "nodes" if basis._node_index is not None else "dofs"
+    layout = basis.layout
     arrays: Dict[str, np.ndarray] = {"shapes": basis.shapes, "frequencies": basis.frequencies}
-    if basis._beta_full is not None:
-        arrays["beta_full"] = basis._beta_full
+    if basis.is_diagonal_damping:
+        arrays["beta_diag"] = basis.modal_damping_diagonal()
     else:
-        arrays["beta_diag"] = basis._beta_diag
+        arrays["beta_full"] = basis.modal_damping_matrix()
     arrays["node_ids" if layout == "nodes" else "dofs"] = basis.node_ids if layout == "nodes" else basis.dofs
     for name in ("coordinates", "residuals", "kept_modes"):
         value = getattr(basis, name)
@@ -269,19 +269,13 @@ def load_basis(path: Any) -> Any:
         raise InputError(f"path: {text!r} has a corrupted ptcoupling header")
     n = shapes.shape[1]
     try:
-        if full is not None:
-            basis = ModalBasis(shapes, freqs, damping_matrix=full, coordinates=coordinates, **labels)
-        else:
-            if diag.shape != (n,) or (diag < 0).any() or not np.isfinite(diag).all():
-                raise InputError(f"beta_diag: expected shape ({n},) finite values >= 0, got {diag.shape}")
-            basis = ModalBasis(shapes, freqs, coordinates=coordinates, **labels)
+        if diag is not None and diag.shape != (n,):
+            raise InputError(f"beta_diag: expected shape ({n},), got {diag.shape}")
+        # β exactly as saved: the full matrix, or the diagonal in rad/s (not recomputed from ζ).
+        basis = ModalBasis(shapes, freqs, damping_matrix=full if full is not None else diag,
+                           coordinates=coordinates, **labels)
     except InputError as exc:
         raise InputError(f"path: {text!r} holds an invalid basis ({exc})") from None
-    # β exactly as saved (the constructor would recompute 2 ζ ω or detect a diagonal matrix).
-    if full is not None:
-        basis._beta_full, basis._beta_diag = full, None
-    else:
-        basis._beta_full, basis._beta_diag = None, diag
     if residuals is not None and (residuals.shape != (n,) or not np.isfinite(residuals).all()):
         raise InputError(f"path: {text!r} has residuals of shape {residuals.shape} (expected ({n},), finite)")
     if kept is not None and (kept.shape != (n,) or (kept < 0).any()):

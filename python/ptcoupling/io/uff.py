@@ -398,13 +398,13 @@ def write_uff_basis(basis: Any, path: Any) -> None:
         raise InputError("basis: dataset 55 holds one damping ratio per mode, not a full damping matrix; write "
                          "basis.with_diagonal_damping() or save the basis with basis.save()")
     omega = basis.omega
-    beta = basis._beta_diag
+    beta = basis.modal_damping_diagonal()
     if ((omega == 0) & (beta != 0)).any():
         raise InputError("basis: a 0 Hz mode has nonzero modal damping, which has no damping ratio")
     zeta = np.where(omega > 0, beta / np.where(omega > 0, 2 * omega, 1.0), 0.0)
     node_ids = basis.node_ids
     index = {int(v): i for i, v in enumerate(node_ids)}
-    if basis._node_index is not None:
+    if basis.layout == "nodes":
         per_node = 6
         grid = basis.shapes.reshape(node_ids.size, 6, basis.n_modes)
     else:
