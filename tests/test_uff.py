@@ -422,3 +422,22 @@ def test_truncated_file_is_refused_not_shortened(tmp_path):
     with pytest.raises(InputError, match="path: .*truncated"):
         read_uff_basis(tmp_path / "cut.uff")
     assert read_uff_basis(tmp_path / "b.uff").n_modes == 3
+
+
+def test_ids_beyond_the_ten_character_field_are_refused(tmp_path):
+    # An I10 field holds -999999999 .. 9999999999: a larger id would overflow into the next
+    # field and read back as another node.
+    pytest.importorskip("pyuff")
+    big = 10_000_000_000
+    basis = ptc.ModalBasis(np.eye(12)[:, :2], [5.0, 8.0], damping=0.02, nodes=[1, big])
+    with pytest.raises(ptc.InputError, match=f"basis: id {big} does not fit"):
+        basis.to_uff(tmp_path / "b.uff")
+    assert not (tmp_path / "b.uff").exists()
+    ok = ptc.ModalBasis(np.eye(12)[:, :2], [5.0, 8.0], damping=0.02, nodes=[1, big - 1])
+    ok.to_uff(tmp_path / "ok.uff")
+    assert list(ptc.ModalBasis.from_uff(tmp_path / "ok.uff").node_ids) == [1, big - 1]
+    pm = ptc.CoupledModel(ptc.Powertrain(100.0, [0, 0, 0], np.eye(3)),
+                          [ptc.Mount([0.1, 0, 0], 1e5, node=1)], basis)
+    r = pm.frequency_response([1.0, 2.0], powertrain_load=[1, 0, 0, 0, 0, 0], outputs=[(big, 3)])
+    with pytest.raises(ptc.InputError, match=f"response.output_labels: id {big} does not fit"):
+        r.to_uff(tmp_path / "r.uff")

@@ -64,6 +64,17 @@ def _id(text: str) -> str:
     return (text or "NONE")[:80]
 
 
+def _fits_i10(values: Any, name: str) -> None:
+    """Refuses integers the Universal File's I10 fields cannot hold (more than ten characters
+    with the sign): written anyway they would run into the next field and read back as another
+    number."""
+    values = np.asarray(values, dtype=np.int64).ravel()
+    bad = values[(values > 9_999_999_999) | (values < -999_999_999)]
+    if bad.size:
+        raise InputError(f"{name}: id {int(bad[0])} does not fit the Universal File's 10-character integer "
+                         f"field (ids from -999999999 to 9999999999)")
+
+
 def _e13(x: float) -> str:
     return "%13.5E" % x
 
@@ -403,6 +414,7 @@ def write_uff_basis(basis: Any, path: Any) -> None:
         raise InputError("basis: a 0 Hz mode has nonzero modal damping, which has no damping ratio")
     zeta = np.where(omega > 0, beta / np.where(omega > 0, 2 * omega, 1.0), 0.0)
     node_ids = basis.node_ids
+    _fits_i10(node_ids, "basis")
     index = {int(v): i for i, v in enumerate(node_ids)}
     if basis.layout == "nodes":
         per_node = 6
@@ -544,6 +556,9 @@ def write_uff_response(response: Any, path: Any, quantity: str = "displacement",
     cases = data.ndim == 3
     n_cases = data.shape[2] if cases else 1
     refs = _references(reference, n_cases)
+    _fits_i10([node for node, _ in labels], "response.output_labels")
+    _fits_i10([node for node, _ in refs], "reference")
+    _fits_i10([len(labels) * n_cases], "response (the function count)")
     spec, axis_label, unit_t, unit_r = _QUANTITY[quantity]
     even = _even_spacing(f)
     date = datetime.datetime.now().strftime("%d-%b-%y %H:%M:%S")
