@@ -301,3 +301,15 @@ def test_direct_spectral_radius_refused():
     r = ptc.fe.direct_response(frame, pt, mounts, [5.0, 10.0])
     with pytest.raises(ptc.InputError, match="spectral_radius"):
         r.spectral_radius
+
+
+@pytest.mark.parametrize("kwargs", [dict(count=3), dict(count=3, dense=False), dict(max_frequency=10.0)])
+def test_modes_of_a_massless_frame_is_an_input_error(kwargs):
+    # It raised TypeError from inside its own message (formatting a max_frequency of None).
+    frame = ptc.fe.Frame()
+    frame.add_nodes([1, 2, 3], [[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    weightless = ptc.fe.Material(young=210e9, poisson=0.3, density=0.0)
+    frame.add_beams([(1, 2), (2, 3)], ptc.fe.BeamSection.rectangular_tube(0.05, 0.1, 0.004), weightless)
+    frame.add_spring(1, stiffness=[1e5] * 3)
+    with pytest.raises(ptc.InputError, match="frame: no finite mode: no DOF has mass"):
+        frame.modes(**kwargs)

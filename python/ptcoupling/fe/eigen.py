@@ -125,6 +125,8 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         idx = np.flatnonzero(keep)
         if count is not None:
             idx = idx[:count]
+        if lam.size == 0:
+            raise InputError("frame: no finite mode: no DOF has mass (zero density and no point masses?)")
         if idx.size == 0:
             raise InputError(f"max_frequency: no mode at or below {max_frequency:g} Hz "
                              f"(the lowest is {freq.min():.4g} Hz)")
