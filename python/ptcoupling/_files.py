@@ -39,6 +39,17 @@ def replaced_atomically(path: Any) -> Iterator[str]:
         raise
 
 
+def write_bytes_atomically(path: Any, data: bytes) -> None:
+    """Writes ``data`` to ``path`` through :func:`replaced_atomically`."""
+    with replaced_atomically(path) as tmp, open(tmp, "wb") as handle:
+        handle.write(data)
+
+
+def write_text_atomically(path: Any, text: str) -> None:
+    """Writes ``text`` (UTF-8, newlines as given) to ``path`` through :func:`replaced_atomically`."""
+    write_bytes_atomically(path, text.encode("utf-8"))
+
+
 def file_problem(path: Any) -> Optional[str]:
     """Why ``path`` cannot be read as a file: None for a regular file, else "does not exist",
     "is a folder, not a file" or "is not a regular file" (a device, a pipe, a socket)."""

@@ -412,11 +412,19 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
         if problem:
             raise CaseError(f"case file: {str(path)!r} {problem}")
         # utf-8-sig: a byte-order mark (as some Windows editors write) is not part of the TOML.
-        text = path.read_text(encoding="utf-8-sig")
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except UnicodeDecodeError as err:
+            raise CaseError(f"case file {str(path)!r}: not UTF-8 text (byte {err.object[err.start]:#04x} at offset "
+                            f"{err.start}); TOML files are UTF-8: save it in that encoding") from None
+        except OSError as err:
+            raise CaseError(f"case file {str(path)!r}: cannot be read ({err.strerror})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise CaseError(f"case file {str(path)!r}: not valid TOML ({err})") from None
+    except RecursionError:
+        raise CaseError(f"case file {str(path)!r}: arrays or tables nested too deeply to read") from None
     base = path.resolve().parent if path.suffix else Path.cwd()
     root = _Fields(data, "")
     title = root.string("title", default=path.stem or "case")

@@ -13,11 +13,12 @@ Errors in the input print one line naming the field or argument and exit with st
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from importlib import resources
 from pathlib import Path
-from typing import List, Optional
+from typing import Any, List, Optional
 
 import numpy as np
 
@@ -139,26 +140,35 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"ptcoupling: warning: {message}", file=sys.stderr)
 
 
+def _command(args: argparse.Namespace, read_case: Any) -> int:
+    if args.command == "run":
+        return _run(read_case(args.case), args.output, args.quiet, plots=not args.no_plots)
+    if args.command == "demo":
+        text = _demo_case_text(args.example)
+        if args.print_case:
+            print(text, end="")
+            return 0
+        return _run(read_case(f"{args.example}.toml", text=text), args.output, args.quiet)
+    if args.command == "check":
+        case = read_case(args.case)
+        print(f"{args.case}: ok ({case.title}; chassis {case.source}; methods {', '.join(case.methods)})")
+        return 0
+    if args.command == "info":
+        return _info(args.file, args.subcase, args.scale)
+    return 2  # pragma: no cover - argparse rejects unknown commands
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the ``ptcoupling`` command; returns the exit status."""
     args = _parser().parse_args(argv)
     from .case import read_case
     shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
-        if args.command == "run":
-            return _run(read_case(args.case), args.output, args.quiet, plots=not args.no_plots)
-        if args.command == "demo":
-            text = _demo_case_text(args.example)
-            if args.print_case:
-                print(text, end="")
-                return 0
-            return _run(read_case(f"{args.example}.toml", text=text), args.output, args.quiet)
-        if args.command == "check":
-            case = read_case(args.case)
-            print(f"{args.case}: ok ({case.title}; chassis {case.source}; methods {', '.join(case.methods)})")
-            return 0
-        if args.command == "info":
-            return _info(args.file, args.subcase, args.scale)
+        status = _command(args, read_case)
+        # Written out here, so that a closed pipe is met inside the handlers below and not by
+        # the interpreter's flush at exit.
+        sys.stdout.flush()
+        return status
     except InputError as err:
         print(f"ptcoupling: error: {err}", file=sys.stderr)
         return 2
@@ -168,9 +178,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     except KeyboardInterrupt:
         print("ptcoupling: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`ptcoupling info ... | head`): stop writing, no traceback, and
+        # keep the interpreter's own flush at exit from failing too.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        print("ptcoupling: error: standard output was closed before the end", file=sys.stderr)
+        return 2
+    except OSError as err:
+        # A file that cannot be written: a folder where a file goes, a full disk, no permission
+        # (an atomic replacement names the temporary file first and the target second).
+        name = err.filename2 or err.filename
+        where = f"{os.fspath(name)!r}: " if name else ""
+        print(f"ptcoupling: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
     finally:
         warnings.showwarning = shown
-    return 2  # pragma: no cover - argparse rejects unknown commands
 
 
 if __name__ == "__main__":  # pragma: no cover

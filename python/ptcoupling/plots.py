@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ._files import replaced_atomically
 from ._native import InputError
 from ._validate import complex_array, real_array
 
@@ -77,12 +78,19 @@ def _complex_curve(value: Any, name: str, n: int) -> np.ndarray:
     return complex_array(value, name, (n,))
 
 
+def _plain(text: str) -> str:
+    """User text (names, titles) shown as written: a ``$`` would start matplotlib's mathtext,
+    and a name such as ``seat $\\frac{a$`` would fail to draw."""
+    return text.replace("$", r"\$")
+
+
 def _labels(value: Any, name: str, count: int) -> List[str]:
+    """``count`` label strings, as plain text (see :func:`_plain`)."""
     if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != count:
         raise InputError(f"{name}: expected {count} label strings, got {value!r}")
     if not all(isinstance(v, str) for v in value):
         raise InputError(f"{name}: expected label strings, got {value!r}")
-    return list(value)
+    return [_plain(v) for v in value]
 
 
 def _case(array: np.ndarray, case: Optional[int], name: str) -> np.ndarray:
@@ -266,7 +274,7 @@ def spectral_radius(frequencies: Any, rho: Any, rho_condensed: Any = None, *,
     _frequency_axis(a, f, log_frequency)
     a.legend(loc="best", fontsize="small")
     if title:
-        a.set_title(title)
+        a.set_title(_plain(title))
     return fig
 
 
@@ -303,14 +311,14 @@ def response_comparison(frequencies: Any, curves: Mapping[str, Any], *, quantity
     for i, (label, z) in enumerate(data.items()):
         y = np.abs(z)
         a.plot(f, _positive(y) if log else y, lw=1.6 if i == 0 else 1.2, ls="-" if i == 0 else "--",
-               color=f"C{i}", label=label)
+               color=f"C{i}", label=_plain(label))
     if log:
         a.set_yscale("log")
     a.set_ylabel(f"|{quantity}| ({unit})")
     _frequency_axis(a, f, log_frequency)
     a.legend(loc="best", fontsize="small")
     if title:
-        a.set_title(title)
+        a.set_title(_plain(title))
     return fig
 
 
@@ -356,7 +364,7 @@ def amplitude_phase(frequencies: Any, reference: Any, approximation: Any, *,
     _grid(amp)
     amp.legend(loc="best", fontsize="small")
     if title:
-        amp.set_title(title)
+        amp.set_title(_plain(title))
     return fig
 
 
@@ -400,7 +408,7 @@ def mount_forces(response: "Response", names: Optional[Sequence[str]] = None, *,
     for m in range(n_mounts, nrows * ncols):       # an odd count: the empty slot goes, the axes
         axes[m // ncols, m % ncols].set_visible(False)      # above it shows its frequencies
         axes[m // ncols - 1, m % ncols].xaxis.set_tick_params(labelbottom=True)
-    fig.suptitle(title or f"Mount forces on the chassis ({'local u, v, w' if local else 'global x, y, z'} axes)")
+    fig.suptitle(_plain(title) if title else f"Mount forces on the chassis ({'local u, v, w' if local else 'global x, y, z'} axes)")
     return fig
 
 
@@ -425,7 +433,7 @@ def powertrain_response(response: "Response", *, case: Optional[int] = None, tit
         _grid(a)
         a.legend(loc="best", fontsize="small")
     _frequency_axis(axes[1, 0], f, log_frequency)
-    axes[0, 0].set_title(title or "Powertrain motion at the centre of gravity")
+    axes[0, 0].set_title(_plain(title) if title else "Powertrain motion at the centre of gravity")
     return fig
 
 
@@ -457,7 +465,8 @@ def save(fig: "Figure", path: Any, dpi: float = 150) -> Path:
     out = Path(path)
     if not out.suffix:
         raise InputError(f"path: needs a suffix naming the format (.png, .svg, .pdf), got {str(out)!r}")
-    fig.savefig(out, dpi=dpi)
+    with replaced_atomically(out) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=out.suffix[1:].lower())
     return out
 
 

@@ -28,6 +28,7 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ._files import write_text_atomically
 from ._native import InputError
 
 __all__ = ["agreement_table", "render_report", "write_report"]
@@ -385,5 +386,5 @@ def write_report(path: Union[str, "os.PathLike[str]"], title: str, *, settings: 
     text = render_report(title, settings=settings, figures=figures, tables=tables, bands=bands,
                          agreement=agreement, notes=notes, dpi=dpi, footer=footer)
     out = Path(path)
-    out.write_text(text, encoding="utf-8")
+    write_text_atomically(out, text)
     return out

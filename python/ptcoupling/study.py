@@ -16,17 +16,20 @@ output folder:
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
+import json
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 
 from . import _progress
-from ._files import replaced_atomically
+from ._files import replaced_atomically, write_bytes_atomically, write_text_atomically
 from ._native import DivergenceError, InputError, SingularSystemError
 from .basis import ModalBasis
 from .case import Case, CaseError
@@ -157,6 +160,8 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise InputError(f"out_dir: cannot create {str(out)!r} ({err.strerror})") from None
+    folder = _RunFolder(out, case.title)
+    folder.start()
     timings: Dict[str, float] = {}
     notes: List[str] = []
     t0 = time.perf_counter()
@@ -189,6 +194,10 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
     for key, value in basis.metadata.items():
         if key in ("normalisation", "scale", "source"):
             notes.append(f"Basis {key}: {value}")
+    if "units_warning" in basis.metadata:
+        # The reader's NonSIUnitsWarning goes to the terminal; the report must carry it too.
+        notes.append(f"Warning: the basis file suggests non-SI units ({basis.metadata['units_warning']}) and was "
+                     f"read as SI: give chassis.scale if it is not.")
 
     model_of = {}
 
@@ -300,13 +309,83 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
                          bands=bands, notes=notes, mounts=list(mounts), output_names=names, timings=timings,
                          direct=direct)
     t = time.perf_counter()
-    _write_tables(result, out, names)
+    _write_tables(result, out, names, folder)
     if plots:
         with _progress.Progress("figures and report", enabled=show):
-            _write_figures(result, out, names)
+            _write_figures(result, out, names, folder)
     timings["files"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
+    folder.finish()
     return result
+
+
+MANIFEST = "manifest.json"
+MARKER = "RUN-INCOMPLETE.txt"
+
+
+class _RunFolder:
+    """The output folder of one run: ``manifest.json`` lists the files the run wrote (kept up to
+    date as it writes them) and says whether it finished; ``RUN-INCOMPLETE.txt`` stands in the
+    folder from the start of the run until its end, so a run that was interrupted or failed
+    says so. A new run first removes the files an earlier run's manifest lists (and only
+    those), so that results of another case, or of methods this run does not compute, are
+    not left next to its own."""
+
+    def __init__(self, out: Path, title: str) -> None:
+        self.out, self.title, self.files = out, title, []  # type: Path, str, List[str]
+        self.started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+    def start(self) -> None:
+        for name in self._earlier_files() + [MARKER]:
+            target = self.out / name
+            if target.is_file() or target.is_symlink():
+                target.unlink()
+        write_text_atomically(self.out / MARKER, (
+            f"The run of {self.title!r} that began writing into this folder at {self.started} has not "
+            "finished: it is running, or it was interrupted or failed. Files here may be partial or "
+            f"missing (report.html among them); {MANIFEST} lists those written so far. Run the case "
+            "again for a complete set.\n"))
+        self._manifest("running")
+
+    def record(self, result: "StudyResult", key: str, path: Path) -> None:
+        result.files[key] = path
+        self.files.append(Path(path).relative_to(self.out).as_posix())
+        self._manifest("running")
+
+    def finish(self) -> None:
+        self._manifest("complete")
+        (self.out / MARKER).unlink()
+
+    def _manifest(self, status: str) -> None:
+        from . import __version__
+        data = {"format": "ptcoupling-run", "version": 1, "status": status, "case": self.title,
+                "started": self.started, "ptcoupling": __version__, "files": self.files}
+        if status == "complete":
+            data["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        write_text_atomically(self.out / MANIFEST, json.dumps(data, indent=1, ensure_ascii=False) + "\n")
+
+    def _earlier_files(self) -> List[str]:
+        """The relative paths an earlier run's manifest lists, those inside this folder only
+        (a manifest that is not ours or not valid lists nothing)."""
+        try:
+            data = json.loads((self.out / MANIFEST).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return []
+        if not isinstance(data, dict) or data.get("format") != "ptcoupling-run" or not isinstance(data.get("files"), list):
+            return []
+        inside = []
+        for name in data["files"]:
+            if isinstance(name, str) and name and not Path(name).is_absolute() and ".." not in Path(name).parts:
+                inside.append(name)
+        return inside
+
+
+@contextlib.contextmanager
+def _csv_file(path: Path) -> Iterator[Any]:
+    """A csv.writer whose rows go to ``path`` (UTF-8) atomically when the block ends."""
+    buffer = io.StringIO(newline="")
+    yield csv.writer(buffer)
+    write_text_atomically(path, buffer.getvalue())
 
 
 def _csv_text(text: str) -> str:
@@ -315,7 +394,7 @@ def _csv_text(text: str) -> str:
     return "'" + text if text[:1] in ("=", "+", "-", "@", "\t", "\r") else text
 
 
-def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
+def _write_tables(result: StudyResult, out: Path, names: List[str], folder: "_RunFolder") -> None:
     f = result.frequencies
     case = result.case
     arrays: Dict[str, np.ndarray] = {"frequencies_hz": f}
@@ -331,14 +410,13 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
         arrays[f"{slug}_mount_forces"] = r.mount_forces
         path = out / "responses" / f"{slug}.npz"
         r.save(path)
-        result.files[f"response {key}"] = path
+        folder.record(result, f"response {key}", path)
     with replaced_atomically(out / "results.npz") as tmp, open(tmp, "wb") as handle:
         np.savez(handle, **arrays)
-    result.files["results"] = out / "results.npz"
+    folder.record(result, "results", out / "results.npz")
 
     labels = result.responses[result.reference].output_labels
-    with open(out / "outputs.csv", "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
+    with _csv_file(out / "outputs.csv") as w:
         header = ["frequency_hz"]
         for key in result.responses:
             for name, (_, comp) in zip(names, labels):
@@ -352,23 +430,21 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
                 cols += [np.abs(q[:, j]), np.degrees(np.angle(q[:, j]))]
         for i in range(f.size):
             w.writerow([f"{f[i]:.9g}"] + [f"{c[i]:.9g}" for c in cols])
-    result.files["outputs"] = out / "outputs.csv"
+    folder.record(result, "outputs", out / "outputs.csv")
 
     if result.rho_full is not None:
-        with open(out / "spectral_radius.csv", "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
+        with _csv_file(out / "spectral_radius.csv") as w:
             w.writerow(["frequency_hz", "rho_full"] + (["rho_condensed"] if result.rho_condensed is not None else []))
             for i in range(f.size):
                 row = [f"{f[i]:.9g}", f"{result.rho_full[i]:.9g}"]
                 if result.rho_condensed is not None:
                     row.append(f"{result.rho_condensed[i]:.9g}")
                 w.writerow(row)
-        result.files["spectral_radius"] = out / "spectral_radius.csv"
+        folder.record(result, "spectral_radius", out / "spectral_radius.csv")
 
     ref = result.responses[result.reference]
     mounts = _mount_names(result)
-    with open(out / "mount_forces.csv", "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
+    with _csv_file(out / "mount_forces.csv") as w:
         w.writerow(["frequency_hz"] + [_csv_text(f"{m} | F{a} | {p}") for m in mounts for a in "xyz"
                                        for p in ("|F| (N)", "phase (deg)")])
         forces = ref.mount_forces
@@ -378,18 +454,18 @@ def _write_tables(result: StudyResult, out: Path, names: List[str]) -> None:
                 for a in range(3):
                     row += [f"{abs(forces[i, m, a]):.9g}", f"{np.degrees(np.angle(forces[i, m, a])):.9g}"]
             w.writerow(row)
-    result.files["mount_forces"] = out / "mount_forces.csv"
+    folder.record(result, "mount_forces", out / "mount_forces.csv")
 
     # Dataset 58b is written by our own code; reading it back elsewhere needs pyuff or any UFF tool.
     ref.to_uff(out / "response.uff", quantity=case.quantity)
-    result.files["uff"] = out / "response.uff"
+    folder.record(result, "uff", out / "response.uff")
 
 
 def _mount_names(result: StudyResult) -> List[str]:
     return [m.name or f"mount {i + 1}" for i, m in enumerate(result.mounts)]
 
 
-def _write_figures(result: StudyResult, out: Path, names: List[str]) -> None:
+def _write_figures(result: StudyResult, out: Path, names: List[str], folder: "_RunFolder") -> None:
     from . import plots
     from .report import write_report
 
@@ -401,8 +477,8 @@ def _write_figures(result: StudyResult, out: Path, names: List[str]) -> None:
         # Rendered once: the same PNG goes to its file and into the report.
         png = plots.to_png_bytes(fig)
         path = out / filename
-        path.write_bytes(png)
-        result.files[filename] = path
+        write_bytes_atomically(path, png)
+        folder.record(result, filename, path)
         figures.append((caption, png))
 
     if result.rho_full is not None:
@@ -442,4 +518,4 @@ def _write_figures(result: StudyResult, out: Path, names: List[str]) -> None:
     path = write_report(out / "report.html", case.title, settings=settings, figures=figures,
                         agreement=(list(header), [list(r) for r in result.agreement]), bands=result.bands,
                         notes=notes)
-    result.files["report"] = Path(path)
+    folder.record(result, "report", Path(path))
