@@ -341,3 +341,25 @@ def test_response_file_with_an_impossible_output_component_is_refused(tmp_path, 
         load_response(path)
     _edit_npz(path, output_labels=labels)
     assert load_response(path).output_labels == [tuple(map(int, x)) for x in labels]
+
+
+@pytest.mark.parametrize("axes", ["scaled", "sheared", "nan"])
+def test_response_file_with_mount_axes_that_are_not_rotations_is_refused(tmp_path, beam, axes):
+    """The local mount forces are Rᵀ f: a file whose mount axes are not orthonormal (or hold
+    NaN) would give wrong local forces, so it is refused naming the member."""
+    r = beam.frequency_response([5.0, 10.0])
+    path = tmp_path / "r.npz"
+    save_response(r, path)
+    good = np.array([m.axes for m in beam.mounts])
+    bad = good.copy()
+    if axes == "scaled":
+        bad[0] *= 2.0
+    elif axes == "sheared":
+        bad[0, 0, 1] += 1e-3
+    else:
+        bad[0, 1, 1] = np.nan
+    _edit_npz(path, mount_axes=bad)
+    with pytest.raises(InputError, match="mount_axes"):
+        load_response(path)
+    _edit_npz(path, mount_axes=good)
+    np.testing.assert_array_equal(load_response(path).mount_forces_local(), r.mount_forces_local())

@@ -379,6 +379,9 @@ def load_response(path: Any) -> Any:
         raise InputError(f"path: {text!r} member 'frequencies' holds negative or non-finite values")
     if not np.isfinite(axes).all():
         raise InputError(f"path: {text!r} member 'mount_axes' holds non-finite values")
+    # Rotations: the local forces are Rᵀ f, meaningless for any other matrix.
+    if axes.size and np.abs(np.einsum("mji,mjk->mik", axes, axes) - np.eye(3)).max() > 1e-9:
+        raise InputError(f"path: {text!r} member 'mount_axes' holds a matrix that is not orthonormal")
     valid = (labels[:, 1] >= 1) & (labels[:, 1] <= 6)
     if not valid.all():
         bad = labels[~valid][0]
