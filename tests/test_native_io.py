@@ -363,3 +363,39 @@ def test_response_file_with_mount_axes_that_are_not_rotations_is_refused(tmp_pat
         load_response(path)
     _edit_npz(path, mount_axes=good)
     np.testing.assert_array_equal(load_response(path).mount_forces_local(), r.mount_forces_local())
+
+
+def test_small_files_declaring_huge_arrays_are_refused_before_reading(tmp_path):
+    """A zip bomb (a member that inflates a thousand-fold and more) and an HDF5 dataset of
+    unallocated chunks declare far more than the file stores: refused with InputError before
+    anything that size is allocated."""
+    import zipfile
+    good = ptc.ModalBasis(np.eye(12)[:, :2], [5.0, 8.0], damping=0.02)
+    good.save(tmp_path / "b.npz")
+    bomb = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(tmp_path / "b.npz") as src, zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if info.filename == "shapes.npy":
+                # A header declaring 2 GiB over a few bytes of data (what a zip bomb's header
+                # declares over its tiny deflated stream).
+                header = np.lib.format.header_data_from_array_1_0(np.zeros((0, 0)))
+                header["shape"] = (2 ** 24, 16)
+                with dst.open("shapes.npy", "w") as member:
+                    np.lib.format.write_array_header_1_0(member, header)
+                    member.write(bytes(4096))
+            else:
+                dst.writestr(info, src.read(info))
+    assert bomb.stat().st_size < 5e6
+    with pytest.raises(InputError, match="member 'shapes' declares 2 GiB but the file stores"):
+        ptc.ModalBasis.load(bomb)
+    h5py = pytest.importorskip("h5py")
+    good.save(tmp_path / "b.h5")
+    with h5py.File(tmp_path / "b.h5", "a") as fh:
+        del fh["shapes"]
+        fh.create_dataset("shapes", shape=(10 ** 6, 10 ** 5), dtype="f8", chunks=(1000, 100))
+    assert (tmp_path / "b.h5").stat().st_size < 1e5
+    with pytest.raises(InputError, match="member 'shapes' declares 745 GiB but the file stores 0 bytes"):
+        ptc.ModalBasis.load(tmp_path / "b.h5")
+    # The good files still load.
+    for name in ("b.npz",):
+        np.testing.assert_array_equal(ptc.ModalBasis.load(tmp_path / name).shapes, good.shapes)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -129,6 +129,50 @@ def _read(path: Any, fmt: str) -> Tuple[str, Dict[str, Any], Dict[str, np.ndarra
     return text, meta, arrays
 
 
+#: The most a member may expand from the bytes the file stores for it to the bytes its header
+#: declares. ptcoupling writes its members uncompressed (1×); compressed files from elsewhere
+#: shrink real data a few times at most. A small file declaring a huge array (a zip bomb, an
+#: HDF5 dataset of unallocated chunks) is refused before anything is allocated.
+MAX_EXPANSION = 1000
+
+
+def _physical_memory() -> Optional[int]:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _check_declared(path: str, members: List[Tuple[str, int, int]]) -> None:
+    """Refuses members (name, declared bytes, stored bytes) that declare more than the file can
+    hold, or than the machine has memory for, before they are read."""
+    for name, declared, stored in members:
+        if declared > MAX_EXPANSION * stored + (1 << 20):
+            raise InputError(f"path: {path!r} member {name!r} declares {declared / 2**30:.3g} GiB but the file "
+                             f"stores {stored} bytes for it (a corrupted or hostile file); not read")
+    total, memory = sum(d for _, d, _ in members), _physical_memory()
+    if memory is not None and total > memory:
+        raise InputError(f"path: {path!r} declares {total / 2**30:.3g} GiB of arrays, more than this machine's "
+                         f"{memory / 2**30:.3g} GiB of memory; not read")
+
+
+def _npz_declared(path: str, archive: zipfile.ZipFile) -> List[Tuple[str, int, int]]:
+    """(name, declared bytes, stored bytes) of each .npy member, from its header alone."""
+    out = []
+    for info in archive.infolist():
+        if not info.filename.endswith(".npy"):
+            continue
+        with archive.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read(member)
+        count = 1
+        for extent in shape:
+            count *= int(extent)
+        out.append((info.filename[:-4], count * dtype.itemsize, info.compress_size))
+    return out
+
+
 def _read_npz(path: str) -> Tuple[Optional[str], Dict[str, np.ndarray]]:
     # The file is opened here so that it is closed whatever np.load raises.
     with open(path, "rb") as fh:
@@ -139,6 +183,14 @@ def _read_npz(path: str) -> Tuple[Optional[str], Dict[str, np.ndarray]]:
                              f"({type(exc).__name__}: {exc})") from None
         if not hasattr(data, "files"):         # an .npy array named .npz
             raise InputError(f"path: {path!r} is an .npy array, not an .npz archive written by ptcoupling")
+        try:
+            _check_declared(path, _npz_declared(path, data.zip))
+        except InputError:
+            data.close()
+            raise
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError) as exc:
+            data.close()
+            raise InputError(f"path: {path!r} is a corrupted .npz archive ({type(exc).__name__}: {exc})") from None
         try:
             with data:
                 arrays = {name: data[name] for name in data.files}
@@ -172,9 +224,13 @@ def _read_h5(path: str) -> Tuple[Optional[str], Dict[str, np.ndarray]]:
             if not isinstance(meta, str):
                 raise InputError(f"path: {path!r} has a corrupted ptcoupling header")
             arrays = {}
-            for name, item in fh.items():
+            items = list(fh.items())
+            for name, item in items:
                 if not isinstance(item, h5py.Dataset):
                     raise InputError(f"path: {path!r} has an unexpected group {name!r}")
+            _check_declared(path, [(name, int(np.prod(item.shape, dtype=object)) * item.dtype.itemsize,
+                                    int(item.id.get_storage_size())) for name, item in items])
+            for name, item in items:
                 arrays[name] = item[()]
                 if not isinstance(arrays[name], np.ndarray):
                     arrays[name] = np.asarray(arrays[name])
