@@ -3,11 +3,12 @@
 
 use rayon::prelude::*;
 
-use crate::error::{invalid, Result};
+use crate::error::{invalid, Error, Result};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{batched, compliance, dense, radius, series, ChunkOut, Method};
 use crate::C64;
 use std::mem::MaybeUninit;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
 /// balance), whole SIMD batches, and at most 128 so that a chunk's outputs stay in cache.
@@ -72,16 +73,70 @@ pub struct SweepOutput {
     pub terms: Vec<u32>,
 }
 
+/// A request to stop a sweep early, set by another thread (the bindings set it on Ctrl-C): the
+/// workers look at it before each chunk, and the sweep returns [`Error::Cancelled`].
+#[derive(Default)]
+pub struct Cancel(AtomicBool);
+
+impl Cancel {
+    pub fn set(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    pub fn is_set(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// Refuses outputs of `values` complex numbers (the product of their extents, which may
+/// overflow) that the machine cannot hold: beyond its physical memory, the allocation would
+/// succeed on an overcommitting system and the process be killed when it wrote the pages.
+fn check_output_size(extents: &[&[usize]]) -> Result<usize> {
+    let mut total: usize = 0;
+    for dims in extents {
+        let count = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        total = match count.and_then(|c| total.checked_add(c)) {
+            Some(t) => t,
+            None => return Err(Error::OutOfMemory { gib: f64::INFINITY, what: "any address space" }),
+        };
+    }
+    let bytes = total as f64 * std::mem::size_of::<C64>() as f64;
+    if let Some(memory) = physical_memory() {
+        if bytes > memory as f64 {
+            return Err(Error::OutOfMemory { gib: bytes / (1u64 << 30) as f64, what: "this machine's memory" });
+        }
+    }
+    Ok(total)
+}
+
+/// The machine's physical memory in bytes, where the system says.
+fn physical_memory() -> Option<u64> {
+    #[cfg(unix)]
+    {
+        // SAFETY: sysconf only reads system configuration.
+        let (pages, size) = unsafe { (libc::sysconf(libc::_SC_PHYS_PAGES), libc::sysconf(libc::_SC_PAGESIZE)) };
+        if pages > 0 && size > 0 {
+            return Some(pages as u64 * size as u64);
+        }
+    }
+    None
+}
+
 /// An output of `len` values left uninitialised here: each worker zeroes its chunk
 /// ([`init_chunk`]) just before the kernels write it, while the chunk is in cache. (Allocated
 /// zeroed, the allocator would memset the whole output up front whenever it recycles memory, and
-/// the kernels' stores would then miss the cache.)
-fn uninit_output(len: usize) -> Vec<MaybeUninit<C64>> {
-    let mut v = Vec::with_capacity(len);
-    // SAFETY: MaybeUninit values need no initialisation.
+/// the kernels' stores would then miss the cache.) An allocation that fails is an
+/// [`Error::OutOfMemory`], not an abort.
+fn uninit_output(len: usize) -> Result<Vec<MaybeUninit<C64>>> {
+    let mut v = Vec::new();
+    if v.try_reserve_exact(len).is_err() {
+        let gib = len as f64 * std::mem::size_of::<C64>() as f64 / (1u64 << 30) as f64;
+        return Err(Error::OutOfMemory { gib, what: "the memory the allocator could give" });
+    }
+    // SAFETY: MaybeUninit values need no initialisation, and the capacity is at least len.
     unsafe { v.set_len(len) };
     advise_huge_pages(v.as_ptr() as usize, std::mem::size_of_val(v.as_slice()));
-    v
+    Ok(v)
 }
 
 /// Zeroes a chunk of an [`uninit_output`] and hands it out initialised.
@@ -140,12 +195,17 @@ fn chunk_lengths(total: usize, chunk: usize) -> Vec<usize> {
 
 /// The coupled response at every frequency of `input` by `method`.
 pub fn frequency_response(problem: &Problem, input: &SweepInput<'_>, method: Method) -> Result<SweepOutput> {
-    frequency_response_with(problem, input, method, compliance::enabled())
+    frequency_response_with(problem, input, method, compliance::enabled(), &Cancel::default())
+}
+
+/// As [`frequency_response`], stopping early with [`Error::Cancelled`] once `cancel` is set.
+pub fn frequency_response_cancellable(problem: &Problem, input: &SweepInput<'_>, method: Method, cancel: &Cancel) -> Result<SweepOutput> {
+    frequency_response_with(problem, input, method, compliance::enabled(), cancel)
 }
 
 /// As [`frequency_response`], choosing whether the batched exact solve tries the compliance form
 /// before the general one (both give the same solution; tests compare them).
-pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>, method: Method, try_compliance: bool) -> Result<SweepOutput> {
+pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>, method: Method, try_compliance: bool, cancel: &Cancel) -> Result<SweepOutput> {
     problem.check_input(input)?;
     let full_damping = matches!(problem.damping, ModalDamping::Full(_));
     if method == Method::Diagonal && full_damping {
@@ -161,14 +221,19 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
     let cases = input.cases;
     let (n, k, m) = (problem.n_modes() * cases, problem.n_outputs() * cases, problem.n_interface() * cases);
     let series_method = matches!(method, Method::Neumann { .. });
-    let mut powertrain = uninit_output(f * 6 * cases);
-    let mut modal = uninit_output(if input.modal { f * n } else { 0 });
-    let mut outputs = uninit_output(f * k);
-    let mut mount_forces = uninit_output(f * m);
-    let mut converged = vec![false; if series_method { f } else { 0 }];
-    let mut terms = vec![0; if series_method { f } else { 0 }];
     let interface_path = method == Method::Exact && !full_damping;
     let dense_path = method == Method::Exact && full_damping;
+    let modal_len = if input.modal { n } else { 0 };
+    // The dense route also holds a (6 + n)² system per thread.
+    let size = 6 + problem.n_modes();
+    let dense_systems = if dense_path { rayon::current_num_threads() } else { 0 };
+    check_output_size(&[&[f, 6, cases], &[f, modal_len], &[f, k], &[f, m], &[dense_systems, size, size]])?;
+    let mut powertrain = uninit_output(f * 6 * cases)?;
+    let mut modal = uninit_output(f * modal_len)?;
+    let mut outputs = uninit_output(f * k)?;
+    let mut mount_forces = uninit_output(f * m)?;
+    let mut converged = vec![false; if series_method { f } else { 0 }];
+    let mut terms = vec![0; if series_method { f } else { 0 }];
     let chunk = if interface_path {
         interface_chunk(f)
     } else {
@@ -198,7 +263,11 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
         // One workspace per rayon job, not per chunk: a chunk is a few batches, and the workspace
         // grows with n (the dense one holds a (6 + n)² system).
         .map_init(JobScratch::default, |JobScratch { batched: batched_ws, dense: dense_ws }, (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
+            // Zeroed even when cancelled: the outputs are dropped as initialised values.
             let (powertrain, modal, outputs, forces) = (init_chunk(powertrain), init_chunk(modal), init_chunk(outputs), init_chunk(forces));
+            if cancel.is_set() {
+                return Err(Error::Cancelled);
+            }
             let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms };
             if interface_path {
                 return batched::solve_chunk(problem, input, &mut chunk, try_compliance, batched_ws);
@@ -234,6 +303,11 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
 /// ρ(D) at every frequency of `input` (loads are not used), in parallel chunks; the routes are
 /// those of [`radius`].
 pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<f64>> {
+    spectral_radius_cancellable(problem, input, &Cancel::default())
+}
+
+/// As [`spectral_radius`], stopping early with [`Error::Cancelled`] once `cancel` is set.
+pub fn spectral_radius_cancellable(problem: &Problem, input: &SweepInput<'_>, cancel: &Cancel) -> Result<Vec<f64>> {
     problem.check_input(input)?;
     let f = input.len();
     let mut rho = vec![0.0; f];
@@ -242,7 +316,7 @@ pub fn spectral_radius(problem: &Problem, input: &SweepInput<'_>) -> Result<Vec<
     let outcomes: Vec<Result<()>> = rho
         .par_chunks_mut(chunk.max(1))
         .enumerate()
-        .map(|(c, out)| radius::spectral_radius_chunk(problem, input, c * chunk, out))
+        .map(|(c, out)| if cancel.is_set() { Err(Error::Cancelled) } else { radius::spectral_radius_chunk(problem, input, c * chunk, out) })
         .collect();
     // The error of the lowest frequency that failed.
     outcomes.into_iter().collect::<Result<Vec<()>>>()?;
@@ -279,7 +353,7 @@ mod tests {
             let fp: Vec<C64> = freqs.iter().flat_map(|_| load).collect();
             let fc = vec![C64::new(0.0, 0.0); freqs.len()];
             for try_compliance in [true, false] {
-                let out = frequency_response_with(&problem, &sweep_input(&freqs, &props, &fp, &fc), Method::Exact, try_compliance).unwrap();
+                let out = frequency_response_with(&problem, &sweep_input(&freqs, &props, &fp, &fc), Method::Exact, try_compliance, &Cancel::default()).unwrap();
                 let mut blocks = MountBlocks::new(mounts);
                 for (j, &f) in freqs.iter().enumerate() {
                     let omega = 2.0 * std::f64::consts::PI * f;

@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 use numpy::ndarray::ArrayView2;
 use numpy::{Complex64, PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::coupling::coupling_matrices;
@@ -38,6 +38,8 @@ fn to_py_err(e: Error) -> PyErr {
     match e {
         Error::InvalidInput(msg) => InputError::new_err(msg),
         Error::Diverged { .. } => DivergenceError::new_err(e.to_string()),
+        Error::OutOfMemory { .. } => PyMemoryError::new_err(e.to_string()),
+        Error::Cancelled => PyKeyboardInterrupt::new_err(e.to_string()),
         other => SingularSystemError::new_err(other.to_string()),
     }
 }
@@ -49,6 +51,58 @@ fn input_err(msg: impl Into<String>) -> PyErr {
 /// Runs a kernel without the GIL; a panic becomes `InternalError`, never a crash.
 fn run_detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> crate::Result<T> + Send) -> PyResult<T> {
     let outcome = py.detach(|| catch_unwind(AssertUnwindSafe(f)));
+    match outcome {
+        Ok(result) => result.map_err(to_py_err),
+        Err(_) => Err(InternalError::new_err("the Rust core panicked; this is a bug in ptcoupling")),
+    }
+}
+
+/// Sweeps with fewer mode-frequencies than this run as [`run_detached`]; longer ones through
+/// [`run_interruptible`] (whose thread costs tens of microseconds, nothing beside such a sweep).
+const INTERRUPTIBLE_WORK: usize = 1 << 20;
+
+/// How often the caller's thread looks for a signal while a long sweep runs.
+const SIGNAL_POLL: std::time::Duration = std::time::Duration::from_millis(50);
+
+/// Runs a long kernel on a thread of its own while the caller's thread (Python's main thread,
+/// the only one where signal handlers run) checks for signals: on Ctrl-C the kernel is asked to
+/// stop between chunks ([`sweep::Cancel`]) and the `KeyboardInterrupt` is raised once it has.
+fn run_interruptible<T: Send>(py: Python<'_>, work: usize, f: impl FnOnce(&sweep::Cancel) -> crate::Result<T> + Send) -> PyResult<T> {
+    let cancel = sweep::Cancel::default();
+    if work < INTERRUPTIBLE_WORK {
+        return run_detached(py, || f(&cancel));
+    }
+    let done = (Mutex::new(false), std::sync::Condvar::new());
+    let mut signal: Option<PyErr> = None;
+    let outcome = std::thread::scope(|scope| {
+        let (cancel, done) = (&cancel, &done);
+        let worker = scope.spawn(move || {
+            let outcome = catch_unwind(AssertUnwindSafe(|| f(cancel)));
+            *done.0.lock().unwrap_or_else(|e| e.into_inner()) = true;
+            done.1.notify_all();
+            outcome
+        });
+        loop {
+            let finished = py.detach(|| {
+                let guard = done.0.lock().unwrap_or_else(|e| e.into_inner());
+                let (guard, _) = done.1.wait_timeout_while(guard, SIGNAL_POLL, |finished| !*finished).unwrap_or_else(|e| e.into_inner());
+                *guard
+            });
+            if finished {
+                break;
+            }
+            if signal.is_none() {
+                if let Err(err) = py.check_signals() {
+                    cancel.set();
+                    signal = Some(err);
+                }
+            }
+        }
+        worker.join().unwrap_or_else(|_| Err(Box::new("the sweep's thread ended abnormally")))
+    });
+    if let Some(err) = signal {
+        return Err(err);
+    }
     match outcome {
         Ok(result) => result.map_err(to_py_err),
         Err(_) => Err(InternalError::new_err("the Rust core panicked; this is a bug in ptcoupling")),
@@ -200,7 +254,8 @@ impl CoupledCore {
         let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
         let method = parse_method(method, order, tolerance, max_terms)?;
         let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases, modal };
-        let out = run_detached(py, || sweep::frequency_response(&problem, &input, method))?;
+        let work = f.saturating_mul(problem.n_modes()).saturating_mul(cases);
+        let out = run_interruptible(py, work, |cancel| sweep::frequency_response_cancellable(&problem, &input, method, cancel))?;
         Ok((
             PyArray1::from_vec(py, out.powertrain),
             PyArray1::from_vec(py, out.modal),
@@ -225,7 +280,8 @@ impl CoupledCore {
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, self.problem.n_mounts())?;
         let fp = vec![Complex64::new(0.0, 0.0); 6 * f];
         let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
-        let rho = run_detached(py, || sweep::spectral_radius(&self.problem, &input))?;
+        let work = f.saturating_mul(self.problem.n_modes());
+        let rho = run_interruptible(py, work, |cancel| sweep::spectral_radius_cancellable(&self.problem, &input, cancel))?;
         Ok(PyArray1::from_vec(py, rho))
     }
 

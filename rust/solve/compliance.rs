@@ -782,8 +782,8 @@ mod tests {
     }
 
     fn both(problem: &crate::problem::Problem, input: &SweepInput<'_>) -> (SweepOutput, SweepOutput) {
-        let fast = frequency_response_with(problem, input, Method::Exact, true).unwrap();
-        let general = frequency_response_with(problem, input, Method::Exact, false).unwrap();
+        let fast = frequency_response_with(problem, input, Method::Exact, true, &Default::default()).unwrap();
+        let general = frequency_response_with(problem, input, Method::Exact, false, &Default::default()).unwrap();
         (fast, general)
     }
 
@@ -864,8 +864,8 @@ mod tests {
                 let loaded = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases: 1, modal };
                 let three = SweepInput { powertrain_load: &fp3, chassis_load: &[], cases: 3, ..loaded };
                 for (what, fast_problem, dense_problem, input) in [("chassis load", &problem, &full, loaded), ("3 cases", &unloaded, &full_unloaded, three)] {
-                    let fast = pool.install(|| frequency_response_with(fast_problem, &input, Method::Exact, true)).unwrap();
-                    let dense = frequency_response_with(dense_problem, &SweepInput { modal: true, ..input }, Method::Exact, true).unwrap();
+                    let fast = pool.install(|| frequency_response_with(fast_problem, &input, Method::Exact, true, &Default::default())).unwrap();
+                    let dense = frequency_response_with(dense_problem, &SweepInput { modal: true, ..input }, Method::Exact, true, &Default::default()).unwrap();
                     let dense_modal = if modal { dense.modal.clone() } else { Vec::new() };
                     let dense = SweepOutput { modal: dense_modal, ..dense };
                     let label = format!("zeta {zeta}, repeated modes {repeated}, {what}, modal {modal}");
