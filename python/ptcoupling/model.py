@@ -24,6 +24,9 @@ METHODS = ("exact", "neumann", "second_order", "diagonal")
 NEUMANN_TOLERANCE: float = _native.NEUMANN_TOLERANCE
 #: At most this many terms of the Neumann series.
 NEUMANN_MAX_TERMS: int = _native.NEUMANN_MAX_TERMS
+#: A system whose condition number, rows and columns equilibrated, exceeds this is singular at
+#: that frequency (every route's test, see ``docs/architecture.md``).
+CONDITION_LIMIT: float = _native.CONDITION_LIMIT
 
 
 class ConvergenceWarning(UserWarning):
@@ -199,7 +202,7 @@ class CoupledModel:
             Bad arguments (the message names the argument).
         SingularSystemError
             The system is singular at some frequency (the message names it): its condition
-            number, rows and columns equilibrated, is beyond ``CONDITION_LIMIT``.
+            number, rows and columns equilibrated, is beyond :data:`CONDITION_LIMIT`.
         DivergenceError
             ``"neumann"``: the series' terms overflowed at some frequency (ρ(D) ≥ 1 there).
         """
