@@ -17,12 +17,16 @@
 //! largest entry, then each column by its largest: κ₁(R⁻¹ A C⁻¹) is what is left, the
 //! conditioning of the physics, unchanged when the units of a row or an unknown change.
 //!
+//! The equilibration and the exact condition are written once over [`Real`], for one matrix
+//! (`f64`) and for the batched kernels' eight at once (lane arrays).
+//!
 //! Two ways to `‖(R⁻¹ A C⁻¹)⁻¹‖₁ = ‖C A⁻¹ R‖₁`: exactly from the inverse (the batched routes'
 //! 6 × 6 and interface systems, which solve for identity columns next to their loads), or by
 //! Higham's estimator (LAPACK's `zlacn2`) from a few solves with A and Aᴴ (the larger systems of
 //! the scalar and dense routes). The estimate is a lower bound, almost always within a factor of
 //! three of the norm.
 
+use crate::real::Real;
 use crate::C64;
 
 use crate::tolerances::CONDITION_LIMIT;
@@ -34,58 +38,6 @@ pub fn is_singular(condition: f64) -> bool {
     !(condition <= CONDITION_LIMIT)
 }
 
-/// The arithmetic of [`equilibrate`] and [`condition_from_inverse`]: `f64` for one matrix, a
-/// lane array for the batched kernels' eight matrices at once (the same formulas, vectorised).
-pub trait Magnitude: Copy {
-    const ZERO: Self;
-    fn max(self, other: Self) -> Self;
-    fn add(self, other: Self) -> Self;
-    fn mul(self, other: Self) -> Self;
-    fn recip(self) -> Self;
-}
-
-impl Magnitude for f64 {
-    const ZERO: f64 = 0.0;
-    // Not f64::max, whose NaN handling defeats vectorisation: a NaN still reaches the norm
-    // through the sums.
-    #[inline(always)]
-    fn max(self, other: f64) -> f64 {
-        if other > self { other } else { self }
-    }
-    #[inline(always)]
-    fn add(self, other: f64) -> f64 {
-        self + other
-    }
-    #[inline(always)]
-    fn mul(self, other: f64) -> f64 {
-        self * other
-    }
-    #[inline(always)]
-    fn recip(self) -> f64 {
-        1.0 / self
-    }
-}
-
-impl<const L: usize> Magnitude for [f64; L] {
-    const ZERO: [f64; L] = [0.0; L];
-    #[inline(always)]
-    fn max(self, other: Self) -> Self {
-        std::array::from_fn(|l| self[l].max(other[l]))
-    }
-    #[inline(always)]
-    fn add(self, other: Self) -> Self {
-        std::array::from_fn(|l| self[l] + other[l])
-    }
-    #[inline(always)]
-    fn mul(self, other: Self) -> Self {
-        std::array::from_fn(|l| self[l] * other[l])
-    }
-    #[inline(always)]
-    fn recip(self) -> Self {
-        std::array::from_fn(|l| 1.0 / self[l])
-    }
-}
-
 /// The row and column scales of the equilibration of an `n × n` matrix given by the magnitudes
 /// of its entries (any magnitude within a constant of the modulus: the callers use
 /// `|re| + |im|`, which cannot overflow), into `row` (1 / the largest entry of each row) and
@@ -93,7 +45,7 @@ impl<const L: usize> Magnitude for [f64; L] {
 /// `‖R⁻¹ A C⁻¹‖₁`: ∞ or NaN when a row or a column is zero or an entry is not finite (the
 /// matrix is singular, or nothing can be said of it), which [`is_singular`] refuses.
 #[inline(always)]
-pub fn equilibrate<T: Magnitude>(n: usize, magnitude: impl Fn(usize, usize) -> T, row: &mut [T], col: &mut [T]) -> T {
+pub fn equilibrate<T: Real>(n: usize, magnitude: impl Fn(usize, usize) -> T, row: &mut [T], col: &mut [T]) -> T {
     for i in 0..n {
         let mut r = T::ZERO;
         for j in 0..n {
@@ -107,15 +59,21 @@ pub fn equilibrate<T: Magnitude>(n: usize, magnitude: impl Fn(usize, usize) -> T
             *c = c.max(magnitude(i, j).mul(row[i]));
         }
     }
+    scaled_norm1(n, magnitude, row, col)
+}
+
+/// `‖diag(left) M diag(right)⁻¹‖₁` from the magnitudes of M: the largest over the columns j of
+/// `Σ_i left_i |m_ij| / right_j`. A NaN or infinite column (0 · ∞ from a zero row or column, an
+/// overflowed entry) makes it NaN, which max alone would drop (t · 0 is NaN for such t, else 0).
+#[inline(always)]
+fn scaled_norm1<T: Real>(n: usize, magnitude: impl Fn(usize, usize) -> T, left: &[T], right: &[T]) -> T {
     let mut norm = T::ZERO;
     for j in 0..n {
         let mut s = T::ZERO;
         for i in 0..n {
-            s = s.add(magnitude(i, j).mul(row[i]));
+            s = s.add(magnitude(i, j).mul(left[i]));
         }
-        // A NaN column term (0 · ∞ from a zero row or column) makes the norm NaN, not
-        // dropped by max (t · 0 is NaN for t = NaN or ∞, else 0).
-        let t = s.mul(col[j].recip());
+        let t = s.mul(right[j].recip());
         norm = norm.max(t).add(t.mul(T::ZERO));
     }
     norm
@@ -124,18 +82,9 @@ pub fn equilibrate<T: Magnitude>(n: usize, magnitude: impl Fn(usize, usize) -> T
 /// κ₁ of the equilibrated matrix from its norm (from [`equilibrate`], with its `row` and `col`)
 /// and the magnitudes of the entries of `A⁻¹`: `‖C A⁻¹ R‖₁ · ‖R⁻¹ A C⁻¹‖₁`.
 #[inline(always)]
-pub fn condition_from_inverse<T: Magnitude>(n: usize, row: &[T], col: &[T], norm: T, inverse_magnitude: impl Fn(usize, usize) -> T) -> T {
-    let mut inverse_norm = T::ZERO;
-    for j in 0..n {
-        let mut s = T::ZERO;
-        for i in 0..n {
-            s = s.add(inverse_magnitude(i, j).mul(col[i]));
-        }
-        // An overflowed inverse (∞, NaN) must not be dropped by max.
-        let t = s.mul(row[j].recip());
-        inverse_norm = inverse_norm.max(t).add(t.mul(T::ZERO));
-    }
-    norm.mul(inverse_norm)
+pub fn condition_from_inverse<T: Real>(n: usize, row: &[T], col: &[T], norm: T, inverse_magnitude: impl Fn(usize, usize) -> T) -> T {
+    // (R⁻¹ A C⁻¹)⁻¹ = C A⁻¹ R, and `row` holds R⁻¹.
+    norm.mul(scaled_norm1(n, inverse_magnitude, col, row))
 }
 
 /// κ₁ of the equilibrated matrix, estimated from its norm (from [`equilibrate`], with its `row`

@@ -21,6 +21,7 @@ pub mod linalg;
 pub mod mount;
 pub mod powertrain;
 pub mod problem;
+pub mod real;
 pub mod solve;
 pub mod tolerances;
 pub mod sweep;

@@ -2,41 +2,14 @@
 //! local axes, its rotation to global axes, and the kinematic matrix `T_i = [I | −S_i]` of eq. 9
 //! with the blocks it gives (`T_iᵀ k_i`, `T_iᵀ k_i T_i`).
 //!
-//! Each is written once, generic over the number type: [`Real`] is implemented here for `f64`
-//! and lane arrays `[f64; N]`, [`Complex`] here for [`C64`] and in `solve::lanes` for the lane
+//! Each is written once, generic over the number type: [`Real`] (`crate::real`) for `f64` and
+//! lane arrays `[f64; N]`, [`Complex`] here for [`C64`] and in `solve::lanes` for the lane
 //! complex type, so the scalar and the batched kernels share this code.
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
+pub use crate::real::Real;
 use crate::C64;
-
-/// The real arithmetic the mount law is written in.
-pub trait Real: Copy {
-    fn add(self, other: Self) -> Self;
-    fn mul(self, other: Self) -> Self;
-}
-
-impl Real for f64 {
-    #[inline(always)]
-    fn add(self, other: Self) -> Self {
-        self + other
-    }
-    #[inline(always)]
-    fn mul(self, other: Self) -> Self {
-        self * other
-    }
-}
-
-impl<const N: usize> Real for [f64; N] {
-    #[inline(always)]
-    fn add(self, other: Self) -> Self {
-        std::array::from_fn(|l| self[l] + other[l])
-    }
-    #[inline(always)]
-    fn mul(self, other: Self) -> Self {
-        std::array::from_fn(|l| self[l] * other[l])
-    }
-}
 
 /// The complex arithmetic the rotation and the `T_i` blocks are written in.
 pub trait Complex: Copy {

@@ -14,37 +14,16 @@ import ptcoupling as ptc
 from ptcoupling import cli, study
 from ptcoupling.case import read_case
 
-CASE = """
-title = "t"
-[chassis]
-source = "basis.npz"
-[powertrain]
-mass = 150.0
-cg = [1.5, 0.05, 0.25]
-inertia = [[6, 0.3, 0], [0.3, 8, 0.2], [0, 0.2, 9]]
-[[mounts]]
-position = [1.0, -0.4, 0.0]
-node = 5
-stiffness = [1.5e5, 1.5e5, 3e5]
-damping = [60, 60, 120]
-[loads]
-powertrain = [0, 0, 100, 20, 0, 0]
-[frequencies]
-start = 1.0
-stop = 100.0
-count = 5
-[analysis]
-methods = METHODS
-[[outputs]]
-node = 232
-component = 3
-name = NAME
-"""
+from test_case import GOOD
+
+
+def _case_text(methods, name):
+    """The case of test_case, with these methods and a name for its output."""
+    return GOOD + f"name = {json.dumps(name)}\n[analysis]\nmethods = {json.dumps(list(methods))}\n"
 
 
 def write_case(folder, methods=("exact", "second_order"), name="seat"):
-    text = CASE.replace("METHODS", json.dumps(list(methods))).replace("NAME", json.dumps(name))
-    (folder / "case.toml").write_text(text, encoding="utf-8")
+    (folder / "case.toml").write_text(_case_text(methods, name), encoding="utf-8")
     return folder / "case.toml"
 
 
