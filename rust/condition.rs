@@ -106,6 +106,9 @@ pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut
     x.fill(C64::new(1.0 / n as f64, 0.0));
     apply(x);
     let mut estimate = norm1(x);
+    if !estimate.is_finite() {
+        return f64::NAN;
+    }
     if n > 1 {
         let mut last = usize::MAX;
         for _ in 0..5 {
@@ -135,6 +138,9 @@ pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut
             x[j] = C64::new(1.0, 0.0);
             apply(x);
             let next = norm1(x);
+            if !next.is_finite() {
+                return f64::NAN;
+            }
             if !(next > estimate) {
                 estimate = estimate.max(next);
                 break;
@@ -148,6 +154,9 @@ pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut
         }
         apply(x);
         let alternative = 2.0 * norm1(x) / (3.0 * n as f64);
+        if !alternative.is_finite() {
+            return f64::NAN;
+        }
         if !(alternative <= estimate) {
             estimate = alternative;
         }
@@ -226,9 +235,18 @@ mod tests {
         assert!(is_singular(equilibrate(3, zero_row, &mut [0.0; 3], &mut [0.0; 3])));
         assert!(is_singular(equilibrate(3, zero_col, &mut [0.0; 3], &mut [0.0; 3])));
         for bad in [f64::NAN, f64::INFINITY] {
-            assert!(is_singular(equilibrate(2, |i, _| if i == 0 { bad } else { 1.0 }, &mut [0.0; 2], &mut [0.0; 2])));
-            let lanes = equilibrate(2, |i, j| [if i == 0 && j == 1 { bad } else { 1.0 + (i * j) as f64 }, 1.0 + (i * j) as f64], &mut [[0.0; 2]; 2], &mut [[0.0; 2]; 2]);
-            assert!(is_singular(lanes[0]) && !is_singular(lanes[1]), "{bad}: {lanes:?}");
+            for at in [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0)] {
+                let entry = |i: usize, j: usize| 1.0 + (i * j) as f64 + if i == j { 3.0 } else { 0.0 };
+                let one = equilibrate(3, |i, j| if (i, j) == at { bad } else { entry(i, j) }, &mut [0.0; 3], &mut [0.0; 3]);
+                assert!(is_singular(one), "{bad} at {at:?}: {one}");
+                let lanes = equilibrate(3, |i, j| [if (i, j) == at { bad } else { entry(i, j) }, entry(i, j)], &mut [[0.0; 2]; 3], &mut [[0.0; 2]; 3]);
+                assert!(is_singular(lanes[0]) && !is_singular(lanes[1]), "{bad} at {at:?}: {lanes:?}");
+                // The same for an inverse that overflowed in any column.
+                let (mut row, mut col) = ([[0.0; 2]; 3], [[0.0; 2]; 3]);
+                let norm = equilibrate(3, |i, j| [entry(i, j); 2], &mut row, &mut col);
+                let kappa = condition_from_inverse(3, &row, &col, norm, |i, j| [if (i, j) == at { bad } else { 0.1 }, 0.1]);
+                assert!(is_singular(kappa[0]) && !is_singular(kappa[1]), "inverse {bad} at {at:?}: {kappa:?}");
+            }
         }
     }
 }

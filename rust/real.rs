@@ -6,8 +6,9 @@ pub trait Real: Copy {
     const ZERO: Self;
     fn add(self, other: Self) -> Self;
     fn mul(self, other: Self) -> Self;
-    /// The larger of the two. Not `f64::max`, whose NaN handling defeats vectorisation: a NaN
-    /// argument may be dropped, so callers that must see one carry it in a sum.
+    /// `other` if it is larger, else `self`: a NaN already in `self` stays, a NaN `other` is
+    /// dropped (callers that must see one carry it in a sum). Not `f64::max`, whose NaN handling
+    /// defeats vectorisation and drops a NaN `self`.
     fn max(self, other: Self) -> Self;
     fn recip(self) -> Self;
 }
@@ -44,7 +45,8 @@ impl<const N: usize> Real for [f64; N] {
     }
     #[inline(always)]
     fn max(self, other: Self) -> Self {
-        std::array::from_fn(|l| self[l].max(other[l]))
+        // Per lane as for f64 (f64::max would return the non-NaN operand and drop a NaN).
+        std::array::from_fn(|l| if other[l] > self[l] { other[l] } else { self[l] })
     }
     #[inline(always)]
     fn recip(self) -> Self {

@@ -5,10 +5,10 @@ use rayon::prelude::*;
 
 use crate::error::{invalid, Error, Result};
 use crate::problem::{ModalDamping, Problem, SweepInput};
+pub use crate::solve::Cancel;
 use crate::solve::{batched, compliance, dense, radius, series, ChunkOut, Method};
 use crate::C64;
 use std::mem::MaybeUninit;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
 /// balance), whole SIMD batches, and at most 128 so that a chunk's outputs stay in cache.
@@ -71,21 +71,6 @@ pub struct SweepOutput {
     /// F, Neumann series only (empty otherwise).
     pub converged: Vec<bool>,
     pub terms: Vec<u32>,
-}
-
-/// A request to stop a sweep early, set by another thread (the bindings set it on Ctrl-C): the
-/// workers look at it before each chunk, and the sweep returns [`Error::Cancelled`].
-#[derive(Default)]
-pub struct Cancel(AtomicBool);
-
-impl Cancel {
-    pub fn set(&self) {
-        self.0.store(true, Ordering::Relaxed);
-    }
-
-    pub fn is_set(&self) -> bool {
-        self.0.load(Ordering::Relaxed)
-    }
 }
 
 /// Refuses outputs of `values` complex numbers (the product of their extents, which may
@@ -268,7 +253,7 @@ pub(crate) fn frequency_response_with(problem: &Problem, input: &SweepInput<'_>,
             if cancel.is_set() {
                 return Err(Error::Cancelled);
             }
-            let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms };
+            let mut chunk = ChunkOut { start, len, powertrain, modal, outputs, forces, converged, terms, cancel };
             if interface_path {
                 return batched::solve_chunk(problem, input, &mut chunk, try_compliance, batched_ws);
             }
@@ -316,7 +301,7 @@ pub fn spectral_radius_cancellable(problem: &Problem, input: &SweepInput<'_>, ca
     let outcomes: Vec<Result<()>> = rho
         .par_chunks_mut(chunk.max(1))
         .enumerate()
-        .map(|(c, out)| if cancel.is_set() { Err(Error::Cancelled) } else { radius::spectral_radius_chunk(problem, input, c * chunk, out) })
+        .map(|(c, out)| if cancel.is_set() { Err(Error::Cancelled) } else { radius::spectral_radius_chunk(problem, input, c * chunk, out, cancel) })
         .collect();
     // The error of the lowest frequency that failed.
     outcomes.into_iter().collect::<Result<Vec<()>>>()?;

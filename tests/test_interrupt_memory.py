@@ -48,9 +48,9 @@ start = time.perf_counter()
 model.spectral_radius(small)
 one = time.perf_counter() - start
 big = np.linspace(1.0, 400.0, 50 * small.size)
-print("ready", flush=True)
 start = time.perf_counter()
 try:
+    print("ready", flush=True)
     model.spectral_radius(big)
 except KeyboardInterrupt:
     print("interrupted", time.perf_counter() - start, 50 * one, flush=True)

@@ -396,6 +396,5 @@ def test_small_files_declaring_huge_arrays_are_refused_before_reading(tmp_path):
     assert (tmp_path / "b.h5").stat().st_size < 1e5
     with pytest.raises(InputError, match="member 'shapes' declares 745 GiB but the file stores 0 bytes"):
         ptc.ModalBasis.load(tmp_path / "b.h5")
-    # The good files still load.
-    for name in ("b.npz",):
-        np.testing.assert_array_equal(ptc.ModalBasis.load(tmp_path / name).shapes, good.shapes)
+    # The good .npz still loads.
+    np.testing.assert_array_equal(ptc.ModalBasis.load(tmp_path / "b.npz").shapes, good.shapes)

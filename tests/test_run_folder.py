@@ -79,13 +79,11 @@ def test_an_output_path_that_cannot_be_written_is_one_line(folder):
 def test_a_full_disk_is_one_line_and_keeps_the_earlier_files(folder, monkeypatch, capsys):
     case = write_case(folder)
     assert cli.main(["run", str(case), "-o", str(folder / "out"), "--no-plots", "-q"]) == 0
-    good = (folder / "out" / "outputs.csv").read_bytes()
+    earlier = {p.name: p.read_bytes() for p in (folder / "out").iterdir() if p.is_file() and p.suffix == ".csv"}
     real = study.write_text_atomically
 
     def full(path, text):
         if Path(path).name == "outputs.csv":
-            with open(Path(path).with_name("outputs.csv.partial"), "w") as handle:
-                handle.write(text[:10])
             raise OSError(errno.ENOSPC, "No space left on device", str(path))
         real(path, text)
 
@@ -94,11 +92,47 @@ def test_a_full_disk_is_one_line_and_keeps_the_earlier_files(folder, monkeypatch
     assert cli.main(["run", str(case), "-o", str(folder / "out"), "--no-plots", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "No space left on device" in err[0] and "outputs.csv" in err[0]
-    # The stale-file removal took the earlier run's outputs.csv: the marker says the run did not finish.
+    # The earlier run's files are whole (none was removed or half-written), and the folder says
+    # that the last run did not finish.
+    for name, data in earlier.items():
+        assert (folder / "out" / name).read_bytes() == data, name
     assert (folder / "out" / study.MARKER).exists()
     manifest = json.loads((folder / "out" / study.MANIFEST).read_text())
     assert manifest["status"] == "running" and "outputs.csv" not in manifest["files"]
-    assert good  # the earlier file was whole until the new run began
+    assert "outputs.csv" in manifest["earlier_files"]
+
+
+def test_a_failed_run_leaves_the_earlier_results(folder):
+    out = folder / "out"
+    assert cli.main(["run", str(write_case(folder)), "-o", str(out), "--no-plots", "-q"]) == 0
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    text = (folder / "case.toml").read_text().replace("start = 1.0", "start = 0.0")
+    (folder / "case.toml").write_text(text)
+    ptc.ModalBasis(np.eye(6 * 300)[:, :3], [0.0, 2.0, 3.0], damping=0.01).save(folder / "basis.npz")
+    assert cli.main(["run", str(folder / "case.toml"), "-o", str(out), "--no-plots", "-q"]) == 2
+    for name, data in before.items():
+        if name != study.MANIFEST:
+            assert (out / name).read_bytes() == data, name
+
+
+def test_a_hostile_manifest_removes_nothing_but_outputs_inside_the_folder(folder, tmp_path_factory):
+    out = folder / "out"
+    out.mkdir()
+    outside = tmp_path_factory.mktemp("elsewhere")
+    (outside / "results.npz").write_text("precious")
+    (outside / "victim.txt").write_text("precious")
+    (out / "responses").symlink_to(outside, target_is_directory=True)
+    (out / "notes.txt").write_text("mine")
+    (folder / "case_copy.toml").write_text("mine")
+    listed = ["../case_copy.toml", str(outside / "victim.txt"), "notes.txt", "responses/results.npz",
+              "responses/../../case_copy.toml", "C:results.npz", "report.html"]
+    (out / study.MANIFEST).write_text(json.dumps({"format": "ptcoupling-run", "files": listed}))
+    (out / "report.html").write_text("an earlier report")
+    assert cli.main(["run", str(write_case(folder)), "-o", str(out), "--no-plots", "-q"]) == 0
+    for kept in (outside / "results.npz", outside / "victim.txt", out / "notes.txt", folder / "case_copy.toml"):
+        assert kept.read_text() in ("precious", "mine"), kept
+    # An output of the earlier run that this one (without plots) did not write is gone.
+    assert not (out / "report.html").exists()
 
 
 def test_info_into_a_closed_pipe_is_one_line(folder):

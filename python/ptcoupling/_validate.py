@@ -87,12 +87,31 @@ def _snapshot(arr: np.ndarray, value: Any) -> np.ndarray:
     (an attempt to change it in place raises instead of going unseen). An array that is
     read-only already (a file mapped read-only, an array of another model) is kept without a
     copy: that is the way to share a large basis's shapes without doubling their memory."""
-    if arr.flags.writeable:
+    if _writable_anywhere(arr):
         fresh = not isinstance(value, np.ndarray) or not np.may_share_memory(arr, value)
         if not (fresh and isinstance(value, (list, tuple, int, float, complex, np.number, np.ndarray))):
             arr = arr.copy()
         arr.flags.writeable = False
     return arr
+
+
+def _writable_anywhere(arr: np.ndarray) -> bool:
+    """Whether ``arr``'s memory can be written through it or through an array or buffer it is
+    a view of (a read-only view of a writeable array, ``np.broadcast_to``, ``np.frombuffer`` of
+    a ``bytearray``, a memory map opened for writing). A base that offers no buffer counts as
+    writeable."""
+    base: Any = arr
+    while isinstance(base, np.ndarray):
+        if base.flags.writeable:
+            return True
+        base = base.base
+    if base is None:
+        return False
+    try:
+        with memoryview(base) as view:
+            return not view.readonly
+    except TypeError:
+        return True
 
 
 def real_scalar(value: Any, name: str, *, positive: bool = False, nonnegative: bool = False,

@@ -30,14 +30,16 @@ def _modal_damping(damping_matrix: Any, n: int) -> Tuple[Optional[np.ndarray], O
     if np.count_nonzero(beta - np.diag(np.diag(beta))) == 0:
         # A diagonal β given as a matrix takes the fast diagonal path.
         return None, _read_only(np.diag(beta).copy())
+    # Exactly symmetric (the dense solve reads one triangle or both depending on its route).
+    beta = 0.5 * (beta + beta.T)
     # Positive semi-definite up to rounding: Cholesky of β shifted by a few ulps of its size.
     try:
-        np.linalg.cholesky(0.5 * (beta + beta.T) + (n * 1e-13 * scale) * np.eye(n))
+        np.linalg.cholesky(beta + (n * 1e-13 * scale) * np.eye(n))
     except np.linalg.LinAlgError:
-        low = float(np.linalg.eigvalsh(0.5 * (beta + beta.T))[0])
+        low = float(np.linalg.eigvalsh(beta)[0])
         raise InputError(f"damping_matrix: expected a positive semi-definite matrix (β = Φᵀ C Φ with C >= 0); "
                          f"its smallest eigenvalue is {low:.3g} rad/s, negative damping") from None
-    return beta, None
+    return _read_only(beta), None
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:

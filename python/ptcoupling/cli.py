@@ -175,6 +175,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ImportError as err:
         print(f"ptcoupling: error: {err}", file=sys.stderr)
         return 2
+    except MemoryError as err:
+        print(f"ptcoupling: error: {err or 'out of memory'}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("ptcoupling: interrupted", file=sys.stderr)
         return 130

@@ -123,7 +123,7 @@ class CoupledModel:
         chassis = chassis.reshape(len(self.mounts), 3).max(axis=1)            # N/m, per mount
         omega = 2 * np.pi * np.broadcast_to(f[:, None, None], (f.size,) + stiffness.shape[1:])
         if stiffness.shape[0] == 1:
-            omega = omega[-1:]
+            omega = omega.max(axis=0, keepdims=True)        # the damping term is largest there
         with np.errstate(over="ignore", invalid="ignore"):
             dynamic = np.abs(stiffness * (1 + 1j * loss[..., None]) + 1j * omega * damping)
         dynamic = np.nan_to_num(dynamic, nan=np.inf).max(axis=(0, 2))       # N/m, per mount

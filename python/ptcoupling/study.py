@@ -20,6 +20,7 @@ import contextlib
 import csv
 import io
 import json
+import re
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -323,28 +324,34 @@ MANIFEST = "manifest.json"
 MARKER = "RUN-INCOMPLETE.txt"
 
 
+#: The names a run writes (relative to its folder): only files so named are ever removed as an
+#: earlier run's outputs, whatever a manifest lists.
+_OUTPUT_NAME = re.compile(r"(results\.npz|outputs\.csv|spectral_radius\.csv|mount_forces\.csv|response\.uff"
+                          r"|report\.html|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
+
+
 class _RunFolder:
     """The output folder of one run: ``manifest.json`` lists the files the run wrote (kept up to
     date as it writes them) and says whether it finished; ``RUN-INCOMPLETE.txt`` stands in the
     folder from the start of the run until its end, so a run that was interrupted or failed
-    says so. A new run first removes the files an earlier run's manifest lists (and only
-    those), so that results of another case, or of methods this run does not compute, are
-    not left next to its own."""
+    says so. When a run finishes it removes the files an earlier run's manifest lists that it
+    did not write itself (results of another case, or of methods this run does not compute);
+    until then the earlier results stay, so a run that fails destroys nothing. Only files with
+    the names a run writes, inside this folder, are ever removed."""
 
     def __init__(self, out: Path, title: str) -> None:
-        self.out, self.title, self.files = out, title, []  # type: Path, str, List[str]
+        self.out, self.title = out, title
+        self.files: List[str] = []
+        self.earlier: List[str] = []
         self.started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
     def start(self) -> None:
-        for name in self._earlier_files() + [MARKER]:
-            target = self.out / name
-            if target.is_file() or target.is_symlink():
-                target.unlink()
+        self.earlier = self._earlier_files()
         write_text_atomically(self.out / MARKER, (
             f"The run of {self.title!r} that began writing into this folder at {self.started} has not "
-            "finished: it is running, or it was interrupted or failed. Files here may be partial or "
-            f"missing (report.html among them); {MANIFEST} lists those written so far. Run the case "
-            "again for a complete set.\n"))
+            "finished: it is running, or it was interrupted or failed. Files here may be partial, from an "
+            f"earlier run, or missing (report.html among them); {MANIFEST} lists those this run wrote. Run "
+            "the case again for a complete set.\n"))
         self._manifest("running")
 
     def record(self, result: "StudyResult", key: str, path: Path) -> None:
@@ -353,31 +360,53 @@ class _RunFolder:
         self._manifest("running")
 
     def finish(self) -> None:
+        for name in self.earlier:
+            if name not in self.files:
+                target = self._inside(name)
+                if target is not None and target.is_file():
+                    target.unlink()
         self._manifest("complete")
-        (self.out / MARKER).unlink()
+        (self.out / MARKER).unlink(missing_ok=True)
 
     def _manifest(self, status: str) -> None:
         from . import __version__
-        data = {"format": "ptcoupling-run", "version": 1, "status": status, "case": self.title,
-                "started": self.started, "ptcoupling": __version__, "files": self.files}
+        data: Dict[str, Any] = {"format": "ptcoupling-run", "version": 1, "status": status, "case": self.title,
+                                "started": self.started, "ptcoupling": __version__, "files": self.files}
         if status == "complete":
             data["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        else:
+            # Should this run not finish, the next one still knows what the earlier ones left.
+            data["earlier_files"] = [name for name in self.earlier if name not in self.files]
         write_text_atomically(self.out / MANIFEST, json.dumps(data, indent=1, ensure_ascii=False) + "\n")
 
+    def _inside(self, name: str) -> Optional[Path]:
+        """``out/name`` if ``name`` is one a run writes and the path stays inside the folder
+        (no ``..``, no symbolic link out of it), else None."""
+        if not _OUTPUT_NAME.fullmatch(name):
+            return None
+        target = self.out / name
+        try:
+            if target.is_symlink() or not target.resolve().is_relative_to(self.out.resolve()):
+                return None
+        except OSError:
+            return None
+        return target
+
     def _earlier_files(self) -> List[str]:
-        """The relative paths an earlier run's manifest lists, those inside this folder only
-        (a manifest that is not ours or not valid lists nothing)."""
+        """The files an earlier run's manifest lists as written or left by the runs before it
+        (a manifest that is not ours, or not valid, lists nothing)."""
         try:
             data = json.loads((self.out / MANIFEST).read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return []
-        if not isinstance(data, dict) or data.get("format") != "ptcoupling-run" or not isinstance(data.get("files"), list):
+        if not isinstance(data, dict) or data.get("format") != "ptcoupling-run":
             return []
-        inside = []
-        for name in data["files"]:
-            if isinstance(name, str) and name and not Path(name).is_absolute() and ".." not in Path(name).parts:
-                inside.append(name)
-        return inside
+        names = []
+        for key in ("files", "earlier_files"):
+            listed = data.get(key, [])
+            if isinstance(listed, list):
+                names += [name for name in listed if isinstance(name, str) and self._inside(name) is not None]
+        return list(dict.fromkeys(names))
 
 
 @contextlib.contextmanager

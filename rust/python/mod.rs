@@ -57,9 +57,20 @@ fn run_detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> crate::Result<T> + 
     }
 }
 
-/// Sweeps with fewer mode-frequencies than this run as [`run_detached`]; longer ones through
+/// Sweeps with less work than this ([`work_per_frequency`] times the frequencies) run as
+/// [`run_detached`]; longer ones through
 /// [`run_interruptible`] (whose thread costs tens of microseconds, nothing beside such a sweep).
 const INTERRUPTIBLE_WORK: usize = 1 << 20;
+
+/// A measure of one frequency's work: n for a diagonal β (the interface elimination), n³ for a
+/// full one (a dense factorisation).
+fn work_per_frequency(problem: &Problem) -> usize {
+    let n = problem.n_modes();
+    match problem.damping {
+        ModalDamping::Diagonal(_) => n,
+        ModalDamping::Full(_) => n.saturating_mul(n).saturating_mul(n),
+    }
+}
 
 /// How often the caller's thread looks for a signal while a long sweep runs.
 const SIGNAL_POLL: std::time::Duration = std::time::Duration::from_millis(50);
@@ -254,7 +265,7 @@ impl CoupledCore {
         let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
         let method = parse_method(method, order, tolerance, max_terms)?;
         let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &fc, cases, modal };
-        let work = f.saturating_mul(problem.n_modes()).saturating_mul(cases);
+        let work = f.saturating_mul(work_per_frequency(&problem)).saturating_mul(cases);
         let out = run_interruptible(py, work, |cancel| sweep::frequency_response_cancellable(&problem, &input, method, cancel))?;
         Ok((
             PyArray1::from_vec(py, out.powertrain),
@@ -280,7 +291,7 @@ impl CoupledCore {
         let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, self.problem.n_mounts())?;
         let fp = vec![Complex64::new(0.0, 0.0); 6 * f];
         let input = SweepInput { frequencies_hz: freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
-        let work = f.saturating_mul(self.problem.n_modes());
+        let work = f.saturating_mul(work_per_frequency(&self.problem));
         let rho = run_interruptible(py, work, |cancel| sweep::spectral_radius_cancellable(&self.problem, &input, cancel))?;
         Ok(PyArray1::from_vec(py, rho))
     }

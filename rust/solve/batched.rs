@@ -152,6 +152,7 @@ fn solve_scalar(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<
         forces: &mut chunk.forces[f * first..f * (first + count)],
         converged: &mut [],
         terms: &mut [],
+        cancel: chunk.cancel,
     };
     scalar::solve_chunk(problem, input, &mut sub, scalar.get_or_insert_with(|| scalar::Workspace::new(problem)))
 }

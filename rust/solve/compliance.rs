@@ -81,11 +81,13 @@ pub(crate) struct Workspace {
     system_inv_pivots: Vec<Cv>,
     v: Vec<Cv>,
     lu: LuScratch,
-    /// The equilibration of P per lane and its norm, and P⁻¹ for its condition.
+    /// The equilibration of P per lane and its norm, P⁻¹ for its condition, and the magnitudes
+    /// of the entries of P (then of P⁻¹).
     rows: Vec<V>,
     cols: Vec<V>,
     norm: V,
     inverse: Vec<Cv>,
+    magnitude: Vec<V>,
 }
 
 /// Columns of Y: the 6 of T, then u0.
@@ -118,6 +120,7 @@ impl Workspace {
             cols: vec![[0.0; LANES]; 6],
             norm: [0.0; LANES],
             inverse: vec![Cv::ZERO; 36],
+            magnitude: vec![[0.0; LANES]; 36],
         }
     }
 }
@@ -204,8 +207,14 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
     // Symmetric factors without pivoting when they stay small, else the pivoted LU (near the
     // rigid-body resonances of the powertrain on its mounts). Either way each lane's condition
     // number decides whether P is singular there (a semi-definite P keeps positive pivots).
-    let entry = |s: &[Cv], i: usize, j: usize| if i >= j { s[i * 6 + j] } else { s[j * 6 + i] };
-    if !equilibrate_lanes(6, |i, j| entry(system, i, j), &mut cw.rows, &mut cw.cols, &mut cw.norm) {
+    for i in 0..6 {
+        for j in 0..=i {
+            let m = system[i * 6 + j].norm1();
+            cw.magnitude[i * 6 + j] = m;
+            cw.magnitude[j * 6 + i] = m;
+        }
+    }
+    if !equilibrate_lanes(6, &cw.magnitude, &mut cw.rows, &mut cw.cols, &mut cw.norm) {
         return Outcome::Scalar;
     }
     if ldl_in_place(system, 6, 6, &mut cw.system_inv_pivots, &mut cw.pivot_size, &mut cw.limits) {
@@ -216,7 +225,7 @@ pub(crate) fn solve_batch(problem: &Problem, beta: &[f64], input: &SweepInput<'_
             row[i] = Cv { re: [1.0; LANES], im: [0.0; LANES] };
         }
         ldl_solve6(system, &cw.system_inv_pivots, inverse, 6);
-        if !lanes_regular(6, |i, j| inverse[i * 6 + j], &cw.rows, &cw.cols, &cw.norm) {
+        if !lanes_regular(6, inverse, &mut cw.magnitude, &cw.rows, &cw.cols, &cw.norm) {
             return Outcome::Scalar;
         }
     } else {

@@ -99,6 +99,10 @@ dispatch!(
 fn solve_chunk_body(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Option<Workspace>) -> Result<()> {
     let ws = ws.get_or_insert_with(|| Workspace::new(problem, input.cases));
     for i in 0..chunk.len {
+        // A (6 + n)³ factorisation per frequency: a long chunk for a large basis.
+        if chunk.cancel.is_set() {
+            return Err(crate::Error::Cancelled);
+        }
         solve_frequency(problem, input, chunk.start + i, ws, &mut chunk.at(i))?;
     }
     Ok(())

@@ -15,34 +15,39 @@ pub(crate) struct LuScratch {
     rows: Vec<V>,
     cols: Vec<V>,
     norm: V,
-    /// A⁻¹, row-major.
+    /// A⁻¹, row-major, and the magnitudes of A's or A⁻¹'s entries.
     inverse: Vec<Cv>,
+    magnitude: Vec<V>,
 }
 
 impl LuScratch {
     pub(crate) fn new(size: usize) -> Self {
-        LuScratch { inv_scale: vec![[0.0; LANES]; size], rows: vec![[0.0; LANES]; size], cols: vec![[0.0; LANES]; size], norm: [0.0; LANES], inverse: vec![Cv::ZERO; size * size] }
+        LuScratch { inv_scale: vec![[0.0; LANES]; size], rows: vec![[0.0; LANES]; size], cols: vec![[0.0; LANES]; size], norm: [0.0; LANES], inverse: vec![Cv::ZERO; size * size], magnitude: vec![[0.0; LANES]; size * size] }
     }
 
     pub(crate) fn bytes(&self) -> usize {
-        self.inverse.len() * std::mem::size_of::<Cv>() + (self.rows.len() + self.cols.len()) * std::mem::size_of::<V>() + self.inv_scale.len() * std::mem::size_of::<V>()
+        self.inverse.len() * std::mem::size_of::<Cv>() + (self.rows.len() + self.cols.len() + self.inv_scale.len() + self.magnitude.len()) * std::mem::size_of::<V>()
     }
 }
 
-/// Records the equilibration of each lane's `size × size` matrix (`entry(i, j)` gives it) in
-/// `rows`, `cols` and `norm` (see [`crate::condition::equilibrate`]); `false` when a lane's
-/// matrix is singular already by that (a zero row or column, an entry not finite).
+/// Records the equilibration of each lane's `size × size` matrix, given by the magnitudes of its
+/// entries (`magnitude`, row-major), in `rows`, `cols` and `norm` (see
+/// [`crate::condition::equilibrate`]); `false` when a lane's matrix is singular already by that
+/// (a zero row or column, an entry not finite).
 #[inline(always)]
-pub(crate) fn equilibrate_lanes(size: usize, entry: impl Fn(usize, usize) -> Cv, rows: &mut [V], cols: &mut [V], norm: &mut V) -> bool {
-    *norm = equilibrate(size, |i, j| entry(i, j).norm1(), rows, cols);
+pub(crate) fn equilibrate_lanes(size: usize, magnitude: &[V], rows: &mut [V], cols: &mut [V], norm: &mut V) -> bool {
+    *norm = equilibrate(size, |i, j| magnitude[i * size + j], rows, cols);
     !norm.iter().any(|&v| !v.is_finite())
 }
 
 /// Whether every lane's matrix is regular by its condition number, from the equilibration of
-/// [`equilibrate_lanes`] and the inverse (`inverse(i, j)`).
+/// [`equilibrate_lanes`] and the inverse (row-major), whose magnitudes overwrite `magnitude`.
 #[inline(always)]
-pub(crate) fn lanes_regular(size: usize, inverse: impl Fn(usize, usize) -> Cv, rows: &[V], cols: &[V], norm: &V) -> bool {
-    let condition = condition_from_inverse(size, rows, cols, *norm, |i, j| inverse(i, j).norm1());
+pub(crate) fn lanes_regular(size: usize, inverse: &[Cv], magnitude: &mut [V], rows: &[V], cols: &[V], norm: &V) -> bool {
+    for (m, z) in magnitude.iter_mut().zip(inverse) {
+        *m = z.norm1();
+    }
+    let condition = condition_from_inverse(size, rows, cols, *norm, |i, j| magnitude[i * size + j]);
     !condition.iter().any(|&c| is_singular(c))
 }
 
@@ -51,7 +56,10 @@ pub(crate) fn lanes_regular(size: usize, inverse: impl Fn(usize, usize) -> Cv, r
 /// has a negligible pivot or an equilibrated condition number beyond the limit.
 #[inline(always)]
 pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, scratch: &mut LuScratch) -> bool {
-    if !equilibrate_lanes(size, |i, j| a[i * size + j], &mut scratch.rows, &mut scratch.cols, &mut scratch.norm) {
+    for (m, z) in scratch.magnitude.iter_mut().zip(&a[..size * size]) {
+        *m = z.norm1();
+    }
+    if !equilibrate_lanes(size, &scratch.magnitude, &mut scratch.rows, &mut scratch.cols, &mut scratch.norm) {
         return false;
     }
     let inv_scale = &mut scratch.inv_scale;
@@ -152,5 +160,5 @@ pub(crate) fn lu_solve(a: &mut [Cv], b: &mut [Cv], size: usize, nrhs: usize, scr
             inverse[i * size + r] = s.mul(inv_diag);
         }
     }
-    lanes_regular(size, |i, j| inverse[i * size + j], &scratch.rows, &scratch.cols, &scratch.norm)
+    lanes_regular(size, &scratch.inverse[..size * size], &mut scratch.magnitude, &scratch.rows, &scratch.cols, &scratch.norm)
 }

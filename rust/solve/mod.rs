@@ -32,7 +32,24 @@ pub mod series;
 pub(crate) mod workspace;
 pub(crate) mod writeback;
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use crate::C64;
+
+/// A request to stop a sweep early, set by another thread (the bindings set it on Ctrl-C): the
+/// workers look at it before each chunk, and the sweep returns [`Error::Cancelled`].
+#[derive(Default)]
+pub struct Cancel(AtomicBool);
+
+impl Cancel {
+    pub fn set(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    pub fn is_set(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
 
 /// Which solution to compute.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,6 +124,8 @@ pub struct ChunkOut<'a> {
     /// Empty unless the method is a Neumann series.
     pub converged: &'a mut [bool],
     pub terms: &'a mut [u32],
+    /// Set when the caller wants the sweep to stop.
+    pub cancel: &'a Cancel,
 }
 
 impl ChunkOut<'_> {

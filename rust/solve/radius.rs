@@ -84,10 +84,10 @@ thread_local! {
 
 /// ρ(D) at frequencies `start .. start + out.len()` of the sweep into `out`, by the route the
 /// module doc gives.
-pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
+pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64], cancel: &crate::solve::Cancel) -> Result<()> {
     match &problem.damping {
         ModalDamping::Diagonal(beta) => batched_chunk(problem, beta, input, start, out),
-        ModalDamping::Full(_) => crate::solve::series::spectral_radius_chunk(problem, input, start, out),
+        ModalDamping::Full(_) => crate::solve::series::spectral_radius_chunk(problem, input, start, out, cancel),
     }
 }
 
@@ -524,7 +524,7 @@ mod tests {
             let fp = vec![crate::C64::default(); 6 * f];
             let input = SweepInput { frequencies_hz: &freqs, mount_properties: &props, powertrain_load: &fp, chassis_load: &[], cases: 1, modal: true };
             let mut got = vec![0.0; f];
-            spectral_radius_chunk(&problem, &input, 0, &mut got).unwrap();
+            spectral_radius_chunk(&problem, &input, 0, &mut got, &Default::default()).unwrap();
             let ModalDamping::Diagonal(beta) = &problem.damping else { unreachable!() };
             let mut ws = scalar::Workspace::new(&problem);
             for (j, &fr) in freqs.iter().enumerate() {
@@ -562,7 +562,7 @@ mod tests {
             let mut got = vec![0.0; f];
             let bordered = crate::solve::border::BORDERED.with(|b| b.get());
             let scalar = SCALAR_LANES.with(|c| c.get());
-            spectral_radius_chunk(&problem, &input, 0, &mut got).unwrap();
+            spectral_radius_chunk(&problem, &input, 0, &mut got, &Default::default()).unwrap();
             let bordered = crate::solve::border::BORDERED.with(|b| b.get()) - bordered;
             let scalar = SCALAR_LANES.with(|c| c.get()) - scalar;
             for (j, &fr) in freqs.iter().enumerate() {

@@ -117,6 +117,9 @@ struct Scratch<'a> {
 pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, method: Method, chunk: &mut ChunkOut<'_>) -> Result<()> {
     let mut ws = Workspace::new(problem);
     for i in 0..chunk.len {
+        if chunk.cancel.is_set() {
+            return Err(Error::Cancelled);
+        }
         solve_frequency(problem, input, chunk.start + i, method, &mut chunk.at(i), &mut ws)?;
     }
     Ok(())
@@ -196,9 +199,12 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, method: 
 /// `ρ(D)` at frequencies `start .. start + out.len()` from the 6×6 product
 /// `AB = Z^p K̂^pc (Φ_a Z^c Φ_aᵀ) K̂^cp`, Z^c applied as [`ChassisImpedance`] (the route for a
 /// full β; [`super::radius`] routes).
-pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64]) -> Result<()> {
+pub fn spectral_radius_chunk(problem: &Problem, input: &SweepInput<'_>, start: usize, out: &mut [f64], cancel: &crate::solve::Cancel) -> Result<()> {
     let mut ws = Workspace::new(problem);
     for (i, rho) in out.iter_mut().enumerate() {
+        if cancel.is_set() {
+            return Err(Error::Cancelled);
+        }
         *rho = spectral_radius(problem, input, start + i, &mut ws)?;
     }
     Ok(())
