@@ -268,3 +268,24 @@ def test_a_model_keeps_the_inputs_it_was_built_from(ptc, case):
     for own in [pm.chassis.shapes, pm.chassis.frequencies, mounts[0].stiffness.values, pm.powertrain.inertia]:
         with pytest.raises(ValueError, match="read-only"):
             own[0] *= 2.0
+
+
+def test_a_mount_keeps_its_own_stiffness_damping_and_axes(ptc):
+    # Arrays given to a Mount and changed afterwards (a negative stiffness among them) change
+    # neither the mount nor a model built from it: the model answers as the dense solve of the
+    # values that were validated.
+    model = ref.random_model(**CASES["diag_beta"])
+    Fp, _ = ref.random_loads(7, model, len(SWEEP))
+    Q, q = ref.solve_dense(model, SWEEP, Fp)
+    given = [(np.asarray(m.stiffness, float).copy(), np.asarray(m.damping, float).copy(),
+              np.asarray(m.axes, float).copy()) for m in model.mounts]
+    mounts = [ptc.Mount(m.position, k, damping=c, loss_factor=m.loss_factor, axes=ax, node=m.node)
+              for m, (k, c, ax) in zip(model.mounts, given)]
+    pm = ptc.CoupledModel(ptc.Powertrain(model.mass, model.cg, model.inertia), mounts, ref.to_package_basis(model, ptc))
+    for k, c, ax in given:
+        k *= -1.0
+        c *= 3.0
+        ax[:] = ax[::-1]
+    r = pm.frequency_response(SWEEP, powertrain_load=Fp)
+    ref.assert_close(r.powertrain, Q, 1e-10, "Q^p after the caller changed the mount arrays")
+    assert all((np.asarray(m.stiffness) > 0).all() for m in mounts)
