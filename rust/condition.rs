@@ -62,6 +62,48 @@ pub fn equilibrate<T: Real>(n: usize, magnitude: impl Fn(usize, usize) -> T, row
     scaled_norm1(n, magnitude, row, col)
 }
 
+/// The equilibration of a symmetric `n × n` matrix given by its lower triangle, column by
+/// column (`lower_column(j)` holds rows `j..n` of column j), scaled on both sides alike,
+/// `D A D` with `d_i = 1 / sqrt(max_j |a_ij|)` (which keeps it symmetric): into `row` (d) and
+/// `col` (1 / d), the convention of [`equilibrate`], so that [`estimate_condition`] applies.
+/// Returns `‖D A D‖₁`, NaN or ∞ for a zero row or an entry that is not finite. Two passes over
+/// the lower triangle in memory order (the dense route's matrices have (6 + n)² entries).
+/// `sums` is n-long scratch.
+pub fn equilibrate_symmetric<'a>(n: usize, lower_column: impl Fn(usize) -> &'a [C64], row: &mut [f64], col: &mut [f64], sums: &mut [f64]) -> f64 {
+    let magnitude = |z: &C64| z.re.abs() + z.im.abs();
+    let largest = &mut col[..n];
+    largest.fill(0.0);
+    let mut finite = true;
+    for j in 0..n {
+        for (k, z) in lower_column(j)[..n - j].iter().enumerate() {
+            let m = magnitude(z);
+            finite &= m.is_finite();
+            largest[j + k] = largest[j + k].max(m);
+            largest[j] = largest[j].max(m);
+        }
+    }
+    if !finite || largest.iter().any(|&r| !(r > 0.0)) {
+        return f64::NAN;
+    }
+    for (d, c) in row[..n].iter_mut().zip(col[..n].iter_mut()) {
+        *c = c.sqrt();
+        *d = 1.0 / *c;
+    }
+    let sums = &mut sums[..n];
+    sums.fill(0.0);
+    for j in 0..n {
+        let column = &lower_column(j)[..n - j];
+        let dj = row[j];
+        sums[j] += magnitude(&column[0]) * dj * dj;
+        for (k, z) in column.iter().enumerate().skip(1) {
+            let v = magnitude(z) * row[j + k] * dj;
+            sums[j] += v;
+            sums[j + k] += v;
+        }
+    }
+    sums.iter().fold(0.0, |m, &s| m.max(s))
+}
+
 /// `‖diag(left) M diag(right)⁻¹‖₁` from the magnitudes of M: the largest over the columns j of
 /// `Σ_i left_i |m_ij| / right_j`. A NaN or infinite column (0 · ∞ from a zero row or column, an
 /// overflowed entry) makes it NaN, which max alone would drop (t · 0 is NaN for such t, else 0).
@@ -204,6 +246,46 @@ mod tests {
             };
             let estimate = estimate_condition(n, &row, &col, norm, &mut x, |x| apply(&ainv, x), |x| apply(&adjoint, x));
             assert!(estimate <= explicit * (1.0 + 1e-9) && estimate >= explicit / 3.0, "n = {n}: {estimate} against {explicit}");
+        }
+    }
+
+    /// The symmetric equilibration from the lower triangle against D A D formed explicitly,
+    /// and the condition estimated from it against the explicit one.
+    #[test]
+    fn symmetric_equilibration_matches_the_explicit_scaled_matrix() {
+        let mut rng = crate::solve::test_support::Lcg(11);
+        for n in [1, 3, 12] {
+            let s: Vec<f64> = (0..n).map(|_| 10f64.powf(rng.range(-3.0, 3.0))).collect();
+            let mut a = Mat::from_fn(n, n, |_, _| C64::new(0.0, 0.0));
+            for j in 0..n {
+                for i in j..n {
+                    let z = C64::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * s[i] * s[j] + if i == j { C64::new(2.0 * s[i] * s[i], 0.0) } else { C64::new(0.0, 0.0) };
+                    a[(i, j)] = z;
+                    a[(j, i)] = z;
+                }
+            }
+            let (mut row, mut col, mut sums) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            let lower = |j: usize| &a.col(j).try_as_col_major().unwrap().as_slice()[j..];
+            let norm = equilibrate_symmetric(n, lower, &mut row, &mut col, &mut sums);
+            let scaled = Mat::from_fn(n, n, |i, j| a[(i, j)] * (row[i] / col[j]));
+            let norm1 = |m: &Mat<C64>| (0..n).map(|j| (0..n).map(|i| m[(i, j)].re.abs() + m[(i, j)].im.abs()).sum::<f64>()).fold(0.0, f64::max);
+            assert!((norm - norm1(&scaled)).abs() <= 1e-12 * norm, "n = {n}");
+            for i in 0..n {
+                for j in 0..n {
+                    assert!((scaled[(i, j)] - scaled[(j, i)]).norm() <= 1e-15 * scaled[(i, j)].norm().max(1e-300), "D A D symmetric");
+                }
+            }
+            let ainv = inverse(&a);
+            let explicit = norm1(&scaled) * norm1(&inverse(&scaled));
+            let adjoint = inverse(&a.adjoint().to_owned());
+            let apply = |m: &Mat<C64>, x: &mut [C64]| {
+                let y: Vec<C64> = (0..n).map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum()).collect();
+                x.copy_from_slice(&y);
+            };
+            let mut x = vec![C64::new(0.0, 0.0); n];
+            let estimate = estimate_condition(n, &row, &col, norm, &mut x, |x| apply(&ainv, x), |x| apply(&adjoint, x));
+            // The estimator works in the modulus, the norm here in |re| + |im|: within √2.
+            assert!(estimate <= explicit * 1.5 && estimate >= explicit / 4.0, "n = {n}: {estimate} against {explicit}");
         }
     }
 

@@ -45,6 +45,7 @@ pub struct Workspace {
     /// The equilibration of the system and a vector for the condition estimate.
     rows: Vec<f64>,
     cols: Vec<f64>,
+    sums: Vec<f64>,
     x: Vec<C64>,
 }
 
@@ -78,6 +79,7 @@ impl Workspace {
             scratch: MemBuffer::new(req),
             rows: vec![0.0; size],
             cols: vec![0.0; size],
+            sums: vec![0.0; size],
             x: vec![ZERO; size],
         }
     }
@@ -255,12 +257,14 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     // The system is complex symmetric: L D Lᵀ first (half the work of LU), the pivoted LU when it
     // declines (growth) or a pivot is negligible against the largest entry.
     let negligible = |system: &Mat<C64>| (0..6 + n).any(|i| !(norm1(system[(i, i)]) > crate::tolerances::NEGLIGIBLE_PIVOT * scale));
-    // The singularity test proper: the estimated equilibrated condition number. The system is
-    // complex symmetric, so A⁻ᴴ x = conj(A⁻¹ conj(x)) and solves with A are enough.
+    // The singularity test proper: the estimated equilibrated condition number (symmetric
+    // equilibration, from the lower triangle). The system is complex symmetric, so
+    // A⁻ᴴ x = conj(A⁻¹ conj(x)) and solves with A are enough.
     let size = 6 + n;
     let norm = {
-        let s = &ws.system;
-        condition::equilibrate(size, |i, j| if i >= j { norm1(s[(i, j)]) } else { norm1(s[(j, i)]) }, &mut ws.rows, &mut ws.cols)
+        let s = ws.system.as_ref();
+        let lower = |j: usize| &s.col(j).try_as_col_major().expect("faer matrices are column-major").as_slice()[j..];
+        condition::equilibrate_symmetric(size, lower, &mut ws.rows, &mut ws.cols, &mut ws.sums)
     };
     if !norm.is_finite() {
         return Err(singular);
