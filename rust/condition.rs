@@ -69,20 +69,24 @@ pub fn equilibrate<T: Real>(n: usize, magnitude: impl Fn(usize, usize) -> T, row
 /// Returns `‖D A D‖₁`, NaN or ∞ for a zero row or an entry that is not finite. Two passes over
 /// the lower triangle in memory order (the dense route's matrices have (6 + n)² entries).
 /// `sums` is n-long scratch.
+#[inline(always)]
 pub fn equilibrate_symmetric<'a>(n: usize, lower_column: impl Fn(usize) -> &'a [C64], row: &mut [f64], col: &mut [f64], sums: &mut [f64]) -> f64 {
+    // Branch-free loops over contiguous columns, so that they vectorise where inlined (the
+    // dense route's dispatched kernel): a NaN or ∞ entry reaches the sums, and so the norm.
     let magnitude = |z: &C64| z.re.abs() + z.im.abs();
     let largest = &mut col[..n];
     largest.fill(0.0);
-    let mut finite = true;
     for j in 0..n {
-        for (k, z) in lower_column(j)[..n - j].iter().enumerate() {
+        let column = &lower_column(j)[..n - j];
+        let mut own = largest[j];
+        for (r, z) in largest[j..].iter_mut().zip(column) {
             let m = magnitude(z);
-            finite &= m.is_finite();
-            largest[j + k] = largest[j + k].max(m);
-            largest[j] = largest[j].max(m);
+            *r = if m > *r { m } else { *r };
+            own = if m > own { m } else { own };
         }
+        largest[j] = own;
     }
-    if !finite || largest.iter().any(|&r| !(r > 0.0)) {
+    if largest.iter().any(|&r| !(r > 0.0)) {
         return f64::NAN;
     }
     for (d, c) in row[..n].iter_mut().zip(col[..n].iter_mut()) {
@@ -94,14 +98,16 @@ pub fn equilibrate_symmetric<'a>(n: usize, lower_column: impl Fn(usize) -> &'a [
     for j in 0..n {
         let column = &lower_column(j)[..n - j];
         let dj = row[j];
-        sums[j] += magnitude(&column[0]) * dj * dj;
-        for (k, z) in column.iter().enumerate().skip(1) {
-            let v = magnitude(z) * row[j + k] * dj;
-            sums[j] += v;
-            sums[j + k] += v;
+        let mut own = 0.0;
+        for ((s, &di), z) in sums[j + 1..].iter_mut().zip(&row[j + 1..]).zip(&column[1..]) {
+            let v = magnitude(z) * di * dj;
+            *s += v;
+            own += v;
         }
+        sums[j] += own + magnitude(&column[0]) * dj * dj;
     }
-    sums.iter().fold(0.0, |m, &s| m.max(s))
+    let norm = sums.iter().fold(0.0, |m: f64, &s| if s > m { s } else { m });
+    if sums.iter().all(|s| s.is_finite()) { norm } else { f64::NAN }
 }
 
 /// `‖diag(left) M diag(right)⁻¹‖₁` from the magnitudes of M: the largest over the columns j of
@@ -130,25 +136,40 @@ pub fn condition_from_inverse<T: Real>(n: usize, row: &[T], col: &[T], norm: T, 
 }
 
 /// κ₁ of the equilibrated matrix, estimated from its norm (from [`equilibrate`], with its `row`
-/// and `col`) and solves:
-/// `solve(x)` overwrites x with `A⁻¹ x`, `solve_adjoint(x)` with `A⁻ᴴ x`. `x` is n-long scratch.
+/// and `col`) and solves: `solve(x)` overwrites each n-long column of x (one or two, column after
+/// column) with `A⁻¹` times it, `solve_adjoint(x)` one column with `A⁻ᴴ x`. `x` is 2n-long
+/// scratch. The first vector of Higham's iteration and his alternating vector are solved
+/// together: for a large matrix a solve is bound by reading the factors, and two columns read
+/// them once.
 pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut [C64], mut solve: impl FnMut(&mut [C64]), mut solve_adjoint: impl FnMut(&mut [C64])) -> f64 {
-    let x = &mut x[..n];
+    let x = &mut x[..2 * n];
     // B = C A⁻¹ R and Bᴴ = R A⁻ᴴ C, applied in place (`row` holds R⁻¹, `col` C).
     let mut apply = |x: &mut [C64]| {
-        for (v, &r) in x.iter_mut().zip(row) {
-            *v /= r;
+        for column in x.chunks_exact_mut(n) {
+            for (v, &r) in column.iter_mut().zip(row) {
+                *v /= r;
+            }
         }
         solve(x);
-        for (v, &c) in x.iter_mut().zip(col) {
-            *v *= c;
+        for column in x.chunks_exact_mut(n) {
+            for (v, &c) in column.iter_mut().zip(col) {
+                *v *= c;
+            }
         }
     };
     let norm1 = |x: &[C64]| x.iter().map(|z| z.norm()).sum::<f64>();
-    x.fill(C64::new(1.0 / n as f64, 0.0));
+    let (start, alternating) = x.split_at_mut(n);
+    start.fill(C64::new(1.0 / n as f64, 0.0));
+    // Higham's alternating vector, which catches the matrices the iteration misses.
+    for (i, v) in alternating.iter_mut().enumerate() {
+        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+        *v = C64::new(sign * (1.0 + i as f64 / (n.max(2) - 1) as f64), 0.0);
+    }
     apply(x);
+    let (x, alternating) = x.split_at_mut(n);
     let mut estimate = norm1(x);
-    if !estimate.is_finite() {
+    let alternative = if n > 1 { 2.0 * norm1(alternating) / (3.0 * n as f64) } else { 0.0 };
+    if !estimate.is_finite() || !alternative.is_finite() {
         return f64::NAN;
     }
     if n > 1 {
@@ -188,16 +209,6 @@ pub fn estimate_condition(n: usize, row: &[f64], col: &[f64], norm: f64, x: &mut
                 break;
             }
             estimate = next;
-        }
-        // Higham's alternating vector, which catches the matrices the iteration misses.
-        for (i, v) in x.iter_mut().enumerate() {
-            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-            *v = C64::new(sign * (1.0 + i as f64 / (n - 1) as f64), 0.0);
-        }
-        apply(x);
-        let alternative = 2.0 * norm1(x) / (3.0 * n as f64);
-        if !alternative.is_finite() {
-            return f64::NAN;
         }
         if !(alternative <= estimate) {
             estimate = alternative;
@@ -239,10 +250,12 @@ mod tests {
             let exact = condition_from_inverse(n, &row, &col, norm, |i, j| ainv[(i, j)].norm());
             assert!((exact - explicit).abs() <= 1e-9 * explicit, "n = {n}: {exact} against {explicit}");
             let adjoint = inverse(&a.adjoint().to_owned());
-            let mut x = vec![C64::new(0.0, 0.0); n];
+            let mut x = vec![C64::new(0.0, 0.0); 2 * n];
             let apply = |m: &Mat<C64>, x: &mut [C64]| {
-                let y: Vec<C64> = (0..n).map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum()).collect();
-                x.copy_from_slice(&y);
+                for x in x.chunks_exact_mut(n) {
+                    let y: Vec<C64> = (0..n).map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum()).collect();
+                    x.copy_from_slice(&y);
+                }
             };
             let estimate = estimate_condition(n, &row, &col, norm, &mut x, |x| apply(&ainv, x), |x| apply(&adjoint, x));
             assert!(estimate <= explicit * (1.0 + 1e-9) && estimate >= explicit / 3.0, "n = {n}: {estimate} against {explicit}");
@@ -279,10 +292,12 @@ mod tests {
             let explicit = norm1(&scaled) * norm1(&inverse(&scaled));
             let adjoint = inverse(&a.adjoint().to_owned());
             let apply = |m: &Mat<C64>, x: &mut [C64]| {
-                let y: Vec<C64> = (0..n).map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum()).collect();
-                x.copy_from_slice(&y);
+                for x in x.chunks_exact_mut(n) {
+                    let y: Vec<C64> = (0..n).map(|i| (0..n).map(|j| m[(i, j)] * x[j]).sum()).collect();
+                    x.copy_from_slice(&y);
+                }
             };
-            let mut x = vec![C64::new(0.0, 0.0); n];
+            let mut x = vec![C64::new(0.0, 0.0); 2 * n];
             let estimate = estimate_condition(n, &row, &col, norm, &mut x, |x| apply(&ainv, x), |x| apply(&adjoint, x));
             // The estimator works in the modulus, the norm here in |re| + |im|: within √2.
             assert!(estimate <= explicit * 1.5 && estimate >= explicit / 4.0, "n = {n}: {estimate} against {explicit}");

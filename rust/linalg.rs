@@ -54,7 +54,7 @@ impl SmallLu {
         self.equilibrated_rows.resize(size, 0.0);
         self.equilibrated_cols.resize(size, 0.0);
         self.scratch.clear();
-        self.scratch.resize(size, C64::new(0.0, 0.0));
+        self.scratch.resize(2 * size, C64::new(0.0, 0.0));
     }
 
     #[inline(always)]
@@ -89,7 +89,7 @@ impl SmallLu {
         }
         self.eliminate()?;
         let mut x = std::mem::take(&mut self.scratch);
-        let condition = crate::condition::estimate_condition(n, &self.equilibrated_rows, &self.equilibrated_cols, norm, &mut x, |x| self.solve(x), |x| self.solve_adjoint(x));
+        let condition = crate::condition::estimate_condition(n, &self.equilibrated_rows, &self.equilibrated_cols, norm, &mut x, |x| x.chunks_exact_mut(n).for_each(|c| self.solve(c)), |x| self.solve_adjoint(x));
         self.scratch = x;
         if crate::condition::is_singular(condition) {
             return Err(SingularMatrix);
@@ -212,15 +212,15 @@ pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatri
     if !norm.is_finite() || (0..u.nrows()).any(|i| !(norm1(u[(i, i)]) > NEGLIGIBLE_PIVOT * scale)) {
         return Err(SingularMatrix);
     }
-    let mut x = vec![C64::new(0.0, 0.0); n];
+    let mut x = vec![C64::new(0.0, 0.0); 2 * n];
     let condition = crate::condition::estimate_condition(
         n,
         &row,
         &col,
         norm,
         &mut x,
-        |x| lu.solve_in_place(column_mut(x)),
-        |x| lu.solve_adjoint_in_place(column_mut(x)),
+        |x| lu.solve_in_place(columns_mut(x, n)),
+        |x| lu.solve_adjoint_in_place(columns_mut(x, n)),
     );
     if crate::condition::is_singular(condition) {
         return Err(SingularMatrix);
@@ -228,10 +228,10 @@ pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatri
     Ok(lu)
 }
 
-/// A vector as a one-column faer matrix.
-pub fn column_mut(x: &mut [C64]) -> faer::MatMut<'_, C64> {
-    let n = x.len();
-    faer::MatMut::from_column_major_slice_mut(x, n, 1)
+/// Consecutive n-long vectors as the columns of a faer matrix.
+pub fn columns_mut(x: &mut [C64], n: usize) -> faer::MatMut<'_, C64> {
+    let columns = x.len() / n;
+    faer::MatMut::from_column_major_slice_mut(x, n, columns)
 }
 
 /// Solves `A X = B` in place (see [`checked_lu`]).

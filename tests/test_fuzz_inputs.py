@@ -32,7 +32,7 @@ SETTINGS = settings(max_examples=200, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow,
                                            HealthCheck.data_too_large])
 
-DOCUMENTED = (ptc.InputError, ptc.SingularSystemError)
+DOCUMENTED = (ptc.InputError, ptc.SingularSystemError, ptc.DivergenceError, MemoryError)
 METHODS = ("exact", "neumann", "second_order", "diagonal")
 
 

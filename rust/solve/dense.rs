@@ -18,7 +18,7 @@ use crate::coupling::{interface_displacement, modal_load, MountBlocks};
 use crate::error::{Error, Result};
 use crate::linalg::axpy_complex;
 use crate::simd::dispatch;
-use crate::linalg::{all_finite, column_mut, norm1};
+use crate::linalg::{all_finite, columns_mut, norm1};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{ldlt, ChunkOut, FrequencyOut};
 use crate::condition;
@@ -63,7 +63,8 @@ impl Workspace {
         let size = 6 + n;
         let req = StackReq::any_of(&[
             factor::lu_in_place_scratch::<usize, C64>(size, size, Par::Seq, Default::default()),
-            solve::solve_in_place_scratch::<usize, C64>(size, cases, Par::Seq),
+            // Two columns at least: the condition estimate solves two vectors at once.
+            solve::solve_in_place_scratch::<usize, C64>(size, cases.max(2), Par::Seq),
         ]);
         Self {
             blocks: MountBlocks::new(problem.n_mounts()),
@@ -80,7 +81,7 @@ impl Workspace {
             rows: vec![0.0; size],
             cols: vec![0.0; size],
             sums: vec![0.0; size],
-            x: vec![ZERO; size],
+            x: vec![ZERO; 2 * size],
         }
     }
 
@@ -274,7 +275,7 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
     let condition = if ldlt::factor_in_place(ws.system.as_mut()) && !negligible(&ws.system) {
         ldlt::solve_in_place(ws.system.as_ref(), ws.rhs.as_mut());
         let f = ws.system.as_ref();
-        let solve = |x: &mut [C64]| ldlt::solve_in_place(f, column_mut(x));
+        let solve = |x: &mut [C64]| ldlt::solve_vectors_in_place(f, x);
         condition::estimate_condition(size, &ws.rows, &ws.cols, norm, &mut x, solve, |x: &mut [C64]| {
             conjugate(x);
             solve(x);
@@ -290,7 +291,7 @@ fn solve_frequency(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut
         }
         let f = ws.system.as_ref();
         solve::solve_in_place(f, f, perm, ws.rhs.as_mut(), Par::Seq, &mut *stack);
-        let solve = |x: &mut [C64]| solve::solve_in_place(f, f, perm, column_mut(x), Par::Seq, &mut *stack);
+        let solve = |x: &mut [C64]| solve::solve_in_place(f, f, perm, columns_mut(x, size), Par::Seq, &mut *stack);
         let solve = std::cell::RefCell::new(solve);
         condition::estimate_condition(size, &ws.rows, &ws.cols, norm, &mut x, |x| (solve.borrow_mut())(x), |x: &mut [C64]| {
             conjugate(x);

@@ -257,6 +257,34 @@ pub fn solve_in_place(factors: MatRef<'_, C64>, mut rhs: MatMut<'_, C64>) {
     solve_unit_upper_triangular_in_place(factors.transpose(), rhs, Par::Seq);
 }
 
+/// Solves `A x = b` in place from [`factor_in_place`]'s factors for each n-long vector of `x`
+/// (one after the other): plain loops over the contiguous columns of L, for the condition
+/// estimate's few vectors, where faer's general triangular solves cost more in setting up than
+/// in arithmetic for a small system.
+#[inline(always)]
+pub fn solve_vectors_in_place(factors: MatRef<'_, C64>, x: &mut [C64]) {
+    let n = factors.nrows();
+    let column = |j: usize| &factors.col(j).try_as_col_major().expect("faer matrices are column-major").as_slice()[j..];
+    for x in x.chunks_exact_mut(n) {
+        // L y = b: subtract each solved entry times its column of L below the diagonal.
+        for j in 0..n {
+            let (head, tail) = x.split_at_mut(j + 1);
+            let xj = head[j];
+            for (v, &l) in tail.iter_mut().zip(&column(j)[1..]) {
+                *v -= l * xj;
+            }
+        }
+        for (j, v) in x.iter_mut().enumerate() {
+            *v /= column(j)[0];
+        }
+        // Lᵀ x = y: each entry less the dot product of its column of L with the entries below.
+        for j in (0..n).rev() {
+            let s: C64 = column(j)[1..].iter().zip(&x[j + 1..]).map(|(&l, &v)| l * v).sum();
+            x[j] -= s;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,6 +335,12 @@ mod tests {
             let diff = (&x - &reference).norm_max() / reference.norm_max();
             let residual = (&a * &x - &b).norm_max() / b.norm_max();
             assert!(diff < 1e-12 && residual < 1e-12, "n = {n}: diff {diff:e}, residual {residual:e}");
+            // The vector solve of the condition estimate: the same three columns, one by one.
+            let mut v: Vec<C64> = (0..3).flat_map(|c| (0..n).map(move |r| (r, c))).map(|(r, c)| b[(r, c)]).collect();
+            solve_vectors_in_place(f.as_ref(), &mut v);
+            let vx = Mat::<C64>::from_fn(n, 3, |r, c| v[c * n + r]);
+            let diff = (&vx - &reference).norm_max() / reference.norm_max();
+            assert!(diff < 1e-12, "n = {n}: vector solve diff {diff:e}");
         }
     }
 
