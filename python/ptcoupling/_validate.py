@@ -84,9 +84,10 @@ def _snapshot(arr: np.ndarray, value: Any) -> np.ndarray:
     later ``shapes *= 2`` or a reused stiffness array would change them after the checks, and
     parts computed before and after would mix. So the array is copied unless the conversion
     already made a new one (from a list, or a change of dtype), and the copy is made read-only
-    (an attempt to change it in place raises instead of going unseen). An array that is
-    read-only already (a file mapped read-only, an array of another model) is kept without a
-    copy: that is the way to share a large basis's shapes without doubling their memory."""
+    (an attempt to change it in place raises instead of going unseen). An array that nothing
+    can write, neither it nor what it views (a file mapped read-only, an array of another
+    model), is kept without a copy: the way to share a large basis's shapes without doubling
+    their memory."""
     if _writable_anywhere(arr):
         fresh = not isinstance(value, np.ndarray) or not np.may_share_memory(arr, value)
         if not (fresh and isinstance(value, (list, tuple, int, float, complex, np.number, np.ndarray))):
