@@ -1,8 +1,8 @@
 //! Numerical core of `ptcoupling`: the coupling-matrix method for a rigid powertrain on
 //! elastic mounts coupled to a flexible chassis known through its modal basis.
 //!
-//! Equation numbers refer to the source paper; `METHOD.md` in the project's shared folder is
-//! the binding statement of the conventions. The kernels know nothing of Python: the PyO3
+//! Equation numbers refer to the source paper (cited in full in the README);
+//! `docs/architecture.md` maps the modules and routes. The kernels know nothing of Python: the PyO3
 //! bindings live in `python` behind the `python` cargo feature, so `cargo test` runs natively.
 //!
 //! Data flow: [`problem::Problem`] holds the frequency-independent inputs (powertrain, mounts,
