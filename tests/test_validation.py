@@ -752,3 +752,15 @@ def test_results_do_not_follow_a_reused_frequency_buffer():
     omega = 2 * np.pi * np.array([2.0, 5.0, 9.0])
     np.testing.assert_allclose(r.acceleration, -(omega ** 2)[:, None] * r.outputs, rtol=1e-15)
     np.testing.assert_allclose(r.spectral_radius, rho_wanted, rtol=1e-15)
+
+
+@pytest.mark.parametrize("value", [np.array(5), np.array(2 ** 70, dtype=object)])
+def test_a_zero_dimensional_array_where_a_sequence_is_expected_is_an_input_error(value):
+    # It raised TypeError ("iteration over a 0-d array") from the outputs list.
+    import ptcoupling as ptc
+    basis = ptc.ModalBasis(np.eye(12)[:, :2], [5.0, 8.0], damping=0.02, nodes=[1, 2])
+    model = ptc.CoupledModel(ptc.Powertrain(100.0, [0, 0, 0], np.eye(3)), [ptc.Mount([0.1, 0, 0], 1e5, node=1)], basis)
+    with pytest.raises(ptc.InputError, match="outputs: expected a sequence of"):
+        model.frequency_response([1.0, 2.0], powertrain_load=[1, 0, 0, 0, 0, 0], outputs=value)
+    with pytest.raises(ptc.InputError, match=r"outputs\[0\]: expected a \(node, component\) pair"):
+        model.frequency_response([1.0, 2.0], powertrain_load=[1, 0, 0, 0, 0, 0], outputs=[value])

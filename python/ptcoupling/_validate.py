@@ -188,10 +188,18 @@ def frequencies(value: Any, name: str = "frequencies") -> np.ndarray:
     return np.array(arr, dtype=np.float64, order="C", copy=True)
 
 
+def is_sequence(value: Any) -> bool:
+    """A list, tuple or other sequence, or an array of at least one dimension; not text, and not
+    a 0-d array (which has a length of none and cannot be iterated)."""
+    # (collections.abc, not typing: typing's isinstance goes through a slow __instancecheck__)
+    if isinstance(value, np.ndarray):
+        return value.ndim > 0
+    return isinstance(value, Sequence) and not isinstance(value, (str, bytes))
+
+
 def dof_label(value: Any, name: str) -> Tuple[int, int]:
     """A (node id, component 1..6) pair."""
-    # (collections.abc, not typing: typing's isinstance goes through a slow __instancecheck__)
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+    if not is_sequence(value):
         raise InputError(f"{name}: expected a (node, component) pair, got {value!r}")
     if len(value) != 2:
         raise InputError(f"{name}: expected a (node, component) pair, got {value!r}")

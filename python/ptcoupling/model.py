@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import warnings
-from collections import abc
 from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
 from . import _native
 from ._native import InputError
-from ._validate import chassis_loads, complex_array, dof_label, frequencies as _frequencies, integer, simd_request
+from ._validate import chassis_loads, complex_array, dof_label, frequencies as _frequencies, integer, is_sequence, simd_request
 from ._validate import powertrain_load as powertrain_load_array
 from .basis import ModalBasis
 from .mount import Mount, mount_list
@@ -152,7 +151,7 @@ class CoupledModel:
     def _output_rows(self, outputs: Any) -> Tuple[np.ndarray, List[Tuple[int, int]]]:
         if outputs is None:
             outputs = ()
-        if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (abc.Sequence, np.ndarray)):
+        if not is_sequence(outputs):
             raise InputError("outputs: expected a sequence of (node, component) pairs")
         labels = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs)]
         # The labels are checked once (chassis.rows would check them again).

@@ -30,6 +30,7 @@ import numpy as np
 
 from ._files import write_text_atomically
 from ._native import InputError
+from ._validate import is_sequence
 
 __all__ = ["agreement_table", "render_report", "write_report"]
 
@@ -133,11 +134,11 @@ def _table(caption: Optional[str], header: Sequence[Any], rows: Sequence[Sequenc
 def _check_table(header: Any, rows: Any, name: str) -> Tuple[List[Any], List[List[Any]]]:
     if isinstance(header, (str, bytes)) or not isinstance(header, Sequence):
         raise InputError(f"{name} header: expected a list of column names, got {type(header).__name__}")
-    if isinstance(rows, (str, bytes)) or not isinstance(rows, (Sequence, np.ndarray)):
+    if not is_sequence(rows):
         raise InputError(f"{name} rows: expected a list of rows, got {type(rows).__name__}")
     out = []
     for i, row in enumerate(rows):
-        if isinstance(row, (str, bytes)) or not isinstance(row, (Sequence, np.ndarray)):
+        if not is_sequence(row):
             raise InputError(f"{name} rows[{i}]: expected a sequence of cells, got {type(row).__name__}")
         row = list(row)
         if header and len(row) != len(header):

@@ -14,7 +14,7 @@ import scipy.sparse.linalg as spla
 
 from .._native import CONDITION_LIMIT, InputError, SingularSystemError
 from .._progress import Progress, enabled
-from .._validate import chassis_loads, dof_label, frequencies as _frequencies
+from .._validate import chassis_loads, dof_label, frequencies as _frequencies, is_sequence
 from .._validate import powertrain_load as powertrain_load_array
 from ..mount import Mount, mount_list
 from ..powertrain import Powertrain
@@ -158,7 +158,7 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
     fp = powertrain_load_array(powertrain_load, nfreq)
     asm = _Assembly(frame, powertrain, mounts)
     load_rows, load_amps = _chassis_load(frame, asm, chassis_load, nfreq)
-    if isinstance(outputs, (str, bytes)) or not isinstance(outputs, (Sequence, np.ndarray)):
+    if not is_sequence(outputs):
         raise InputError("outputs: expected a sequence of (node, component) pairs")
     labels = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs)]
     out_pos = np.array([asm.position[COMPONENTS * int(frame.index(nd, f"outputs[{i}]")) + c - 1]
