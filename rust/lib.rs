@@ -28,6 +28,7 @@ pub mod mount;
 pub mod powertrain;
 pub mod problem;
 pub mod real;
+pub mod sensitivity;
 pub mod simd;
 pub mod solve;
 pub mod sweep;

@@ -37,6 +37,23 @@ pub fn local_stiffness<R: Real>(stiffness: R, damping: R, loss_factor: R, omega:
     )
 }
 
+/// The derivative of [`local_stiffness`] along one axis for derivatives (`dk`, `dc`, `dη`) of
+/// its inputs: `(dk, dk η + k dη + ω dc)` (the product rule on `k η`).
+#[inline(always)]
+pub fn local_stiffness_derivative(
+    stiffness: f64,
+    loss_factor: f64,
+    d_stiffness: f64,
+    d_damping: f64,
+    d_loss_factor: f64,
+    omega: f64,
+) -> (f64, f64) {
+    (
+        d_stiffness,
+        d_stiffness * loss_factor + stiffness * d_loss_factor + omega * d_damping,
+    )
+}
+
 /// `out += local · a aᵀ` for the local axis `a` (a column of `axes`): the rotation to global axes
 /// of one local term, `R diag(·) Rᵀ` summed over the three axes. With `LOWER_ONLY` only the lower
 /// triangle (c ≤ r) is formed (the matrix is symmetric).
@@ -179,6 +196,45 @@ impl MountGeometry {
             add_rotated::<C64, false>(&self.axes, d, C64::new(re, im), &mut k);
         }
         k
+    }
+
+    /// The derivative of [`MountGeometry::global_stiffness`] with respect to one design
+    /// variable: `R diag(d local) Rᵀ` for the derivatives `d` of the local properties, plus
+    /// `W k − k W` when the local axes turn as `dR = W R` (`W` the skew matrix of `spin`, rad per
+    /// unit of the variable, global axes).
+    pub fn global_stiffness_derivative(
+        &self,
+        props: &MountProperties,
+        d_props: &MountProperties,
+        spin: &Vector3<f64>,
+        omega: f64,
+    ) -> [[C64; 3]; 3] {
+        let mut dk = [[C64::new(0.0, 0.0); 3]; 3];
+        for d in 0..3 {
+            let (re, im) = local_stiffness_derivative(
+                props.stiffness[d],
+                props.loss_factor,
+                d_props.stiffness[d],
+                d_props.damping[d],
+                d_props.loss_factor,
+                omega,
+            );
+            if re != 0.0 || im != 0.0 {
+                add_rotated::<C64, false>(&self.axes, d, C64::new(re, im), &mut dk);
+            }
+        }
+        if spin.iter().any(|&v| v != 0.0) {
+            let k = self.global_stiffness(props, omega);
+            let w = skew(spin);
+            for r in 0..3 {
+                for c in 0..3 {
+                    for e in 0..3 {
+                        dk[r][c] += k[e][c] * w[r][e] - k[r][e] * w[e][c];
+                    }
+                }
+            }
+        }
+        dk
     }
 
     /// `T_i` (3×6, eq. 9): translation of the mount point from the CG motion (u, v, w, θx, θy, θz).

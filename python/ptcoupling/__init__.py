@@ -10,6 +10,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from .errors import DivergenceError, InputError, InternalError, PtcouplingError, SingularSystemError
 from .basis import ModalBasis
+from .design import DesignSpace, Sensitivity
 from .engine import CylinderPressure, Engine, OrderLoads, RunUp
 from .field import field_response, recover_field
 from .model import ConvergenceWarning, CoupledModel
@@ -23,6 +24,7 @@ __all__ = [
     "ConvergenceWarning",
     "CoupledModel",
     "CylinderPressure",
+    "DesignSpace",
     "CouplingMatrix",
     "DivergenceError",
     "Engine",
@@ -35,6 +37,7 @@ __all__ = [
     "PtcouplingError",
     "Response",
     "RunUp",
+    "Sensitivity",
     "SingularSystemError",
     "Table",
     "field_response",

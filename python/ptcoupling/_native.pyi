@@ -41,6 +41,20 @@ class CoupledCore:
     def spectral_radius(self, frequencies: _F64, stiffness: _F64, mount_damping: _F64, loss_factor: _F64) -> _F64: ...
     def coupling_matrix(self, frequency: float, stiffness: _F64, mount_damping: _F64,
                         loss_factor: _F64) -> Tuple[_C128, _C128, _C128, _C128, float]: ...
+    def with_mounts(self, offsets: _F64, axes: _F64) -> "CoupledCore": ...
+    # Derivatives with respect to P design variables, flat row-major (F, 6, P), (F, k, P), (F, 3 Nm, P).
+    def sensitivity(
+        self, shapes: _F64, output_rows: _I64, load_rows: _I64, frequencies: _F64, stiffness: _F64,
+        mount_damping: _F64, loss_factor: _F64, powertrain_load: _C128, chassis_load: _C128,
+        d_stiffness: _F64, d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64,
+    ) -> Tuple[_C128, _C128, _C128]: ...
+    # The gradient (P,) of a real objective with dJ = Re sum_f g^T dX (adjoint solve per frequency).
+    def gradient(
+        self, shapes: _F64, output_rows: _I64, load_rows: _I64, frequencies: _F64, stiffness: _F64,
+        mount_damping: _F64, loss_factor: _F64, powertrain_load: _C128, chassis_load: _C128,
+        d_stiffness: _F64, d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64,
+        weight_powertrain: _C128, weight_outputs: _C128, weight_forces: _C128,
+    ) -> _F64: ...
 
 NEUMANN_TOLERANCE: float
 CONDITION_LIMIT: float

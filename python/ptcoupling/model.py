@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import warnings
 from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
@@ -90,6 +91,22 @@ class CoupledModel:
                                         for p in (m.stiffness, m.damping, m.loss_factor))
 
     # -- helpers -----------------------------------------------------------------------------
+    def _with_mounts(self, mounts: Sequence[Mount]) -> "CoupledModel":
+        """This model with other mounts on the same chassis nodes (a design of
+        :class:`ptcoupling.DesignSpace`): the core is reused as it is when the mounts' positions
+        and axes are unchanged, else rebuilt for the new geometry only (the attachment rows of Φ,
+        the modes and the damping are shared). ``mounts`` are trusted: made from this model's."""
+        new = copy.copy(self)
+        new.mounts = list(mounts)
+        offsets = np.ascontiguousarray([m.position - self.powertrain.cg for m in new.mounts], dtype=np.float64)
+        axes = np.ascontiguousarray([m.axes for m in new.mounts], dtype=np.float64)
+        if not (np.array_equal(offsets, self._offsets) and np.array_equal(axes, self._axes)):
+            new._core = self._core.with_mounts(offsets, axes)
+        new._offsets, new._axes = offsets, axes
+        new._constant_mounts = not any(isinstance(p, Table) for m in new.mounts
+                                       for p in (m.stiffness, m.damping, m.loss_factor))
+        return new
+
     def _mount_arrays(self, f: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Stiffness, damping (F, Nm, 3) and loss factor (F, Nm) of every mount at ``f``; a
         leading axis of 1 when they do not depend on frequency (the core broadcasts them)."""

@@ -338,6 +338,156 @@ impl CoupledCore {
         ))
     }
 
+    /// The same core with the mounts at other offsets and axes (the attachment rows, modes and
+    /// damping are shared work already done).
+    fn with_mounts(
+        &self,
+        offsets: PyReadonlyArray2<'_, f64>,
+        axes: PyReadonlyArray3<'_, f64>,
+    ) -> PyResult<Self> {
+        let mounts = mounts_from(&offsets, &axes)?;
+        if mounts.len() != self.problem.n_mounts() {
+            return Err(input_err("mounts: the number of mounts must stay the same"));
+        }
+        let mut problem = self.problem.clone();
+        problem.mounts = mounts;
+        Ok(Self {
+            problem,
+            with_rows: Mutex::new(None),
+        })
+    }
+
+    /// Exact derivatives of the response to one load case with respect to P design variables:
+    /// flat row-major (F, 6, P), (F, k, P), (F, 3 Nm, P). The variables' effect on the mounts:
+    /// property derivatives (F·P or P, Nm, 3) and (F·P or P, Nm), offset and axis-rate
+    /// derivatives (P, Nm, 3).
+    #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, stiffness, mount_damping, loss_factor,
+                        powertrain_load, chassis_load, d_stiffness, d_damping, d_loss_factor, d_offsets, spins))]
+    #[allow(clippy::too_many_arguments)]
+    fn sensitivity<'py>(
+        &self,
+        py: Python<'py>,
+        shapes: PyReadonlyArray2<'py, f64>,
+        output_rows: PyReadonlyArray1<'py, i64>,
+        load_rows: PyReadonlyArray1<'py, i64>,
+        frequencies: PyReadonlyArray1<'py, f64>,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+        powertrain_load: PyReadonlyArray2<'py, Complex64>,
+        chassis_load: PyReadonlyArray2<'py, Complex64>,
+        d_stiffness: PyReadonlyArray3<'py, f64>,
+        d_damping: PyReadonlyArray3<'py, f64>,
+        d_loss_factor: PyReadonlyArray2<'py, f64>,
+        d_offsets: PyReadonlyArray3<'py, f64>,
+        spins: PyReadonlyArray3<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<Complex64>>,
+        Bound<'py, PyArray1<Complex64>>,
+        Bound<'py, PyArray1<Complex64>>,
+    )> {
+        let setup = self.design_setup(
+            &shapes,
+            &output_rows,
+            &load_rows,
+            &frequencies,
+            &stiffness,
+            &mount_damping,
+            &loss_factor,
+            &powertrain_load,
+            &chassis_load,
+            &d_stiffness,
+            &d_damping,
+            &d_loss_factor,
+            &d_offsets,
+            &spins,
+        )?;
+        let (problem, input, design) = setup.views(slice(&frequencies, "frequencies")?);
+        let work = input
+            .len()
+            .saturating_mul(work_per_frequency(problem))
+            .saturating_mul(6 + problem.n_interface());
+        let out = run_interruptible(py, work, |cancel| {
+            crate::sensitivity::derivatives(problem, &input, &design, cancel)
+        })?;
+        Ok((
+            PyArray1::from_vec(py, out.powertrain),
+            PyArray1::from_vec(py, out.outputs),
+            PyArray1::from_vec(py, out.mount_forces),
+        ))
+    }
+
+    /// The gradient (P,) of a real objective with `dJ = Re Σ_f gᵀ dX`, g given on the CG motion
+    /// (F, 6), the outputs (F, k) and the mount forces (F, 3 Nm) (each may have 0 rows: no
+    /// weight), by one adjoint solve per frequency. Other arguments as [`Self::sensitivity`].
+    #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, stiffness, mount_damping, loss_factor,
+                        powertrain_load, chassis_load, d_stiffness, d_damping, d_loss_factor, d_offsets, spins,
+                        weight_powertrain, weight_outputs, weight_forces))]
+    #[allow(clippy::too_many_arguments)]
+    fn gradient<'py>(
+        &self,
+        py: Python<'py>,
+        shapes: PyReadonlyArray2<'py, f64>,
+        output_rows: PyReadonlyArray1<'py, i64>,
+        load_rows: PyReadonlyArray1<'py, i64>,
+        frequencies: PyReadonlyArray1<'py, f64>,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+        powertrain_load: PyReadonlyArray2<'py, Complex64>,
+        chassis_load: PyReadonlyArray2<'py, Complex64>,
+        d_stiffness: PyReadonlyArray3<'py, f64>,
+        d_damping: PyReadonlyArray3<'py, f64>,
+        d_loss_factor: PyReadonlyArray2<'py, f64>,
+        d_offsets: PyReadonlyArray3<'py, f64>,
+        spins: PyReadonlyArray3<'py, f64>,
+        weight_powertrain: PyReadonlyArray2<'py, Complex64>,
+        weight_outputs: PyReadonlyArray2<'py, Complex64>,
+        weight_forces: PyReadonlyArray2<'py, Complex64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let setup = self.design_setup(
+            &shapes,
+            &output_rows,
+            &load_rows,
+            &frequencies,
+            &stiffness,
+            &mount_damping,
+            &loss_factor,
+            &powertrain_load,
+            &chassis_load,
+            &d_stiffness,
+            &d_damping,
+            &d_loss_factor,
+            &d_offsets,
+            &spins,
+        )?;
+        let (problem, input, design) = setup.views(slice(&frequencies, "frequencies")?);
+        let f = input.len();
+        let weight = |a: &PyReadonlyArray2<'py, Complex64>,
+                      width: usize,
+                      name: &str|
+         -> PyResult<Vec<Complex64>> {
+            if a.as_array().dim().0 == 0 {
+                Ok(Vec::new())
+            } else {
+                complex_rows(a, f, width, name)
+            }
+        };
+        let wp = weight(&weight_powertrain, 6, "weight_powertrain")?;
+        let wy = weight(&weight_outputs, problem.n_outputs(), "weight_outputs")?;
+        let wf = weight(&weight_forces, problem.n_interface(), "weight_forces")?;
+        let weights = crate::sensitivity::ObjectiveWeights {
+            powertrain: &wp,
+            outputs: &wy,
+            forces: &wf,
+        };
+        let work = f.saturating_mul(work_per_frequency(problem));
+        let grad = run_interruptible(py, work, |cancel| {
+            crate::sensitivity::gradient(problem, &input, &design, &weights, cancel)
+        })?;
+        Ok(PyArray1::from_vec(py, grad))
+    }
+
     /// ρ(D) at each frequency.
     fn spectral_radius<'py>(
         &self,
@@ -403,6 +553,119 @@ impl CoupledCore {
             PyArray1::from_vec(py, row_major(&cm.b)),
             cm.spectral_radius,
         ))
+    }
+}
+
+/// The owned inputs of a sensitivity call; [`DesignSetup::views`] lends them to the kernel.
+struct DesignSetup {
+    problem: Arc<Problem>,
+    props: Vec<MountProperties>,
+    powertrain_load: Vec<Complex64>,
+    chassis_load: Vec<Complex64>,
+    d_props: Vec<MountProperties>,
+    d_offsets: Vec<Vector3<f64>>,
+    spins: Vec<Vector3<f64>>,
+    variables: usize,
+}
+
+impl DesignSetup {
+    fn views<'a>(
+        &'a self,
+        frequencies: &'a [f64],
+    ) -> (
+        &'a Problem,
+        SweepInput<'a>,
+        crate::sensitivity::DesignDerivatives<'a>,
+    ) {
+        (
+            &self.problem,
+            SweepInput {
+                frequencies_hz: frequencies,
+                mount_properties: &self.props,
+                powertrain_load: &self.powertrain_load,
+                chassis_load: &self.chassis_load,
+                cases: 1,
+                modal: false,
+            },
+            crate::sensitivity::DesignDerivatives {
+                variables: self.variables,
+                properties: &self.d_props,
+                offsets: &self.d_offsets,
+                spins: &self.spins,
+            },
+        )
+    }
+}
+
+impl CoupledCore {
+    #[allow(clippy::too_many_arguments)]
+    fn design_setup(
+        &self,
+        shapes: &PyReadonlyArray2<'_, f64>,
+        output_rows: &PyReadonlyArray1<'_, i64>,
+        load_rows: &PyReadonlyArray1<'_, i64>,
+        frequencies: &PyReadonlyArray1<'_, f64>,
+        stiffness: &PyReadonlyArray3<'_, f64>,
+        mount_damping: &PyReadonlyArray3<'_, f64>,
+        loss_factor: &PyReadonlyArray2<'_, f64>,
+        powertrain_load: &PyReadonlyArray2<'_, Complex64>,
+        chassis_load: &PyReadonlyArray2<'_, Complex64>,
+        d_stiffness: &PyReadonlyArray3<'_, f64>,
+        d_damping: &PyReadonlyArray3<'_, f64>,
+        d_loss_factor: &PyReadonlyArray2<'_, f64>,
+        d_offsets: &PyReadonlyArray3<'_, f64>,
+        spins: &PyReadonlyArray3<'_, f64>,
+    ) -> PyResult<DesignSetup> {
+        let view = shapes.as_array();
+        if view.dim().1 != self.problem.n_modes() {
+            return Err(input_err(
+                "shapes: the basis has changed since the model was built",
+            ));
+        }
+        let problem = self.problem_with_rows(
+            gather_rows(&view, slice(output_rows, "outputs")?, "outputs")?,
+            gather_rows(&view, slice(load_rows, "chassis_load")?, "chassis_load")?,
+        )?;
+        let f = slice(frequencies, "frequencies")?.len();
+        let nm = problem.n_mounts();
+        let props = mount_properties(stiffness, mount_damping, loss_factor, f, nm)?;
+        let fp = powertrain_load.as_array();
+        if fp.dim() != (f, 6) && fp.dim() != (1, 6) {
+            return Err(input_err(format!(
+                "powertrain_load: expected ({f}, 6) or (1, 6)"
+            )));
+        }
+        let fc = complex_rows(chassis_load, f, problem.n_loads(), "chassis_load")?;
+        let geometry = |a: &PyReadonlyArray3<'_, f64>, name: &str| -> PyResult<Vec<Vector3<f64>>> {
+            let v = a.as_array();
+            if v.dim().1 != nm || v.dim().2 != 3 {
+                return Err(input_err(format!("{name}: expected (P, {nm}, 3)")));
+            }
+            Ok(v.outer_iter()
+                .flat_map(|p| {
+                    p.outer_iter()
+                        .map(|r| Vector3::new(r[0], r[1], r[2]))
+                        .collect::<Vec<_>>()
+                })
+                .collect())
+        };
+        let variables = d_offsets.as_array().dim().0;
+        let rows = d_stiffness.as_array().dim().0;
+        if rows != variables && rows != f * variables {
+            return Err(input_err(format!(
+                "d_stiffness: expected ({variables} or {f}·{variables}, {nm}, 3)"
+            )));
+        }
+        Ok(DesignSetup {
+            props,
+            powertrain_load: fp.iter().copied().collect(),
+            chassis_load: fc,
+            d_props: mount_properties(d_stiffness, d_damping, d_loss_factor, rows, nm)?,
+            d_offsets: geometry(d_offsets, "d_offsets")?,
+            spins: geometry(spins, "spins")?,
+            variables,
+            problem,
+        })
     }
 }
 

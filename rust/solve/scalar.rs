@@ -58,6 +58,8 @@ pub(crate) struct Workspace {
     column: Vec<C64>,
     /// `(I + H W)⁻¹ H K̂^cp` and so on, (3Nm + |S|) × 6 row-major.
     product: Vec<C64>,
+    /// Mount forces of one solve with any load ([`solve_load`]).
+    forces: Vec<C64>,
 }
 
 impl Workspace {
@@ -90,6 +92,7 @@ impl Workspace {
             chassis_lu: SmallLu::default(),
             column: Vec::new(),
             product: Vec::new(),
+            forces: vec![ZERO; m],
         }
     }
 }
@@ -395,6 +398,100 @@ fn solve_frequency(
             what: "the coupled response",
             frequency_hz,
         })
+    }
+}
+
+/// Assembles and factors the elimination system at frequency `j` for solves with any loads
+/// ([`solve_load`]); the mount blocks at `j` are then in [`blocks`]. β must be diagonal.
+pub(crate) fn factor_at(
+    problem: &Problem,
+    beta: &[f64],
+    input: &SweepInput<'_>,
+    j: usize,
+    ws: &mut Workspace,
+) -> Result<()> {
+    assemble(problem, beta, input, j, ws);
+    ws.lu.factor().map_err(|_| Error::Singular {
+        what: "the coupled system (eq. 25)",
+        frequency_hz: input.frequencies_hz[j],
+    })
+}
+
+/// After [`factor_at`]: the response to a load `pt` at the CG (6) and a modal load `g` (n, or
+/// empty for none): the CG motion Q into `q_p` (6), the interface displacements `Φ_a q` into `u`
+/// (3Nm) and the outputs `Φ_o q` into `y` (k). The near-resonant modes are unknowns of the
+/// system, as in the sweep.
+pub(crate) fn solve_load(
+    problem: &Problem,
+    ws: &mut Workspace,
+    pt: &[C64],
+    g: &[C64],
+    q_p: &mut [C64],
+    u: &mut [C64],
+    y: &mut [C64],
+) {
+    let n = problem.n_modes();
+    let m = problem.n_interface();
+    let phi_row = |a: usize| &problem.phi_attach_rows[a * n..(a + 1) * n];
+    let size = 6 + m + ws.resonant.len();
+    let loaded = !g.is_empty();
+    if loaded {
+        for k in 0..n {
+            let (ir, ii) = (ws.inv_re[k], ws.inv_im[k]);
+            ws.g_re[k] = g[k].re;
+            ws.g_im[k] = g[k].im;
+            ws.t_re[k] = ir * g[k].re - ii * g[k].im;
+            ws.t_im[k] = ir * g[k].im + ii * g[k].re;
+        }
+    } else {
+        ws.g_re.fill(0.0);
+        ws.g_im.fill(0.0);
+    }
+    let rhs = &mut ws.rhs;
+    rhs.clear();
+    rhs.extend_from_slice(&pt[..6]);
+    rhs.resize(size, ZERO);
+    if loaded {
+        for a in 0..m {
+            let (re, im) = dot_complex(phi_row(a), &ws.t_re, &ws.t_im);
+            rhs[6 + a] = C64::new(re, im);
+        }
+        for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
+            rhs[6 + m + s_idx] = g[k];
+        }
+    }
+    ws.lu.solve(rhs);
+    q_p.copy_from_slice(&rhs[..6]);
+    u.copy_from_slice(&rhs[6..6 + m]);
+    if y.is_empty() {
+        return;
+    }
+    let q6 = nalgebra::Vector6::from_column_slice(&rhs[..6]);
+    ws.blocks.mount_forces(&q6, &rhs[6..6 + m], &mut ws.forces);
+    // q_k = Δ_k⁻¹ (g_k + Φ_aᵀ(forces on the chassis))_k, the near-resonant ones from the system.
+    ws.t_re.copy_from_slice(&ws.g_re);
+    ws.t_im.copy_from_slice(&ws.g_im);
+    for a in 0..m {
+        let f = ws.forces[a];
+        axpy_complex(phi_row(a), f.re, f.im, &mut ws.t_re, &mut ws.t_im);
+    }
+    for k in 0..n {
+        let (ir, ii, nr, ni) = (ws.inv_re[k], ws.inv_im[k], ws.t_re[k], ws.t_im[k]);
+        ws.q_re[k] = ir * nr - ii * ni;
+        ws.q_im[k] = ir * ni + ii * nr;
+    }
+    for (s_idx, &(k, _)) in ws.resonant.iter().enumerate() {
+        let v = ws.rhs[6 + m + s_idx];
+        ws.q_re[k] = v.re;
+        ws.q_im[k] = v.im;
+    }
+    for (r, out) in y.iter_mut().enumerate() {
+        let (re, im) = dot_complex(
+            &problem.phi_output_rows[r * n..(r + 1) * n],
+            &ws.q_re,
+            &ws.q_im,
+        );
+        *out = C64::new(re, im);
     }
 }
 
