@@ -18,12 +18,14 @@ from .mount import Mount
 from .powertrain import Powertrain
 from .response import CouplingMatrix, Response
 from .table import Table
-from . import mounting
+from . import mounting, objectives
+from .optimization import DesignResult, optimize
 
 __all__ = [
     "ConvergenceWarning",
     "CoupledModel",
     "CylinderPressure",
+    "DesignResult",
     "DesignSpace",
     "CouplingMatrix",
     "DivergenceError",
@@ -42,6 +44,8 @@ __all__ = [
     "Table",
     "field_response",
     "mounting",
+    "objectives",
+    "optimize",
     "recover_field",
 ]
 try:

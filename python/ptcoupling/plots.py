@@ -38,6 +38,7 @@ if TYPE_CHECKING:       # pragma: no cover
 __all__ = [
     "amplitude_phase",
     "campbell",
+    "design_result",
     "idle_firing_frequency",
     "kinetic_energy",
     "method_bands",
@@ -600,6 +601,72 @@ def kinetic_energy(modes: "RigidBodyModes", *, title: Optional[str] = None,
     a.set_ylabel(f"DOF ({modes.frame_name} frame)")
     fig.colorbar(image, ax=a, label="kinetic energy (%)")
     a.set_title(_plain(title) if title else "Kinetic energy distribution of the rigid-body modes")
+    return fig
+
+
+def _spectrum_objective(objective: Any) -> Any:
+    """The first term of an objective that has a response spectrum (a band or run-up level)."""
+    if hasattr(objective, "spectrum"):
+        return objective
+    for term in [o for _, o in getattr(objective, "terms", ())] + list(getattr(objective, "objectives", ())):
+        found = _spectrum_objective(term)
+        if found is not None:
+            return found
+    return None
+
+
+def design_result(result: Any, *, ax: Any = None) -> "Figure":
+    """An optimisation's outcome (:class:`ptcoupling.optimization.DesignResult`): the objective
+    over the evaluations; the objective's response (its spectrum over frequency or speed) before
+    and after; the grounded rigid-body modes' decoupling (the largest kinetic-energy share of
+    each mode, principal frame) before and after. ``ax``: a sequence of three axes, optional."""
+    from .mounting import grounded_modes
+
+    if ax is None:
+        fig, axes = _new_figure(1, 3, figsize=(FIGSIZE[0] * 2.0, FIGSIZE[1]), sharex=False)
+        a_hist, a_resp, a_ked = axes[0]
+    else:
+        if len(ax) != 3:
+            raise InputError("ax: expected three matplotlib Axes")
+        a_hist, a_resp, a_ked = ax
+        fig = a_hist.figure
+    values = np.array([e.objective for e in result.history])
+    a_hist.plot(np.arange(1, values.size + 1), values, marker=".", lw=1)
+    a_hist.set_xlabel("evaluation")
+    a_hist.set_ylabel("objective")
+    a_hist.set_title(_plain(f"{result.method}: {result.objective_before:.4g} -> {result.objective_after:.4g}"),
+                     fontsize="medium")
+    _grid(a_hist)
+    band = _spectrum_objective(result.objective)
+    if band is not None:
+        space = result.space
+        before = band.spectrum(band.response(space, result.x0))
+        after = band.spectrum(band.response(space, result.x))
+        run_up = hasattr(band, "rpm")
+        axis = band.rpm if run_up else band.frequencies
+        a_resp.semilogy(axis, _positive(before), label="before")
+        a_resp.semilogy(axis, _positive(after), label="after")
+        a_resp.set_xlabel("engine speed (rpm)" if run_up else "frequency (Hz)")
+        a_resp.set_ylabel(_plain(band.axis_label))
+        a_resp.set_title(_plain(band.label), fontsize="small")
+        a_resp.legend(fontsize="small")
+        _grid(a_resp)
+    else:
+        a_resp.set_axis_off()
+    space = result.space
+    pt = space.base_model.powertrain
+    modes = [grounded_modes(pt, space.mounts(x), frame="principal") for x in (result.x0, result.x)]
+    width = 0.38
+    idx = np.arange(6)
+    for shift, (m, name) in zip((-width / 2, width / 2), zip(modes, ("before", "after"))):
+        a_ked.bar(idx + shift, m.decoupling, width, label=name)
+    a_ked.set_xticks(idx)
+    a_ked.set_xticklabels([f"{f:.1f} Hz" for f in modes[1].frequencies], fontsize="small")
+    a_ked.set_ylim(0, 105)
+    a_ked.set_ylabel("decoupling (%)")
+    a_ked.set_title("Grounded modes: largest kinetic-energy share", fontsize="small")
+    a_ked.legend(fontsize="small")
+    _grid(a_ked)
     return fig
 
 

@@ -1,0 +1,321 @@
+"""Exact derivatives of the grounded rigid-body modes with respect to mount design variables.
+
+The modes of :func:`ptcoupling.mounting.grounded_modes` solve ``K φ = ω² M φ`` with
+``K = Σ_i T_iᵀ k_i T_i`` (``k_i = Re k_i``, the mounts' storage stiffness in global axes, and
+``T_i = [I | −S(r_i)]``, ``r_i = p_i − G``) and the powertrain's constant mass matrix M. A design
+variable p moves the mounts: the rates along their local axes, their positions and the turn of
+their axes. Then
+
+- ``dk_i = R_i diag(dk_local) R_iᵀ + W_i k_i − k_i W_i`` (``dR_i = W_i R_i``, ``W_i`` the skew
+  matrix of the axes' angular rate), ``dT_i = [0 | −S(dp_i)]`` (the CG does not move), and
+  ``dK = Σ_i (dT_iᵀ k_i T_i + T_iᵀ dk_i T_i + T_iᵀ k_i dT_i)``;
+- for mass-normalised modes, ``dλ_r = φ_rᵀ dK φ_r`` (``λ = ω²``) and, the six modes being a
+  complete basis of the six DOF, exactly
+  ``dφ_r = Σ_{s≠r} φ_s (φ_sᵀ dK φ_r) / (λ_r − λ_s)`` (no φ_r term: M does not change);
+- the kinetic-energy distribution ``E_kr = 100 a_k (M' a)_k / (aᵀ M' a)`` of ``a = Bᵀ φ_r``
+  (``B = blockdiag(R, R)`` the frame, ``M' = Bᵀ M B``) is differentiated by the product and
+  quotient rules.
+
+A table-valued stiffness is read where :func:`~ptcoupling.mounting.grounded_modes` reads it: at
+``frequency`` when one is given (the stiffness then does not depend on the modes), otherwise at
+each mode's own frequency, found by the fixed point ``f_r = f_r(K(f_r))``. There the frequency
+moves the stiffness too, and the derivative of the fixed point is
+``dλ_r (1 − φ_rᵀ K' φ_r / (8π² f_r)) = φ_rᵀ dK φ_r`` with ``K' = ∂K/∂f`` the slope of the
+tables (linear interpolation: constant between two table points, 0 outside the table), and the
+shape derivative of mode r uses ``dK + K' df_r`` in the basis of the stiffness read at f_r.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from ._validate import real_array
+from .errors import InputError
+from .mount import Mount
+from .mounting import (RigidBodyModes, _generalised_eigh, _kinematics, _mounts, _powertrain,
+                       _storage_stiffness, grounded_modes)
+from .powertrain import Powertrain
+from .table import Table
+
+__all__ = [
+    "REPEATED_FREQUENCY_GAP",
+    "TABLE_POINT_GAP",
+    "GroundedModeDerivatives",
+    "grounded_mode_derivatives",
+]
+
+#: Two modes whose ``ω²`` differ by at most this fraction of the larger are taken as repeated:
+#: their shapes (and so their energy distributions) have no derivative, and the frequencies of
+#: the pair are not differentiable functions of several variables either.
+REPEATED_FREQUENCY_GAP: float = 1e-6
+#: A mode whose frequency lies within this fraction of a point of a table it reads (the fixed
+#: point of a table-valued stiffness) sits where the interpolated stiffness has a kink: its
+#: derivative is undefined unless the table's slope is the same on both sides.
+TABLE_POINT_GAP: float = 1e-8
+
+_TWO_PI = 2 * np.pi
+
+
+@dataclass
+class GroundedModeDerivatives:
+    """The grounded rigid-body modes and their derivatives with respect to P design variables.
+
+    Attributes
+    ----------
+    frequencies : ndarray, shape (6,)
+        Hz, ascending: ``grounded_modes(...).frequencies``.
+    d_frequencies : ndarray, shape (6, P)
+        Hz per unit of each variable; row r is mode r.
+    energy : ndarray, shape (6, 6)
+        Kinetic energy distribution in percent, ``grounded_modes(...).energy``: rows (first
+        index) the DOF of the frame, columns (second index) the modes; each column sums to 100.
+    d_energy : ndarray, shape (6, 6, P)
+        Percent per unit of each variable: ``d_energy[k, r, p] = ∂ energy[k, r] / ∂p``; each
+        ``d_energy[:, r, p]`` sums to 0.
+    shapes : ndarray, shape (6, 6)
+        ``grounded_modes(...).shapes``: columns the mass-normalised modes at the CG, global axes
+        (m, rad), each column's largest component positive.
+    d_shapes : ndarray, shape (6, 6, P)
+        ``∂ shapes[j, r] / ∂p`` (m, rad per unit of the variable), for those signs.
+    dof_names : tuple of str
+        The names of the rows of ``energy``.
+    modes : RigidBodyModes
+        The modes the derivatives are of.
+    """
+
+    frequencies: np.ndarray
+    d_frequencies: np.ndarray
+    energy: np.ndarray
+    d_energy: np.ndarray
+    shapes: np.ndarray
+    d_shapes: np.ndarray
+    dof_names: Tuple[str, ...]
+    modes: RigidBodyModes = field(repr=False)
+
+    def __repr__(self) -> str:
+        return (f"GroundedModeDerivatives({self.frequencies.size} modes, "
+                f"{self.d_frequencies.shape[1]} variables, frame={self.modes.frame_name!r})")
+
+
+def _design_array(value: Any, name: str, n_mounts: int, variables: Optional[int], unit: str) -> np.ndarray:
+    """One of the (P, Nm, 3) design derivatives, with P the same as the first one's."""
+    arr = real_array(value, name, unit=unit)
+    if arr.ndim != 3 or arr.shape[1:] != (n_mounts, 3):
+        raise InputError(f"{name}: expected shape (P, Nm, 3) = (P, {n_mounts}, 3) (P variables, "
+                         f"{n_mounts} mounts, 3 components), got {arr.shape}")
+    if variables is not None and arr.shape[0] != variables:
+        raise InputError(f"{name}: expected {variables} variables like d_stiffness (shape "
+                         f"({variables}, {n_mounts}, 3)), got {arr.shape[0]}")
+    return arr
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """``S(v)`` with ``S(v) x = v × x`` for each v of ``v`` (..., 3) → (..., 3, 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def _symmetric(a: np.ndarray) -> np.ndarray:
+    return 0.5 * (a + np.swapaxes(a, -1, -2))
+
+
+def _stiffness_derivative(t: np.ndarray, k: np.ndarray, axes: np.ndarray, d_stiffness: np.ndarray,
+                          d_offsets: np.ndarray, spins: np.ndarray) -> np.ndarray:
+    """``dK`` (P, 6, 6) for the mounts' ``T_i`` (Nm, 3, 6), storage stiffness ``k_i`` (Nm, 3, 3)
+    and axes ``R_i`` (Nm, 3, 3), and the design derivatives (P, Nm, 3)."""
+    w = _skew(spins)
+    dk = np.einsum("mac,pmc,mbc->pmab", axes, d_stiffness, axes)
+    dk += np.einsum("pmae,meb->pmab", w, k) - np.einsum("mae,pmeb->pmab", k, w)
+    dt = np.zeros(d_offsets.shape[:2] + (3, 6))
+    dt[..., 3:] = -_skew(d_offsets)
+    from_offsets = np.einsum("pmai,mab,mbj->pij", dt, k, t)
+    dkg = from_offsets + np.swapaxes(from_offsets, 1, 2) + np.einsum("mai,pmab,mbj->pij", t, dk, t)
+    return _symmetric(dkg)
+
+
+def _table_slope(table: Table, at: float, name: str, mode: int) -> np.ndarray:
+    """``d stiffness / df`` (3,) N/m per Hz of a table read by linear interpolation at ``at``
+    (held constant outside its points); an InputError when ``at`` is on a point where the slope
+    changes."""
+    fk = table.frequencies_hz
+    values = table.values if table.values.ndim == 2 else np.repeat(table.values[:, None], 3, axis=1)
+    inner = np.diff(values, axis=0) / np.diff(fk)[:, None]
+    # Slope of interval j: below the first point (j = 0), between points j-1 and j, beyond the last.
+    slopes = np.vstack([np.zeros((1, 3)), inner, np.zeros((1, 3))])
+    near = np.flatnonzero(np.abs(fk - at) <= TABLE_POINT_GAP * max(at, float(fk[-1])))
+    for j in near:
+        if not np.allclose(slopes[j], slopes[j + 1], rtol=1e-12, atol=0.0):
+            raise InputError(f"{name}: grounded mode {mode + 1} reads this table at {at:.10g} Hz, its point "
+                             f"{fk[j]:g} Hz where the interpolated stiffness has a kink: the derivative of "
+                             f"the mode's frequency is undefined there")
+    return slopes[int(np.searchsorted(fk, at, side="right"))]
+
+
+def _frequency_slope(t: np.ndarray, mounts: Sequence[Mount], at: float, mode: int) -> np.ndarray:
+    """``∂K/∂f`` (6, 6) N/m per Hz (and so on) at ``at`` from the mounts' stiffness tables."""
+    per_axis = np.zeros((len(mounts), 3))
+    for i, m in enumerate(mounts):
+        if isinstance(m.stiffness, Table):
+            per_axis[i] = _table_slope(m.stiffness, at, f"mounts[{i}].stiffness", mode)
+    axes = np.stack([m.axes for m in mounts])
+    k_f = np.einsum("mac,mc,mbc->mab", axes, per_axis, axes)
+    return _symmetric(np.einsum("mai,mab,mbj->ij", t, k_f, t))
+
+
+def _check_separated(lam: np.ndarray, mode: int, basis_of: str) -> None:
+    """InputError when the eigenvalue ``lam[mode]`` is (nearly) repeated in ``lam``."""
+    for s in range(lam.size):
+        if s == mode:
+            continue
+        gap = abs(lam[mode] - lam[s]) / max(abs(lam[mode]), abs(lam[s]))
+        if gap <= REPEATED_FREQUENCY_GAP:
+            a, b = sorted((mode, s))
+            fa, fb = (np.sqrt(max(lam[i], 0.0)) / _TWO_PI for i in (a, b))
+            raise InputError(f"mounts: grounded modes {a + 1} and {b + 1}{basis_of} have (nearly) repeated "
+                             f"frequencies ({fa:.8g} Hz and {fb:.8g} Hz, relative gap in ω² {gap:.3g} <= "
+                             f"{REPEATED_FREQUENCY_GAP:g}): the derivatives of their shapes and energy "
+                             f"distributions are undefined for repeated frequencies, and so are those of "
+                             f"the frequencies of the pair")
+
+
+def _energy_derivative(phi: np.ndarray, d_phi: np.ndarray, mass: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """``d E_k`` (6, P) percent of the energy distribution of one mode ``phi`` (6,) of
+    ``_energy`` for its derivatives ``d_phi`` (6, P)."""
+    b6 = np.zeros((6, 6))
+    b6[:3, :3] = rotation
+    b6[3:, 3:] = rotation
+    m_local = b6.T @ mass @ b6
+    a, da = b6.T @ phi, b6.T @ d_phi
+    weighted, d_weighted = m_local @ a, m_local @ da
+    total = float(a @ weighted)
+    d_total = 2.0 * (a @ d_weighted)
+    share = a * weighted
+    d_share = da * weighted[:, None] + a[:, None] * d_weighted
+    return 100.0 * (d_share * total - share[:, None] * d_total[None, :]) / total ** 2
+
+
+def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d_stiffness: Any, d_offsets: Any,
+                              spins: Any, frame: Union[str, Any] = "global", crank_axis: Any = None,
+                              frequency: Optional[float] = None) -> GroundedModeDerivatives:
+    """Exact derivatives of the grounded rigid-body modes with respect to mount design variables.
+
+    The modes are those of :func:`ptcoupling.mounting.grounded_modes` (same order, signs and
+    frame); their derivatives are analytic: ``dλ_r = φ_rᵀ dK φ_r`` and the complete modal
+    expansion of ``dφ_r`` over the other five modes (see the module's docstring).
+
+    Parameters
+    ----------
+    powertrain : Powertrain
+    mounts : sequence of Mount, length Nm
+        Their chassis nodes are not used.
+    d_stiffness : array_like, shape (P, Nm, 3)
+        Derivative of each mount's local storage stiffness along its u, v, w axes (N/m per unit
+        of the variable). A table-valued stiffness read at each mode's own frequency
+        (``frequency=None``) changes by this amount at every frequency of the table.
+    d_offsets : array_like, shape (P, Nm, 3)
+        Derivative of each mount's position, global axes (m per unit of the variable); the CG
+        does not move.
+    spins : array_like, shape (P, Nm, 3)
+        Angular rate of each mount's local axes, ``dR_i/dp = W(spin) R_i`` with
+        ``W(s) v = s × v``, global axes (rad per unit of the variable).
+    frame : {"global", "principal", "tra"} or array_like (3, 3), default "global"
+        The axes of the energy distribution, as in :func:`~ptcoupling.mounting.grounded_modes`
+        (the frames depend on the powertrain only, so they do not move with the variables).
+    crank_axis : array_like, shape (3,), optional
+        The crankshaft's direction (global), for ``frame="tra"``.
+    frequency : float, optional
+        Hz, as in :func:`~ptcoupling.mounting.grounded_modes`: where table-valued stiffness is
+        read. None reads each table at the mode's own frequency, and the derivatives include the
+        move of that frequency along the table (its slope between two table points, 0 outside
+        the table).
+
+    Returns
+    -------
+    GroundedModeDerivatives
+        ``frequencies`` (6,) Hz and ``d_frequencies`` (6, P) Hz per unit; ``energy`` (6 DOF,
+        6 modes) percent and ``d_energy`` (6 DOF, 6 modes, P) percent per unit; ``shapes``
+        (6, 6) and ``d_shapes`` (6, 6, P).
+
+    Raises
+    ------
+    InputError
+        Bad arguments (the message names the argument); a design derivative not of shape
+        (P, Nm, 3), or with another P than ``d_stiffness``; mounts that leave a rigid-body
+        motion unrestrained; two modes whose ``ω²`` differ by at most
+        :data:`REPEATED_FREQUENCY_GAP` of the larger (their derivatives are undefined: the
+        message names the modes); a mode that reads a table at one of its points where the
+        slope changes (the message names ``mounts[i].stiffness``), or whose fixed point has the
+        slope 1 in frequency.
+
+    Examples
+    --------
+    >>> import numpy as np, ptcoupling as ptc
+    >>> from ptcoupling._mode_derivatives import grounded_mode_derivatives
+    >>> pt = ptc.Powertrain(200.0, [0, 0, 0], np.diag([10.0, 12.0, 14.0]))
+    >>> mounts = [ptc.Mount([x, y, 0.0], [1e5, 2e5, 3e5]) for x in (-0.4, 0.4) for y in (-0.3, 0.3)]
+    >>> scale = np.zeros((1, 4, 3)); scale[0, :, 0] = 1e5     # every u rate scaled by (1 + p)
+    >>> none = np.zeros((1, 4, 3))
+    >>> d = grounded_mode_derivatives(pt, mounts, scale, none, none)
+    >>> d.d_frequencies.shape, d.d_energy.shape
+    ((6, 1), (6, 6, 1))
+    >>> bool(np.isclose(d.d_frequencies[0, 0], d.frequencies[0] / 2))   # the fore-aft mode
+    True
+    """
+    powertrain, mounts = _powertrain(powertrain), _mounts(mounts)
+    nm = len(mounts)
+    ds = _design_array(d_stiffness, "d_stiffness", nm, None, "N/m")
+    variables = ds.shape[0]
+    doff = _design_array(d_offsets, "d_offsets", nm, variables, "m")
+    spin = _design_array(spins, "spins", nm, variables, "rad")
+    modes = grounded_modes(powertrain, mounts, frequency=frequency, frame=frame, crank_axis=crank_axis)
+    own_frequency = frequency is None and any(isinstance(m.stiffness, Table) for m in mounts)
+
+    t = _kinematics(powertrain, mounts)
+    axes = np.stack([m.axes for m in mounts])
+    mass = powertrain.mass_matrix
+    shapes = modes.shapes
+    # The eigen-solution and dK at each stiffness frequency (one for constant mounts).
+    systems: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    d_lam = np.empty((6, variables))
+    d_shapes = np.empty((6, 6, variables))
+    for r in range(6):
+        at = float(modes.stiffness_frequencies[r])
+        if at not in systems:
+            k = _storage_stiffness(mounts, at)
+            lam, phi = _generalised_eigh(_symmetric(np.einsum("mai,mab,mbj->ij", t, k, t)), mass)
+            systems[at] = (lam, phi, _stiffness_derivative(t, k, axes, ds, doff, spin))
+        lam, phi, dk = systems[at]
+        # The eigen-pair of this system that is mode r (the same solution as grounded_modes').
+        overlap = phi.T @ mass @ shapes[:, r]
+        j = int(np.argmax(np.abs(overlap)))
+        sign = 1.0 if overlap[j] > 0 else -1.0
+        _check_separated(lam, j, f" (the stiffness read at {at:.6g} Hz)" if own_frequency else "")
+        phi_r = phi[:, j]
+        coupling = np.einsum("as,pab,b->sp", phi, dk, phi_r)        # φ_sᵀ dK φ_r, (6, P)
+        d_lam[r] = coupling[j]
+        if own_frequency:
+            f_r = np.sqrt(lam[j]) / _TWO_PI
+            k_f = _frequency_slope(t, mounts, at, r)
+            slope = float(phi_r @ k_f @ phi_r) / (8 * np.pi ** 2 * f_r)    # d f_r(K(f)) / df
+            if not abs(1.0 - slope) > 1e-12:
+                raise InputError(f"mounts: the stiffness tables give grounded mode {r + 1} a fixed point "
+                                 f"f = f_mode(K(f)) of slope 1 at {f_r:.6g} Hz: its derivative is undefined")
+            d_lam[r] = coupling[j] / (1.0 - slope)
+            d_f = d_lam[r] / (8 * np.pi ** 2 * f_r)
+            coupling = coupling + np.outer(phi.T @ k_f @ phi_r, d_f)
+        others = [s for s in range(6) if s != j]
+        d_phi = phi[:, others] @ (coupling[others] / (lam[j] - lam[others])[:, None])
+        d_shapes[:, r] = sign * d_phi
+    # d f = d λ / (2 ω 2π) = d λ / (8 π² f)
+    d_frequencies = d_lam / (8 * np.pi ** 2 * modes.frequencies[:, None])
+    d_energy = np.stack([_energy_derivative(shapes[:, r], d_shapes[:, r], mass, modes.frame) for r in range(6)],
+                        axis=1)
+    return GroundedModeDerivatives(frequencies=modes.frequencies, d_frequencies=d_frequencies,
+                                   energy=modes.energy, d_energy=d_energy, shapes=shapes, d_shapes=d_shapes,
+                                   dof_names=modes.dof_names, modes=modes)

@@ -1,0 +1,521 @@
+"""Objectives and constraints of a mount design, each with its value and exact gradient.
+
+An objective is evaluated on a :class:`~ptcoupling.DesignSpace` at a design x:
+``value, gradient = objective.evaluate(space, x)``. The response objectives
+(:func:`band_level`, :func:`mount_force`, :func:`run_up_level`) get their gradient from one
+adjoint solve per frequency in the core; the mount-system objectives (:func:`mode_frequency`,
+:func:`mode_window`, :func:`mode_energy`, :func:`decoupling`, :func:`static_deflection`) from
+the eigenvalue and eigenvector derivatives of the grounded rigid-body modes, and the static
+solution's derivative. Objectives compose: ``2 * a + b``, :func:`maximum`; a bound makes a
+constraint: ``a <= 0.1``, ``b >= 80``. :func:`from_response` wraps a user callable on a
+:class:`~ptcoupling.Response` with a finite-difference gradient (``exact`` is False).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import InputError
+from ._validate import dof_label, frequencies as _frequencies, integer, is_sequence, real_array, real_scalar
+
+QUANTITIES = ("displacement", "velocity", "acceleration")
+NORMS = ("rms", "max")
+#: The frequency step (Hz) of a band objective's sweep when no frequencies are given.
+BAND_STEP = 0.1
+#: Step of the finite-difference gradient of :func:`from_response`, in the space's normalised
+#: coordinates (each variable mapped to [0, 1] between its bounds).
+FINITE_DIFFERENCE_STEP = 1e-6
+
+Gradient = Optional[np.ndarray]
+
+
+class Objective:
+    """A real function of a design with its gradient (the base of every objective).
+
+    Attributes
+    ----------
+    label : str
+        What it measures, with its unit.
+    exact : bool
+        Whether the gradient is exact (False: finite differences).
+    """
+
+    label: str = "objective"
+    exact: bool = True
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        """``(value, dvalue/dx)`` at design ``x`` of ``space``; the gradient (P,) is None when not
+        asked for."""
+        raise NotImplementedError
+
+    def __call__(self, space: Any, x: Any) -> float:
+        return self.evaluate(space, x, gradient=False)[0]
+
+    # -- composition -------------------------------------------------------------------------
+    def __add__(self, other: Any) -> "Objective":
+        if isinstance(other, (int, float)) and other == 0:
+            return self
+        return Sum([(1.0, self), (1.0, _objective(other, "other"))])
+
+    def __radd__(self, other: Any) -> "Objective":
+        return self.__add__(other)
+
+    def __sub__(self, other: Any) -> "Objective":
+        return Sum([(1.0, self), (-1.0, _objective(other, "other"))])
+
+    def __mul__(self, weight: Any) -> "Objective":
+        return Sum([(real_scalar(weight, "weight"), self)])
+
+    def __rmul__(self, weight: Any) -> "Objective":
+        return self.__mul__(weight)
+
+    def __neg__(self) -> "Objective":
+        return Sum([(-1.0, self)])
+
+    def __le__(self, bound: Any) -> "Constraint":         # type: ignore[override]
+        return Constraint(self, upper=real_scalar(bound, "bound"))
+
+    def __ge__(self, bound: Any) -> "Constraint":         # type: ignore[override]
+        return Constraint(self, lower=real_scalar(bound, "bound"))
+
+    def __repr__(self) -> str:
+        return f"<objective {self.label}>"
+
+
+def _objective(value: Any, name: str) -> Objective:
+    if not isinstance(value, Objective):
+        raise InputError(f"{name}: expected a ptcoupling objective, got {type(value).__name__}")
+    return value
+
+
+def _finite(value: float, gradient: Gradient, label: str) -> Tuple[float, Gradient]:
+    if not math.isfinite(value) or (gradient is not None and not np.isfinite(gradient).all()):
+        raise InputError(f"objective {label}: its value or gradient is not finite ({value!r})")
+    return value, gradient
+
+
+class Sum(Objective):
+    """``Σ w_i f_i``: a weighted sum of objectives."""
+
+    def __init__(self, terms: Sequence[Tuple[float, Objective]]) -> None:
+        flat: List[Tuple[float, Objective]] = []
+        for w, o in terms:
+            if isinstance(o, Sum):
+                flat.extend((w * w2, o2) for w2, o2 in o.terms)
+            else:
+                flat.append((float(w), _objective(o, "term")))
+        self.terms = flat
+        self.exact = all(o.exact for _, o in flat)
+        self.label = " + ".join(o.label if w == 1 else f"{w:g}·{o.label}" for w, o in flat)
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        total, grad = 0.0, (np.zeros(len(space)) if gradient else None)
+        for w, o in self.terms:
+            v, g = o.evaluate(space, x, gradient)
+            total += w * v
+            if grad is not None and g is not None:
+                grad += w * g
+        return total, grad
+
+
+class Maximum(Objective):
+    """``max_i f_i``; its gradient is that of the largest (a subgradient where two tie)."""
+
+    def __init__(self, objectives: Sequence[Objective]) -> None:
+        if not objectives:
+            raise InputError("objectives: at least one is needed")
+        self.objectives = [_objective(o, f"objectives[{i}]") for i, o in enumerate(objectives)]
+        self.exact = all(o.exact for o in self.objectives)
+        self.label = "max(" + ", ".join(o.label for o in self.objectives) + ")"
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        results = [o.evaluate(space, x, gradient) for o in self.objectives]
+        i = int(np.argmax([v for v, _ in results]))
+        return results[i]
+
+
+def maximum(*objectives: Objective) -> Maximum:
+    """The largest of several objectives (e.g. the worst of several outputs)."""
+    return Maximum(objectives)
+
+
+class Constraint:
+    """``lower <= objective <= upper`` (either bound may be None).
+
+    Made by comparing an objective with a number, ``band_level(...) <= 0.5``,
+    ``mode_energy("roll") >= 80``, or directly with both bounds (a chained comparison
+    ``a <= f <= b`` would keep only the second).
+    """
+
+    def __init__(self, objective: Objective, lower: Optional[float] = None, upper: Optional[float] = None) -> None:
+        self.objective = _objective(objective, "objective")
+        if lower is None and upper is None:
+            raise InputError("constraint: needs a lower or an upper bound")
+        if lower is not None and upper is not None and not lower <= upper:
+            raise InputError(f"constraint: lower bound {lower:g} above upper bound {upper:g}")
+        self.lower, self.upper = lower, upper
+
+    def violation(self, value: float) -> float:
+        """How far ``value`` is outside the bounds (0 inside)."""
+        low = 0.0 if self.lower is None else max(0.0, self.lower - value)
+        high = 0.0 if self.upper is None else max(0.0, value - self.upper)
+        return low + high
+
+    @property
+    def label(self) -> str:
+        lo = "" if self.lower is None else f"{self.lower:g} <= "
+        hi = "" if self.upper is None else f" <= {self.upper:g}"
+        return f"{lo}{self.objective.label}{hi}"
+
+    def __repr__(self) -> str:
+        return f"<constraint {self.label}>"
+
+
+# -- levels over frequencies and their adjoint weights ----------------------------------------
+def _level(a: np.ndarray, norm: str, scale: float = 1.0) -> Tuple[float, np.ndarray]:
+    """A level of the complex amplitudes ``a`` (G, c): per group g the energy
+    ``e_g = scale Σ_c |a_gc|²``; ``"rms"``: ``sqrt(mean_g e_g)``, ``"max"``: ``sqrt(max_g e_g)``.
+    Returns the level J and the weights w (G, c) with ``dJ = Re Σ w da``."""
+    energy = scale * (np.abs(a) ** 2).sum(axis=1)
+    w = np.zeros_like(a)
+    if norm == "rms":
+        level = math.sqrt(float(energy.mean()))
+        if level > 0:
+            w = scale * np.conj(a) / (a.shape[0] * level)
+    else:
+        g = int(np.argmax(energy))
+        level = math.sqrt(float(energy[g]))
+        if level > 0:
+            w[g] = scale * np.conj(a[g]) / level
+    return level, w
+
+
+def _quantity_factor(quantity: str, f: np.ndarray) -> np.ndarray:
+    jw = 2j * np.pi * f
+    return {"displacement": np.ones_like(jw), "velocity": jw, "acceleration": jw * jw}[quantity]
+
+
+def _choice(value: Any, options: Sequence[str], name: str) -> str:
+    if not isinstance(value, str) or value not in options:
+        raise InputError(f"{name}: expected one of {', '.join(options)}, got {value!r}")
+    return value
+
+
+def _band(band: Any, frequencies: Any) -> Tuple[Tuple[float, float], np.ndarray, Optional[np.ndarray]]:
+    """The band (Hz), the sweep's frequencies inside it, and which of the given ones those are."""
+    b = real_array(band, "band", (2,), nonnegative=True, unit="Hz")
+    lo, hi = float(b[0]), float(b[1])
+    if not lo < hi:
+        raise InputError(f"band: expected (low, high) with low < high in Hz, got ({lo:g}, {hi:g})")
+    if frequencies is None:
+        count = max(2, int(math.ceil((hi - lo) / BAND_STEP)) + 1)
+        return (lo, hi), np.linspace(lo, hi, count), None
+    f = _frequencies(frequencies)
+    if f.size == 0 or lo < f.min() - 1e-9 or hi > f.max() + 1e-9:
+        span = "none" if f.size == 0 else f"{f.min():g}-{f.max():g} Hz"
+        raise InputError(f"band: ({lo:g}, {hi:g}) Hz is outside the frequencies given ({span})")
+    inside = np.flatnonzero((f >= lo - 1e-9) & (f <= hi + 1e-9))
+    if inside.size == 0:
+        raise InputError(f"band: no frequency given lies in ({lo:g}, {hi:g}) Hz")
+    return (lo, hi), f[inside], inside
+
+
+def _band_load(load: Any, inside: Optional[np.ndarray], given: int) -> Any:
+    """A per-frequency load given on the objective's frequencies, cut to those in the band."""
+    if load is None or inside is None:
+        return load
+    arr = np.asarray(load)
+    if arr.ndim == 2 and arr.shape[0] == given:
+        return arr[inside]
+    return load
+
+
+class _SweepObjective(Objective):
+    """An objective on one exact sweep of a design: subclasses give the value and its weights."""
+
+    frequencies: np.ndarray
+    outputs: List[Tuple[int, int]]
+
+    def _loads(self, space: Any) -> Tuple[Any, Any]:
+        raise NotImplementedError
+
+    def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
+        """The value and the weights on the CG motion, outputs and mount forces (or None)."""
+        raise NotImplementedError
+
+    def response(self, space: Any, x: Any) -> Any:
+        """The design's exact response over this objective's frequencies."""
+        powertrain_load, chassis_load = self._loads(space)
+        return space.model(x).frequency_response(self.frequencies, powertrain_load=powertrain_load,
+                                                 chassis_load=chassis_load, outputs=self.outputs, modal=False)
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        arr = space.check(x)
+        value, w_pt, w_out, w_forces = self._value(self.response(space, arr))
+        grad = None
+        if gradient:
+            powertrain_load, chassis_load = self._loads(space)
+            grad = space._gradient(arr, self.frequencies, powertrain_load, chassis_load, self.outputs,
+                                   weight_powertrain=w_pt, weight_outputs=w_out,
+                                   weight_forces=None if w_forces is None else w_forces.reshape(self.frequencies.size, -1))
+        return _finite(value, grad, self.label)
+
+
+class BandLevel(_SweepObjective):
+    """The level of one output over a band (see :func:`band_level`)."""
+
+    def __init__(self, output: Any, band: Any, quantity: str, norm: str, frequencies: Any,
+                 powertrain_load: Any, chassis_load: Any) -> None:
+        self.output = dof_label(output, "output")
+        self.quantity = _choice(quantity, QUANTITIES, "quantity")
+        self.norm = _choice(norm, NORMS, "norm")
+        given = None if frequencies is None else _frequencies(frequencies).size
+        self.band, self.frequencies, inside = _band(band, frequencies)
+        if powertrain_load is None and chassis_load is None:
+            raise InputError("powertrain_load, chassis_load: a band objective needs a load")
+        self.powertrain_load = _band_load(powertrain_load, inside, given or 0)
+        self.chassis_load = chassis_load if inside is None else (
+            None if chassis_load is None else {k: _band_load(v, inside, given or 0) for k, v in dict(chassis_load).items()})
+        self.outputs = [self.output]
+        unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[self.quantity]
+        self.axis_label = f"{self.quantity} ({unit})"
+        self.label = (f"{self.norm} {self.quantity} at {self.output[0]}:{self.output[1]}, "
+                      f"{self.band[0]:g}-{self.band[1]:g} Hz ({unit})")
+
+    def _loads(self, space: Any) -> Tuple[Any, Any]:
+        return self.powertrain_load, self.chassis_load
+
+    def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
+        c = _quantity_factor(self.quantity, self.frequencies)
+        a = (response.outputs[:, 0] * c)[:, None]
+        level, w = _level(a, self.norm)
+        return level, None, w * c[:, None], None
+
+    def spectrum(self, response: Any) -> np.ndarray:
+        """The quantity's magnitude over the frequencies (F,)."""
+        return np.abs(response.outputs[:, 0] * _quantity_factor(self.quantity, self.frequencies))
+
+
+def band_level(output: Any, band: Any, quantity: str = "acceleration", norm: str = "rms", *,
+               frequencies: Any = None, powertrain_load: Any = None, chassis_load: Any = None) -> BandLevel:
+    """The level of a chassis output over a frequency band.
+
+    ``"rms"``: ``sqrt(mean_f |a(f)|²)`` over the band's frequencies (a the complex amplitude of
+    the quantity); ``"max"``: ``max_f |a(f)|``, whose gradient is the one at the peak frequency (a
+    subgradient where the peak moves: prefer ``"rms"`` with gradient optimisers).
+
+    Parameters
+    ----------
+    output : (node, component)
+    band : (float, float)
+        Hz.
+    quantity : {"acceleration", "velocity", "displacement"}
+    norm : {"rms", "max"}
+    frequencies : array_like, optional
+        Hz; the sweep's frequencies (those inside the band are used; the band must lie within
+        them). Default: the band every :data:`BAND_STEP` Hz.
+    powertrain_load, chassis_load
+        As :meth:`CoupledModel.frequency_response`; a per-frequency load is given on
+        ``frequencies``.
+    """
+    return BandLevel(output, band, quantity, norm, frequencies, powertrain_load, chassis_load)
+
+
+class MountForce(_SweepObjective):
+    """The force transmitted by mounts over a band (see :func:`mount_force`)."""
+
+    def __init__(self, band: Any, mounts: Any, norm: str, frequencies: Any, powertrain_load: Any,
+                 chassis_load: Any) -> None:
+        self.norm = _choice(norm, NORMS, "norm")
+        given = None if frequencies is None else _frequencies(frequencies).size
+        self.band, self.frequencies, inside = _band(band, frequencies)
+        if powertrain_load is None and chassis_load is None:
+            raise InputError("powertrain_load, chassis_load: a band objective needs a load")
+        self.powertrain_load = _band_load(powertrain_load, inside, given or 0)
+        self.chassis_load = chassis_load if inside is None else (
+            None if chassis_load is None else {k: _band_load(v, inside, given or 0) for k, v in dict(chassis_load).items()})
+        if mounts is None:
+            self.mounts: Optional[List[int]] = None
+        else:
+            items = list(mounts) if is_sequence(mounts) else [mounts]
+            self.mounts = [integer(m, "mounts") for m in items]
+            if not self.mounts:
+                raise InputError("mounts: at least one mount index, or None for all")
+        self.outputs = []
+        which = "all mounts" if self.mounts is None else "mounts " + ",".join(map(str, self.mounts))
+        self.axis_label = "force (N)"
+        self.label = f"{self.norm} force of {which}, {self.band[0]:g}-{self.band[1]:g} Hz (N)"
+
+    def _loads(self, space: Any) -> Tuple[Any, Any]:
+        nm = len(space.base_model.mounts)
+        if self.mounts is not None and not all(0 <= m < nm for m in self.mounts):
+            raise InputError(f"mounts: the model has mounts 0..{nm - 1}, got {self.mounts}")
+        return self.powertrain_load, self.chassis_load
+
+    def _selected(self, nm: int) -> np.ndarray:
+        return np.arange(nm) if self.mounts is None else np.asarray(self.mounts)
+
+    def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
+        forces = response.mount_forces
+        sel = self._selected(forces.shape[1])
+        a = forces[:, sel, :].reshape(forces.shape[0], -1)
+        level, w = _level(a, self.norm)
+        weights = np.zeros_like(forces)
+        weights[:, sel, :] = w.reshape(forces.shape[0], sel.size, 3)
+        return level, None, None, weights
+
+    def spectrum(self, response: Any) -> np.ndarray:
+        forces = response.mount_forces
+        sel = self._selected(forces.shape[1])
+        return np.sqrt((np.abs(forces[:, sel, :]) ** 2).sum(axis=(1, 2)))
+
+
+def mount_force(band: Any, mounts: Any = None, norm: str = "rms", *, frequencies: Any = None,
+                powertrain_load: Any = None, chassis_load: Any = None) -> MountForce:
+    """The force the mounts pass to the chassis over a band (N).
+
+    Per frequency the magnitude of the selected mounts' forces together,
+    ``sqrt(Σ_i Σ_d |f_id|²)`` (global components); ``"rms"`` and ``"max"`` over the band as in
+    :func:`band_level`. ``mounts``: indices, or None for all.
+    """
+    return MountForce(band, mounts, norm, frequencies, powertrain_load, chassis_load)
+
+
+class RunUpLevel(_SweepObjective):
+    """The overall level of an output over a run-up (see :func:`run_up_level`)."""
+
+    def __init__(self, engine: Any, rpm: Any, orders: Any, output: Any, quantity: str, norm: str) -> None:
+        from .engine import Engine, OrderLoads, _orders, _rpm
+        self.output = dof_label(output, "output")
+        self.quantity = _choice(quantity, QUANTITIES, "quantity")
+        self.norm = _choice(norm, NORMS, "norm")
+        if isinstance(engine, Engine):
+            if rpm is None or orders is None:
+                raise InputError("rpm, orders: an Engine needs the speeds and the orders of the run-up")
+            self.rpm, self.orders = _rpm(rpm), _orders(orders, engine.strokes)
+            self._loads_at: Any = None
+        elif isinstance(engine, OrderLoads):
+            if rpm is not None or orders is not None:
+                raise InputError("rpm, orders: an OrderLoads carries its own speeds and orders")
+            self.rpm, self.orders = engine.rpm, engine.orders
+            self._loads_at = engine.loads.reshape(-1, 6)
+        else:
+            raise InputError(f"engine: expected a ptcoupling.Engine or ptcoupling.OrderLoads, got {type(engine).__name__}")
+        self.engine = engine
+        self.frequencies = (self.orders[None, :] * self.rpm[:, None] / 60.0).reshape(-1)
+        self.outputs = [self.output]
+        self._cg: Optional[bytes] = None
+        unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[self.quantity]
+        self.axis_label = f"overall {self.quantity} ({unit} RMS)"
+        self.label = (f"{self.norm} over speed of the overall {self.quantity} at {self.output[0]}:{self.output[1]}, "
+                      f"{self.rpm.min():g}-{self.rpm.max():g} rpm")
+
+    def _loads(self, space: Any) -> Tuple[Any, Any]:
+        from .engine import Engine
+        if isinstance(self.engine, Engine):
+            cg = space.base_model.powertrain.cg
+            if self._cg != cg.tobytes():
+                self._loads_at = self.engine.excitation(self.rpm, self.orders, cg).reshape(-1, 6)
+                self._cg = cg.tobytes()
+        return self._loads_at, None
+
+    def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
+        c = _quantity_factor(self.quantity, self.frequencies)
+        a = (response.outputs[:, 0] * c).reshape(self.rpm.size, self.orders.size)
+        level, w = _level(a, self.norm, scale=0.5)
+        return level, None, (w.reshape(-1) * c)[:, None], None
+
+    def spectrum(self, response: Any) -> np.ndarray:
+        """The overall level per speed (R,), as :meth:`RunUp.overall`."""
+        c = _quantity_factor(self.quantity, self.frequencies)
+        a = (response.outputs[:, 0] * c).reshape(self.rpm.size, self.orders.size)
+        return np.sqrt((np.abs(a) ** 2).sum(axis=1) / 2.0)
+
+
+def run_up_level(engine: Any, rpm: Any, orders: Any, output: Any, quantity: str = "acceleration",
+                 norm: str = "max") -> RunUpLevel:
+    """The overall level of an output over an engine run-up.
+
+    Per speed the overall level ``sqrt(Σ_n |X_n|² / 2)`` over the orders (as
+    :meth:`RunUp.overall`); ``"max"``: its largest value over the speeds, ``"rms"``: its root
+    mean square over them.
+
+    Parameters
+    ----------
+    engine : Engine or OrderLoads
+        With an Engine, its loads at ``rpm`` × ``orders`` at the model's CG; an OrderLoads
+        carries its speeds and orders (pass None for both).
+    rpm, orders : array_like
+    output : (node, component)
+    quantity : {"acceleration", "velocity", "displacement"}
+    norm : {"max", "rms"}
+    """
+    return RunUpLevel(engine, rpm, orders, output, quantity, norm)
+
+
+class ResponseFunction(_SweepObjective):
+    """A user's function of a :class:`Response`, with a finite-difference gradient."""
+
+    exact = False
+
+    def __init__(self, function: Callable[[Any], float], frequencies: Any, powertrain_load: Any,
+                 chassis_load: Any, outputs: Any, label: Optional[str]) -> None:
+        if not callable(function):
+            raise InputError(f"function: expected a callable taking a Response, got {type(function).__name__}")
+        self.function = function
+        self.frequencies = _frequencies(frequencies)
+        self.powertrain_load, self.chassis_load = powertrain_load, chassis_load
+        self.outputs = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs or ())]
+        name = label or getattr(function, "__name__", "function")
+        self.label = f"{name} (finite-difference gradient)"
+
+    def _loads(self, space: Any) -> Tuple[Any, Any]:
+        return self.powertrain_load, self.chassis_load
+
+    def _scalar(self, space: Any, x: np.ndarray) -> float:
+        value = self.function(self.response(space, x))
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise InputError(f"function: expected a real number from {self.label}, got {type(value).__name__}") from None
+        if not math.isfinite(v):
+            raise InputError(f"function: {self.label} returned {v!r} at x = {np.asarray(x).tolist()}")
+        return v
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        arr = space.check(x)
+        value = self._scalar(space, arr)
+        if not gradient:
+            return value, None
+        u = space.to_unit(arr)
+        grad = np.zeros(arr.size)
+        dxdu = space.unit_jacobian(arr)
+        for p in range(arr.size):
+            h = FINITE_DIFFERENCE_STEP
+            up, um = u.copy(), u.copy()
+            up[p] = min(1.0, u[p] + h)
+            um[p] = max(0.0, u[p] - h)
+            vp = self._scalar(space, space.from_unit(up))
+            vm = self._scalar(space, space.from_unit(um))
+            grad[p] = (vp - vm) / (up[p] - um[p]) / dxdu[p]
+        return value, grad
+
+
+def from_response(function: Callable[[Any], float], frequencies: Any, powertrain_load: Any = None,
+                  chassis_load: Any = None, outputs: Sequence[Any] = (), label: Optional[str] = None) -> ResponseFunction:
+    """An objective from a user's function of the design's :class:`Response` (a real number).
+
+    Its gradient is by central finite differences in the space's normalised coordinates (step
+    :data:`FINITE_DIFFERENCE_STEP`, one-sided at a bound): 2P extra sweeps, and ``exact`` is
+    False, which the optimisation result reports. A function that returns NaN or infinity
+    raises an :class:`InputError`.
+    """
+    return ResponseFunction(function, frequencies, powertrain_load, chassis_load, outputs, label)
+
+
+__all__ = ["BAND_STEP", "BandLevel", "Constraint", "FINITE_DIFFERENCE_STEP", "Maximum", "MountForce", "Objective",
+           "ResponseFunction", "RunUpLevel", "Sum", "band_level", "from_response", "maximum", "mount_force",
+           "run_up_level"]

@@ -1,0 +1,316 @@
+"""Mount optimisation with the flexible chassis: scipy's optimisers on a DesignSpace."""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .design import DesignSpace
+from .errors import InputError
+from .mount import Mount
+from .objectives import Constraint, Objective
+
+METHODS = ("SLSQP", "trust-constr", "differential_evolution")
+
+
+@dataclass
+class Evaluation:
+    """One evaluation of the objective and constraints during an optimisation.
+
+    Attributes
+    ----------
+    x : ndarray, shape (P,)
+    objective : float
+    constraints : ndarray, shape (C,)
+        The constraint objectives' values (not the violations).
+    gradient : bool
+        Whether gradients were computed at this point.
+    """
+
+    x: np.ndarray
+    objective: float
+    constraints: np.ndarray
+    gradient: bool
+
+
+@dataclass
+class DesignResult:
+    """The outcome of :func:`optimize`.
+
+    Attributes
+    ----------
+    x : ndarray, shape (P,)
+        The best design found (inside the bounds).
+    x0 : ndarray, shape (P,)
+        The starting design.
+    mounts : list of Mount
+        The mounts of ``x``.
+    success : bool
+        The optimiser converged and every constraint holds at ``x`` (to ``tolerance``).
+    message : str
+        The optimiser's message, and which constraints are violated if any.
+    objective_before, objective_after : float
+    constraints_before, constraints_after : ndarray, shape (C,)
+        The constraint objectives' values at ``x0`` and ``x``.
+    history : list of Evaluation
+        Every evaluation, in order.
+    evaluations : int
+        Model evaluations (designs whose response was computed, gradients included).
+    gradient_evaluations : int
+        Gradient calls (each one adjoint pass for the response objectives).
+    exact_gradient : bool
+        False when an objective or constraint has a finite-difference gradient
+        (:func:`ptcoupling.objectives.from_response`).
+    method : str
+    time : float
+        Seconds.
+    """
+
+    space: DesignSpace
+    objective: Objective
+    constraints: List[Constraint]
+    x: np.ndarray
+    x0: np.ndarray
+    mounts: List[Mount]
+    success: bool
+    message: str
+    objective_before: float
+    objective_after: float
+    constraints_before: np.ndarray
+    constraints_after: np.ndarray
+    history: List[Evaluation] = field(repr=False)
+    evaluations: int
+    gradient_evaluations: int
+    exact_gradient: bool
+    method: str
+    time: float
+
+    @property
+    def model(self) -> Any:
+        """The coupled model of the optimum."""
+        return self.space.model(self.x)
+
+    def describe(self) -> str:
+        """The variables before and after, the objective and the constraints."""
+        lines = [f"{self.method}: {'success' if self.success else 'FAILED'} ({self.message})",
+                 f"objective {self.objective.label}: {self.objective_before:.6g} -> {self.objective_after:.6g}"]
+        for c, before, after in zip(self.constraints, self.constraints_before, self.constraints_after):
+            state = "ok" if c.violation(after) <= 0 else f"violated by {c.violation(after):.3g}"
+            lines.append(f"constraint {c.label}: {before:.6g} -> {after:.6g} ({state})")
+        lines.append(f"{self.evaluations} model evaluations, {self.gradient_evaluations} gradient calls"
+                     + ("" if self.exact_gradient else " (finite-difference gradients)") + f", {self.time:.2f} s")
+        lines.append("")
+        lines.append(self.space.describe(self.x))
+        return "\n".join(lines)
+
+    def plot(self, ax: Any = None) -> Any:
+        """The history, the objective's response before and after, and the grounded modes'
+        kinetic energy before and after (three panels). Returns the figure."""
+        from .plots import design_result
+        return design_result(self, ax=ax)
+
+    def __repr__(self) -> str:
+        return (f"DesignResult({'success' if self.success else 'failed'}, objective {self.objective_before:.4g} -> "
+                f"{self.objective_after:.4g}, {self.evaluations} evaluations)")
+
+
+class _Problem:
+    """The objective and constraints in the space's normalised coordinates u ∈ [0, 1]^P, with a
+    cache per design (scipy asks for the value, the gradient and each constraint in turn)."""
+
+    def __init__(self, space: DesignSpace, objective: Objective, constraints: List[Constraint]) -> None:
+        self.space, self.objective, self.constraints = space, objective, constraints
+        self.history: List[Evaluation] = []
+        self.evaluations = 0
+        self.gradients = 0
+        self._cache: Dict[bytes, Dict[str, Any]] = {}
+
+    def _at(self, u: np.ndarray, gradient: bool) -> Dict[str, Any]:
+        x = self.space.from_unit(u)
+        key = np.asarray(u, dtype=np.float64).tobytes()
+        entry = self._cache.get(key)
+        if entry is not None and (entry["gradient"] or not gradient):
+            return entry
+        scale = self.space.unit_jacobian(x)
+        value, grad = self.objective.evaluate(self.space, x, gradient)
+        values, grads = [], []
+        for c in self.constraints:
+            v, g = c.objective.evaluate(self.space, x, gradient)
+            values.append(v)
+            grads.append(None if g is None else g * scale)
+        self.evaluations += 1
+        self.gradients += int(gradient)
+        entry = {"x": x, "value": value, "grad": None if grad is None else grad * scale,
+                 "constraints": np.array(values), "constraint_grads": grads, "gradient": gradient}
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = entry
+        self.history.append(Evaluation(x, value, np.array(values), gradient))
+        return entry
+
+    def fun(self, u: np.ndarray) -> float:
+        return self._at(u, False)["value"]
+
+    def jac(self, u: np.ndarray) -> np.ndarray:
+        return self._at(u, True)["grad"]
+
+    def constraint(self, i: int, sign: float, bound: float) -> Callable[[np.ndarray], float]:
+        return lambda u: sign * (self._at(u, False)["constraints"][i] - bound)
+
+    def constraint_jac(self, i: int, sign: float) -> Callable[[np.ndarray], np.ndarray]:
+        return lambda u: sign * self._at(u, True)["constraint_grads"][i]
+
+
+def _constraints(constraints: Any) -> List[Constraint]:
+    items = [constraints] if isinstance(constraints, Constraint) else list(constraints or ())
+    for i, c in enumerate(items):
+        if not isinstance(c, Constraint):
+            raise InputError(f"constraints[{i}]: expected a constraint (an objective compared with a bound, "
+                             f"e.g. band_level(...) <= 0.5), got {type(c).__name__}")
+    return items
+
+
+def _workers(workers: Any) -> Any:
+    if workers is None or workers == 1:
+        return 1, None
+    if callable(workers):
+        return workers, None
+    if isinstance(workers, int) and not isinstance(workers, bool) and workers > 1:
+        # Threads: the core releases the GIL while it solves (the model holds a native core that
+        # does not travel to other processes).
+        pool = ThreadPoolExecutor(workers)
+        return pool.map, pool
+    raise InputError(f"options['workers']: expected an int >= 1 or a map-like callable, got {workers!r}")
+
+
+def optimize(space: DesignSpace, objective: Objective, constraints: Sequence[Constraint] = (), x0: Any = None,
+             method: str = "SLSQP", options: Optional[Dict[str, Any]] = None, tolerance: float = 1e-6) -> DesignResult:
+    """Minimises ``objective`` over ``space`` subject to ``constraints``, with scipy.optimize.
+
+    The optimiser works in normalised coordinates (each variable mapped to [0, 1] between its
+    bounds, in its logarithm for ``scale="log"``), so rates in N/m and offsets in m are equally
+    scaled; the variable bounds are the box [0, 1]^P.
+
+    Parameters
+    ----------
+    space : DesignSpace
+    objective : Objective
+        See :mod:`ptcoupling.objectives`.
+    constraints : sequence of Constraint
+        Objectives compared with bounds, e.g. ``mode_energy("roll") >= 80``.
+    x0 : array_like, shape (P,), optional
+        The starting design (default ``space.x0``).
+    method : {"SLSQP", "trust-constr", "differential_evolution"}
+        Gradient-based (exact gradients from the core) or scipy's global search, whose
+        ``options["workers"]`` may be an int (threads) or a map-like callable (such as a
+        distributed map); it polishes its best design with the gradient method
+        (``options["polish"]``, default True).
+    options : dict, optional
+        Passed to the scipy function (``maxiter``, ``ftol``, ``seed``, ``popsize``, ...).
+    tolerance : float
+        A constraint counts as satisfied within this much of its bound (absolute), for
+        ``success``.
+
+    Returns
+    -------
+    DesignResult
+
+    Raises
+    ------
+    InputError
+        Bad arguments, x0 outside the bounds, an objective that is not finite at some design.
+    """
+    from scipy import optimize as so
+
+    if not isinstance(space, DesignSpace):
+        raise InputError(f"space: expected a ptcoupling.DesignSpace, got {type(space).__name__}")
+    if not isinstance(objective, Objective):
+        raise InputError(f"objective: expected a ptcoupling objective, got {type(objective).__name__}")
+    if not isinstance(method, str) or method not in METHODS:
+        raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    cons = _constraints(constraints)
+    opts = dict(options or {})
+    start = space.check(space.x0 if x0 is None else x0, "x0")
+    problem = _Problem(space, objective, cons)
+    u0 = space.to_unit(start)
+    t0 = time.perf_counter()
+    before = problem._at(u0, False)
+    p = len(space)
+    pool = None
+    if method == "differential_evolution":
+        workers, pool = _workers(opts.pop("workers", 1))
+        polish = bool(opts.pop("polish", True))
+        nonlinear = [so.NonlinearConstraint(_ValueOnly(space, c.objective),
+                                            -np.inf if c.lower is None else c.lower,
+                                            np.inf if c.upper is None else c.upper) for c in cons]
+        try:
+            res = so.differential_evolution(_ValueOnly(space, objective), [(0.0, 1.0)] * p, x0=u0,
+                                            constraints=nonlinear, workers=workers,
+                                            updating="deferred" if workers != 1 else "immediate",
+                                            polish=False, **opts)
+        finally:
+            if pool is not None:
+                pool.shutdown()
+        problem.evaluations += int(getattr(res, "nfev", 0))
+        u_best, message, ok = res.x, str(res.message), bool(res.success)
+        if polish:
+            res = _gradient_method(so, problem, u_best, cons, "SLSQP", {})
+            u_best = res.x if problem.fun(res.x) <= problem.fun(u_best) else u_best
+            message += f"; polished by SLSQP: {res.message}"
+    else:
+        res = _gradient_method(so, problem, u0, cons, method, opts)
+        u_best, message, ok = res.x, str(res.message), bool(res.success)
+    x = space.from_unit(np.clip(u_best, 0.0, 1.0))
+    after = problem._at(space.to_unit(x), False)
+    violated = [c.label for c, v in zip(cons, after["constraints"]) if c.violation(v) > tolerance]
+    if violated:
+        message += "; violated: " + ", ".join(violated)
+    success = ok and not violated and math.isfinite(after["value"])
+    exact = objective.exact and all(c.objective.exact for c in cons)
+    return DesignResult(space=space, objective=objective, constraints=cons, x=x, x0=start, mounts=space.mounts(x),
+                        success=success, message=message, objective_before=before["value"],
+                        objective_after=after["value"], constraints_before=before["constraints"],
+                        constraints_after=after["constraints"], history=problem.history,
+                        evaluations=problem.evaluations, gradient_evaluations=problem.gradients,
+                        exact_gradient=exact, method=method, time=time.perf_counter() - t0)
+
+
+def _gradient_method(so: Any, problem: _Problem, u0: np.ndarray, cons: List[Constraint], method: str,
+                     opts: Dict[str, Any]) -> Any:
+    p = u0.size
+    if method == "SLSQP":
+        scipy_cons = []
+        for i, c in enumerate(cons):
+            # SLSQP's inequalities are g(u) >= 0.
+            if c.lower is not None:
+                scipy_cons.append({"type": "ineq", "fun": problem.constraint(i, 1.0, c.lower),
+                                   "jac": problem.constraint_jac(i, 1.0)})
+            if c.upper is not None:
+                scipy_cons.append({"type": "ineq", "fun": problem.constraint(i, -1.0, c.upper),
+                                   "jac": problem.constraint_jac(i, -1.0)})
+        return so.minimize(problem.fun, u0, jac=problem.jac, method="SLSQP", bounds=[(0.0, 1.0)] * p,
+                           constraints=scipy_cons, options=opts)
+    nonlinear = [so.NonlinearConstraint(problem.constraint(i, 1.0, 0.0), -np.inf if c.lower is None else c.lower,
+                                        np.inf if c.upper is None else c.upper,
+                                        jac=lambda u, i=i: problem.constraint_jac(i, 1.0)(u)[None, :])
+                 for i, c in enumerate(cons)]
+    return so.minimize(problem.fun, u0, jac=problem.jac, method="trust-constr",
+                       bounds=so.Bounds(np.zeros(p), np.ones(p)), constraints=nonlinear, options=opts)
+
+
+class _ValueOnly:
+    """The value of an objective at normalised coordinates (for the global search)."""
+
+    def __init__(self, space: DesignSpace, objective: Objective) -> None:
+        self.space, self.objective = space, objective
+
+    def __call__(self, u: np.ndarray) -> float:
+        return self.objective.evaluate(self.space, self.space.from_unit(u), gradient=False)[0]
+
+
+__all__ = ["DesignResult", "Evaluation", "METHODS", "optimize"]
