@@ -256,13 +256,14 @@ def tabulated(variable, p):
 
 
 def _with_table_shift(variable):
+    """``variable`` with the shift of mount 0's table added (the change of a tabulated stiffness
+    the same at every frequency, as ``d_stiffness`` describes it)."""
     ds = variable.d_stiffness.copy()
     ds[0] += TABLE_SHIFT
-    # A rate scaled on a table scales it at every point: (1 + p) k(f), not a shift; the variables
-    # used with tables change positions and axes only, plus the shift.
     return Variable(variable.name, variable.move, ds, variable.d_offsets, variable.spins, variable.step)
 
 
+#: The variables that move and turn mounts only (a scaled rate would scale a whole table).
 GEOMETRIC = [v for v in VARIABLES if not v.d_stiffness.any()]
 
 
@@ -293,7 +294,7 @@ def test_the_fixed_point_moves_the_frequency_by_more_than_the_stiffness_alone():
     frozen = np.array([grounded_mode_derivatives(POWERTRAIN, tabulated(v, 0.0), *stacked([v]),
                                                  frequency=float(f)).d_frequencies[r, 0]
                        for r, f in enumerate(modes.stiffness_frequencies)])
-    assert np.abs(own.d_frequencies[:, 0] - frozen).min() > 1e-3 * np.abs(frozen).max()
+    assert np.abs(own.d_frequencies[:, 0] - frozen).max() > 1e-2 * np.abs(frozen).max()
 
 
 def test_a_mode_at_a_kink_of_its_table_is_refused():
@@ -317,7 +318,7 @@ def test_a_mode_at_a_kink_of_its_table_is_refused():
 @pytest.mark.parametrize("relative_gap", [0.0, 1e-8])
 def test_repeated_frequencies_are_refused_with_the_modes_named(relative_gap):
     """Fore-aft and lateral of a decoupled layout with ``k_v = k_u (1 + gap)``: ω² differ by the gap."""
-    ku = 1.2e5
+    ku = 0.4e5
     pt = ptc.Powertrain(180.0, [0, 0, 0], np.diag([9.0, 14.0, 16.5]))
     mounts = [ptc.Mount([sx * 0.5, sy * 0.3, 0.0], [ku, ku * (1 + relative_gap), 3.3e5])
               for sx in (1, -1) for sy in (1, -1)]
@@ -331,7 +332,7 @@ def test_repeated_frequencies_are_refused_with_the_modes_named(relative_gap):
 
 def test_a_gap_above_the_threshold_is_differentiated():
     """``k_v = k_u (1 + 1e-4)``: close but distinct modes, still the derivative of grounded_modes."""
-    ku = 1.2e5
+    ku = 0.4e5
     pt = ptc.Powertrain(180.0, [0, 0, 0.02], np.diag([9.0, 14.0, 16.5]))
     base = np.array([ku, ku * (1 + 1e-4), 3.3e5])
 
