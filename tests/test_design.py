@@ -152,7 +152,7 @@ def test_run_up_level_gradient_matches_central_differences_and_the_run_up(source
         overall = space.model(x).run_up(*args, outputs=[(7, 1)]).overall(0)
         expected = overall.max() if norm == "max" else np.sqrt((overall ** 2).mean())
         assert value == pytest.approx(expected, rel=1e-12)
-        fd = np.array([_central(space, x, p, lambda xx: objective(space, xx)) for p in range(space.size)])
+        fd = np.array([_central(space, x, p, lambda xx, o=objective: o(space, xx)) for p in range(space.size)])
         assert _relative(grad, fd) < 1e-6
 
 
@@ -275,3 +275,47 @@ def test_bad_design_input_is_refused_with_the_argument_named():
         ptc.optimize(space, ob.band_level((7, 1), (10, 50), powertrain_load=LOAD), method="nelder")
     with pytest.raises(ptc.InputError, match="x0"):
         ptc.optimize(space, ob.band_level((7, 1), (10, 50), powertrain_load=LOAD), x0=[1.0])
+
+
+@pytest.mark.parametrize("make", [
+    lambda: ob.mode_frequency("roll"),
+    lambda: ob.mode_frequency(2, frame="principal"),
+    lambda: ob.mode_window("bounce", 30.0, 40.0),
+    lambda: ob.mode_window(0, 1.0, 2.0),
+    lambda: ob.mode_energy("roll"),
+    lambda: ob.mode_energy(3, dof="u1", frame="principal"),
+    lambda: ob.decoupling(95.0, ["roll", "bounce", "yaw"]),
+], ids=["frequency", "frequency-principal", "window-below", "window-above", "energy", "energy-dof", "decoupling"])
+def test_grounded_mode_objectives_match_central_differences(make):
+    model = _model()
+    space = ptc.DesignSpace(model)
+    for axis in "uvw":
+        space.add("stiffness", [0, 1], axis=axis, bounds=(1e3, 1e7))
+    space.add("position", 2, axis="x", bounds=(-0.1, 0.1))
+    space.add("rotation", 1, axis="y", bounds=(-1.0, 1.0))
+    x = space.x0.copy()
+    x[3], x[4] = 0.02, 0.1
+    objective = make()
+    value, grad = objective.evaluate(space, x)
+    assert value > 0
+    fd = np.array([_central(space, x, p, lambda xx: objective(space, xx)) for p in range(space.size)])
+    assert _relative(grad, fd) < 1e-6
+    modes = ptc.mounting.grounded_modes(model.powertrain, space.mounts(x), frame=objective.terms[0].frame
+                                        if isinstance(objective, ob.Decoupling) else objective.frame)
+    if isinstance(objective, ob.ModeFrequency) and objective.mode == "roll":
+        assert value == pytest.approx(modes.frequencies[int(np.argmax(modes.energy[3]))], rel=1e-12)
+
+
+def test_an_optimum_keeps_a_mode_in_its_window_and_decoupled():
+    model = _model()
+    space = ptc.DesignSpace(model)
+    for axis in "uvw":
+        space.add("stiffness", [0, 1, 2], axis=axis, bounds=(5e4, 5e6), scale="log")
+    seat = ob.band_level((7, 1), (10, 40), powertrain_load=LOAD, frequencies=np.linspace(10, 40, 61))
+    roll = ob.mode_frequency("roll")
+    result = ptc.optimize(space, seat, [ob.mode_window("roll", 9.0, 12.0) <= 0, ob.decoupling(60, ["roll"]) <= 0],
+                          options={"maxiter": 100})
+    assert result.success, result.message
+    assert 9.0 - 1e-3 <= roll(space, result.x) <= 12.0 + 1e-3
+    assert ob.mode_energy("roll")(space, result.x) >= 60 - 1e-3
+    assert result.objective_after <= result.objective_before

@@ -355,6 +355,10 @@ class DesignSpace:
         self._cache = (key, model)
         return model
 
+    def _cache_clear(self) -> None:
+        """Forgets the last design's model (benchmarks time the rebuild)."""
+        self._cache = None
+
     def describe(self, x: Any = None) -> str:
         """A table of the variables: name, kind, mounts, axis, value, bounds, unit, scale."""
         values = self.x0 if x is None else self.check(x)

@@ -456,6 +456,152 @@ def run_up_level(engine: Any, rpm: Any, orders: Any, output: Any, quantity: str 
     return RunUpLevel(engine, rpm, orders, output, quantity, norm)
 
 
+class _ModeObjective(Objective):
+    """An objective on the grounded rigid-body modes of a design (the chassis held fixed)."""
+
+    def __init__(self, mode: Any, frame: Any, crank_axis: Any) -> None:
+        from .mounting import GLOBAL_NAMES, PRINCIPAL_NAMES, TRA_NAMES
+        if isinstance(mode, str):
+            self.mode: Any = mode
+        else:
+            self.mode = integer(mode, "mode")
+            if not 0 <= self.mode < 6:
+                raise InputError(f"mode: expected an index 0..5 (ascending frequency) or a DOF name, got {self.mode}")
+        self.frame, self.crank_axis = frame, crank_axis
+        if not isinstance(frame, str) or frame not in ("global", "principal", "tra"):
+            raise InputError(f"frame: expected 'global', 'principal' or 'tra', got {frame!r}")
+        if frame == "tra" and crank_axis is None:
+            raise InputError("crank_axis: frame='tra' needs the crank axis (a direction (3,), global)")
+        names = {"global": GLOBAL_NAMES, "principal": PRINCIPAL_NAMES, "tra": TRA_NAMES}[frame]
+        if isinstance(self.mode, str) and self.mode not in names:
+            raise InputError(f"mode: expected a DOF name of the {frame} frame ({', '.join(names)}), got {self.mode!r}")
+
+    def _modes(self, space: Any, x: Any) -> Tuple[Any, int, int]:
+        """The derivatives of the design's grounded modes, the mode's index and its DOF."""
+        from ._mode_derivatives import grounded_mode_derivatives
+        from .table import Table
+        arr = space.check(x)
+        for v in space.variables:
+            if v.kind == "stiffness" and any(isinstance(space.base_model.mounts[i].stiffness, Table) for i in v.mounts):
+                raise InputError(f"{self.label}: variable {v.name!r} scales a tabulated stiffness; the grounded-mode "
+                                 f"objectives differentiate constant stiffness only")
+        arrays = space._arrays(arr, np.zeros(1))
+        d = grounded_mode_derivatives(space.base_model.powertrain, space.mounts(arr), arrays.stiffness[0],
+                                      arrays.offsets, arrays.spins, frame=self.frame, crank_axis=self.crank_axis)
+        if isinstance(self.mode, str):
+            if self.mode not in d.dof_names:
+                raise InputError(f"mode: expected a DOF name of the {self.frame} frame ({', '.join(d.dof_names)}), "
+                                 f"got {self.mode!r}")
+            dof = d.dof_names.index(self.mode)
+            r = int(np.argmax(d.energy[dof]))
+        else:
+            r = self.mode
+            dof = int(np.argmax(d.energy[:, r]))
+        return d, r, dof
+
+
+class ModeFrequency(_ModeObjective):
+    """A grounded rigid-body mode's frequency (Hz) (see :func:`mode_frequency`)."""
+
+    def __init__(self, mode: Any, frame: str, crank_axis: Any) -> None:
+        super().__init__(mode, frame, crank_axis)
+        self.label = f"frequency of the {self.mode if isinstance(self.mode, str) else f'mode {self.mode + 1}'} mode (Hz)"
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        d, r, _ = self._modes(space, x)
+        return _finite(float(d.frequencies[r]), d.d_frequencies[r].copy() if gradient else None, self.label)
+
+
+def mode_frequency(mode: Any, frame: str = "global", crank_axis: Any = None) -> ModeFrequency:
+    """The frequency (Hz) of one grounded rigid-body mode: ``mode`` an index (0-5, ascending
+    frequency) or a DOF name of ``frame`` (``"roll"``, ``"bounce"``, ...: the mode with the
+    largest kinetic energy in it). Its gradient is the eigenvalue derivative ``φᵀ dK φ``."""
+    return ModeFrequency(mode, frame, crank_axis)
+
+
+class ModeWindow(_ModeObjective):
+    """A penalty on a mode outside a frequency window (see :func:`mode_window`)."""
+
+    def __init__(self, mode: Any, low: float, high: float, frame: str, crank_axis: Any) -> None:
+        super().__init__(mode, frame, crank_axis)
+        self.low, self.high = real_scalar(low, "low", nonnegative=True), real_scalar(high, "high")
+        if not self.low < self.high:
+            raise InputError(f"low, high: expected low < high in Hz, got ({self.low:g}, {self.high:g})")
+        name = self.mode if isinstance(self.mode, str) else f"mode {self.mode + 1}"
+        self.label = f"{name} outside {self.low:g}-{self.high:g} Hz (Hz²)"
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        d, r, _ = self._modes(space, x)
+        f = float(d.frequencies[r])
+        below, above = max(0.0, self.low - f), max(0.0, f - self.high)
+        grad = (2 * (above - below) * d.d_frequencies[r]) if gradient else None
+        return _finite(below ** 2 + above ** 2, grad, self.label)
+
+
+def mode_window(mode: Any, low: float, high: float, frame: str = "global", crank_axis: Any = None) -> ModeWindow:
+    """``max(0, low − f)² + max(0, f − high)²`` (Hz²) for the grounded mode ``mode`` (as
+    :func:`mode_frequency`): 0 inside the window, smooth at its edges; ``mode_window(...) <= 0``
+    as a constraint keeps the mode inside."""
+    return ModeWindow(mode, low, high, frame, crank_axis)
+
+
+class ModeEnergy(_ModeObjective):
+    """A grounded mode's kinetic-energy share in one DOF (percent) (see :func:`mode_energy`)."""
+
+    def __init__(self, mode: Any, dof: Optional[str], frame: str, crank_axis: Any) -> None:
+        super().__init__(mode, frame, crank_axis)
+        self.dof = dof
+        name = self.mode if isinstance(self.mode, str) else f"mode {self.mode + 1}"
+        self.label = f"kinetic energy of the {name} mode in {dof or 'its dominant DOF'} (%)"
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        d, r, dof = self._modes(space, x)
+        if self.dof is not None:
+            if self.dof not in d.dof_names:
+                raise InputError(f"dof: expected a DOF name of the {self.frame} frame ({', '.join(d.dof_names)}), "
+                                 f"got {self.dof!r}")
+            dof = d.dof_names.index(self.dof)
+        return _finite(float(d.energy[dof, r]), d.d_energy[dof, r].copy() if gradient else None, self.label)
+
+
+def mode_energy(mode: Any, dof: Optional[str] = None, frame: str = "global", crank_axis: Any = None) -> ModeEnergy:
+    """The percentage of a grounded mode's kinetic energy in one DOF of ``frame`` (default: the
+    DOF the mode is named for, or its dominant one): ``mode_energy("roll") >= 80`` asks for a
+    roll mode decoupled to 80 %. Its gradient is exact (the eigenvector derivatives over the
+    other five modes); repeated frequencies raise an InputError (the shapes are not unique)."""
+    return ModeEnergy(mode, dof, frame, crank_axis)
+
+
+class Decoupling(Objective):
+    """A penalty on poorly decoupled grounded modes (see :func:`decoupling`)."""
+
+    def __init__(self, min_percent: float, modes: Any, frame: str, crank_axis: Any) -> None:
+        self.min_percent = real_scalar(min_percent, "min_percent", nonnegative=True)
+        if self.min_percent > 100:
+            raise InputError(f"min_percent: expected at most 100, got {self.min_percent:g}")
+        chosen = list(range(6)) if modes is None else (list(modes) if is_sequence(modes) else [modes])
+        self.terms = [ModeEnergy(m, None, frame, crank_axis) for m in chosen]
+        self.label = f"decoupling below {self.min_percent:g} % (%²)"
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        total, grad = 0.0, (np.zeros(len(space)) if gradient else None)
+        for term in self.terms:
+            e, g = term.evaluate(space, x, gradient)
+            short = max(0.0, self.min_percent - e)
+            total += short ** 2
+            if grad is not None and g is not None:
+                grad -= 2 * short * g
+        return _finite(total, grad, self.label)
+
+
+def decoupling(min_percent: float, modes: Any = None, frame: str = "global", crank_axis: Any = None) -> Decoupling:
+    """``Σ_r max(0, min_percent − E_r)²`` (%²) over grounded modes ``modes`` (indices or DOF
+    names, default all six), ``E_r`` the mode's kinetic-energy share in the DOF it is named for
+    (or its dominant one): 0 when every mode is decoupled to ``min_percent``, so
+    ``decoupling(80, ["roll", "bounce"]) <= 0`` is the usual constraint."""
+    return Decoupling(min_percent, modes, frame, crank_axis)
+
+
 class ResponseFunction(_SweepObjective):
     """A user's function of a :class:`Response`, with a finite-difference gradient."""
 
@@ -516,6 +662,7 @@ def from_response(function: Callable[[Any], float], frequencies: Any, powertrain
     return ResponseFunction(function, frequencies, powertrain_load, chassis_load, outputs, label)
 
 
-__all__ = ["BAND_STEP", "BandLevel", "Constraint", "FINITE_DIFFERENCE_STEP", "Maximum", "MountForce", "Objective",
-           "ResponseFunction", "RunUpLevel", "Sum", "band_level", "from_response", "maximum", "mount_force",
-           "run_up_level"]
+__all__ = ["BAND_STEP", "BandLevel", "Constraint", "Decoupling", "FINITE_DIFFERENCE_STEP", "Maximum", "ModeEnergy",
+           "ModeFrequency", "ModeWindow", "MountForce", "Objective", "ResponseFunction", "RunUpLevel", "Sum",
+           "band_level", "decoupling", "from_response", "maximum", "mode_energy", "mode_frequency", "mode_window",
+           "mount_force", "run_up_level"]

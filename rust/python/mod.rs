@@ -381,11 +381,7 @@ impl CoupledCore {
         d_loss_factor: PyReadonlyArray2<'py, f64>,
         d_offsets: PyReadonlyArray3<'py, f64>,
         spins: PyReadonlyArray3<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<Complex64>>,
-        Bound<'py, PyArray1<Complex64>>,
-        Bound<'py, PyArray1<Complex64>>,
-    )> {
+    ) -> PyResult<DerivativeArrays<'py>> {
         let setup = self.design_setup(
             &shapes,
             &output_rows,
@@ -737,6 +733,12 @@ fn parse_method(
     })
 }
 
+/// The CG-motion, output and mount-force derivatives of `CoupledCore.sensitivity`.
+type DerivativeArrays<'py> = (
+    Bound<'py, PyArray1<Complex64>>,
+    Bound<'py, PyArray1<Complex64>>,
+    Bound<'py, PyArray1<Complex64>>,
+);
 type SweepArrays<'py> = (
     Bound<'py, PyArray1<Complex64>>,
     Bound<'py, PyArray1<Complex64>>,

@@ -402,7 +402,7 @@ fn solve_frequency(
 }
 
 /// Assembles and factors the elimination system at frequency `j` for solves with any loads
-/// ([`solve_load`]); the mount blocks at `j` are then in [`blocks`]. β must be diagonal.
+/// ([`solve_load`]). β must be diagonal.
 pub(crate) fn factor_at(
     problem: &Problem,
     beta: &[f64],
