@@ -237,6 +237,25 @@ impl MountGeometry {
         dk
     }
 
+    /// `μᵀ dk δ` for the turn `dR = W(spin) R` of the axes, contracted without forming dk:
+    /// with `dk = W k − k W` (see [`MountGeometry::global_stiffness_derivative`]) and `f = k δ`,
+    /// `μᵀ W f − (k μ)ᵀ W δ = spin · (f × μ − δ × k μ)`. Returns the vector `f × μ − δ × k μ` that
+    /// the spin multiplies (k symmetric; unconjugated products).
+    pub fn turn_density(k: &Matrix3<C64>, mu: &[C64; 3], delta: &[C64; 3]) -> [C64; 3] {
+        let kd = k * Vector3::new(delta[0], delta[1], delta[2]);
+        let km = k * Vector3::new(mu[0], mu[1], mu[2]);
+        let cross = |a: [C64; 3], b: [C64; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let f_mu = cross([kd[0], kd[1], kd[2]], *mu);
+        let d_km = cross(*delta, [km[0], km[1], km[2]]);
+        [f_mu[0] - d_km[0], f_mu[1] - d_km[1], f_mu[2] - d_km[2]]
+    }
+
     /// `T_i` (3×6, eq. 9): translation of the mount point from the CG motion (u, v, w, θx, θy, θz).
     pub fn kinematics(&self) -> SMatrix<f64, 3, 6> {
         let s = skew(&self.offset);

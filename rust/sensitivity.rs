@@ -15,9 +15,10 @@
 //! ([`derivatives`]); the mount forces follow as `df_i = w_i + k_i (T_i dQ − du_i)`.
 //!
 //! A real objective `J` with `dJ = Re Σ_f gᵀ dX` over the responses X (CG motion, outputs,
-//! mount forces) needs one adjoint solve per frequency instead ([`gradient`]): A is complex
+//! mount forces) needs one adjoint solution per frequency instead ([`gradient`]): A is complex
 //! symmetric, so `gᵀ dX = λᵀ (load of p)` with `λ = A⁻¹ c` the response to the load `c` that g
-//! puts on the response DOFs, whatever the number of variables.
+//! puts on the response DOFs, whatever the number of variables. That is one more sweep with a
+//! load (the batched sweep computes it); [`gradient`] contracts it with each variable's load.
 //!
 //! Both run on the routes of the sweep: the interface elimination of [`crate::solve::scalar`]
 //! (β diagonal, the modes near resonance kept as unknowns) or a dense factorisation of eq. 25
@@ -34,7 +35,7 @@ use crate::coupling::{
 };
 use crate::error::{Error, Result, invalid};
 use crate::linalg::{all_finite, checked_lu};
-use crate::mount::MountProperties;
+use crate::mount::{MountProperties, local_stiffness_derivative};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::simd::dispatch;
 use crate::solve::{Cancel, scalar};
@@ -86,16 +87,6 @@ impl DesignDerivatives<'_> {
         }
         Ok(())
     }
-}
-
-/// The weights g of a real objective's differential `dJ = Re Σ_f gᵀ dX` (unconjugated
-/// products), per frequency: on the CG motion (F × 6), the outputs (F × k) and the mount forces
-/// on the chassis (F × 3Nm). Each may be empty (no weight).
-#[derive(Debug, Clone, Copy)]
-pub struct ObjectiveWeights<'a> {
-    pub powertrain: &'a [C64],
-    pub outputs: &'a [C64],
-    pub forces: &'a [C64],
 }
 
 /// Derivatives of the complex responses, row-major with the variable last: the CG motion
@@ -177,18 +168,51 @@ impl Dense {
     }
 }
 
-/// The per-thread state: the route's factorisation and the solution buffers.
-struct Workspace {
-    route: Route,
+/// A frequency's forward solution at the mounts and the loads of every variable it gives.
+struct State {
     blocks: MountBlocks,
     q_p: [C64; 6],
     u: Vec<C64>,
-    y: Vec<C64>,
     forces: Vec<C64>,
     delta: Vec<C64>,
-    g: Vec<C64>,
     load_pt: Vec<[C64; 6]>,
     load_mounts: Vec<C64>,
+}
+
+impl State {
+    fn new(problem: &Problem, variables: usize) -> Self {
+        let m = problem.n_interface();
+        Self {
+            blocks: MountBlocks::new(problem.n_mounts()),
+            q_p: [ZERO; 6],
+            u: vec![ZERO; m],
+            forces: vec![ZERO; m],
+            delta: vec![ZERO; m],
+            load_pt: vec![[ZERO; 6]; variables],
+            load_mounts: vec![ZERO; variables * m],
+        }
+    }
+
+    /// The mount forces f_i = k_i δ_i and the relative displacements δ_i = T_i Q − u_i from
+    /// `q_p` and `u` (the blocks evaluated at this frequency).
+    fn mount_state(&mut self, problem: &Problem) {
+        let q = Vector6::from_column_slice(&self.q_p);
+        self.blocks.mount_forces(&q, &self.u, &mut self.forces);
+        for (i, geo) in problem.mounts.iter().enumerate() {
+            let t = point_motion(&geo.offset, &q);
+            for d in 0..3 {
+                self.delta[3 * i + d] = t[d] - self.u[3 * i + d];
+            }
+        }
+    }
+}
+
+/// The per-thread state: the route's factorisation and the solution buffers.
+struct Workspace {
+    route: Route,
+    state: State,
+    y: Vec<C64>,
+    g: Vec<C64>,
     /// The reduced receptance: responses (Q, u, y) to the 6 + 3Nm unit loads, column by column.
     receptance: Vec<C64>,
 }
@@ -217,15 +241,9 @@ impl Workspace {
         };
         Self {
             route,
-            blocks: MountBlocks::new(problem.n_mounts()),
-            q_p: [ZERO; 6],
-            u: vec![ZERO; m],
+            state: State::new(problem, variables),
             y: vec![ZERO; k],
-            forces: vec![ZERO; m],
-            delta: vec![ZERO; m],
             g: vec![ZERO; n],
-            load_pt: vec![[ZERO; 6]; variables],
-            load_mounts: vec![ZERO; variables * m],
             receptance: vec![ZERO; (6 + m + k) * (6 + m)],
         }
     }
@@ -233,7 +251,7 @@ impl Workspace {
 
 #[inline(always)]
 fn factor(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Workspace) -> Result<()> {
-    ws.blocks.evaluate(
+    ws.state.blocks.evaluate(
         problem,
         input.mount_properties_at(j, problem.n_mounts()),
         input.omega(j),
@@ -276,18 +294,11 @@ fn forward(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Workspa
         &mut ws.route,
         &load[..6],
         g,
-        &mut ws.q_p,
-        &mut ws.u,
+        &mut ws.state.q_p,
+        &mut ws.state.u,
         &mut ws.y,
     );
-    let q = Vector6::from_column_slice(&ws.q_p);
-    ws.blocks.mount_forces(&q, &ws.u, &mut ws.forces);
-    for (i, geo) in problem.mounts.iter().enumerate() {
-        let t = point_motion(&geo.offset, &q);
-        for d in 0..3 {
-            ws.delta[3 * i + d] = t[d] - ws.u[3 * i + d];
-        }
-    }
+    ws.state.mount_state(problem);
 }
 
 /// `T_i Q = u + θ × r` for the CG motion Q = (u, θ) and the offset r.
@@ -312,15 +323,15 @@ fn cross(a: &Vector3<f64>, b: &[C64; 3]) -> [C64; 3] {
 }
 
 /// The loads of every variable at frequency j from the forward solution: the load at the CG,
-/// `−Σ_i (T_iᵀ w_i + dT_iᵀ f_i)`, into `ws.load_pt[p]`, and the forces `w_i` at the mounts' nodes
-/// into `ws.load_mounts[p·3Nm..]`.
+/// `−Σ_i (T_iᵀ w_i + dT_iᵀ f_i)`, into `load_pt[p]`, and the forces `w_i` at the mounts' nodes
+/// into `load_mounts[p·3Nm..]`.
 #[inline(always)]
 fn variable_loads(
     problem: &Problem,
     input: &SweepInput<'_>,
     design: &DesignDerivatives<'_>,
     j: usize,
-    ws: &mut Workspace,
+    ws: &mut State,
 ) {
     let nm = problem.n_mounts();
     let m = 3 * nm;
@@ -442,12 +453,12 @@ fn derivatives_chunk_body(
         let j = start + i;
         factor(problem, input, j, &mut ws)?;
         forward(problem, input, j, &mut ws);
-        variable_loads(problem, input, design, j, &mut ws);
+        variable_loads(problem, input, design, j, &mut ws.state);
         reduced_receptance(problem, &mut ws);
         for p in 0..pv {
             dx.fill(ZERO);
-            let load = &ws.load_pt[p];
-            let w = &ws.load_mounts[p * m..(p + 1) * m];
+            let load = &ws.state.load_pt[p];
+            let w = &ws.state.load_mounts[p * m..(p + 1) * m];
             for col in 0..6 + m {
                 let a = if col < 6 { load[col] } else { w[col - 6] };
                 if a == ZERO {
@@ -467,7 +478,7 @@ fn derivatives_chunk_body(
             let dq = Vector6::from_column_slice(&dx[..6]);
             for (mi, geo) in problem.mounts.iter().enumerate() {
                 let t = point_motion(&geo.offset, &dq);
-                let kk = &ws.blocks.k[mi];
+                let kk = &ws.state.blocks.k[mi];
                 for r in 0..3 {
                     let mut v = w[3 * mi + r];
                     for c in 0..3 {
@@ -541,17 +552,30 @@ pub fn derivatives(
     Ok(out)
 }
 
-dispatch!(
-    /// The gradient contributions of frequencies `start..start + len`.
-    fn gradient_chunk(problem: &Problem, input: &SweepInput<'_>, design: &DesignDerivatives<'_>, weights: &ObjectiveWeights<'_>, start: usize, len: usize, cancel: &Cancel) -> Result<Vec<f64>> => gradient_chunk_body
-);
+/// The forward and adjoint solutions of a sweep at the mounts, per frequency: the CG motion
+/// (F × 6) and the interface displacements `Φ_a q` (F × 3Nm) of each, and the objective's
+/// weights on the mount forces (F × 3Nm, or empty).
+#[derive(Debug, Clone, Copy)]
+pub struct AdjointSolutions<'a> {
+    pub forward_powertrain: &'a [C64],
+    pub forward_interface: &'a [C64],
+    pub adjoint_powertrain: &'a [C64],
+    pub adjoint_interface: &'a [C64],
+    pub force_weights: &'a [C64],
+}
 
-#[inline(always)]
-fn gradient_chunk_body(
+/// The gradient contributions of frequencies `start..start + len`. Per frequency and mount, the
+/// variables' loads enter only through the adjoint weight `μ_i = λ_u,i + g_f,i − T_i λ_Q` of the
+/// mount: `Σ_i μ_iᵀ w_i − (dT_i λ_Q)ᵀ f_i` with `w_i = dk_i δ_i + k_i dT_i Q` becomes, per local
+/// axis d, `ℓ_d (μ_i·a_d)(a_d·δ_i)` for the local law's derivative ℓ_d, `spin · (f × μ − δ × k μ)`
+/// for a turn of the axes and `dr · (k μ × θ − f × θ_λ)` for a move: a few products per variable
+/// and mount, formed once per frequency whatever the number of variables.
+fn gradient_chunk(
     problem: &Problem,
     input: &SweepInput<'_>,
     design: &DesignDerivatives<'_>,
-    weights: &ObjectiveWeights<'_>,
+    solutions: &AdjointSolutions<'_>,
+    active: &[(usize, usize)],
     start: usize,
     len: usize,
     cancel: &Cancel,
@@ -559,93 +583,86 @@ fn gradient_chunk_body(
     if cancel.is_set() {
         return Err(Error::Cancelled);
     }
-    let (n, m, k, pv) = (
-        problem.n_modes(),
-        problem.n_interface(),
-        problem.n_outputs(),
-        design.variables,
-    );
-    let mut ws = Workspace::new(problem, pv);
+    let (nm, m, pv) = (problem.n_mounts(), problem.n_interface(), design.variables);
+    let mut state = State::new(problem, 0);
     let mut grad = vec![0.0; pv];
-    let mut adjoint_g = vec![ZERO; n];
-    let (mut lam_q, mut lam_u, mut no_y) = ([ZERO; 6], vec![ZERO; m], Vec::<C64>::new());
-    let mut kg = vec![ZERO; m];
-    for i in 0..len {
-        let j = start + i;
-        factor(problem, input, j, &mut ws)?;
-        forward(problem, input, j, &mut ws);
-        variable_loads(problem, input, design, j, &mut ws);
-        // The adjoint load: g on the CG motion, Φ_oᵀ g_y on the modes, and for the forces
-        // f = K (T Q − u): Tᵀ K g_f at the CG and −K g_f at the mounts' nodes.
-        let mut c_pt = [ZERO; 6];
-        if !weights.powertrain.is_empty() {
-            c_pt.copy_from_slice(&weights.powertrain[j * 6..j * 6 + 6]);
-        }
-        adjoint_g.fill(ZERO);
-        let mut modal = false;
-        if !weights.outputs.is_empty() {
-            for r in 0..k {
-                let gy = weights.outputs[j * k + r];
-                if gy != ZERO {
-                    modal = true;
-                    let row = &problem.phi_output_rows[r * n..(r + 1) * n];
-                    for (a, &v) in adjoint_g.iter_mut().zip(row) {
-                        *a += gy * v;
-                    }
-                }
+    // Per mount: the axis products (μ·a_d)(a_d·δ), the turn and the move densities.
+    let mut axis_products = vec![[ZERO; 3]; nm];
+    let mut turn = vec![[ZERO; 3]; nm];
+    let mut shift = vec![[ZERO; 3]; nm];
+    for j in start..start + len {
+        let omega = input.omega(j);
+        let props = input.mount_properties_at(j, nm);
+        state.blocks.evaluate(problem, props, omega);
+        state
+            .q_p
+            .copy_from_slice(&solutions.forward_powertrain[6 * j..6 * j + 6]);
+        state
+            .u
+            .copy_from_slice(&solutions.forward_interface[m * j..m * (j + 1)]);
+        state.mount_state(problem);
+        let lam = Vector6::from_column_slice(&solutions.adjoint_powertrain[6 * j..6 * j + 6]);
+        let lam_u = &solutions.adjoint_interface[m * j..m * (j + 1)];
+        let theta = [state.q_p[3], state.q_p[4], state.q_p[5]];
+        let theta_lam = [lam[3], lam[4], lam[5]];
+        for (i, geo) in problem.mounts.iter().enumerate() {
+            let t = point_motion(&geo.offset, &lam);
+            let mut mu = [ZERO; 3];
+            let mut delta = [ZERO; 3];
+            let mut f = [ZERO; 3];
+            for d in 0..3 {
+                let g = if solutions.force_weights.is_empty() {
+                    ZERO
+                } else {
+                    solutions.force_weights[m * j + 3 * i + d]
+                };
+                mu[d] = lam_u[3 * i + d] + g - t[d];
+                delta[d] = state.delta[3 * i + d];
+                f[d] = state.forces[3 * i + d];
             }
-        }
-        let gf: &[C64] = if weights.forces.is_empty() {
-            &[]
-        } else {
-            &weights.forces[j * m..(j + 1) * m]
-        };
-        if !gf.is_empty() {
-            ws.blocks.kcc_times(gf, &mut kg);
-            for (i_m, geo) in problem.mounts.iter().enumerate() {
-                let v = [kg[3 * i_m], kg[3 * i_m + 1], kg[3 * i_m + 2]];
-                let moment = cross(&geo.offset, &v);
-                for d in 0..3 {
-                    c_pt[d] += v[d];
-                    c_pt[3 + d] += moment[d];
-                }
+            for d in 0..3 {
+                let a = geo.axes.column(d);
+                let (ma, ad) = (
+                    mu[0] * a[0] + mu[1] * a[1] + mu[2] * a[2],
+                    delta[0] * a[0] + delta[1] * a[1] + delta[2] * a[2],
+                );
+                axis_products[i][d] = ma * ad;
             }
-            for a in 0..m {
-                if kg[a] != ZERO {
-                    modal = true;
-                    let row = &problem.phi_attach_rows[a * n..(a + 1) * n];
-                    for (g, &v) in adjoint_g.iter_mut().zip(row) {
-                        *g -= kg[a] * v;
-                    }
-                }
-            }
+            let k = &state.blocks.k[i];
+            turn[i] = crate::mount::MountGeometry::turn_density(k, &mu, &delta);
+            let km = k * Vector3::new(mu[0], mu[1], mu[2]);
+            let cross = |a: [C64; 3], b: [C64; 3]| {
+                [
+                    a[1] * b[2] - a[2] * b[1],
+                    a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0],
+                ]
+            };
+            let a = cross([km[0], km[1], km[2]], theta);
+            let b = cross(f, theta_lam);
+            shift[i] = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
         }
-        let g: &[C64] = if modal { &adjoint_g } else { &[] };
-        solve(
-            problem,
-            &mut ws.route,
-            &c_pt,
-            g,
-            &mut lam_q,
-            &mut lam_u,
-            &mut no_y,
-        );
-        if !(all_finite(&lam_q) && all_finite(&lam_u)) {
-            return Err(Error::NonFinite {
-                what: "the adjoint solution",
-                frequency_hz: input.frequencies_hz[j],
-            });
-        }
-        for p in 0..pv {
-            let load = &ws.load_pt[p];
-            let w = &ws.load_mounts[p * m..(p + 1) * m];
+        for &(p, i) in active {
+            let dp = &design.properties_at(j, p, nm)[i];
+            let pr = &props[i];
             let mut s = ZERO;
-            for r in 0..6 {
-                s += lam_q[r] * load[r];
+            for d in 0..3 {
+                let (re, im) = local_stiffness_derivative(
+                    pr.stiffness[d],
+                    pr.loss_factor,
+                    dp.stiffness[d],
+                    dp.damping[d],
+                    dp.loss_factor,
+                    omega,
+                );
+                if re != 0.0 || im != 0.0 {
+                    s += C64::new(re, im) * axis_products[i][d];
+                }
             }
-            for a in 0..m {
-                let weight = lam_u[a] + if gf.is_empty() { ZERO } else { gf[a] };
-                s += weight * w[a];
+            let spin = &design.spins[p * nm + i];
+            let dr = &design.offsets[p * nm + i];
+            for d in 0..3 {
+                s += turn[i][d] * spin[d] + shift[i][d] * dr[d];
             }
             grad[p] += s.re;
         }
@@ -653,33 +670,83 @@ fn gradient_chunk_body(
     Ok(grad)
 }
 
-/// The gradient `dJ/dp` (P) of a real objective whose differential is `Re Σ_f gᵀ dX` with the
-/// weights `weights`: one adjoint solve per frequency, whatever the number of variables.
+/// The gradient `dJ/dp` (P) of a real objective with `dJ = Re Σ_f gᵀ dX` over the CG motion,
+/// the outputs and the mount forces, from two solutions the sweeps computed at every frequency:
+/// the forward one and the adjoint one, `λ = A⁻¹ c` for the load c that g puts on those DOFs
+/// (A is complex symmetric, so `gᵀ dX = λᵀ (load of p)`): `Re Σ_f (λ_Qᵀ L_p + (λ_u + g_f)ᵀ w_p)`
+/// with the loads of [`variable_loads`] (and g_f the weights on the forces, which depend on p
+/// through k_i too). No factorisation here, whatever the number of variables.
 pub fn gradient(
     problem: &Problem,
     input: &SweepInput<'_>,
     design: &DesignDerivatives<'_>,
-    weights: &ObjectiveWeights<'_>,
+    solutions: &AdjointSolutions<'_>,
     cancel: &Cancel,
 ) -> Result<Vec<f64>> {
-    check(problem, input, design)?;
     let f = input.len();
+    let (nm, m) = (problem.n_mounts(), problem.n_interface());
+    if input.mount_properties.len() != f * nm && input.mount_properties.len() != nm {
+        return Err(invalid(
+            "mount properties: expected one set per frequency and mount, or one per mount",
+        ));
+    }
+    design.check(f, nm)?;
     let sizes = [
-        (weights.powertrain.len(), 6, "powertrain"),
-        (weights.outputs.len(), problem.n_outputs(), "outputs"),
-        (weights.forces.len(), problem.n_interface(), "mount forces"),
+        (solutions.forward_powertrain.len(), 6, "forward CG motion"),
+        (
+            solutions.forward_interface.len(),
+            m,
+            "forward interface displacements",
+        ),
+        (solutions.adjoint_powertrain.len(), 6, "adjoint CG motion"),
+        (
+            solutions.adjoint_interface.len(),
+            m,
+            "adjoint interface displacements",
+        ),
     ];
-    for (len, width, what) in sizes {
-        if len != 0 && len != f * width {
-            return Err(invalid(format!(
-                "objective weights on the {what}: expected ({f}, {width}) values"
-            )));
+    for (len, width, what) in
+        sizes
+            .into_iter()
+            .chain((!solutions.force_weights.is_empty()).then_some((
+                solutions.force_weights.len(),
+                m,
+                "force weights",
+            )))
+    {
+        if len != f * width {
+            return Err(invalid(format!("{what}: expected ({f}, {width}) values")));
         }
     }
-    let starts: Vec<usize> = (0..f).step_by(CHUNK).collect();
+    // The (variable, mount) pairs a variable moves: the others contribute nothing.
+    let rows = design.properties.len() / (design.variables * nm).max(1);
+    let active: Vec<(usize, usize)> = (0..design.variables)
+        .flat_map(|p| (0..nm).map(move |i| (p, i)))
+        .filter(|&(p, i)| {
+            let moves = |v: &Vector3<f64>| v.iter().any(|&x| x != 0.0);
+            moves(&design.offsets[p * nm + i])
+                || moves(&design.spins[p * nm + i])
+                || (0..rows).any(|r| {
+                    let d = &design.properties[(r * design.variables + p) * nm + i];
+                    d.loss_factor != 0.0 || d.stiffness.iter().chain(&d.damping).any(|&x| x != 0.0)
+                })
+        })
+        .collect();
+    let starts: Vec<usize> = (0..f).step_by(CHUNK * 4).collect();
     let parts: Vec<Vec<f64>> = starts
         .par_iter()
-        .map(|&s| gradient_chunk(problem, input, design, weights, s, CHUNK.min(f - s), cancel))
+        .map(|&s| {
+            gradient_chunk(
+                problem,
+                input,
+                design,
+                solutions,
+                &active,
+                s,
+                (CHUNK * 4).min(f - s),
+                cancel,
+            )
+        })
         .collect::<Result<_>>()?;
     // Summed in frequency order: the result does not depend on the thread count.
     let mut grad = vec![0.0; design.variables];

@@ -100,8 +100,10 @@ def test_the_adjoint_gradient_equals_the_contraction_of_the_direct_derivatives(f
     gy = rng.standard_normal(r.outputs.shape) + 1j * rng.standard_normal(r.outputs.shape)
     gf = rng.standard_normal(r.mount_forces.shape) * 1e-4 + 0j
     gp = rng.standard_normal(r.powertrain.shape) * 1e3 + 0j
-    g = space._gradient(x, FREQUENCIES, LOAD, CHASSIS_LOAD, OUTPUTS, weight_powertrain=gp, weight_outputs=gy,
-                        weight_forces=gf.reshape(FREQUENCIES.size, -1))
+    forward = space.model(x).frequency_response(FREQUENCIES, LOAD, CHASSIS_LOAD, OUTPUTS + space.attach_outputs(),
+                                                modal=False)
+    g = space._gradient(x, FREQUENCIES, forward, len(OUTPUTS), weight_powertrain=gp, weight_outputs=gy,
+                        weight_forces=gf)
     ref = np.real(np.einsum("fk,fkp->p", gy, s.outputs) + np.einsum("fij,fijp->p", gf, s.mount_forces)
                   + np.einsum("fi,fip->p", gp, s.powertrain))
     np.testing.assert_allclose(g, ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max())

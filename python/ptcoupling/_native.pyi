@@ -48,12 +48,12 @@ class CoupledCore:
         mount_damping: _F64, loss_factor: _F64, powertrain_load: _C128, chassis_load: _C128,
         d_stiffness: _F64, d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64,
     ) -> Tuple[_C128, _C128, _C128]: ...
-    # The gradient (P,) of a real objective with dJ = Re sum_f g^T dX (adjoint solve per frequency).
+    # The gradient (P,) of a real objective with dJ = Re sum_f g^T dX from the forward and adjoint
+    # solutions at the mounts (CG motion (F, 6), interface displacements (F, 3 Nm)).
     def gradient(
-        self, shapes: _F64, output_rows: _I64, load_rows: _I64, frequencies: _F64, stiffness: _F64,
-        mount_damping: _F64, loss_factor: _F64, powertrain_load: _C128, chassis_load: _C128,
-        d_stiffness: _F64, d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64,
-        weight_powertrain: _C128, weight_outputs: _C128, weight_forces: _C128,
+        self, frequencies: _F64, stiffness: _F64, mount_damping: _F64, loss_factor: _F64, d_stiffness: _F64,
+        d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64, forward_powertrain: _C128,
+        forward_interface: _C128, adjoint_powertrain: _C128, adjoint_interface: _C128, force_weights: _C128,
     ) -> _F64: ...
 
 NEUMANN_TOLERANCE: float

@@ -490,23 +490,59 @@ class DesignSpace:
         return Sensitivity(arr, self.names, response, dpt.reshape(f.size, 6, pv), dy.reshape(f.size, len(labels), pv),
                            dforces.reshape(f.size, nm, 3, pv))
 
-    def _gradient(self, x: np.ndarray, frequencies: np.ndarray, powertrain_load: Any, chassis_load: Any,
-                  outputs: Any, weight_powertrain: Optional[np.ndarray] = None,
-                  weight_outputs: Optional[np.ndarray] = None,
+    def attach_outputs(self) -> List[Tuple[int, int]]:
+        """The DOFs (node, 1-3) of every mount's chassis node, mount by mount: appended to a
+        forward sweep's outputs, they give the interface displacements a gradient needs."""
+        return [(m.node, c) for m in self._base.mounts for c in (1, 2, 3)]     # type: ignore[misc]
+
+    def _gradient(self, x: np.ndarray, frequencies: np.ndarray, forward: Response, outputs: int,
+                  weight_powertrain: Optional[np.ndarray] = None, weight_outputs: Optional[np.ndarray] = None,
                   weight_forces: Optional[np.ndarray] = None) -> np.ndarray:
-        """dJ/dx (P,) for a real J with ``dJ = Re Σ_f gᵀ dX``, g on the CG motion (F, 6), the
-        outputs (F, k) and the mount forces (F, Nm, 3): one adjoint solve per frequency."""
+        """dJ/dx (P,) for a real J with ``dJ = Re Σ_f gᵀ dX``, g on the CG motion (F, 6), the first
+        ``outputs`` outputs of ``forward`` (F, k) and the mount forces (F, Nm, 3).
+
+        ``forward`` is the design's exact response with :meth:`attach_outputs` after its first
+        ``outputs`` outputs. The adjoint solution is one more sweep, with the load that g puts on
+        the CG, the outputs and (through ``f = K (T Q − u)``) the mounts; the core contracts the
+        two solutions with each variable's load."""
         model = self.model(x)
         f = frequencies
-        args, labels = self._core_arguments(model, f, x, powertrain_load, chassis_load, outputs)
         nm = len(model.mounts)
+        labels = forward.output_labels[:outputs]
+        attach = self.attach_outputs()
+        if forward.output_labels[outputs:outputs + 3 * nm] != attach:
+            raise InputError("forward: expected the attachment DOFs after the objective's outputs")
+        c_pt = np.zeros((f.size, 6), dtype=complex)
+        if weight_powertrain is not None:
+            c_pt += weight_powertrain
+        loads: dict = {}
 
-        def weight(w: Optional[np.ndarray], width: int) -> np.ndarray:
-            if w is None:
-                return np.zeros((0, width), dtype=complex)
-            return np.ascontiguousarray(np.asarray(w, dtype=complex).reshape(f.size, width))
-        weights = (weight(weight_powertrain, 6), weight(weight_outputs, len(labels)), weight(weight_forces, 3 * nm))
-        return self._call(model, f, args + weights, model._core.gradient)
+        def add(key: Tuple[int, int], amplitude: np.ndarray) -> None:
+            loads[key] = loads.get(key, 0) + amplitude
+        if weight_outputs is not None:
+            for r, key in enumerate(labels):
+                add(key, weight_outputs[:, r])
+        g_f = None
+        if weight_forces is not None:
+            g_f = np.ascontiguousarray(np.asarray(weight_forces, dtype=complex).reshape(f.size, nm, 3))
+            for i, m in enumerate(model.mounts):
+                kg = np.einsum("fab,fb->fa", m.complex_stiffness(f), g_f[:, i])       # k_i symmetric
+                c_pt[:, :3] += kg
+                c_pt[:, 3:] += np.cross(model._offsets[i], kg)
+                for d in range(3):
+                    add((m.node, d + 1), -kg[:, d])
+        adjoint = model.frequency_response(f, powertrain_load=c_pt, chassis_load=loads or None, outputs=attach,
+                                           modal=False)
+        stiffness, damping, loss = model._mount_arrays(f)
+        arrays = self._arrays(x, f)
+        pv = len(self._variables)
+        args = (f, stiffness, damping, loss, arrays.stiffness.reshape(-1, nm, 3), arrays.damping.reshape(-1, nm, 3),
+                arrays.loss_factor.reshape(-1, nm), arrays.offsets.reshape(pv, nm, 3), arrays.spins.reshape(pv, nm, 3),
+                np.ascontiguousarray(forward.powertrain),
+                np.ascontiguousarray(forward.outputs[:, outputs:outputs + 3 * nm]),
+                np.ascontiguousarray(adjoint.powertrain), np.ascontiguousarray(adjoint.outputs),
+                np.zeros((0, 3 * nm), dtype=complex) if g_f is None else g_f.reshape(f.size, 3 * nm))
+        return model._core.gradient(*args)
 
     @staticmethod
     def _call(model: CoupledModel, f: np.ndarray, args: Tuple[Any, ...], kernel: Any) -> Any:

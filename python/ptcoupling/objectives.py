@@ -254,13 +254,16 @@ class _SweepObjective(Objective):
 
     def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
         arr = space.check(x)
-        value, w_pt, w_out, w_forces = self._value(self.response(space, arr))
+        powertrain_load, chassis_load = self._loads(space)
+        # With a gradient, the forward sweep also gives the interface displacements it needs.
+        outputs = self.outputs + (space.attach_outputs() if gradient else [])
+        response = space.model(arr).frequency_response(self.frequencies, powertrain_load=powertrain_load,
+                                                       chassis_load=chassis_load, outputs=outputs, modal=False)
+        value, w_pt, w_out, w_forces = self._value(response)
         grad = None
         if gradient:
-            powertrain_load, chassis_load = self._loads(space)
-            grad = space._gradient(arr, self.frequencies, powertrain_load, chassis_load, self.outputs,
-                                   weight_powertrain=w_pt, weight_outputs=w_out,
-                                   weight_forces=None if w_forces is None else w_forces.reshape(self.frequencies.size, -1))
+            grad = space._gradient(arr, self.frequencies, response, len(self.outputs), weight_powertrain=w_pt,
+                                   weight_outputs=w_out, weight_forces=w_forces)
         return _finite(value, grad, self.label)
 
 

@@ -413,73 +413,78 @@ impl CoupledCore {
         ))
     }
 
-    /// The gradient (P,) of a real objective with `dJ = Re Σ_f gᵀ dX`, g given on the CG motion
-    /// (F, 6), the outputs (F, k) and the mount forces (F, 3 Nm) (each may have 0 rows: no
-    /// weight), by one adjoint solve per frequency. Other arguments as [`Self::sensitivity`].
-    #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, stiffness, mount_damping, loss_factor,
-                        powertrain_load, chassis_load, d_stiffness, d_damping, d_loss_factor, d_offsets, spins,
-                        weight_powertrain, weight_outputs, weight_forces))]
+    /// The gradient (P,) of a real objective with `dJ = Re Σ_f gᵀ dX` from the forward and
+    /// adjoint solutions at the mounts, (F, 6) CG motions and (F, 3 Nm) interface displacements
+    /// each, and the weights on the mount forces ((F, 3 Nm), or 0 rows); the design derivatives as
+    /// [`Self::sensitivity`].
+    #[pyo3(signature = (frequencies, stiffness, mount_damping, loss_factor, d_stiffness, d_damping, d_loss_factor,
+                        d_offsets, spins, forward_powertrain, forward_interface, adjoint_powertrain,
+                        adjoint_interface, force_weights))]
     #[allow(clippy::too_many_arguments)]
     fn gradient<'py>(
         &self,
         py: Python<'py>,
-        shapes: PyReadonlyArray2<'py, f64>,
-        output_rows: PyReadonlyArray1<'py, i64>,
-        load_rows: PyReadonlyArray1<'py, i64>,
         frequencies: PyReadonlyArray1<'py, f64>,
         stiffness: PyReadonlyArray3<'py, f64>,
         mount_damping: PyReadonlyArray3<'py, f64>,
         loss_factor: PyReadonlyArray2<'py, f64>,
-        powertrain_load: PyReadonlyArray2<'py, Complex64>,
-        chassis_load: PyReadonlyArray2<'py, Complex64>,
         d_stiffness: PyReadonlyArray3<'py, f64>,
         d_damping: PyReadonlyArray3<'py, f64>,
         d_loss_factor: PyReadonlyArray2<'py, f64>,
         d_offsets: PyReadonlyArray3<'py, f64>,
         spins: PyReadonlyArray3<'py, f64>,
-        weight_powertrain: PyReadonlyArray2<'py, Complex64>,
-        weight_outputs: PyReadonlyArray2<'py, Complex64>,
-        weight_forces: PyReadonlyArray2<'py, Complex64>,
+        forward_powertrain: PyReadonlyArray2<'py, Complex64>,
+        forward_interface: PyReadonlyArray2<'py, Complex64>,
+        adjoint_powertrain: PyReadonlyArray2<'py, Complex64>,
+        adjoint_interface: PyReadonlyArray2<'py, Complex64>,
+        force_weights: PyReadonlyArray2<'py, Complex64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let setup = self.design_setup(
-            &shapes,
-            &output_rows,
-            &load_rows,
-            &frequencies,
-            &stiffness,
-            &mount_damping,
-            &loss_factor,
-            &powertrain_load,
-            &chassis_load,
+        let freqs = slice(&frequencies, "frequencies")?;
+        let f = freqs.len();
+        let (nm, m) = (self.problem.n_mounts(), self.problem.n_interface());
+        let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, nm)?;
+        let (d_props, d_off, d_spins, variables) = design_arrays(
             &d_stiffness,
             &d_damping,
             &d_loss_factor,
             &d_offsets,
             &spins,
+            f,
+            nm,
         )?;
-        let (problem, input, design) = setup.views(slice(&frequencies, "frequencies")?);
-        let f = input.len();
-        let weight = |a: &PyReadonlyArray2<'py, Complex64>,
-                      width: usize,
-                      name: &str|
-         -> PyResult<Vec<Complex64>> {
-            if a.as_array().dim().0 == 0 {
-                Ok(Vec::new())
-            } else {
-                complex_rows(a, f, width, name)
-            }
+        let fp = complex_rows(&forward_powertrain, f, 6, "forward_powertrain")?;
+        let fu = complex_rows(&forward_interface, f, m, "forward_interface")?;
+        let ap = complex_rows(&adjoint_powertrain, f, 6, "adjoint_powertrain")?;
+        let au = complex_rows(&adjoint_interface, f, m, "adjoint_interface")?;
+        let gf = if force_weights.as_array().dim().0 == 0 {
+            Vec::new()
+        } else {
+            complex_rows(&force_weights, f, m, "force_weights")?
         };
-        let wp = weight(&weight_powertrain, 6, "weight_powertrain")?;
-        let wy = weight(&weight_outputs, problem.n_outputs(), "weight_outputs")?;
-        let wf = weight(&weight_forces, problem.n_interface(), "weight_forces")?;
-        let weights = crate::sensitivity::ObjectiveWeights {
-            powertrain: &wp,
-            outputs: &wy,
-            forces: &wf,
+        let input = SweepInput {
+            frequencies_hz: freqs,
+            mount_properties: &props,
+            powertrain_load: &[],
+            chassis_load: &[],
+            cases: 1,
+            modal: false,
         };
-        let work = f.saturating_mul(work_per_frequency(problem));
+        let design = crate::sensitivity::DesignDerivatives {
+            variables,
+            properties: &d_props,
+            offsets: &d_off,
+            spins: &d_spins,
+        };
+        let solutions = crate::sensitivity::AdjointSolutions {
+            forward_powertrain: &fp,
+            forward_interface: &fu,
+            adjoint_powertrain: &ap,
+            adjoint_interface: &au,
+            force_weights: &gf,
+        };
+        let work = f.saturating_mul(variables).saturating_mul(nm);
         let grad = run_interruptible(py, work, |cancel| {
-            crate::sensitivity::gradient(problem, &input, &design, &weights, cancel)
+            crate::sensitivity::gradient(&self.problem, &input, &design, &solutions, cancel)
         })?;
         Ok(PyArray1::from_vec(py, grad))
     }
@@ -632,37 +637,71 @@ impl CoupledCore {
             )));
         }
         let fc = complex_rows(chassis_load, f, problem.n_loads(), "chassis_load")?;
-        let geometry = |a: &PyReadonlyArray3<'_, f64>, name: &str| -> PyResult<Vec<Vector3<f64>>> {
-            let v = a.as_array();
-            if v.dim().1 != nm || v.dim().2 != 3 {
-                return Err(input_err(format!("{name}: expected (P, {nm}, 3)")));
-            }
-            Ok(v.outer_iter()
-                .flat_map(|p| {
-                    p.outer_iter()
-                        .map(|r| Vector3::new(r[0], r[1], r[2]))
-                        .collect::<Vec<_>>()
-                })
-                .collect())
-        };
-        let variables = d_offsets.as_array().dim().0;
-        let rows = d_stiffness.as_array().dim().0;
-        if rows != variables && rows != f * variables {
-            return Err(input_err(format!(
-                "d_stiffness: expected ({variables} or {f}·{variables}, {nm}, 3)"
-            )));
-        }
+        let (d_props, d_offsets, spins, variables) = design_arrays(
+            d_stiffness,
+            d_damping,
+            d_loss_factor,
+            d_offsets,
+            spins,
+            f,
+            nm,
+        )?;
         Ok(DesignSetup {
             props,
             powertrain_load: fp.iter().copied().collect(),
             chassis_load: fc,
-            d_props: mount_properties(d_stiffness, d_damping, d_loss_factor, rows, nm)?,
-            d_offsets: geometry(d_offsets, "d_offsets")?,
-            spins: geometry(spins, "spins")?,
+            d_props,
+            d_offsets,
+            spins,
             variables,
             problem,
         })
     }
+}
+
+/// The design derivatives as the kernels take them: property derivatives ((F·P or P), Nm),
+/// offset and axis-rate derivatives (P, Nm, 3), and P.
+#[allow(clippy::type_complexity)]
+fn design_arrays(
+    d_stiffness: &PyReadonlyArray3<'_, f64>,
+    d_damping: &PyReadonlyArray3<'_, f64>,
+    d_loss_factor: &PyReadonlyArray2<'_, f64>,
+    d_offsets: &PyReadonlyArray3<'_, f64>,
+    spins: &PyReadonlyArray3<'_, f64>,
+    f: usize,
+    nm: usize,
+) -> PyResult<(
+    Vec<MountProperties>,
+    Vec<Vector3<f64>>,
+    Vec<Vector3<f64>>,
+    usize,
+)> {
+    let geometry = |a: &PyReadonlyArray3<'_, f64>, name: &str| -> PyResult<Vec<Vector3<f64>>> {
+        let v = a.as_array();
+        if v.dim().1 != nm || v.dim().2 != 3 {
+            return Err(input_err(format!("{name}: expected (P, {nm}, 3)")));
+        }
+        Ok(v.outer_iter()
+            .flat_map(|p| {
+                p.outer_iter()
+                    .map(|r| Vector3::new(r[0], r[1], r[2]))
+                    .collect::<Vec<_>>()
+            })
+            .collect())
+    };
+    let variables = d_offsets.as_array().dim().0;
+    let rows = d_stiffness.as_array().dim().0;
+    if rows != variables && rows != f * variables {
+        return Err(input_err(format!(
+            "d_stiffness: expected ({variables} or {f}·{variables}, {nm}, 3)"
+        )));
+    }
+    Ok((
+        mount_properties(d_stiffness, d_damping, d_loss_factor, rows, nm)?,
+        geometry(d_offsets, "d_offsets")?,
+        geometry(spins, "spins")?,
+        variables,
+    ))
 }
 
 fn mount_properties(
