@@ -321,3 +321,23 @@ def test_an_optimum_keeps_a_mode_in_its_window_and_decoupled():
     assert 9.0 - 1e-3 <= roll(space, result.x) <= 12.0 + 1e-3
     assert ob.mode_energy("roll")(space, result.x) >= 60 - 1e-3
     assert result.objective_after <= result.objective_before
+
+
+@pytest.mark.parametrize("axis", [None, "w"])
+def test_static_deflection_objective_matches_the_mount_system_and_central_differences(axis):
+    model = _model()
+    space = ptc.DesignSpace(model)
+    space.add("stiffness", [0, 1], axis="w", bounds=(1e3, 1e7))
+    space.add("stiffness", 2, bounds=(1e3, 1e7))
+    space.add("position", 0, axis="y", bounds=(-0.1, 0.1))
+    space.add("rotation", 2, axis="x", bounds=(-1.0, 1.0))
+    space.add("rotation", 1, axis="z", bounds=(-1.0, 1.0))
+    x = space.x0.copy()
+    x[2], x[3], x[4] = 0.02, 0.15, -0.1
+    objective = ob.static_deflection(axis=axis, torque=300.0, crank_axis=[1, 0, 0])
+    value, grad = objective.evaluate(space, x)
+    static = ptc.mounting.static_deflection(model.powertrain, space.mounts(x), torque=300.0, crank_axis=[1, 0, 0])
+    local = np.abs(static.mount_deflections)
+    assert value == pytest.approx(local.max() if axis is None else local[:, 2].max(), rel=1e-12)
+    fd = np.array([_central(space, x, p, lambda xx: objective(space, xx)) for p in range(space.size)])
+    assert _relative(grad, fd) < 1e-6

@@ -23,6 +23,16 @@ moves the stiffness too, and the derivative of the fixed point is
 ``dλ_r (1 − φ_rᵀ K' φ_r / (8π² f_r)) = φ_rᵀ dK φ_r`` with ``K' = ∂K/∂f`` the slope of the
 tables (linear interpolation: constant between two table points, 0 outside the table), and the
 shape derivative of mode r uses ``dK + K' df_r`` in the basis of the stiffness read at f_r.
+
+The undamped coupled modes of :meth:`ptcoupling.CoupledModel.coupled_modes` solve
+``K x = ω² M x`` of order 6 + n with ``M = diag(M^p, I)`` (constant) and
+``K = Σ_i G_iᵀ k_i G_i + diag(0, Λ)``, ``G_i = [T_i | −Φ_i]`` (``Φ_i`` the mount's three
+attachment rows of the chassis basis, which the variables do not move). With ``dG_i = [dT_i | 0]``,
+``dK = Σ_i (G_iᵀ dk_i G_i + dG_iᵀ k_i G_i + G_iᵀ k_i dG_i)``, and for a mass-normalised mode
+``dλ_r = x_rᵀ dK x_r = Σ_i (u_iᵀ dk_i u_i + 2 (dG_i x_r)ᵀ k_i u_i)`` with ``u_i = G_i x_r`` the
+mount's deflection in the mode. Tables are followed along their slope as above, with
+``K' = Σ_i G_iᵀ k'_i G_i`` (Λ does not depend on frequency). Only the undamped frequencies are
+differentiated (see :func:`coupled_mode_derivatives`).
 """
 
 from __future__ import annotations
@@ -34,16 +44,21 @@ import numpy as np
 
 from ._validate import real_array
 from .errors import InputError
+from .model import CoupledModel
 from .mount import Mount
-from .mounting import (RigidBodyModes, _generalised_eigh, _kinematics, _mounts, _powertrain,
-                       _storage_stiffness, grounded_modes)
+from .mounting import (UNRESTRAINED_RATIO, CoupledModes, RigidBodyModes, _CoupledSystem, _generalised_eigh,
+                       _kinematics, _mounts, _powertrain, _storage_stiffness, _stiffness_tabulated,
+                       grounded_modes)
 from .powertrain import Powertrain
 from .table import Table
 
 __all__ = [
+    "FREE_MOTION_TOLERANCE",
     "REPEATED_FREQUENCY_GAP",
     "TABLE_POINT_GAP",
+    "CoupledModeDerivatives",
     "GroundedModeDerivatives",
+    "coupled_mode_derivatives",
     "grounded_mode_derivatives",
 ]
 
@@ -55,6 +70,12 @@ REPEATED_FREQUENCY_GAP: float = 1e-6
 #: point of a table-valued stiffness) sits where the interpolated stiffness has a kink: its
 #: derivative is undefined unless the table's slope is the same on both sides.
 TABLE_POINT_GAP: float = 1e-8
+
+#: A free motion of the coupled system (``ω²`` at most ``UNRESTRAINED_RATIO`` of the largest) stays
+#: free for a variable that moves no mount across it: ``|dp_i × θ|`` at most this fraction of
+#: ``|dp_i| (|θ| + |u| / 1 m)`` over the free motions' rotations θ and translations u (round-off
+#: of a rigid translation's rotation part).
+FREE_MOTION_TOLERANCE: float = 1e-8
 
 _TWO_PI = 2 * np.pi
 
@@ -139,10 +160,10 @@ def _stiffness_derivative(t: np.ndarray, k: np.ndarray, axes: np.ndarray, d_stif
     return _symmetric(dkg)
 
 
-def _table_slope(table: Table, at: float, name: str, mode: int) -> np.ndarray:
+def _table_slope(table: Table, at: float, name: str, mode: int, what: str = "grounded mode") -> np.ndarray:
     """``d stiffness / df`` (3,) N/m per Hz of a table read by linear interpolation at ``at``
     (held constant outside its points); an InputError when ``at`` is on a point where the slope
-    changes."""
+    changes (``what`` and ``mode`` name the mode that reads it)."""
     fk = table.frequencies_hz
     values = table.values if table.values.ndim == 2 else np.repeat(table.values[:, None], 3, axis=1)
     inner = np.diff(values, axis=0) / np.diff(fk)[:, None]
@@ -151,7 +172,7 @@ def _table_slope(table: Table, at: float, name: str, mode: int) -> np.ndarray:
     near = np.flatnonzero(np.abs(fk - at) <= TABLE_POINT_GAP * max(at, float(fk[-1])))
     for j in near:
         if not np.allclose(slopes[j], slopes[j + 1], rtol=1e-12, atol=0.0):
-            raise InputError(f"{name}: grounded mode {mode + 1} reads this table at {at:.10g} Hz, its point "
+            raise InputError(f"{name}: {what} {mode + 1} reads this table at {at:.10g} Hz, its point "
                              f"{fk[j]:g} Hz where the interpolated stiffness has a kink: the derivative of "
                              f"the mode's frequency is undefined there")
     return slopes[int(np.searchsorted(fk, at, side="right"))]
@@ -319,3 +340,247 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
     return GroundedModeDerivatives(frequencies=modes.frequencies, d_frequencies=d_frequencies,
                                    energy=modes.energy, d_energy=d_energy, shapes=shapes, d_shapes=d_shapes,
                                    dof_names=modes.dof_names, modes=modes)
+
+
+# -- the coupled modes ---------------------------------------------------------------------------
+@dataclass
+class CoupledModeDerivatives:
+    """The undamped coupled modes and the derivatives of their frequencies with respect to P
+    design variables.
+
+    Attributes
+    ----------
+    frequencies : ndarray, shape (m,)
+        Hz, ascending: ``model.coupled_modes(count, max_frequency).frequencies`` (undamped).
+    d_frequencies : ndarray, shape (m, P)
+        Hz per unit of each variable; row r is mode r. 0 for a free motion (0 Hz) that stays
+        free.
+    free : ndarray of bool, shape (m,)
+        The modes that are free motions of the coupled system (0 Hz up to round-off).
+    modes : CoupledModes
+        The modes the derivatives are of (their shapes, the stiffness frequencies).
+    """
+
+    frequencies: np.ndarray
+    d_frequencies: np.ndarray
+    free: np.ndarray
+    modes: CoupledModes = field(repr=False)
+
+    def __repr__(self) -> str:
+        return f"CoupledModeDerivatives({self.frequencies.size} modes, {self.d_frequencies.shape[1]} variables)"
+
+
+def _mount_stiffness_derivative(k: np.ndarray, axes: np.ndarray, d_stiffness: np.ndarray,
+                                spins: np.ndarray) -> np.ndarray:
+    """``dk_i = R_i diag(dk_local) R_iᵀ + W_i k_i − k_i W_i`` (P, Nm, 3, 3) for the storage
+    stiffness ``k_i`` (Nm, 3, 3) N/m and axes ``R_i`` (Nm, 3, 3) of the mounts and the design
+    derivatives ``d_stiffness`` (P, Nm, 3) N/m and ``spins`` (P, Nm, 3) rad per unit."""
+    w = _skew(spins)
+    dk = np.einsum("mac,pmc,mbc->pmab", axes, d_stiffness, axes)
+    dk += np.einsum("pmae,meb->pmab", w, k) - np.einsum("mae,pmeb->pmab", k, w)
+    return _symmetric(dk)
+
+
+def _coupled_kinematics(system: _CoupledSystem) -> np.ndarray:
+    """``G_i = [T_i | −Φ_i]`` (Nm, 3, 6 + n): each mount's deflection ``G_i x`` in a coupled
+    motion x (powertrain DOF at the CG, then the chassis modal coordinates)."""
+    nm = system.t.shape[0]
+    g = np.empty((nm, 3, system.size))
+    g[..., :6] = system.t
+    g[..., 6:] = -system.phi_a
+    return g
+
+
+def _check_coupled_separated(lam: np.ndarray, free: np.ndarray, j: int, mode: int, at: float,
+                             tabulated: bool) -> None:
+    """InputError when the eigenvalue ``lam[j]`` of the system with the stiffness read at ``at``
+    (coupled mode ``mode``) is (nearly) repeated in ``lam`` (free motions excepted)."""
+    for s in range(lam.size):
+        if s == j or free[s]:
+            continue
+        gap = abs(lam[j] - lam[s]) / max(abs(lam[j]), abs(lam[s]))
+        if gap > REPEATED_FREQUENCY_GAP:
+            continue
+        fj, fs = (np.sqrt(max(lam[i], 0.0)) / _TWO_PI for i in (j, s))
+        if tabulated:
+            which = (f"coupled mode {mode + 1} ({fj:.8g} Hz) and mode {s + 1} ({fs:.8g} Hz) of the system with "
+                     f"the stiffness read at {at:.6g} Hz")
+        else:
+            (a, fa), (b, fb) = sorted([(j, fj), (s, fs)])
+            which = f"coupled modes {a + 1} and {b + 1} ({fa:.8g} Hz and {fb:.8g} Hz)"
+        raise InputError(f"mounts: {which} have (nearly) repeated frequencies (relative gap in ω² {gap:.3g} <= "
+                         f"{REPEATED_FREQUENCY_GAP:g}): the frequencies of a repeated pair are not differentiable "
+                         f"functions of the design variables")
+
+
+def _check_stays_free(free_shapes: np.ndarray, d_offsets: np.ndarray, modes: Sequence[int]) -> None:
+    """InputError when a variable moves a mount across a free motion of the coupled system
+    (columns of ``free_shapes`` (6 + n, c)): the motion then gains stiffness of second order,
+    ``f ∝ |dp|``, and its frequency has no derivative."""
+    theta, u = free_shapes[3:6], free_shapes[:3]
+    scale = np.linalg.norm(theta) + np.linalg.norm(u)           # rad, and m over 1 m
+    # dG_i x = [0 | −S(dp_i)] x = −dp_i × θ for every free motion x.
+    moved = np.linalg.norm(np.cross(d_offsets[..., None, :], theta.T[None, None]), axis=(2, 3))    # (P, Nm)
+    bad = np.argwhere(moved > FREE_MOTION_TOLERANCE * np.linalg.norm(d_offsets, axis=2) * scale)
+    if bad.size:
+        p, i = (int(v) for v in bad[0])
+        names = ", ".join(str(r + 1) for r in modes)
+        raise InputError(f"d_offsets: variable {p} moves mount {i} across a free (0 Hz) rotation of the coupled "
+                         f"system (coupled modes {names}): the frequency it gives that motion grows as |dp|, "
+                         f"which has no derivative at the design")
+
+
+def _mount_frequency_slopes(mounts: Sequence[Mount], at: float, mode: int) -> np.ndarray:
+    """``∂k_i/∂f`` (Nm, 3, 3) N/m per Hz, global axes, of the mounts' stiffness tables at ``at``
+    (0 for a constant stiffness), read by coupled mode ``mode``."""
+    per_axis = np.zeros((len(mounts), 3))
+    for i, m in enumerate(mounts):
+        if isinstance(m.stiffness, Table):
+            per_axis[i] = _table_slope(m.stiffness, at, f"mounts[{i}].stiffness", mode, what="coupled mode")
+    axes = np.stack([m.axes for m in mounts])
+    return np.einsum("mac,mc,mbc->mab", axes, per_axis, axes)
+
+
+def coupled_mode_derivatives(model: CoupledModel, d_stiffness: Any, d_offsets: Any, spins: Any,
+                             count: Optional[int] = None,
+                             max_frequency: Optional[float] = None) -> CoupledModeDerivatives:
+    """Exact derivatives of the undamped coupled modes' frequencies with respect to mount design
+    variables.
+
+    The modes are those of ``model.coupled_modes(count, max_frequency)`` (undamped; same order
+    and frequencies). For the system ``K x = ω² M x`` of order 6 + n, ``M = diag(M^p, I)`` does
+    not depend on the mounts and ``K = Σ_i G_iᵀ k_i G_i + diag(0, Λ)``, ``G_i = [T_i | −Φ_i]``,
+    so for a mass-normalised mode ``dλ_r = x_rᵀ dK x_r`` (``λ = ω²``) with
+    ``dK = Σ_i (G_iᵀ dk_i G_i + dG_iᵀ k_i G_i + G_iᵀ k_i dG_i)``, ``dG_i = [0 | −S(dp_i) | 0]``
+    and ``dk_i = R_i diag(dk_local) R_iᵀ + W_i k_i − k_i W_i``; then ``df = dλ / (8π² f)``.
+
+    Damped poles (``damped=True`` of :meth:`~ptcoupling.CoupledModel.coupled_modes`) are not
+    differentiated: the mounts' damping and loss factors do not enter the undamped modes.
+
+    Parameters
+    ----------
+    model : CoupledModel
+        Its mounts (Nm of them) and chassis basis (n modes).
+    d_stiffness : array_like, shape (P, Nm, 3)
+        Derivative of each mount's local storage stiffness along its u, v, w axes (N/m per unit
+        of the variable); for a table-valued stiffness, the change at every frequency of the
+        table (a variable that scales a table changes it by different amounts at different
+        frequencies, which this argument cannot describe).
+    d_offsets : array_like, shape (P, Nm, 3)
+        Derivative of each mount's position on the powertrain, global axes (m per unit of the
+        variable); the CG and the chassis nodes do not move.
+    spins : array_like, shape (P, Nm, 3)
+        Angular rate of each mount's local axes, ``dR_i/dp = W(spin) R_i`` with
+        ``W(s) v = s × v``, global axes (rad per unit of the variable).
+    count : int, optional
+        The lowest ``count`` modes, as :meth:`~ptcoupling.CoupledModel.coupled_modes`.
+    max_frequency : float, optional
+        Hz: only the modes at or below it, as :meth:`~ptcoupling.CoupledModel.coupled_modes`.
+
+    Returns
+    -------
+    CoupledModeDerivatives
+        ``frequencies`` (m,) Hz and ``d_frequencies`` (m, P) Hz per unit of each variable.
+
+    Notes
+    -----
+    A table-valued stiffness is read at each mode's own frequency, the fixed point
+    ``f_r = f_r(K(f_r))`` of :meth:`~ptcoupling.CoupledModel.coupled_modes`; the derivative
+    follows the move of that frequency along the tables: ``dλ_r (1 − x_rᵀ K' x_r / (8π² f_r)) =
+    x_rᵀ dK x_r`` with ``K' = Σ_i G_iᵀ ∂k_i/∂f G_i`` the slope of the tables (linear
+    interpolation: constant between two table points, 0 outside the table).
+
+    A free motion of the coupled system (a mode whose ``ω²`` is at most ``UNRESTRAINED_RATIO``
+    of the largest: a translation of the powertrain with a free chassis, say) stays free when no
+    variable moves a mount across its rotation (:data:`FREE_MOTION_TOLERANCE`): its derivative
+    is then 0, exactly.
+
+    Raises
+    ------
+    InputError
+        Bad arguments (the message names the argument); a design derivative not of shape
+        (P, Nm, 3), or with another P than ``d_stiffness``; those of
+        :meth:`~ptcoupling.CoupledModel.coupled_modes`; a mode whose ``ω²`` and another mode's
+        (asked for or not) differ by at most :data:`REPEATED_FREQUENCY_GAP` of the larger (the
+        message names both); a mode that reads a table at one of its points where the slope
+        changes (the message names ``mounts[i].stiffness``), or whose fixed point has the slope
+        1 in frequency; a variable that moves a mount across a free rotation (the frequency of
+        that motion grows as ``|dp|``).
+
+    Examples
+    --------
+    >>> import numpy as np, ptcoupling as ptc
+    >>> from ptcoupling._mode_derivatives import coupled_mode_derivatives
+    >>> rng = np.random.default_rng(0)
+    >>> basis = ptc.ModalBasis(0.03 * rng.standard_normal((18, 2)), [12.0, 30.0], damping=0.02)
+    >>> pt = ptc.Powertrain(1000.0, [0, 0, 0], np.diag([40.0, 60.0, 70.0]))
+    >>> mounts = [ptc.Mount(p, 1e6, 1e3, node=i + 1) for i, p in enumerate(
+    ...     [[0.5, 0.3, 0.0], [-0.5, 0.3, 0.0], [0.0, -0.4, 0.0]])]
+    >>> model = ptc.CoupledModel(pt, mounts, basis)
+    >>> scale = np.zeros((1, 3, 3)); scale[0] = 1e6      # every rate scaled by (1 + p)
+    >>> none = np.zeros((1, 3, 3))
+    >>> d = coupled_mode_derivatives(model, scale, none, none, count=4)
+    >>> d.frequencies.shape, d.d_frequencies.shape
+    ((4,), (4, 1))
+    >>> bool((d.d_frequencies > 0).all())
+    True
+    """
+    if not isinstance(model, CoupledModel):
+        raise InputError(f"model: expected a ptcoupling.CoupledModel, got {type(model).__name__}")
+    mounts = model.mounts
+    nm = len(mounts)
+    ds = _design_array(d_stiffness, "d_stiffness", nm, None, "N/m")
+    variables = ds.shape[0]
+    doff = _design_array(d_offsets, "d_offsets", nm, variables, "m")
+    spin = _design_array(spins, "spins", nm, variables, "rad")
+    modes = model.coupled_modes(count=count, max_frequency=max_frequency)
+    tabulated = _stiffness_tabulated(mounts)
+
+    system = _CoupledSystem(model.powertrain, mounts, model.chassis, model._attach_rows)
+    mass = system.mass()
+    g = _coupled_kinematics(system)
+    axes = np.stack([m.axes for m in mounts])
+    x = np.vstack([modes.shapes.powertrain, modes.shapes.modal])          # (6 + n, m), xᵀ M x = 1
+    # The eigen-solution, Re k_i and dk_i at each stiffness frequency (one for constant mounts).
+    systems: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+    d_lam = np.zeros((x.shape[1], variables))
+    free_modes = np.zeros(x.shape[1], dtype=bool)
+    for r in range(x.shape[1]):
+        at = float(modes.stiffness_frequencies[r])
+        if at not in systems:
+            k = _storage_stiffness(mounts, at)
+            lam, vec = system.undamped_modes(at, mount_stiffness=k)
+            systems[at] = (lam, vec, k, _mount_stiffness_derivative(k, axes, ds, spin))
+        lam, vec, k, dk = systems[at]
+        free = lam <= UNRESTRAINED_RATIO * max(float(lam.max()), 0.0)
+        # The eigen-pair of this system that is mode r (the same solution as coupled_modes').
+        j = int(np.argmax(np.abs(vec.T @ mass @ x[:, r])))
+        if free[j]:
+            free_modes[r] = True        # checked below: 0 Hz at every design, d_lam stays 0
+            continue
+        _check_coupled_separated(lam, free, j, r, at, tabulated)
+        x_r = x[:, r]
+        u = g @ x_r                                                        # (Nm, 3) m
+        moved = -np.cross(doff, x_r[3:6])                                   # dG_i x_r, (P, Nm, 3)
+        d_lam[r] = (np.einsum("ma,pmab,mb->p", u, dk, u)
+                    + 2.0 * np.einsum("pma,mab,mb->p", moved, k, u))
+        if tabulated:
+            f_r = np.sqrt(lam[j]) / _TWO_PI
+            k_f = _mount_frequency_slopes(mounts, at, r)
+            slope = float(np.einsum("ma,mab,mb->", u, k_f, u)) / (8 * np.pi ** 2 * f_r)   # d f_r(K(f)) / df
+            if not abs(1.0 - slope) > 1e-12:
+                raise InputError(f"mounts: the stiffness tables give coupled mode {r + 1} a fixed point "
+                                 f"f = f_mode(K(f)) of slope 1 at {f_r:.6g} Hz: its derivative is undefined")
+            d_lam[r] /= 1.0 - slope
+    live = ~free_modes
+    d_frequencies = np.zeros_like(d_lam)
+    # d f = d λ / (2 ω 2π) = d λ / (8 π² f)
+    d_frequencies[live] = d_lam[live] / (8 * np.pi ** 2 * modes.frequencies[live, None])
+    if free_modes.any():
+        # The free motions of each system a free mode was read from (the message names them all).
+        for at in sorted({float(f) for f in modes.stiffness_frequencies[free_modes]}):
+            lam, vec = systems[at][:2]
+            _check_stays_free(vec[:, lam <= UNRESTRAINED_RATIO * max(float(lam.max()), 0.0)], doff,
+                              list(np.flatnonzero(free_modes)))
+    return CoupledModeDerivatives(frequencies=modes.frequencies, d_frequencies=d_frequencies, free=free_modes,
+                                  modes=modes)

@@ -155,6 +155,34 @@ class RunUpSettings:
 
 
 @dataclass
+class DesignVariable:
+    """``[[design.variables]]``: one variable of :meth:`ptcoupling.DesignSpace.add`; ``mounts``
+    are indices (0 = the first mount) or mount names, resolved when the study runs."""
+
+    kind: str
+    mounts: List[Union[int, str]]
+    axis: Optional[str]
+    bounds: Tuple[float, float]
+    scale: str = "linear"
+    start: Optional[float] = None
+    name: Optional[str] = None
+
+
+@dataclass
+class DesignSettings:
+    """``[design]``, ``[objective]`` and ``[[constraints]]``: a mount optimisation
+    (:func:`ptcoupling.optimize`). The objective and each constraint are tables of the fields
+    their kind takes (checked when read; the outputs and mounts they name when the study runs)."""
+
+    variables: List[DesignVariable]
+    objective: Dict[str, Any]
+    constraints: List[Dict[str, Any]]
+    method: str = "SLSQP"
+    max_iterations: int = 100
+    seed: Optional[int] = None
+
+
+@dataclass
 class Case:
     """A checked case file. Fields left out of an example case are taken from the example
     when the study runs (``None`` here)."""
@@ -180,7 +208,10 @@ class Case:
     mounting: Optional[MountingSettings] = None
     engine: Optional[Any] = None               # a ptcoupling.Engine, from [engine]
     run_up: Optional[RunUpSettings] = None
+    design: Optional[DesignSettings] = None
     settings: Dict[str, Any] = field(default_factory=dict)
+    #: The TOML data as read (the optimised case file is written from it).
+    raw: Dict[str, Any] = field(default_factory=dict)
 
     @property
     def example(self) -> Optional[str]:
@@ -629,11 +660,22 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
             raise CaseError(f"run_up.orders: a {strokes}-stroke engine has orders in steps of {step:g}; got {bad[0]:g}")
     elif case.engine is not None:
         raise CaseError("engine: given without a [run_up] section, which says the speeds and orders to run")
+    design = root.table("design")
+    objective = root.table("objective")
+    constraints = root.tables("constraints")
+    if design is not None:
+        if objective is None:
+            raise CaseError("objective: missing: [design] needs an [objective] section, the quantity to minimise")
+        case.design = _design(design, objective, constraints or [], case)
+    elif objective is not None or constraints is not None:
+        raise CaseError(f"{'objective' if objective is not None else 'constraints'}: given without a [design] "
+                        f"section, which says the variables")
     if case.direct_check and example is None:
         raise CaseError("analysis.direct_check: the full FE solution needs the FE model, which only the built-in "
                         "examples carry; set it to 0 for a file source")
     root.finish()
     case.settings = _flat_settings(data)
+    case.raw = data
     return case
 
 
@@ -765,6 +807,120 @@ def _run_up(t: _Fields) -> RunUpSettings:
     method = t.string("method", default="exact", choices=METHODS)
     t.finish()
     return RunUpSettings(rpm=np.linspace(start, stop, count), orders=orders, method=method)
+
+
+DESIGN_KINDS = ("stiffness", "damping", "loss_factor", "position", "rotation")
+DESIGN_METHODS = ("SLSQP", "trust-constr", "differential_evolution")
+#: The objective kinds of a case file and the constraint kinds (each takes its own fields).
+OBJECTIVE_KINDS = ("band_level", "mount_force", "run_up_level")
+CONSTRAINT_KINDS = OBJECTIVE_KINDS + ("mode_frequency", "mode_window", "mode_energy", "decoupling", "static_deflection")
+MODE_FRAMES = ("global", "principal", "tra")
+
+
+def _mount_refs(t: _Fields, key: str) -> List[Union[int, str]]:
+    raw = t.raw(key, required=True)
+    items = raw if isinstance(raw, list) else [raw]
+    if not items:
+        raise CaseError(f"{t.name(key)}: expected a mount index or name, or a list of them")
+    out: List[Union[int, str]] = []
+    for i, item in enumerate(items):
+        if isinstance(item, bool) or not isinstance(item, (int, str)) or (isinstance(item, int) and item < 0):
+            raise CaseError(f"{t.name(key)}[{i}]: expected a mount index (0 = the first mount) or a mount name, "
+                            f"got {_type_name(item)}")
+        out.append(item)
+    return out
+
+
+def _objective_fields(t: _Fields, kinds: Sequence[str], case: "Case") -> Dict[str, Any]:
+    """The fields of an objective or a constraint, by kind (the outputs and mounts they name are
+    resolved when the study runs)."""
+    kind = t.string("kind", required=True, choices=kinds)
+    out: Dict[str, Any] = {"kind": kind, "path": t.path}
+    if kind in ("band_level", "mount_force"):
+        band = t.vector("band", 2, "Hz", required=True, minimum=0.0)
+        if not band[0] < band[1]:
+            raise CaseError(f"{t.name('band')}: expected [low, high] with low < high in Hz, got {band.tolist()}")
+        out["band"] = (float(band[0]), float(band[1]))
+    if kind in ("band_level", "run_up_level"):
+        out["output"] = t.integer("output", default=0, minimum=0)
+        out["quantity"] = t.string("quantity", default=case.quantity, choices=QUANTITIES)
+    if kind in ("mount_force", "static_deflection"):
+        out["mounts"] = _mount_refs(t, "mounts") if t.has("mounts") else None
+    if kind == "static_deflection":
+        out["axis"] = t.string("axis", choices=("u", "v", "w"))
+    if kind in OBJECTIVE_KINDS:
+        out["norm"] = t.string("norm", default="max" if kind == "run_up_level" else "rms", choices=("rms", "max"))
+    if kind == "run_up_level" and case.run_up is None:
+        raise CaseError(f"{t.name('kind')}: 'run_up_level' needs the case's [run_up] section (speeds and orders)")
+    if kind.startswith("mode") or kind == "decoupling":
+        frame = t.string("frame", default=case.mounting.frame if case.mounting and isinstance(case.mounting.frame, str)
+                         and case.mounting.frame in MODE_FRAMES else "global", choices=MODE_FRAMES)
+        out["frame"] = frame
+        if frame == "tra" and (case.mounting is None or case.mounting.crank_axis is None):
+            raise CaseError(f"{t.name('frame')}: 'tra' needs mounting.crank_axis")
+    if kind in ("mode_frequency", "mode_window", "mode_energy"):
+        mode = t.raw("mode", required=True)
+        if isinstance(mode, bool) or not isinstance(mode, (int, str)) or (isinstance(mode, int) and not 0 <= mode < 6):
+            raise CaseError(f"{t.name('mode')}: expected a mode index 0..5 (ascending frequency) or a DOF name such "
+                            f"as 'roll', got {mode!r}")
+        out["mode"] = mode
+    if kind == "mode_window":
+        low = t.number("low", "Hz", required=True, minimum=0.0)
+        high = t.number("high", "Hz", required=True, positive=True)
+        if not low < high:
+            raise CaseError(f"{t.name('high')}: expected high > low ({low:g} Hz), got {high:g}")
+        out["low"], out["high"] = low, high
+    if kind == "mode_energy":
+        out["dof"] = t.string("dof")
+    if kind == "decoupling":
+        pct = t.number("min_percent", "%", required=True, minimum=0.0)
+        if pct > 100:
+            raise CaseError(f"{t.name('min_percent')}: expected at most 100 %, got {pct:g}")
+        out["min_percent"] = pct
+        modes = t.raw("modes")
+        if modes is not None and (not isinstance(modes, list) or not modes
+                                  or not all(isinstance(m, (int, str)) and not isinstance(m, bool) for m in modes)):
+            raise CaseError(f"{t.name('modes')}: expected a list of mode indices or DOF names, got {_type_name(modes)}")
+        out["modes"] = modes
+    return out
+
+
+def _design(t: _Fields, objective: _Fields, constraints: List[_Fields], case: "Case") -> DesignSettings:
+    method = t.string("method", default="SLSQP", choices=DESIGN_METHODS)
+    iterations = t.integer("max_iterations", default=100, minimum=1)
+    seed = t.integer("seed", minimum=0)
+    variables = []
+    for v in t.tables("variables", required=True) or []:
+        kind = v.string("kind", required=True, choices=DESIGN_KINDS)
+        mounts = _mount_refs(v, "mounts")
+        axis = v.string("axis", choices=("u", "v", "w") if kind in ("stiffness", "damping") else ("x", "y", "z"))
+        unit = {"stiffness": "N/m", "damping": "N s/m", "loss_factor": "", "position": "m", "rotation": "rad"}[kind]
+        bounds = v.vector("bounds", 2, unit, required=True)
+        if not bounds[0] < bounds[1]:
+            raise CaseError(f"{v.name('bounds')}: expected [lower, upper] with lower < upper, got {bounds.tolist()}")
+        scale = v.string("scale", default="linear", choices=("linear", "log"))
+        start = v.number("start", unit)
+        name = v.string("name")
+        v.finish()
+        variables.append(DesignVariable(kind, mounts, axis, (float(bounds[0]), float(bounds[1])), scale, start, name))
+    t.finish()
+    obj = _objective_fields(objective, OBJECTIVE_KINDS, case)
+    objective.finish()
+    cons = []
+    for c in constraints:
+        fields = _objective_fields(c, CONSTRAINT_KINDS, case)
+        if fields["kind"] in ("mode_window", "decoupling"):
+            pass            # satisfied inside the window / above the percentage: no bound to give
+        else:
+            lower, upper = c.number("lower", ""), c.number("upper", "")
+            if lower is None and upper is None:
+                raise CaseError(f"{c.name('upper')}: a {fields['kind']} constraint needs a lower or an upper bound")
+            if lower is not None and upper is not None and not lower <= upper:
+                raise CaseError(f"{c.name('upper')}: expected upper >= lower ({lower:g}), got {upper:g}")
+            fields["lower"], fields["upper"] = lower, upper
+        c.finish()
+        cons.append(fields)
+    return DesignSettings(variables, obj, cons, method, iterations, seed)
 
 
 def _flat_settings(data: Dict[str, Any], prefix: str = "") -> Dict[str, Any]:

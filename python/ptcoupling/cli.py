@@ -49,6 +49,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
     run.add_argument("--no-plots", action="store_true", help="skip the figures and report.html")
 
+    opt = sub.add_parser("optimize", help="run a case file's mount optimisation ([design], [objective], "
+                         "[[constraints]]) with its study", description="Run a case file with a [design] section: "
+                         "the study, the mount optimisation, the optimised case file (optimized_case.toml, runnable "
+                         "with `ptcoupling run`) and the report's Mount optimisation section.")
+    opt.add_argument("case", type=Path, help="the case file (.toml)")
+    opt.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
+    opt.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
+    opt.add_argument("--no-plots", action="store_true", help="skip the figures and report.html")
+
     demo = sub.add_parser("demo", help="run a built-in example end to end (default: the city bus)")
     demo.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
     demo.add_argument("--example", choices=DEMOS, default="city_bus", help="which example (default: city_bus)")
@@ -109,6 +118,14 @@ def _summary(result) -> List[str]:
         lines.append(f"  run-up: {run.rpm.size} speeds {run.rpm[0]:g}-{run.rpm[-1]:g} rpm, {run.orders.size} orders; "
                      f"highest orders at {result.output_names[0]} (max RMS {quantity}, SI): {best}; "
                      f"{result.campbell.critical.shape[0]} critical speeds in the range")
+    design = getattr(result, "design", None)
+    if design is not None:
+        d = design.result
+        lines.append(f"  mount optimisation ({d.method}, {'success' if d.success else 'failed'}): {d.objective.label} "
+                     f"{d.objective_before:.4g} -> {d.objective_after:.4g} in {d.evaluations} evaluations; "
+                     f"the optimised case: {result.files.get('optimized_case')}")
+        for c, before, after in zip(d.constraints, d.constraints_before, d.constraints_after):
+            lines.append(f"    {c.label}: {before:.4g} -> {after:.4g}")
     for note in result.notes:
         lines.append(f"  note: {note}")
     lines.append("  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items()))
@@ -166,6 +183,12 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 def _command(args: argparse.Namespace, read_case: Any) -> int:
     if args.command == "run":
         return _run(read_case(args.case), args.output, args.quiet, plots=not args.no_plots)
+    if args.command == "optimize":
+        case = read_case(args.case)
+        if case.design is None:
+            raise InputError(f"{args.case}: no [design] section: `ptcoupling optimize` needs the variables "
+                             f"([design] with [[design.variables]]) and an [objective]")
+        return _run(case, args.output, args.quiet, plots=not args.no_plots)
     if args.command == "demo":
         text = _demo_case_text(args.example)
         if args.print_case:

@@ -153,6 +153,8 @@ class DesignSpace:
         self._base = model
         self._variables: List[Variable] = []
         self._cache: Optional[Tuple[bytes, CoupledModel]] = None
+        #: The grounded-mode derivatives of the last design the mode objectives asked for.
+        self._mode_cache: Optional[Tuple[Any, Any]] = None
 
     # -- building the space ------------------------------------------------------------------
     def add(self, kind: str, mounts: Any, axis: Optional[str] = None, bounds: Any = None,
@@ -225,7 +227,7 @@ class DesignSpace:
             raise InputError(f"name: a variable named {label!r} exists already")
         self._check_overlap(kind, indices, axis)
         self._variables.append(Variable(kind, indices, axis, lower, upper, scale, label, nominal, reference, unit))
-        self._cache = None
+        self._cache = self._mode_cache = None
         return len(self._variables) - 1
 
     def _mount_indices(self, mounts: Any) -> Tuple[int, ...]:

@@ -271,7 +271,7 @@ class BandLevel(_SweepObjective):
     """The level of one output over a band (see :func:`band_level`)."""
 
     def __init__(self, output: Any, band: Any, quantity: str, norm: str, frequencies: Any,
-                 powertrain_load: Any, chassis_load: Any) -> None:
+                 powertrain_load: Any, chassis_load: Any, name: Optional[str] = None) -> None:
         self.output = dof_label(output, "output")
         self.quantity = _choice(quantity, QUANTITIES, "quantity")
         self.norm = _choice(norm, NORMS, "norm")
@@ -285,8 +285,8 @@ class BandLevel(_SweepObjective):
         self.outputs = [self.output]
         unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[self.quantity]
         self.axis_label = f"{self.quantity} ({unit})"
-        self.label = (f"{self.norm} {self.quantity} at {self.output[0]}:{self.output[1]}, "
-                      f"{self.band[0]:g}-{self.band[1]:g} Hz ({unit})")
+        where = name or f"{self.output[0]}:{self.output[1]}"
+        self.label = f"{self.norm} {self.quantity} at {where}, {self.band[0]:g}-{self.band[1]:g} Hz ({unit})"
 
     def _loads(self, space: Any) -> Tuple[Any, Any]:
         return self.powertrain_load, self.chassis_load
@@ -303,7 +303,8 @@ class BandLevel(_SweepObjective):
 
 
 def band_level(output: Any, band: Any, quantity: str = "acceleration", norm: str = "rms", *,
-               frequencies: Any = None, powertrain_load: Any = None, chassis_load: Any = None) -> BandLevel:
+               frequencies: Any = None, powertrain_load: Any = None, chassis_load: Any = None,
+               name: Optional[str] = None) -> BandLevel:
     """The level of a chassis output over a frequency band.
 
     ``"rms"``: ``sqrt(mean_f |a(f)|²)`` over the band's frequencies (a the complex amplitude of
@@ -323,8 +324,10 @@ def band_level(output: Any, band: Any, quantity: str = "acceleration", norm: str
     powertrain_load, chassis_load
         As :meth:`CoupledModel.frequency_response`; a per-frequency load is given on
         ``frequencies``.
+    name : str, optional
+        The output's name in the label (default ``node:component``).
     """
-    return BandLevel(output, band, quantity, norm, frequencies, powertrain_load, chassis_load)
+    return BandLevel(output, band, quantity, norm, frequencies, powertrain_load, chassis_load, name)
 
 
 class MountForce(_SweepObjective):
@@ -390,7 +393,8 @@ def mount_force(band: Any, mounts: Any = None, norm: str = "rms", *, frequencies
 class RunUpLevel(_SweepObjective):
     """The overall level of an output over a run-up (see :func:`run_up_level`)."""
 
-    def __init__(self, engine: Any, rpm: Any, orders: Any, output: Any, quantity: str, norm: str) -> None:
+    def __init__(self, engine: Any, rpm: Any, orders: Any, output: Any, quantity: str, norm: str,
+                 name: Optional[str] = None) -> None:
         from .engine import Engine, OrderLoads, _orders, _rpm
         self.output = dof_label(output, "output")
         self.quantity = _choice(quantity, QUANTITIES, "quantity")
@@ -413,7 +417,8 @@ class RunUpLevel(_SweepObjective):
         self._cg: Optional[bytes] = None
         unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[self.quantity]
         self.axis_label = f"overall {self.quantity} ({unit} RMS)"
-        self.label = (f"{self.norm} over speed of the overall {self.quantity} at {self.output[0]}:{self.output[1]}, "
+        where = name or f"{self.output[0]}:{self.output[1]}"
+        self.label = (f"{self.norm} over speed of the overall {self.quantity} at {where}, "
                       f"{self.rpm.min():g}-{self.rpm.max():g} rpm")
 
     def _loads(self, space: Any) -> Tuple[Any, Any]:
@@ -439,7 +444,7 @@ class RunUpLevel(_SweepObjective):
 
 
 def run_up_level(engine: Any, rpm: Any, orders: Any, output: Any, quantity: str = "acceleration",
-                 norm: str = "max") -> RunUpLevel:
+                 norm: str = "max", name: Optional[str] = None) -> RunUpLevel:
     """The overall level of an output over an engine run-up.
 
     Per speed the overall level ``sqrt(Σ_n |X_n|² / 2)`` over the orders (as
@@ -455,8 +460,82 @@ def run_up_level(engine: Any, rpm: Any, orders: Any, output: Any, quantity: str 
     output : (node, component)
     quantity : {"acceleration", "velocity", "displacement"}
     norm : {"max", "rms"}
+    name : str, optional
+        The output's name in the label.
     """
-    return RunUpLevel(engine, rpm, orders, output, quantity, norm)
+    return RunUpLevel(engine, rpm, orders, output, quantity, norm, name)
+
+
+class StaticDeflection(Objective):
+    """The largest static deflection of mounts (m) (see :func:`static_deflection`)."""
+
+    def __init__(self, mounts: Any, axis: Optional[str], gravity: Any, torque: Optional[float],
+                 crank_axis: Any) -> None:
+        if mounts is None:
+            self.mounts: Optional[List[int]] = None
+        else:
+            items = list(mounts) if is_sequence(mounts) else [mounts]
+            self.mounts = [integer(m, "mounts") for m in items]
+        if axis is not None and axis not in ("u", "v", "w"):
+            raise InputError(f"axis: expected a local axis 'u', 'v', 'w' or None (all three), got {axis!r}")
+        self.axis = axis
+        self.gravity = real_array(gravity, "gravity", (3,), unit="m/s^2")
+        self.torque = None if torque is None else real_scalar(torque, "torque", unit="N m")
+        if self.torque is not None and crank_axis is None:
+            raise InputError("crank_axis: a static torque needs the crank axis (a direction (3,), global)")
+        self.crank_axis = None if crank_axis is None else real_array(crank_axis, "crank_axis", (3,))
+        which = "all mounts" if self.mounts is None else "mounts " + ",".join(map(str, self.mounts))
+        self.label = f"static deflection of {which}{'' if axis is None else f' along {axis}'} (m)"
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        from ._mode_derivatives import _stiffness_derivative
+        from .mounting import _kinematics, _storage_stiffness, static_deflection as deflection
+        arr = space.check(x)
+        mounts = space.mounts(arr)
+        nm = len(mounts)
+        if self.mounts is not None and not all(0 <= m < nm for m in self.mounts):
+            raise InputError(f"mounts: the model has mounts 0..{nm - 1}, got {self.mounts}")
+        pt = space.base_model.powertrain
+        static = deflection(pt, mounts, gravity=self.gravity, torque=self.torque, crank_axis=self.crank_axis)
+        local = static.mount_deflections                       # (Nm, 3) along the local axes
+        sel = np.zeros((nm, 3), dtype=bool)
+        rows = range(nm) if self.mounts is None else self.mounts
+        cols = [0, 1, 2] if self.axis is None else ["uvw".index(self.axis)]
+        for i in rows:
+            sel[i, cols] = True
+        masked = np.where(sel, np.abs(local), -np.inf)
+        i, d = np.unravel_index(int(np.argmax(masked)), masked.shape)
+        value = float(abs(local[i, d]))
+        if not gradient:
+            return _finite(value, None, self.label)
+        # δ_i = R_iᵀ T_i x with K x = F: dδ = (W R_i)ᵀ T_i x + R_iᵀ dT_i x − R_iᵀ T_i K⁻¹ dK x.
+        t = _kinematics(pt, mounts)
+        k = _storage_stiffness(mounts, 0.0)
+        axes = np.stack([m.axes for m in mounts])
+        arrays = space._arrays(arr, np.zeros(1))
+        dkg = _stiffness_derivative(t, k, axes, arrays.stiffness[0], arrays.offsets, arrays.spins)
+        kg = np.einsum("mai,mab,mbj->ij", t, k, t)
+        q = static.powertrain
+        dq = -np.linalg.solve(kg, np.einsum("pij,j->ip", dkg, q))               # (6, P)
+        point = t[i] @ q                                                        # T_i x, global
+        a = axes[i][:, d]
+        spin = arrays.spins[:, i, :]                                            # (P, 3)
+        turn = np.einsum("pj,j->p", np.cross(spin, a), point)                   # (d a)·(T x), d a = s × a
+        move = np.einsum("j,pj->p", a, np.cross(q[3:], arrays.offsets[:, i, :]))   # a·(θ × dr)
+        along = a @ (t[i] @ dq)                                                  # a·(T_i dx)
+        grad = np.sign(local[i, d]) * (turn + move + along)
+        return _finite(value, grad, self.label)
+
+
+def static_deflection(mounts: Any = None, axis: Optional[str] = None, gravity: Any = (0.0, 0.0, -9.81),
+                      torque: Optional[float] = None, crank_axis: Any = None) -> StaticDeflection:
+    """The largest static deflection (m) of the selected mounts along their local axes under the
+    powertrain's weight and a static engine torque (as :func:`ptcoupling.mounting.static_deflection`,
+    the stiffness read at 0 Hz): ``static_deflection(axis="w") <= 0.008`` keeps every mount within
+    8 mm along w. ``mounts``: indices (None: all); ``axis``: ``"u"``, ``"v"``, ``"w"`` or None (all
+    three). The gradient is exact (``dx = −K⁻¹ dK x``) at the largest one (a subgradient where two
+    tie)."""
+    return StaticDeflection(mounts, axis, gravity, torque, crank_axis)
 
 
 class _ModeObjective(Objective):
@@ -488,9 +567,17 @@ class _ModeObjective(Objective):
             if v.kind == "stiffness" and any(isinstance(space.base_model.mounts[i].stiffness, Table) for i in v.mounts):
                 raise InputError(f"{self.label}: variable {v.name!r} scales a tabulated stiffness; the grounded-mode "
                                  f"objectives differentiate constant stiffness only")
-        arrays = space._arrays(arr, np.zeros(1))
-        d = grounded_mode_derivatives(space.base_model.powertrain, space.mounts(arr), arrays.stiffness[0],
-                                      arrays.offsets, arrays.spins, frame=self.frame, crank_axis=self.crank_axis)
+        # The mode objectives of one design share its eigen-solution and its derivatives.
+        axis = None if self.crank_axis is None else np.asarray(self.crank_axis, dtype=float).tobytes()
+        key = (arr.tobytes(), self.frame, axis)
+        cache = getattr(space, "_mode_cache", None)
+        if cache is not None and cache[0] == key:
+            d = cache[1]
+        else:
+            arrays = space._arrays(arr, np.zeros(1))
+            d = grounded_mode_derivatives(space.base_model.powertrain, space.mounts(arr), arrays.stiffness[0],
+                                          arrays.offsets, arrays.spins, frame=self.frame, crank_axis=self.crank_axis)
+            space._mode_cache = (key, d)
         if isinstance(self.mode, str):
             if self.mode not in d.dof_names:
                 raise InputError(f"mode: expected a DOF name of the {self.frame} frame ({', '.join(d.dof_names)}), "
@@ -508,7 +595,8 @@ class ModeFrequency(_ModeObjective):
 
     def __init__(self, mode: Any, frame: str, crank_axis: Any) -> None:
         super().__init__(mode, frame, crank_axis)
-        self.label = f"frequency of the {self.mode if isinstance(self.mode, str) else f'mode {self.mode + 1}'} mode (Hz)"
+        self.label = (f"frequency of the {self.mode} mode (Hz)" if isinstance(self.mode, str)
+                      else f"frequency of mode {self.mode + 1} (Hz)")
 
     def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
         d, r, _ = self._modes(space, x)
@@ -554,8 +642,8 @@ class ModeEnergy(_ModeObjective):
     def __init__(self, mode: Any, dof: Optional[str], frame: str, crank_axis: Any) -> None:
         super().__init__(mode, frame, crank_axis)
         self.dof = dof
-        name = self.mode if isinstance(self.mode, str) else f"mode {self.mode + 1}"
-        self.label = f"kinetic energy of the {name} mode in {dof or 'its dominant DOF'} (%)"
+        name = f"the {self.mode} mode" if isinstance(self.mode, str) else f"mode {self.mode + 1}"
+        self.label = f"kinetic energy of {name} in {dof or 'its dominant DOF'} (%)"
 
     def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
         d, r, dof = self._modes(space, x)
@@ -666,6 +754,7 @@ def from_response(function: Callable[[Any], float], frequencies: Any, powertrain
 
 
 __all__ = ["BAND_STEP", "BandLevel", "Constraint", "Decoupling", "FINITE_DIFFERENCE_STEP", "Maximum", "ModeEnergy",
-           "ModeFrequency", "ModeWindow", "MountForce", "Objective", "ResponseFunction", "RunUpLevel", "Sum",
+           "ModeFrequency", "ModeWindow", "MountForce", "Objective", "ResponseFunction", "RunUpLevel", "StaticDeflection",
+           "Sum",
            "band_level", "decoupling", "from_response", "maximum", "mode_energy", "mode_frequency", "mode_window",
-           "mount_force", "run_up_level"]
+           "mount_force", "run_up_level", "static_deflection"]

@@ -89,6 +89,8 @@ class DesignResult:
     exact_gradient: bool
     method: str
     time: float
+    #: A constraint counts as met within this much of its bound.
+    tolerance: float = 1e-6
 
     @property
     def model(self) -> Any:
@@ -100,7 +102,7 @@ class DesignResult:
         lines = [f"{self.method}: {'success' if self.success else 'FAILED'} ({self.message})",
                  f"objective {self.objective.label}: {self.objective_before:.6g} -> {self.objective_after:.6g}"]
         for c, before, after in zip(self.constraints, self.constraints_before, self.constraints_after):
-            state = "ok" if c.violation(after) <= 0 else f"violated by {c.violation(after):.3g}"
+            state = "ok" if c.violation(after) <= self.tolerance else f"violated by {c.violation(after):.3g}"
             lines.append(f"constraint {c.label}: {before:.6g} -> {after:.6g} ({state})")
         lines.append(f"{self.evaluations} model evaluations, {self.gradient_evaluations} gradient calls"
                      + ("" if self.exact_gradient else " (finite-difference gradients)") + f", {self.time:.2f} s")
@@ -277,7 +279,7 @@ def optimize(space: DesignSpace, objective: Objective, constraints: Sequence[Con
                         objective_after=after["value"], constraints_before=before["constraints"],
                         constraints_after=after["constraints"], history=problem.history,
                         evaluations=problem.evaluations, gradient_evaluations=problem.gradients,
-                        exact_gradient=exact, method=method, time=time.perf_counter() - t0)
+                        exact_gradient=exact, method=method, time=time.perf_counter() - t0, tolerance=tolerance)
 
 
 def _gradient_method(so: Any, problem: _Problem, u0: np.ndarray, cons: List[Constraint], method: str,

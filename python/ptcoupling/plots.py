@@ -619,7 +619,7 @@ def design_result(result: Any, *, ax: Any = None) -> "Figure":
     """An optimisation's outcome (:class:`ptcoupling.optimization.DesignResult`): the objective
     over the evaluations; the objective's response (its spectrum over frequency or speed) before
     and after; the grounded rigid-body modes' decoupling (the largest kinetic-energy share of
-    each mode, principal frame) before and after. ``ax``: a sequence of three axes, optional."""
+    each mode, global frame) before and after. ``ax``: a sequence of three axes, optional."""
     from .mounting import grounded_modes
 
     if ax is None:
@@ -644,8 +644,8 @@ def design_result(result: Any, *, ax: Any = None) -> "Figure":
         after = band.spectrum(band.response(space, result.x))
         run_up = hasattr(band, "rpm")
         axis = band.rpm if run_up else band.frequencies
-        a_resp.semilogy(axis, _positive(before), label="before")
-        a_resp.semilogy(axis, _positive(after), label="after")
+        a_resp.semilogy(axis, _positive(before), label="start")
+        a_resp.semilogy(axis, _positive(after), label="optimum")
         a_resp.set_xlabel("engine speed (rpm)" if run_up else "frequency (Hz)")
         a_resp.set_ylabel(_plain(band.axis_label))
         a_resp.set_title(_plain(band.label), fontsize="small")
@@ -655,17 +655,18 @@ def design_result(result: Any, *, ax: Any = None) -> "Figure":
         a_resp.set_axis_off()
     space = result.space
     pt = space.base_model.powertrain
-    modes = [grounded_modes(pt, space.mounts(x), frame="principal") for x in (result.x0, result.x)]
+    modes = [grounded_modes(pt, space.mounts(x)) for x in (result.x0, result.x)]
     width = 0.38
     idx = np.arange(6)
-    for shift, (m, name) in zip((-width / 2, width / 2), zip(modes, ("before", "after"))):
+    for shift, (m, name) in zip((-width / 2, width / 2), zip(modes, ("start", "optimum"))):
         a_ked.bar(idx + shift, m.decoupling, width, label=name)
     a_ked.set_xticks(idx)
-    a_ked.set_xticklabels([f"{f:.1f} Hz" for f in modes[1].frequencies], fontsize="small")
-    a_ked.set_ylim(0, 105)
+    a_ked.set_xticklabels([f"{b:.1f}→{a:.1f} Hz\n{d}" for b, a, d in
+                           zip(modes[0].frequencies, modes[1].frequencies, modes[1].dominant)], fontsize="x-small")
+    a_ked.set_ylim(0, 119)
     a_ked.set_ylabel("decoupling (%)")
-    a_ked.set_title("Grounded modes: largest kinetic-energy share", fontsize="small")
-    a_ked.legend(fontsize="small")
+    a_ked.set_title("Grounded modes (ascending): largest kinetic-energy share", fontsize="small")
+    a_ked.legend(fontsize="small", loc="upper center", ncols=2)
     _grid(a_ked)
     return fig
 

@@ -210,6 +210,7 @@ class StudyResult:
     powertrain: Any = None                  # the Powertrain the study used
     run_up: Any = None                      # a ptcoupling.RunUp, with [run_up]
     campbell: Any = None                    # its ptcoupling.engine.Campbell
+    design: Any = None                      # a ptcoupling.design_case.DesignStudy, with [design]
 
 
 def _unit(quantity: str, component: int) -> str:
@@ -543,11 +544,22 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
             notes.append(f"Run-up: order frequencies reach {top_order:.4g} Hz, beyond the basis's highest mode "
                          f"({basis.frequencies.max():.4g} Hz); there the truncated basis leaves out the modes that "
                          f"would respond.")
+    design = None
+    if case.design is not None:
+        from .design_case import run_design
+        t = time.perf_counter()
+        with _progress.Progress("mount optimisation", enabled=show) as bar:
+            engine = case.engine if case.engine is not None else getattr(example, "engine", None)
+            design = run_design(case, model(basis), f, load, outputs, names, engine)
+            bar.stage(repr(design.result))
+        timings["mount optimisation"] = time.perf_counter() - t
+        if not design.result.success:
+            notes.append(f"Mount optimisation: {design.result.message}")
     result = StudyResult(case=case, basis=basis, condensed=condensed, frequencies=f, responses=responses,
                          reference=reference, rho_full=rho_full, rho_condensed=rho_cond, agreement=agreement,
                          bands=bands, notes=notes, mounts=list(mounts), output_names=names, timings=timings,
                          direct=direct, mount_system=system, powertrain=powertrain,
-                         run_up=run, campbell=diagram)
+                         run_up=run, campbell=diagram, design=design)
     _note_warnings(result, caught)
     t = time.perf_counter()
     _write_tables(result, out, names, folder)
@@ -568,7 +580,7 @@ MARKER = "RUN-INCOMPLETE.txt"
 #: The names a run writes (relative to its folder): only files so named are ever removed as an
 #: earlier run's outputs, whatever a manifest lists.
 _OUTPUT_NAME = re.compile(r"(results\.npz|outputs\.csv|spectral_radius\.csv|mount_forces\.csv|response\.uff"
-                          r"|rigid_body_modes\.csv|run_up\.npz|order_cuts\.csv|report\.html|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
+                          r"|rigid_body_modes\.csv|run_up\.npz|order_cuts\.csv|report\.html|optimized_case\.toml|design_history\.csv|design\.txt|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
 
 
 class _RunFolder:
@@ -734,6 +746,10 @@ def _write_tables(result: StudyResult, out: Path, names: List[str], folder: "_Ru
     if result.mount_system is not None:
         mount_system_csv(result.mount_system, out / "rigid_body_modes.csv")
         folder.record(result, "rigid_body_modes", out / "rigid_body_modes.csv")
+    if result.design is not None:
+        from .design_case import write_design_files
+        for key, path in write_design_files(result.design, case, out).items():
+            folder.record(result, key, path)
 
     # Dataset 58b is written by our own code; reading it back elsewhere needs pyuff or any UFF tool.
     ref.to_uff(out / "response.uff", quantity=case.quantity)
@@ -817,6 +833,14 @@ def _write_figures(result: StudyResult, out: Path, names: List[str], folder: "_R
         add("Campbell diagram: the order lines against the coupled natural frequencies (full basis, undamped), "
             "the critical speeds marked.", plots.campbell(result.campbell), "campbell.png")
         sections.append(("Run-up", run_up_tables(run, result.campbell, names[0], case.quantity), figures[before:]))
+        del figures[before:]
+    if result.design is not None:
+        from .design_case import design_tables
+        before = len(figures)
+        dr = result.design.result
+        add(f"Mount optimisation ({dr.method}): the objective over the evaluations, its response at the start and at "
+            f"the optimum, and the grounded modes' decoupling at both.", dr.plot(), "design_result.png")
+        sections.append(("Mount optimisation", design_tables(result.design), figures[before:]))
         del figures[before:]
 
     settings = dict(case.settings)
