@@ -79,8 +79,8 @@ def test_demo_report_renders_every_figure(demo, tmp_path):
     out, _ = demo
     rendered, total = rendered_count(tmp_path, out / "report.html")
     html = (out / "report.html").read_text(encoding="utf-8")
-    # The method figures (5), the mount system's (3) and the run-up's (3).
-    assert total == html.count('<figure id="figure-') == 11 and rendered == total
+    # The method figures (5), the mount system's (3), the run-up's (3) and the optimisation's (1).
+    assert total == html.count('<figure id="figure-') == 12 and rendered == total
 
 
 def test_demo_mount_system_against_a_dense_grounded_solution(demo):
@@ -124,3 +124,32 @@ def test_demo_run_up_keeps_the_inline_six_orders_and_matches_a_sweep(demo):
     with open(out / "order_cuts.csv", newline="", encoding="utf-8") as handle:
         rows = list(csv.reader(handle))
     np.testing.assert_allclose([float(r[0]) for r in rows[1:]], run.rpm)
+
+
+def test_demo_mount_optimisation_meets_its_constraints_on_the_optimised_mounts(demo):
+    """The bus's optimised case: its mounts, read back, lower the seat level the report says and
+    hold the constraints, checked by the mount-system functions and a sweep of their own."""
+    from ptcoupling.case import read_case
+    out, stdout = demo
+    assert "mount optimisation (SLSQP, success)" in stdout
+    optimised = read_case(out / "optimized_case.toml")
+    bus = ptc.examples.city_bus(progress=False)
+    modes = ptc.mounting.grounded_modes(bus.powertrain, optimised.mounts)
+    roll = int(np.argmax(modes.energy[3]))
+    bounce = int(np.argmax(modes.energy[2]))
+    assert modes.energy[3, roll] >= 80 - 1e-4 and modes.energy[2, bounce] >= 80 - 1e-4
+    assert 12.0 - 1e-4 <= modes.frequencies[roll] <= 16.0 + 1e-4 and modes.frequencies[0] >= 5.0 - 1e-4
+    static = ptc.mounting.static_deflection(bus.powertrain, optimised.mounts, torque=220.0, crank_axis=[1, 0, 0])
+    assert np.abs(static.mount_deflections).max() <= 0.01 + 1e-8
+    f = bus.frequencies[(bus.frequencies >= 5.0) & (bus.frequencies <= 40.0)]
+
+    def seat_rms(mounts):
+        r = ptc.CoupledModel(bus.powertrain, mounts, bus.basis).frequency_response(
+            f, powertrain_load=bus.powertrain_load, outputs=bus.outputs)
+        return float(np.sqrt(np.mean(np.abs((2 * np.pi * f) ** 2 * r.outputs[:, 0]) ** 2)))
+    summary = (out / "design.txt").read_text()
+    before, after = (float(v) for v in summary.splitlines()[1].split(":")[-1].split("->"))
+    assert seat_rms(optimised.mounts) == pytest.approx(after, rel=1e-5)
+    assert after < before
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "<h2>Mount optimisation</h2>" in html

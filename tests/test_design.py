@@ -341,3 +341,24 @@ def test_static_deflection_objective_matches_the_mount_system_and_central_differ
     assert value == pytest.approx(local.max() if axis is None else local[:, 2].max(), rel=1e-12)
     fd = np.array([_central(space, x, p, lambda xx: objective(space, xx)) for p in range(space.size)])
     assert _relative(grad, fd) < 1e-6
+
+
+def test_mode_sensitivities_of_a_design_match_central_differences():
+    model = _model()
+    space = ptc.DesignSpace(model)
+    space.add("stiffness", [0, 1], axis="w", bounds=(1e3, 1e7))
+    space.add("position", 2, axis="x", bounds=(-0.1, 0.1))
+    space.add("rotation", 1, axis="y", bounds=(-1.0, 1.0))
+    x = space.x0.copy()
+    x[1], x[2] = 0.02, 0.1
+    grounded = space.mode_sensitivity(x)
+    coupled = space.coupled_mode_sensitivity(x, count=8)
+    for p in range(space.size):
+        fd_g = _central(space, x, p, lambda xx: ptc.mounting.grounded_modes(model.powertrain, space.mounts(xx)).energy)
+        fd_c = _central(space, x, p, lambda xx: space.model(xx).coupled_modes(count=8).frequencies)
+        assert np.abs(grounded.d_energy[..., p] - fd_g).max() <= 1e-5
+        assert _relative(coupled.d_frequencies[:, p], fd_c) < 1e-6
+    tabulated = ptc.DesignSpace(_model(tables=True))
+    tabulated.add("stiffness", 1, axis="w", bounds=(0.01, 100.0))
+    with pytest.raises(ptc.InputError, match="tabulated stiffness"):
+        tabulated.mode_sensitivity(tabulated.x0)

@@ -492,6 +492,57 @@ class DesignSpace:
         return Sensitivity(arr, self.names, response, dpt.reshape(f.size, 6, pv), dy.reshape(f.size, len(labels), pv),
                            dforces.reshape(f.size, nm, 3, pv))
 
+    def _mode_arrays(self, x: np.ndarray, what: str) -> _DesignArrays:
+        """The design derivatives at 0 Hz for the mode sensitivities, which take a stiffness
+        derivative that is the same at every frequency: a variable that scales a tabulated
+        stiffness is refused."""
+        for v in self._variables:
+            if v.kind == "stiffness" and any(isinstance(self._base.mounts[i].stiffness, Table) for i in v.mounts):
+                raise InputError(f"{what}: variable {v.name!r} scales a tabulated stiffness; the mode sensitivities "
+                                 f"differentiate constant stiffness only")
+        return self._arrays(x, np.zeros(1))
+
+    def mode_sensitivity(self, x: Any, frame: Any = "global", crank_axis: Any = None) -> Any:
+        """The grounded rigid-body modes of design ``x`` and their exact derivatives.
+
+        Eigenvalue derivatives ``d(ω²) = φᵀ dK φ`` and eigenvector derivatives over the other
+        five modes (exact for the 6-DOF system), through the kinetic-energy distribution.
+
+        Returns
+        -------
+        GroundedModeDerivatives
+            ``frequencies`` (6,) Hz, ``d_frequencies`` (6, P), ``energy`` (6 DOF, 6 modes) %,
+            ``d_energy`` (6, 6, P), as :func:`ptcoupling.mounting.grounded_modes` in ``frame``.
+
+        Raises
+        ------
+        InputError
+            Repeated frequencies (their shapes are not unique), a tabulated stiffness scaled by a
+            variable.
+        """
+        from ._mode_derivatives import grounded_mode_derivatives
+        arr = self.check(x)
+        a = self._mode_arrays(arr, "mode_sensitivity")
+        return grounded_mode_derivatives(self._base.powertrain, self._mounts(arr), a.stiffness[0], a.offsets, a.spins,
+                                         frame=frame, crank_axis=crank_axis)
+
+    def coupled_mode_sensitivity(self, x: Any, count: Optional[int] = None,
+                                 max_frequency: Optional[float] = None) -> Any:
+        """The undamped coupled modes of design ``x`` (powertrain on the flexible chassis,
+        :meth:`CoupledModel.coupled_modes`) and the exact derivatives of their frequencies,
+        ``d(ω²) = xᵀ dK x`` for mass-normalised shapes.
+
+        Returns
+        -------
+        CoupledModeDerivatives
+            ``frequencies`` (m,) Hz and ``d_frequencies`` (m, P) Hz per unit of each variable.
+        """
+        from ._mode_derivatives import coupled_mode_derivatives
+        arr = self.check(x)
+        a = self._mode_arrays(arr, "coupled_mode_sensitivity")
+        return coupled_mode_derivatives(self.model(arr), a.stiffness[0], a.offsets, a.spins, count=count,
+                                        max_frequency=max_frequency)
+
     def attach_outputs(self) -> List[Tuple[int, int]]:
         """The DOFs (node, 1-3) of every mount's chassis node, mount by mount: appended to a
         forward sweep's outputs, they give the interface displacements a gradient needs."""

@@ -560,13 +560,7 @@ class _ModeObjective(Objective):
 
     def _modes(self, space: Any, x: Any) -> Tuple[Any, int, int]:
         """The derivatives of the design's grounded modes, the mode's index and its DOF."""
-        from ._mode_derivatives import grounded_mode_derivatives
-        from .table import Table
         arr = space.check(x)
-        for v in space.variables:
-            if v.kind == "stiffness" and any(isinstance(space.base_model.mounts[i].stiffness, Table) for i in v.mounts):
-                raise InputError(f"{self.label}: variable {v.name!r} scales a tabulated stiffness; the grounded-mode "
-                                 f"objectives differentiate constant stiffness only")
         # The mode objectives of one design share its eigen-solution and its derivatives.
         axis = None if self.crank_axis is None else np.asarray(self.crank_axis, dtype=float).tobytes()
         key = (arr.tobytes(), self.frame, axis)
@@ -574,9 +568,7 @@ class _ModeObjective(Objective):
         if cache is not None and cache[0] == key:
             d = cache[1]
         else:
-            arrays = space._arrays(arr, np.zeros(1))
-            d = grounded_mode_derivatives(space.base_model.powertrain, space.mounts(arr), arrays.stiffness[0],
-                                          arrays.offsets, arrays.spins, frame=self.frame, crank_axis=self.crank_axis)
+            d = space.mode_sensitivity(arr, frame=self.frame, crank_axis=self.crank_axis)
             space._mode_cache = (key, d)
         if isinstance(self.mode, str):
             if self.mode not in d.dof_names:
