@@ -351,8 +351,9 @@ class DesignSpace:
         """
         arr = self.check(x)
         key = arr.tobytes()
-        if self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
+        cached = self._cache          # one read: another thread may replace it (threaded searches)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         model = self._base._with_mounts(self._mounts(arr))
         self._cache = (key, model)
         return model
