@@ -238,21 +238,23 @@ impl MountGeometry {
     }
 
     /// `μᵀ dk δ` for the turn `dR = W(spin) R` of the axes, contracted without forming dk:
-    /// with `dk = W k − k W` (see [`MountGeometry::global_stiffness_derivative`]) and `f = k δ`,
-    /// `μᵀ W f − (k μ)ᵀ W δ = spin · (f × μ − δ × k μ)`. Returns the vector `f × μ − δ × k μ` that
-    /// the spin multiplies (k symmetric; unconjugated products).
-    pub fn turn_density(k: &Matrix3<C64>, mu: &[C64; 3], delta: &[C64; 3]) -> [C64; 3] {
-        let kd = k * Vector3::new(delta[0], delta[1], delta[2]);
-        let km = k * Vector3::new(mu[0], mu[1], mu[2]);
-        let cross = |a: [C64; 3], b: [C64; 3]| {
+    /// with `dk = W k − k W` (see [`MountGeometry::global_stiffness_derivative`]),
+    /// `μᵀ W (k δ) − (k μ)ᵀ W δ = spin · (f × μ − δ × k μ)` for `f = k δ` (k symmetric;
+    /// unconjugated products). Returns the vector `f × μ − δ × k μ` that the spin multiplies.
+    pub fn turn_density(
+        f: &[C64; 3],
+        k_mu: &[C64; 3],
+        mu: &[C64; 3],
+        delta: &[C64; 3],
+    ) -> [C64; 3] {
+        let cross = |a: &[C64; 3], b: &[C64; 3]| {
             [
                 a[1] * b[2] - a[2] * b[1],
                 a[2] * b[0] - a[0] * b[2],
                 a[0] * b[1] - a[1] * b[0],
             ]
         };
-        let f_mu = cross([kd[0], kd[1], kd[2]], *mu);
-        let d_km = cross(*delta, [km[0], km[1], km[2]]);
+        let (f_mu, d_km) = (cross(f, mu), cross(delta, k_mu));
         [f_mu[0] - d_km[0], f_mu[1] - d_km[1], f_mu[2] - d_km[2]]
     }
 

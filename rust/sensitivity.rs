@@ -584,42 +584,47 @@ fn gradient_chunk(
         return Err(Error::Cancelled);
     }
     let (nm, m, pv) = (problem.n_mounts(), problem.n_interface(), design.variables);
-    let mut state = State::new(problem, 0);
     let mut grad = vec![0.0; pv];
     // Per mount: the axis products (μ·a_d)(a_d·δ), the turn and the move densities.
     let mut axis_products = vec![[ZERO; 3]; nm];
     let mut turn = vec![[ZERO; 3]; nm];
     let mut shift = vec![[ZERO; 3]; nm];
+    let cross = |a: [C64; 3], b: [C64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
     for j in start..start + len {
         let omega = input.omega(j);
         let props = input.mount_properties_at(j, nm);
-        state.blocks.evaluate(problem, props, omega);
-        state
-            .q_p
-            .copy_from_slice(&solutions.forward_powertrain[6 * j..6 * j + 6]);
-        state
-            .u
-            .copy_from_slice(&solutions.forward_interface[m * j..m * (j + 1)]);
-        state.mount_state(problem);
+        let q = Vector6::from_column_slice(&solutions.forward_powertrain[6 * j..6 * j + 6]);
+        let u = &solutions.forward_interface[m * j..m * (j + 1)];
         let lam = Vector6::from_column_slice(&solutions.adjoint_powertrain[6 * j..6 * j + 6]);
         let lam_u = &solutions.adjoint_interface[m * j..m * (j + 1)];
-        let theta = [state.q_p[3], state.q_p[4], state.q_p[5]];
+        let theta = [q[3], q[4], q[5]];
         let theta_lam = [lam[3], lam[4], lam[5]];
         for (i, geo) in problem.mounts.iter().enumerate() {
-            let t = point_motion(&geo.offset, &lam);
+            let k = geo.complex_stiffness(&props[i], omega);
+            let (tq, tl) = (
+                point_motion(&geo.offset, &q),
+                point_motion(&geo.offset, &lam),
+            );
             let mut mu = [ZERO; 3];
             let mut delta = [ZERO; 3];
-            let mut f = [ZERO; 3];
             for d in 0..3 {
                 let g = if solutions.force_weights.is_empty() {
                     ZERO
                 } else {
                     solutions.force_weights[m * j + 3 * i + d]
                 };
-                mu[d] = lam_u[3 * i + d] + g - t[d];
-                delta[d] = state.delta[3 * i + d];
-                f[d] = state.forces[3 * i + d];
+                mu[d] = lam_u[3 * i + d] + g - tl[d];
+                delta[d] = tq[d] - u[3 * i + d];
             }
+            let kd = k * Vector3::new(delta[0], delta[1], delta[2]);
+            let km = k * Vector3::new(mu[0], mu[1], mu[2]);
+            let (f, km) = ([kd[0], kd[1], kd[2]], [km[0], km[1], km[2]]);
             for d in 0..3 {
                 let a = geo.axes.column(d);
                 let (ma, ad) = (
@@ -628,17 +633,8 @@ fn gradient_chunk(
                 );
                 axis_products[i][d] = ma * ad;
             }
-            let k = &state.blocks.k[i];
-            turn[i] = crate::mount::MountGeometry::turn_density(k, &mu, &delta);
-            let km = k * Vector3::new(mu[0], mu[1], mu[2]);
-            let cross = |a: [C64; 3], b: [C64; 3]| {
-                [
-                    a[1] * b[2] - a[2] * b[1],
-                    a[2] * b[0] - a[0] * b[2],
-                    a[0] * b[1] - a[1] * b[0],
-                ]
-            };
-            let a = cross([km[0], km[1], km[2]], theta);
+            turn[i] = crate::mount::MountGeometry::turn_density(&f, &km, &mu, &delta);
+            let a = cross(km, theta);
             let b = cross(f, theta_lam);
             shift[i] = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
         }
