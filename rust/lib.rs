@@ -27,6 +27,7 @@ pub mod linalg;
 pub mod mount;
 pub mod powertrain;
 pub mod problem;
+pub mod radius_sensitivity;
 pub mod real;
 pub mod sensitivity;
 pub mod simd;

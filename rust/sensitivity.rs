@@ -59,8 +59,14 @@ pub struct DesignDerivatives<'a> {
     pub spins: &'a [Vector3<f64>],
 }
 
-impl DesignDerivatives<'_> {
-    fn properties_at(&self, j: usize, p: usize, n_mounts: usize) -> &[MountProperties] {
+impl<'a> DesignDerivatives<'a> {
+    /// Variable p's derivatives of the properties of every mount at frequency j.
+    pub(crate) fn properties_at(
+        &self,
+        j: usize,
+        p: usize,
+        n_mounts: usize,
+    ) -> &'a [MountProperties] {
         let per_frequency = self.variables * n_mounts;
         let j = if self.properties.len() == per_frequency {
             0
@@ -71,7 +77,8 @@ impl DesignDerivatives<'_> {
         &self.properties[start..start + n_mounts]
     }
 
-    fn check(&self, frequencies: usize, n_mounts: usize) -> Result<()> {
+    /// Checks the arrays' lengths against F frequencies and `n_mounts` mounts.
+    pub(crate) fn check(&self, frequencies: usize, n_mounts: usize) -> Result<()> {
         let per_frequency = self.variables * n_mounts;
         if self.properties.len() != per_frequency
             && self.properties.len() != frequencies * per_frequency

@@ -123,3 +123,13 @@ pub const FIXED_POINT_MAX_ITERATIONS: usize = 200;
 /// largest is the 0 of a free rigid-body motion, split by round-off (about the square root of
 /// the precision, as a double eigenvalue is).
 pub const FREE_POLE_RATIO: f64 = 1e-8;
+
+/// Two eigenvalues of the coupling product AB whose moduli differ by at most this fraction of
+/// the larger share the spectral radius: ρ(D) is a maximum of two moduli there, not
+/// differentiable (`radius_sensitivity`).
+pub const REPEATED_EIGENVALUE: f64 = 1e-9;
+
+/// Largest residual `max|X v − λ v|` (X scaled to a unit largest entry, v of unit norm) of an
+/// eigenvector from inverse iteration: a simple eigenvalue leaves round-off only, so more is a
+/// failed iteration, an error rather than a wrong derivative (`radius_sensitivity`).
+pub const EIGENVECTOR_RESIDUAL: f64 = 1e-10;

@@ -55,6 +55,12 @@ class CoupledCore:
         d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64, forward_powertrain: _C128,
         forward_interface: _C128, adjoint_powertrain: _C128, adjoint_interface: _C128, force_weights: _C128,
     ) -> _F64: ...
+    # rho(D) (F,) and its exact derivatives with respect to P design variables, flat row-major (F, P);
+    # NaN at the frequencies where rho is not differentiable.
+    def spectral_radius_sensitivity(
+        self, frequencies: _F64, stiffness: _F64, mount_damping: _F64, loss_factor: _F64, d_stiffness: _F64,
+        d_damping: _F64, d_loss_factor: _F64, d_offsets: _F64, spins: _F64,
+    ) -> Tuple[_F64, _F64]: ...
 
 NEUMANN_TOLERANCE: float
 CONDITION_LIMIT: float

@@ -812,7 +812,7 @@ def _run_up(t: _Fields) -> RunUpSettings:
 DESIGN_KINDS = ("stiffness", "damping", "loss_factor", "position", "rotation")
 DESIGN_METHODS = ("SLSQP", "trust-constr", "differential_evolution")
 #: The objective kinds of a case file and the constraint kinds (each takes its own fields).
-OBJECTIVE_KINDS = ("band_level", "mount_force", "run_up_level")
+OBJECTIVE_KINDS = ("band_level", "mount_force", "run_up_level", "spectral_radius")
 CONSTRAINT_KINDS = OBJECTIVE_KINDS + ("mode_frequency", "mode_window", "mode_energy", "decoupling", "static_deflection")
 MODE_FRAMES = ("global", "principal", "tra")
 
@@ -836,7 +836,7 @@ def _objective_fields(t: _Fields, kinds: Sequence[str], case: "Case") -> Dict[st
     resolved when the study runs)."""
     kind = t.string("kind", required=True, choices=kinds)
     out: Dict[str, Any] = {"kind": kind, "path": t.path}
-    if kind in ("band_level", "mount_force"):
+    if kind in ("band_level", "mount_force", "spectral_radius"):
         band = t.vector("band", 2, "Hz", required=True, minimum=0.0)
         if not band[0] < band[1]:
             raise CaseError(f"{t.name('band')}: expected [low, high] with low < high in Hz, got {band.tolist()}")
@@ -849,7 +849,8 @@ def _objective_fields(t: _Fields, kinds: Sequence[str], case: "Case") -> Dict[st
     if kind == "static_deflection":
         out["axis"] = t.string("axis", choices=("u", "v", "w"))
     if kind in OBJECTIVE_KINDS:
-        out["norm"] = t.string("norm", default="max" if kind == "run_up_level" else "rms", choices=("rms", "max"))
+        out["norm"] = t.string("norm", default="rms" if kind in ("band_level", "mount_force") else "max",
+                               choices=("rms", "max"))
     if kind == "run_up_level" and case.run_up is None:
         raise CaseError(f"{t.name('kind')}: 'run_up_level' needs the case's [run_up] section (speeds and orders)")
     if kind.startswith("mode") or kind == "decoupling":

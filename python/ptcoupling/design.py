@@ -598,6 +598,57 @@ class DesignSpace:
                 np.zeros((0, 3 * nm), dtype=complex) if g_f is None else g_f.reshape(f.size, 3 * nm))
         return model._core.gradient(*args)
 
+    def spectral_radius_sensitivity(self, x: Any, frequencies: Any) -> Tuple[np.ndarray, np.ndarray]:
+        """ρ(D) of design ``x`` and its exact derivatives with respect to every variable.
+
+        ``ρ(D)² = |λ|``, λ the eigenvalue of the 6×6 product AB of largest modulus (as
+        :meth:`CoupledModel.spectral_radius`); the core differentiates AB exactly (the mount
+        blocks, Z^p and the chassis receptance at the mounts, resonance included) and takes
+        ``dλ = wᵀ d(AB) v / wᵀ v`` with the right and left eigenvectors v, w of λ, so
+        ``dρ = Re(conj(λ) dλ) / (2 |λ| ρ)``: one evaluation per frequency for all the variables.
+        Not finite differences.
+
+        Parameters
+        ----------
+        x : array_like, shape (P,)
+        frequencies : array_like, shape (F,)
+            Hz.
+
+        Returns
+        -------
+        rho : ndarray, shape (F,)
+            ρ(D) at each frequency.
+        drho : ndarray, shape (F, P)
+            ``dρ/dx_p``, per unit of each variable.
+
+        Raises
+        ------
+        InputError
+            Bad arguments, x outside the bounds, or a frequency where ρ is not differentiable:
+            there the largest modulus belongs to two eigenvalues of AB (ρ is the larger of two
+            moduli that cross, or ρ = 0), and the error names those frequencies.
+        SingularSystemError
+            Z^p or the grounded chassis is singular at some frequency.
+        """
+        arr = self.check(x)
+        model = self.model(arr)
+        f = _frequencies(frequencies)
+        stiffness, damping, loss = model._mount_arrays(f)
+        arrays = self._arrays(arr, f)
+        pv, nm = len(self._variables), len(model.mounts)
+        rho, drho = model._solve(f, stiffness, damping, loss, model._core.spectral_radius_sensitivity, f, stiffness,
+                                 damping, loss, arrays.stiffness.reshape(-1, nm, 3), arrays.damping.reshape(-1, nm, 3),
+                                 arrays.loss_factor.reshape(-1, nm), arrays.offsets.reshape(pv, nm, 3),
+                                 arrays.spins.reshape(pv, nm, 3))
+        drho = drho.reshape(f.size, pv)
+        bad = ~np.isfinite(drho).all(axis=1)
+        if bad.any():
+            listed = ", ".join(f"{v:g}" for v in f[bad][:10]) + (", ..." if bad.sum() > 10 else "")
+            raise InputError(f"frequencies: rho(D) is not differentiable at {bad.sum()} of them ({listed} Hz): the "
+                             f"largest modulus of the eigenvalues of AB is shared by two eigenvalues there (rho is the "
+                             f"larger of two moduli that cross, or 0); leave those frequencies out")
+        return rho, drho
+
     @staticmethod
     def _call(model: CoupledModel, f: np.ndarray, args: Tuple[Any, ...], kernel: Any) -> Any:
         stiffness, damping, loss = args[4], args[5], args[6]

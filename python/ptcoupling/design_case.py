@@ -63,6 +63,8 @@ def _objective(fields: Dict[str, Any], model: CoupledModel, case: Case, f: np.nd
                 _mount_index(r, model.mounts, f"{path}.mounts") for r in fields["mounts"]]
             return ob.mount_force(fields["band"], mounts, fields["norm"], frequencies=f, powertrain_load=load,
                                   chassis_load=chassis_load)
+        if kind == "spectral_radius":
+            return ob.spectral_radius(fields["band"], fields["norm"], frequencies=f)
         if kind == "run_up_level":
             run = case.run_up
             return ob.run_up_level(engine, run.rpm, run.orders, outputs[k], fields["quantity"], fields["norm"],

@@ -685,6 +685,65 @@ def decoupling(min_percent: float, modes: Any = None, frame: str = "global", cra
     return Decoupling(min_percent, modes, frame, crank_axis)
 
 
+class SpectralRadius(Objective):
+    """The coupling strength ρ(D) over a band (see :func:`spectral_radius`)."""
+
+    def __init__(self, band: Any, norm: str, frequencies: Any) -> None:
+        self.norm = _choice(norm, NORMS, "norm")
+        self.band, self.frequencies, _ = _band(band, frequencies)
+        self.axis_label = "spectral radius ρ(D)"
+        self.label = f"{self.norm} spectral radius ρ(D), {self.band[0]:g}-{self.band[1]:g} Hz"
+
+    def response(self, space: Any, x: Any) -> np.ndarray:
+        """ρ(D) of design ``x`` over the objective's frequencies (F,)."""
+        return space.model(x).spectral_radius(self.frequencies)
+
+    def spectrum(self, response: Any) -> np.ndarray:
+        """What a design's figure plots over frequency: ρ(D) itself (F,), from :meth:`response`."""
+        return np.asarray(response, dtype=np.float64)
+
+    def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
+        arr = space.check(x)
+        if self.norm == "max":
+            rho = self.response(space, arr)
+            i = int(np.argmax(rho))
+            grad = None
+            if gradient:
+                # The derivative at the peak frequency alone (a subgradient where the peak moves).
+                grad = space.spectral_radius_sensitivity(arr, self.frequencies[i:i + 1])[1][0]
+            return _finite(float(rho[i]), grad, self.label)
+        if not gradient:
+            rho = self.response(space, arr)
+            return _finite(math.sqrt(float(np.mean(rho ** 2))), None, self.label)
+        rho, drho = space.spectral_radius_sensitivity(arr, self.frequencies)
+        value = math.sqrt(float(np.mean(rho ** 2)))
+        grad = rho @ drho / (rho.size * value) if value > 0 else np.zeros(drho.shape[1])
+        return _finite(value, grad, self.label)
+
+
+def spectral_radius(band: Any, norm: str = "max", frequencies: Any = None) -> SpectralRadius:
+    """ρ(D), the spectral radius of the coupling matrix, over a frequency band: how strongly the
+    powertrain and the chassis couple (below 1 the Neumann series converges).
+
+    ``"max"``: ``max_f ρ(f)`` over the band's frequencies, whose gradient is the one at the peak
+    frequency (a subgradient where the peak moves); ``"rms"``: ``sqrt(mean_f ρ(f)²)``. The
+    gradient is exact (:meth:`DesignSpace.spectral_radius_sensitivity`); a frequency where ρ is
+    not differentiable (the largest eigenvalue modulus of AB shared by two eigenvalues) raises an
+    :class:`InputError` naming it (with ``"max"``, only the peak frequency matters).
+    ``spectral_radius((5, 60)) <= 0.8`` as a constraint keeps the coupling weak over the band.
+
+    Parameters
+    ----------
+    band : (float, float)
+        Hz.
+    norm : {"max", "rms"}
+    frequencies : array_like, optional
+        Hz; the frequencies (those inside the band are used; the band must lie within them).
+        Default: the band every :data:`BAND_STEP` Hz.
+    """
+    return SpectralRadius(band, norm, frequencies)
+
+
 class ResponseFunction(_SweepObjective):
     """A user's function of a :class:`Response`, with a finite-difference gradient."""
 
@@ -746,7 +805,7 @@ def from_response(function: Callable[[Any], float], frequencies: Any, powertrain
 
 
 __all__ = ["BAND_STEP", "BandLevel", "Constraint", "Decoupling", "FINITE_DIFFERENCE_STEP", "Maximum", "ModeEnergy",
-           "ModeFrequency", "ModeWindow", "MountForce", "Objective", "ResponseFunction", "RunUpLevel", "StaticDeflection",
-           "Sum",
+           "ModeFrequency", "ModeWindow", "MountForce", "Objective", "ResponseFunction", "RunUpLevel", "SpectralRadius",
+           "StaticDeflection", "Sum",
            "band_level", "decoupling", "from_response", "maximum", "mode_energy", "mode_frequency", "mode_window",
-           "mount_force", "run_up_level", "static_deflection"]
+           "mount_force", "run_up_level", "spectral_radius", "static_deflection"]

@@ -523,6 +523,68 @@ impl CoupledCore {
         Ok(PyArray1::from_vec(py, rho))
     }
 
+    /// ρ(D) (F,) and its exact derivatives with respect to P design variables, flat row-major
+    /// (F, P); NaN at the frequencies where ρ is not differentiable (the largest eigenvalue
+    /// modulus of AB shared). The design derivatives as [`Self::sensitivity`].
+    #[pyo3(signature = (frequencies, stiffness, mount_damping, loss_factor, d_stiffness, d_damping, d_loss_factor,
+                        d_offsets, spins))]
+    #[allow(clippy::too_many_arguments)]
+    fn spectral_radius_sensitivity<'py>(
+        &self,
+        py: Python<'py>,
+        frequencies: PyReadonlyArray1<'py, f64>,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+        d_stiffness: PyReadonlyArray3<'py, f64>,
+        d_damping: PyReadonlyArray3<'py, f64>,
+        d_loss_factor: PyReadonlyArray2<'py, f64>,
+        d_offsets: PyReadonlyArray3<'py, f64>,
+        spins: PyReadonlyArray3<'py, f64>,
+    ) -> PyResult<RadiusArrays<'py>> {
+        let freqs = slice(&frequencies, "frequencies")?;
+        let f = freqs.len();
+        let nm = self.problem.n_mounts();
+        let props = mount_properties(&stiffness, &mount_damping, &loss_factor, f, nm)?;
+        let (d_props, d_off, d_spins, variables) = design_arrays(
+            &d_stiffness,
+            &d_damping,
+            &d_loss_factor,
+            &d_offsets,
+            &spins,
+            f,
+            nm,
+        )?;
+        // ρ needs no load: one zero load for every frequency.
+        let fp = [Complex64::new(0.0, 0.0); 6];
+        let input = SweepInput {
+            frequencies_hz: freqs,
+            mount_properties: &props,
+            powertrain_load: &fp,
+            chassis_load: &[],
+            cases: 1,
+            modal: false,
+        };
+        let design = crate::sensitivity::DesignDerivatives {
+            variables,
+            properties: &d_props,
+            offsets: &d_off,
+            spins: &d_spins,
+        };
+        let work = f
+            .saturating_mul(work_per_frequency(&self.problem))
+            .saturating_mul(self.problem.n_interface());
+        let (rho, drho) = run_interruptible(py, work, |cancel| {
+            crate::radius_sensitivity::spectral_radius_derivatives(
+                &self.problem,
+                &input,
+                &design,
+                cancel,
+            )
+        })?;
+        Ok((PyArray1::from_vec(py, rho), PyArray1::from_vec(py, drho)))
+    }
+
     /// Z^p (6×6), Z^c (n×n), A (6×n), B (n×6) as flat row-major arrays, and ρ(D), at one frequency.
     fn coupling_matrix<'py>(
         &self,
@@ -794,6 +856,9 @@ type CouplingArrays<'py> = (
     Bound<'py, PyArray1<Complex64>>,
     f64,
 );
+
+/// ρ(D) (F,) and its derivatives (F · P,) of `CoupledCore.spectral_radius_sensitivity`.
+type RadiusArrays<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 fn row_major(m: &Mat<Complex64>) -> Vec<Complex64> {
     (0..m.nrows())

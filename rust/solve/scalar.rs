@@ -95,6 +95,16 @@ impl Workspace {
             forces: vec![ZERO; m],
         }
     }
+
+    /// The mount blocks of the frequency last assembled.
+    pub(crate) fn blocks(&self) -> &MountBlocks {
+        &self.blocks
+    }
+
+    /// `H̃ K̂^cp` (3Nm × 6, row-major) after [`coupling_product_at`].
+    pub(crate) fn interface_product(&self, n_interface: usize) -> &[C64] {
+        &self.product[..6 * n_interface]
+    }
 }
 
 dispatch!(
@@ -508,6 +518,44 @@ pub(crate) fn spectral_radius_at(
 ) -> Result<f64> {
     let m = problem.n_interface();
     let frequency_hz = input.frequencies_hz[j];
+    let zp = coupling_product_at(problem, beta, input, j, ws)?;
+    let lu = &ws.lu;
+    // K̂^pc Y: the upper-right block is −K̂^pc on the interface columns, 0 on S.
+    let mut x = nalgebra::Matrix6::<C64>::zeros();
+    for r in 0..6 {
+        for c in 0..6 {
+            let mut s = ZERO;
+            for a in 0..m {
+                s -= lu.get(r, 6 + a) * ws.product[a * 6 + c];
+            }
+            x[(r, c)] = s;
+        }
+    }
+    let rho = crate::coupling::spectral_radius_of_product(&(zp * x), frequency_hz)?;
+    if rho.is_finite() {
+        Ok(rho)
+    } else {
+        Err(Error::NonFinite {
+            what: "the spectral radius",
+            frequency_hz,
+        })
+    }
+}
+
+/// The pieces of ρ(D) at frequency `j` ([`spectral_radius_at`], and the derivatives of
+/// `crate::radius_sensitivity`): returns Z^p and leaves `Y = L⁻¹ R` in `ws.product`
+/// ((3Nm + |S|) × 6, row-major), whose first 3Nm rows are `H̃ K̂^cp = Φ_a Z^c Φ_aᵀ K̂^cp`
+/// (the near-resonant modes S kept as unknowns: exact there too), and the mount blocks in
+/// `ws.blocks` ([`Workspace::blocks`]). β must be diagonal.
+pub(crate) fn coupling_product_at(
+    problem: &Problem,
+    beta: &[f64],
+    input: &SweepInput<'_>,
+    j: usize,
+    ws: &mut Workspace,
+) -> Result<nalgebra::Matrix6<C64>> {
+    let m = problem.n_interface();
+    let frequency_hz = input.frequencies_hz[j];
     assemble(problem, beta, input, j, ws);
     let zp =
         crate::coupling::powertrain_impedance(&ws.blocks, problem, input.omega(j), frequency_hz)?;
@@ -533,24 +581,5 @@ pub(crate) fn spectral_radius_at(
             ws.product[r * 6 + c] = ws.column[r];
         }
     }
-    // K̂^pc Y: the upper-right block is −K̂^pc on the interface columns, 0 on S.
-    let mut x = nalgebra::Matrix6::<C64>::zeros();
-    for r in 0..6 {
-        for c in 0..6 {
-            let mut s = ZERO;
-            for a in 0..m {
-                s -= lu.get(r, 6 + a) * ws.product[a * 6 + c];
-            }
-            x[(r, c)] = s;
-        }
-    }
-    let rho = crate::coupling::spectral_radius_of_product(&(zp * x), frequency_hz)?;
-    if rho.is_finite() {
-        Ok(rho)
-    } else {
-        Err(Error::NonFinite {
-            what: "the spectral radius",
-            frequency_hz,
-        })
-    }
+    Ok(zp)
 }
