@@ -213,6 +213,9 @@ def test_trust_constr_and_differential_evolution_respect_a_constraint():
     for method, options in (("trust-constr", {"maxiter": 300}),
                             ("differential_evolution", {"seed": 1, "maxiter": 15, "popsize": 8, "workers": 2})):
         result = ptc.optimize(space, objective, [force <= limit], method=method, options=options)
+        assert result.success, (method, result.message)
+        assert result.objective_after <= result.objective_before or result.constraints_before[0] > limit
+        assert len(result.history) == result.evaluations > 2 * options["maxiter"] * (method != "trust-constr")
         assert force(space, result.x) <= limit * (1 + 1e-6), method
         assert result.constraints_after[0] == pytest.approx(force(space, result.x), rel=1e-12)
         assert result.objective_after == pytest.approx(objective(space, result.x), rel=1e-12)
@@ -356,9 +359,34 @@ def test_mode_sensitivities_of_a_design_match_central_differences():
     for p in range(space.size):
         fd_g = _central(space, x, p, lambda xx: ptc.mounting.grounded_modes(model.powertrain, space.mounts(xx)).energy)
         fd_c = _central(space, x, p, lambda xx: space.model(xx).coupled_modes(count=8).frequencies)
-        assert np.abs(grounded.d_energy[..., p] - fd_g).max() <= 1e-5
+        assert np.abs(grounded.d_energy[..., p] - fd_g).max() <= 1e-5 * np.abs(fd_g).max()
         assert _relative(coupled.d_frequencies[:, p], fd_c) < 1e-6
     tabulated = ptc.DesignSpace(_model(tables=True))
     tabulated.add("stiffness", 1, axis="w", bounds=(0.01, 100.0))
     with pytest.raises(ptc.InputError, match="tabulated stiffness"):
         tabulated.mode_sensitivity(tabulated.x0)
+
+
+def test_objective_arguments_are_checked_and_per_frequency_loads_cut_to_the_band():
+    space, x = _space(_model())
+    with pytest.raises(ptc.InputError, match="each mount once"):
+        ob.mount_force((5, 60), mounts=[0, 0], powertrain_load=LOAD)
+    with pytest.raises(ptc.InputError, match="at least one mount"):
+        ob.static_deflection(mounts=[])
+    with pytest.raises(ptc.InputError, match="chassis_load"):
+        ob.band_level((7, 1), (10, 40), frequencies=FREQUENCIES, chassis_load=[1.0])
+    with pytest.raises(ptc.InputError, match="upper"):
+        ob.Constraint(ob.band_level((7, 1), (10, 40), powertrain_load=LOAD), upper=float("nan"))
+    with pytest.raises(ptc.InputError, match="chained comparison"):
+        bool(0.1 <= ob.band_level((7, 1), (10, 40), powertrain_load=LOAD) <= 0.5)
+    with pytest.raises(ptc.InputError, match="options"):
+        ptc.optimize(space, ob.band_level((7, 1), (10, 40), powertrain_load=LOAD), options=[1])
+    # A chassis amplitude given per frequency on the objective's frequencies: the band's part is
+    # used, the same as a constant amplitude over the band.
+    f = np.linspace(5.0, 50.0, 10)
+    per_frequency = ob.band_level((7, 1), (10, 40), frequencies=f, chassis_load={(5, 2): np.full(10, 50.0)})
+    constant = ob.band_level((7, 1), (10, 40), frequencies=f, chassis_load={(5, 2): 50.0})
+    v1, g1 = per_frequency.evaluate(space, x)
+    v2, g2 = constant.evaluate(space, x)
+    assert v1 == pytest.approx(v2, rel=1e-14)
+    np.testing.assert_allclose(g1, g2, rtol=1e-12)

@@ -130,24 +130,56 @@ def design_space(settings: DesignSettings, model: CoupledModel) -> Tuple[DesignS
     return space, x0
 
 
-def run_design(case: Case, model: CoupledModel, f: np.ndarray, load: Any, outputs: List[Tuple[int, int]],
-               output_names: List[str], engine: Any) -> DesignStudy:
-    """Runs the case's optimisation on ``model`` (the full basis)."""
+@dataclass
+class PreparedDesign:
+    """A case's design space, start, objective and constraints, built on the study's model
+    (before its sweeps, so that a wrong output, mount or mode name stops the run at once)."""
+
+    space: DesignSpace
+    x0: np.ndarray
+    objective: ob.Objective
+    constraints: List[ob.Constraint]
+    output_names: List[str]
+
+
+def prepare_design(case: Case, model: CoupledModel, f: np.ndarray, load: Any, outputs: List[Tuple[int, int]],
+                   output_names: List[str], engine: Any) -> PreparedDesign:
+    """The optimisation of ``case`` on ``model`` (the full basis), checked, not yet run: the
+    objective and constraints are evaluated once at the start design."""
     settings = case.design
     assert settings is not None
     space, x0 = design_space(settings, model)
     objective = _objective(settings.objective, model, case, f, load, outputs, engine, output_names)
-    constraints = [c for fields in settings.constraints
-                   for c in _constraints(fields, model, case, f, load, outputs, engine, output_names)]
+    constraints = []
+    for i, fields in enumerate(settings.constraints):
+        for c in _constraints(fields, model, case, f, load, outputs, engine, output_names):
+            try:
+                c.objective.evaluate(space, x0, gradient=False)
+            except InputError as err:
+                raise CaseError(f"constraints[{i}]: {err}") from None
+            constraints.append(c)
+    try:
+        objective.evaluate(space, x0, gradient=False)
+    except InputError as err:
+        raise CaseError(f"objective: {err}") from None
+    return PreparedDesign(space, x0, objective, constraints, output_names)
+
+
+def run_design(case: Case, prepared: PreparedDesign) -> DesignStudy:
+    """Runs a prepared optimisation."""
+    settings = case.design
+    assert settings is not None
     options: Dict[str, Any] = {"maxiter": settings.max_iterations}
     if settings.method == "differential_evolution" and settings.seed is not None:
         options["seed"] = settings.seed
     try:
-        result = optimize(space, objective, constraints, x0=x0, method=settings.method, options=options)
+        result = optimize(prepared.space, prepared.objective, prepared.constraints, x0=prepared.x0,
+                          method=settings.method, options=options)
     except InputError as err:
         raise CaseError(f"design: {err}") from None
+    model = prepared.space.base_model
     names = [m.name or f"mount {i + 1}" for i, m in enumerate(model.mounts)]
-    return DesignStudy(result, output_names, names)
+    return DesignStudy(result, prepared.output_names, names)
 
 
 def design_tables(study: DesignStudy) -> List[Tuple[str, List[str], List[List[Any]]]]:
@@ -175,8 +207,8 @@ def history_csv(result: DesignResult) -> str:
     """Every evaluation: its index, the variables, the objective and the constraint values."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["evaluation"] + result.space.names + ["objective"]
-               + [f"constraint {i}" for i in range(len(result.constraints))] + ["gradient"])
+    w.writerow(["evaluation"] + result.space.names + [f"objective: {result.objective.label}"]
+               + [f"constraint: {c.label}" for c in result.constraints] + ["gradient"])
     for i, e in enumerate(result.history):
         w.writerow([i + 1] + [repr(float(v)) for v in e.x] + [repr(float(e.objective))]
                    + [repr(float(v)) for v in e.constraints] + [int(e.gradient)])
@@ -240,5 +272,5 @@ def write_design_files(study: DesignStudy, case: Case, out: Path) -> Dict[str, P
     return written
 
 
-__all__ = ["DesignStudy", "design_space", "design_tables", "history_csv", "optimised_case_text", "run_design",
-           "write_design_files"]
+__all__ = ["DesignStudy", "PreparedDesign", "design_space", "design_tables", "history_csv", "optimised_case_text",
+           "prepare_design", "run_design", "write_design_files"]

@@ -14,7 +14,7 @@ constraint: ``a <= 0.1``, ``b >= 80``. :func:`from_response` wraps a user callab
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -91,6 +91,17 @@ def _objective(value: Any, name: str) -> Objective:
     return value
 
 
+def _mount_indices(mounts: Any) -> List[int]:
+    """Mount indices, each once (a repeated one would count twice)."""
+    items = list(mounts) if is_sequence(mounts) else [mounts]
+    out = [integer(m, "mounts") for m in items]
+    if not out:
+        raise InputError("mounts: at least one mount index, or None for all")
+    if len(set(out)) != len(out):
+        raise InputError(f"mounts: each mount once, got {out}")
+    return out
+
+
 def _finite(value: float, gradient: Gradient, label: str) -> Tuple[float, Gradient]:
     if not math.isfinite(value) or (gradient is not None and not np.isfinite(gradient).all()):
         raise InputError(f"objective {label}: its value or gradient is not finite ({value!r})")
@@ -152,11 +163,17 @@ class Constraint:
 
     def __init__(self, objective: Objective, lower: Optional[float] = None, upper: Optional[float] = None) -> None:
         self.objective = _objective(objective, "objective")
+        lower = None if lower is None else real_scalar(lower, "lower")
+        upper = None if upper is None else real_scalar(upper, "upper")
         if lower is None and upper is None:
             raise InputError("constraint: needs a lower or an upper bound")
         if lower is not None and upper is not None and not lower <= upper:
             raise InputError(f"constraint: lower bound {lower:g} above upper bound {upper:g}")
         self.lower, self.upper = lower, upper
+
+    def __bool__(self) -> bool:
+        raise InputError("a constraint has no truth value: a chained comparison `a <= objective <= b` would keep only "
+                         "its second bound; use Constraint(objective, lower=a, upper=b)")
 
     def violation(self, value: float) -> float:
         """How far ``value`` is outside the bounds (0 inside)."""
@@ -224,13 +241,22 @@ def _band(band: Any, frequencies: Any) -> Tuple[Tuple[float, float], np.ndarray,
 
 
 def _band_load(load: Any, inside: Optional[np.ndarray], given: int) -> Any:
-    """A per-frequency load given on the objective's frequencies, cut to those in the band."""
+    """A per-frequency load given on the objective's frequencies ((F, 6) at the CG, (F,) at a
+    chassis DOF), cut to those in the band."""
     if load is None or inside is None:
         return load
     arr = np.asarray(load)
-    if arr.ndim == 2 and arr.shape[0] == given:
+    if arr.ndim in (1, 2) and arr.shape[0] == given and arr.shape != (6,):
         return arr[inside]
     return load
+
+
+def _band_chassis_load(load: Any, inside: Optional[np.ndarray], given: int) -> Any:
+    if load is None or inside is None:
+        return load
+    if not isinstance(load, Mapping):
+        raise InputError(f"chassis_load: expected a mapping {{(node, component): amplitude}}, got {type(load).__name__}")
+    return {k: _band_load(v, inside, given) for k, v in load.items()}
 
 
 class _SweepObjective(Objective):
@@ -280,8 +306,7 @@ class BandLevel(_SweepObjective):
         if powertrain_load is None and chassis_load is None:
             raise InputError("powertrain_load, chassis_load: a band objective needs a load")
         self.powertrain_load = _band_load(powertrain_load, inside, given or 0)
-        self.chassis_load = chassis_load if inside is None else (
-            None if chassis_load is None else {k: _band_load(v, inside, given or 0) for k, v in dict(chassis_load).items()})
+        self.chassis_load = _band_chassis_load(chassis_load, inside, given or 0)
         self.outputs = [self.output]
         unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[self.quantity]
         self.axis_label = f"{self.quantity} ({unit})"
@@ -341,15 +366,8 @@ class MountForce(_SweepObjective):
         if powertrain_load is None and chassis_load is None:
             raise InputError("powertrain_load, chassis_load: a band objective needs a load")
         self.powertrain_load = _band_load(powertrain_load, inside, given or 0)
-        self.chassis_load = chassis_load if inside is None else (
-            None if chassis_load is None else {k: _band_load(v, inside, given or 0) for k, v in dict(chassis_load).items()})
-        if mounts is None:
-            self.mounts: Optional[List[int]] = None
-        else:
-            items = list(mounts) if is_sequence(mounts) else [mounts]
-            self.mounts = [integer(m, "mounts") for m in items]
-            if not self.mounts:
-                raise InputError("mounts: at least one mount index, or None for all")
+        self.chassis_load = _band_chassis_load(chassis_load, inside, given or 0)
+        self.mounts: Optional[List[int]] = None if mounts is None else _mount_indices(mounts)
         self.outputs = []
         which = "all mounts" if self.mounts is None else "mounts " + ",".join(map(str, self.mounts))
         self.axis_label = "force (N)"
@@ -471,11 +489,7 @@ class StaticDeflection(Objective):
 
     def __init__(self, mounts: Any, axis: Optional[str], gravity: Any, torque: Optional[float],
                  crank_axis: Any) -> None:
-        if mounts is None:
-            self.mounts: Optional[List[int]] = None
-        else:
-            items = list(mounts) if is_sequence(mounts) else [mounts]
-            self.mounts = [integer(m, "mounts") for m in items]
+        self.mounts: Optional[List[int]] = None if mounts is None else _mount_indices(mounts)
         if axis is not None and axis not in ("u", "v", "w"):
             raise InputError(f"axis: expected a local axis 'u', 'v', 'w' or None (all three), got {axis!r}")
         self.axis = axis

@@ -13,6 +13,7 @@ import numpy as np
 from .design import DesignSpace
 from .errors import InputError
 from .mount import Mount
+from ._validate import real_scalar
 from .objectives import Constraint, Objective
 
 METHODS = ("SLSQP", "trust-constr", "differential_evolution")
@@ -210,8 +211,9 @@ def optimize(space: DesignSpace, objective: Objective, constraints: Sequence[Con
     method : {"SLSQP", "trust-constr", "differential_evolution"}
         Gradient-based (exact gradients from the core) or scipy's global search, whose
         ``options["workers"]`` may be an int (threads) or a map-like callable (such as a
-        distributed map); it polishes its best design with the gradient method
-        (``options["polish"]``, default True).
+        map that runs in this process: the model holds the native core, which does not travel to
+        other processes); it polishes its best design with SLSQP (``options["polish"]``, default
+        True) and keeps the better of the two, feasible first.
     options : dict, optional
         Passed to the scipy function (``maxiter``, ``ftol``, ``seed``, ``popsize``, ...).
     tolerance : float
@@ -236,7 +238,10 @@ def optimize(space: DesignSpace, objective: Objective, constraints: Sequence[Con
     if not isinstance(method, str) or method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     cons = _constraints(constraints)
+    if options is not None and not isinstance(options, dict):
+        raise InputError(f"options: expected a dict of the scipy function's options, got {type(options).__name__}")
     opts = dict(options or {})
+    tolerance = real_scalar(tolerance, "tolerance", nonnegative=True)
     start = space.check(space.x0 if x0 is None else x0, "x0")
     problem = _Problem(space, objective, cons)
     u0 = space.to_unit(start)
@@ -247,23 +252,27 @@ def optimize(space: DesignSpace, objective: Objective, constraints: Sequence[Con
     if method == "differential_evolution":
         workers, pool = _workers(opts.pop("workers", 1))
         polish = bool(opts.pop("polish", True))
-        nonlinear = [so.NonlinearConstraint(_ValueOnly(space, c.objective),
+        opts.setdefault("updating", "deferred" if workers != 1 else "immediate")
+        nonlinear = [so.NonlinearConstraint(problem.constraint(i, 1.0, 0.0),
                                             -np.inf if c.lower is None else c.lower,
-                                            np.inf if c.upper is None else c.upper) for c in cons]
+                                            np.inf if c.upper is None else c.upper) for i, c in enumerate(cons)]
         try:
-            res = so.differential_evolution(_ValueOnly(space, objective), [(0.0, 1.0)] * p, x0=u0,
-                                            constraints=nonlinear, workers=workers,
-                                            updating="deferred" if workers != 1 else "immediate",
-                                            polish=False, **opts)
+            res = so.differential_evolution(problem.fun, [(0.0, 1.0)] * p, x0=u0, constraints=nonlinear,
+                                            workers=workers, polish=False, **opts)
         finally:
             if pool is not None:
                 pool.shutdown()
-        problem.evaluations += int(getattr(res, "nfev", 0))
         u_best, message, ok = res.x, str(res.message), bool(res.success)
         if polish:
-            res = _gradient_method(so, problem, u_best, cons, "SLSQP", {})
-            u_best = res.x if problem.fun(res.x) <= problem.fun(u_best) else u_best
-            message += f"; polished by SLSQP: {res.message}"
+            polished = _gradient_method(so, problem, u_best, cons, "SLSQP", {})
+            # The better of the two: feasible first, then the lower objective.
+            def rank(u: np.ndarray) -> Any:
+                entry = problem._at(np.asarray(u, dtype=np.float64), False)
+                violation = sum(c.violation(v) for c, v in zip(cons, entry["constraints"]))
+                return (violation > tolerance, entry["value"])
+            if rank(polished.x) <= rank(u_best):
+                u_best = polished.x
+            message += f"; polished by SLSQP: {polished.message}"
     else:
         res = _gradient_method(so, problem, u0, cons, method, opts)
         u_best, message, ok = res.x, str(res.message), bool(res.success)
@@ -303,16 +312,6 @@ def _gradient_method(so: Any, problem: _Problem, u0: np.ndarray, cons: List[Cons
                  for i, c in enumerate(cons)]
     return so.minimize(problem.fun, u0, jac=problem.jac, method="trust-constr",
                        bounds=so.Bounds(np.zeros(p), np.ones(p)), constraints=nonlinear, options=opts)
-
-
-class _ValueOnly:
-    """The value of an objective at normalised coordinates (for the global search)."""
-
-    def __init__(self, space: DesignSpace, objective: Objective) -> None:
-        self.space, self.objective = space, objective
-
-    def __call__(self, u: np.ndarray) -> float:
-        return self.objective.evaluate(self.space, self.space.from_unit(u), gradient=False)[0]
 
 
 __all__ = ["DesignResult", "Evaluation", "METHODS", "optimize"]

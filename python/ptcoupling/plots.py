@@ -661,12 +661,14 @@ def design_result(result: Any, *, ax: Any = None) -> "Figure":
     for shift, (m, name) in zip((-width / 2, width / 2), zip(modes, ("start", "optimum"))):
         a_ked.bar(idx + shift, m.decoupling, width, label=name)
     a_ked.set_xticks(idx)
-    a_ked.set_xticklabels([f"{b:.1f}→{a:.1f} Hz\n{d}" for b, a, d in
-                           zip(modes[0].frequencies, modes[1].frequencies, modes[1].dominant)], fontsize="x-small")
+    a_ked.set_xticklabels([f"{b:.1f} Hz {db}\n{a:.1f} Hz {da}" for b, a, db, da in
+                           zip(modes[0].frequencies, modes[1].frequencies, modes[0].dominant, modes[1].dominant)],
+                          fontsize="xx-small", rotation=30, ha="right")
     a_ked.set_ylim(0, 119)
     a_ked.set_ylabel("decoupling (%)")
-    a_ked.set_title("Grounded modes (ascending): largest kinetic-energy share", fontsize="small")
-    a_ked.legend(fontsize="small", loc="upper center", ncols=2)
+    a_ked.set_title("Grounded modes in ascending order (start above, optimum below):\nlargest kinetic-energy share",
+                    fontsize="small")
+    a_ked.legend(fontsize="small", loc="upper center", ncol=2)
     _grid(a_ked)
     return fig
 

@@ -463,6 +463,13 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
             for w in raised:
                 warnings.warn_explicit(f"{label}: {w.message}", w.category, w.filename, w.lineno, source=w.source)
 
+    prepared = None
+    if case.design is not None:
+        # Checked before the sweeps: a wrong output, mount or mode name stops the run at once.
+        from .design_case import prepare_design
+        engine = case.engine if case.engine is not None else getattr(example, "engine", None)
+        prepared = prepare_design(case, model(basis), f, load, outputs, names, engine)
+
     responses: Dict[str, Response] = {}
     t = time.perf_counter()
     with _progress.Progress("sweeps", enabled=show) as bar:
@@ -545,12 +552,11 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
                          f"({basis.frequencies.max():.4g} Hz); there the truncated basis leaves out the modes that "
                          f"would respond.")
     design = None
-    if case.design is not None:
+    if prepared is not None:
         from .design_case import run_design
         t = time.perf_counter()
         with _progress.Progress("mount optimisation", enabled=show) as bar:
-            engine = case.engine if case.engine is not None else getattr(example, "engine", None)
-            design = run_design(case, model(basis), f, load, outputs, names, engine)
+            design = run_design(case, prepared)
             bar.stage(repr(design.result))
         timings["mount optimisation"] = time.perf_counter() - t
         if not design.result.success:
