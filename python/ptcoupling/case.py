@@ -890,6 +890,8 @@ def _design(t: _Fields, objective: _Fields, constraints: List[_Fields], case: "C
     method = t.string("method", default="SLSQP", choices=DESIGN_METHODS)
     iterations = t.integer("max_iterations", default=100, minimum=1)
     seed = t.integer("seed", minimum=0)
+    if seed is not None and method != "differential_evolution":
+        raise CaseError(f"{t.name('seed')}: only method = 'differential_evolution' draws at random; {method} does not")
     variables = []
     for v in t.tables("variables", required=True) or []:
         kind = v.string("kind", required=True, choices=DESIGN_KINDS)

@@ -270,9 +270,10 @@ class DesignSpace:
             cols = (0, 1, 2) if axis is None else (_LOCAL_AXES[axis],)
             values = [float(np.asarray(p)[c]) for p in props for c in cols]
         first = values[0]
-        if first == 0.0 and any(v != 0.0 for v in values):
+        if any(v == 0.0 for v in values) and any(v != 0.0 for v in values):
             raise InputError(f"mounts: the {kind} values these mounts share a variable for are 0 and non-zero "
-                             f"({values}); a linked variable scales them, so the first must be non-zero")
+                             f"({values}); a linked variable scales them (a 0 would stay 0): link only all-zero "
+                             f"or all-non-zero values")
         return first, (first if first != 0.0 else 0.0), _UNITS[kind]
 
     # -- the space ---------------------------------------------------------------------------

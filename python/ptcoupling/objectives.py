@@ -149,7 +149,17 @@ class Maximum(Objective):
 
 
 def maximum(*objectives: Objective) -> Maximum:
-    """The largest of several objectives (e.g. the worst of several outputs)."""
+    """The largest of several objectives (e.g. the worst of several outputs); its gradient is the
+    largest one's.
+
+    Parameters
+    ----------
+    *objectives : Objective
+
+    Returns
+    -------
+    Maximum
+    """
     return Maximum(objectives)
 
 
@@ -403,7 +413,21 @@ def mount_force(band: Any, mounts: Any = None, norm: str = "rms", *, frequencies
 
     Per frequency the magnitude of the selected mounts' forces together,
     ``sqrt(Σ_i Σ_d |f_id|²)`` (global components); ``"rms"`` and ``"max"`` over the band as in
-    :func:`band_level`. ``mounts``: indices, or None for all.
+    :func:`band_level`.
+
+    Parameters
+    ----------
+    band : (float, float)
+        Hz.
+    mounts : int or sequence of int, optional
+        Mount indices, each once (default: all).
+    norm : {"rms", "max"}
+    frequencies, powertrain_load, chassis_load
+        As :func:`band_level`.
+
+    Returns
+    -------
+    MountForce
     """
     return MountForce(band, mounts, norm, frequencies, powertrain_load, chassis_load)
 
@@ -548,7 +572,22 @@ def static_deflection(mounts: Any = None, axis: Optional[str] = None, gravity: A
     the stiffness read at 0 Hz): ``static_deflection(axis="w") <= 0.008`` keeps every mount within
     8 mm along w. ``mounts``: indices (None: all); ``axis``: ``"u"``, ``"v"``, ``"w"`` or None (all
     three). The gradient is exact (``dx = −K⁻¹ dK x``) at the largest one (a subgradient where two
-    tie)."""
+    tie).
+
+    Parameters
+    ----------
+    mounts : int or sequence of int, optional
+    axis : {"u", "v", "w"}, optional
+    gravity : array_like, shape (3,)
+        m/s², global axes.
+    torque : float, optional
+        N m about ``crank_axis``.
+    crank_axis : array_like, shape (3,), optional
+
+    Returns
+    -------
+    StaticDeflection
+    """
     return StaticDeflection(mounts, axis, gravity, torque, crank_axis)
 
 
@@ -612,7 +651,20 @@ class ModeFrequency(_ModeObjective):
 def mode_frequency(mode: Any, frame: str = "global", crank_axis: Any = None) -> ModeFrequency:
     """The frequency (Hz) of one grounded rigid-body mode: ``mode`` an index (0-5, ascending
     frequency) or a DOF name of ``frame`` (``"roll"``, ``"bounce"``, ...: the mode with the
-    largest kinetic energy in it). Its gradient is the eigenvalue derivative ``φᵀ dK φ``."""
+    largest kinetic energy in it). Its gradient is the eigenvalue derivative ``φᵀ dK φ``.
+
+    Parameters
+    ----------
+    mode : int or str
+    frame : {"global", "principal", "tra"}
+        The frame of the DOF names (and of the energy that picks the mode).
+    crank_axis : array_like, shape (3,), optional
+        For ``frame="tra"``.
+
+    Returns
+    -------
+    ModeFrequency
+    """
     return ModeFrequency(mode, frame, crank_axis)
 
 
@@ -638,7 +690,22 @@ class ModeWindow(_ModeObjective):
 def mode_window(mode: Any, low: float, high: float, frame: str = "global", crank_axis: Any = None) -> ModeWindow:
     """``max(0, low − f)² + max(0, f − high)²`` (Hz²) for the grounded mode ``mode`` (as
     :func:`mode_frequency`): 0 inside the window, smooth at its edges; ``mode_window(...) <= 0``
-    as a constraint keeps the mode inside."""
+    as a constraint keeps the mode inside (``Constraint(mode_frequency(mode), low, high)`` is the
+    smooth form gradient optimisers prefer).
+
+    Parameters
+    ----------
+    mode : int or str
+        As :func:`mode_frequency`.
+    low, high : float
+        Hz.
+    frame, crank_axis
+        As :func:`mode_frequency`.
+
+    Returns
+    -------
+    ModeWindow
+    """
     return ModeWindow(mode, low, high, frame, crank_axis)
 
 
@@ -665,7 +732,21 @@ def mode_energy(mode: Any, dof: Optional[str] = None, frame: str = "global", cra
     """The percentage of a grounded mode's kinetic energy in one DOF of ``frame`` (default: the
     DOF the mode is named for, or its dominant one): ``mode_energy("roll") >= 80`` asks for a
     roll mode decoupled to 80 %. Its gradient is exact (the eigenvector derivatives over the
-    other five modes); repeated frequencies raise an InputError (the shapes are not unique)."""
+    other five modes); repeated frequencies raise an InputError (the shapes are not unique).
+
+    Parameters
+    ----------
+    mode : int or str
+        As :func:`mode_frequency`.
+    dof : str, optional
+        A DOF name of ``frame``.
+    frame, crank_axis
+        As :func:`mode_frequency`.
+
+    Returns
+    -------
+    ModeEnergy
+    """
     return ModeEnergy(mode, dof, frame, crank_axis)
 
 
@@ -695,7 +776,21 @@ def decoupling(min_percent: float, modes: Any = None, frame: str = "global", cra
     """``Σ_r max(0, min_percent − E_r)²`` (%²) over grounded modes ``modes`` (indices or DOF
     names, default all six), ``E_r`` the mode's kinetic-energy share in the DOF it is named for
     (or its dominant one): 0 when every mode is decoupled to ``min_percent``, so
-    ``decoupling(80, ["roll", "bounce"]) <= 0`` is the usual constraint."""
+    ``decoupling(80, ["roll", "bounce"]) <= 0`` is the usual constraint (``mode_energy(m) >= 80``
+    per mode is the smooth form gradient optimisers prefer).
+
+    Parameters
+    ----------
+    min_percent : float
+        0-100.
+    modes : sequence of int or str, optional
+    frame, crank_axis
+        As :func:`mode_frequency`.
+
+    Returns
+    -------
+    Decoupling
+    """
     return Decoupling(min_percent, modes, frame, crank_axis)
 
 
@@ -769,6 +864,8 @@ class ResponseFunction(_SweepObjective):
             raise InputError(f"function: expected a callable taking a Response, got {type(function).__name__}")
         self.function = function
         self.frequencies = _frequencies(frequencies)
+        if powertrain_load is None and chassis_load is None:
+            raise InputError("powertrain_load, chassis_load: the response a function is given needs a load")
         self.powertrain_load, self.chassis_load = powertrain_load, chassis_load
         self.outputs = [dof_label(o, f"outputs[{i}]") for i, o in enumerate(outputs or ())]
         name = label or getattr(function, "__name__", "function")
@@ -814,6 +911,20 @@ def from_response(function: Callable[[Any], float], frequencies: Any, powertrain
     :data:`FINITE_DIFFERENCE_STEP`, one-sided at a bound): 2P extra sweeps, and ``exact`` is
     False, which the optimisation result reports. A function that returns NaN or infinity
     raises an :class:`InputError`.
+
+    Parameters
+    ----------
+    function : callable
+        ``function(response) -> float`` on the design's exact :class:`Response` (outputs only).
+    frequencies : array_like, shape (F,)
+        Hz.
+    powertrain_load, chassis_load, outputs
+        As :meth:`CoupledModel.frequency_response` (a load is needed).
+    label : str, optional
+
+    Returns
+    -------
+    ResponseFunction
     """
     return ResponseFunction(function, frequencies, powertrain_load, chassis_load, outputs, label)
 

@@ -45,6 +45,10 @@ class DesignResult:
 
     Attributes
     ----------
+    space : DesignSpace
+        The space optimised over (``result.model`` is the optimum's coupled model).
+    objective : Objective
+    constraints : list of Constraint
     x : ndarray, shape (P,)
         The best design found (inside the bounds).
     x0 : ndarray, shape (P,)
@@ -70,6 +74,8 @@ class DesignResult:
     method : str
     time : float
         Seconds.
+    tolerance : float
+        A constraint counts as met within this much of its bound.
     """
 
     space: DesignSpace
