@@ -510,11 +510,6 @@ fn radius_chunk_body(
     Ok(())
 }
 
-fn check(problem: &Problem, input: &SweepInput<'_>, design: &DesignDerivatives<'_>) -> Result<()> {
-    problem.check_input(input)?;
-    design.check(input.len(), problem.n_mounts())
-}
-
 /// ρ(D) (F) and its exact derivatives with respect to every design variable (F × P, row-major,
 /// the variable last) at every frequency of `input` (its loads are not used), for a diagonal or
 /// a full β. A frequency where ρ is not differentiable (the largest eigenvalue modulus of AB
@@ -525,7 +520,7 @@ pub fn spectral_radius_derivatives(
     design: &DesignDerivatives<'_>,
     cancel: &Cancel,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
-    check(problem, input, design)?;
+    design.check_against(problem, input)?;
     let (f, pv) = (input.len(), design.variables);
     let mut rho = vec![0.0; f];
     let mut drho = vec![0.0; f * pv];

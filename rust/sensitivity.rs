@@ -77,6 +77,12 @@ impl<'a> DesignDerivatives<'a> {
         &self.properties[start..start + n_mounts]
     }
 
+    /// Checks a sweep's inputs against the problem and the arrays' lengths against them.
+    pub(crate) fn check_against(&self, problem: &Problem, input: &SweepInput<'_>) -> Result<()> {
+        problem.check_input(input)?;
+        self.check(input.len(), problem.n_mounts())
+    }
+
     /// Checks the arrays' lengths against F frequencies and `n_mounts` mounts.
     pub(crate) fn check(&self, frequencies: usize, n_mounts: usize) -> Result<()> {
         let per_frequency = self.variables * n_mounts;
@@ -410,26 +416,28 @@ fn reduced_receptance(problem: &Problem, ws: &mut Workspace) {
     );
     let rows = 6 + m + k;
     let mut pt = [ZERO; 6];
-    let (mut q_p, mut u, mut y) = ([ZERO; 6], vec![ZERO; m], vec![ZERO; k]);
+    let mut q_p = [ZERO; 6];
     for col in 0..6 + m {
         pt.fill(ZERO);
-        let g: Vec<C64>;
         let modal: &[C64] = if col < 6 {
             pt[col] = C64::new(1.0, 0.0);
             &[]
         } else {
+            // A unit force at interface DOF a: the modal load Φ_a[a, :] (in the workspace's buffer).
             let a = col - 6;
-            g = problem.phi_attach_rows[a * n..(a + 1) * n]
-                .iter()
-                .map(|&v| C64::new(v, 0.0))
-                .collect();
-            &g
+            for (g, &v) in
+                ws.g.iter_mut()
+                    .zip(&problem.phi_attach_rows[a * n..(a + 1) * n])
+            {
+                *g = C64::new(v, 0.0);
+            }
+            &ws.g
         };
-        solve(problem, &mut ws.route, &pt, modal, &mut q_p, &mut u, &mut y);
         let out = &mut ws.receptance[col * rows..(col + 1) * rows];
+        let (head, y) = out.split_at_mut(6 + m);
+        let (_, u) = head.split_at_mut(6);
+        solve(problem, &mut ws.route, &pt, modal, &mut q_p, u, y);
         out[..6].copy_from_slice(&q_p);
-        out[6..6 + m].copy_from_slice(&u);
-        out[6 + m..].copy_from_slice(&y);
     }
 }
 
@@ -507,11 +515,10 @@ fn derivatives_chunk_body(
 }
 
 fn check(problem: &Problem, input: &SweepInput<'_>, design: &DesignDerivatives<'_>) -> Result<()> {
-    problem.check_input(input)?;
     if input.cases != 1 {
         return Err(invalid("sensitivities: one load case at a time"));
     }
-    design.check(input.len(), problem.n_mounts())
+    design.check_against(problem, input)
 }
 
 /// The derivatives of the exact response (CG motion, outputs, mount forces) with respect to

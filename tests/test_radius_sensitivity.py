@@ -3,37 +3,15 @@ objective, against central differences of the model's own ρ(D)."""
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 import ptcoupling as ptc
 from ptcoupling import objectives as ob
+from test_design import _model
 
 FREQUENCIES = np.linspace(3.0, 70.0, 25)
 #: Two eigenvalues of AB whose moduli are closer than this (relatively) at a test frequency would
 #: put a kink of ρ within reach of the difference steps: the test frequencies keep clear of it.
 GAP = 1e-3
-
-
-def _model(full_damping=False, tables=False, seed=1):
-    rng = np.random.default_rng(seed)
-    n = 8
-    omega = np.linspace(8.0, 60.0, n)
-    shapes = 0.05 * rng.standard_normal((60, n))
-    if full_damping:
-        b = 0.01 * rng.standard_normal((n, n))
-        beta = b @ b.T + np.diag(2 * 0.03 * 2 * np.pi * omega)
-        basis = ptc.ModalBasis(shapes, omega, damping_matrix=beta)
-    else:
-        basis = ptc.ModalBasis(shapes, omega, damping=0.03)
-    pt = ptc.Powertrain(300.0, [0.1, -0.05, 0.2], np.array([[20, 1, 0.5], [1, 30, 2], [0.5, 2, 25.0]]))
-    mounts = []
-    for i, p in enumerate([[0.5, 0.3, 0.0], [-0.5, 0.35, 0.1], [0.05, -0.4, -0.1]]):
-        axes = Rotation.from_rotvec(rng.standard_normal(3) * 0.4).as_matrix()
-        k = rng.uniform(2e5, 8e5, 3)
-        stiffness = ptc.Table([0, 30, 80], np.outer([1, 1.3, 1.8], k)) if (tables and i == 1) else k
-        loss = ptc.Table([0, 50], [0.1, 0.2]) if (tables and i == 2) else 0.1
-        mounts.append(ptc.Mount(p, stiffness, rng.uniform(100, 500, 3), loss_factor=loss, axes=axes, node=i + 2))
-    return ptc.CoupledModel(pt, mounts, basis)
 
 
 def _space(model):

@@ -436,17 +436,24 @@ class DesignSpace:
                     out.spins[p, i, _GLOBAL_AXES[v.axis]] = 1.0        # type: ignore[index]
         return out
 
+    def _mount_arguments(self, model: CoupledModel, f: np.ndarray, x: np.ndarray) -> Tuple[np.ndarray, ...]:
+        """The mounts' properties at ``f`` and the design derivatives, as the core's design
+        kernels take them: stiffness, damping, loss factor, then their derivatives (R·P, Nm, 3),
+        (R·P, Nm, 3), (R·P, Nm), and the offset and axis-rate derivatives (P, Nm, 3)."""
+        stiffness, damping, loss = model._mount_arrays(f)
+        arrays = self._arrays(x, f)
+        pv, nm = len(self._variables), len(model.mounts)
+        return (stiffness, damping, loss, arrays.stiffness.reshape(-1, nm, 3), arrays.damping.reshape(-1, nm, 3),
+                arrays.loss_factor.reshape(-1, nm), arrays.offsets.reshape(pv, nm, 3), arrays.spins.reshape(pv, nm, 3))
+
     def _core_arguments(self, model: CoupledModel, f: np.ndarray, x: np.ndarray, powertrain_load: Any,
                         chassis_load: Any, outputs: Any) -> Tuple[Tuple[Any, ...], List[Tuple[int, int]]]:
         fp = model._powertrain_load(powertrain_load, f.size)
         load_rows, load_amps = model._chassis_load(chassis_load, f.size)
         out_rows, labels = model._output_rows(outputs)
-        stiffness, damping, loss = model._mount_arrays(f)
-        arrays = self._arrays(x, f)
-        pv, nm = len(self._variables), len(model.mounts)
-        args = (model.chassis.shapes, out_rows, load_rows, f, stiffness, damping, loss, np.ascontiguousarray(fp),
-                load_amps, arrays.stiffness.reshape(-1, nm, 3), arrays.damping.reshape(-1, nm, 3),
-                arrays.loss_factor.reshape(-1, nm), arrays.offsets.reshape(pv, nm, 3), arrays.spins.reshape(pv, nm, 3))
+        mounts = self._mount_arguments(model, f, x)
+        args = (model.chassis.shapes, out_rows, load_rows, f, *mounts[:3], np.ascontiguousarray(fp), load_amps,
+                *mounts[3:])
         return args, labels
 
     def sensitivity(self, x: Any, frequencies: Any, powertrain_load: Any = None, chassis_load: Any = None,
@@ -524,9 +531,17 @@ class DesignSpace:
         """
         from ._mode_derivatives import grounded_mode_derivatives
         arr = self.check(x)
+        # The mode objectives and constraints of one design share its eigen-solution.
+        axis = None if crank_axis is None else np.asarray(crank_axis, dtype=float).tobytes()
+        key = (arr.tobytes(), repr(frame) if isinstance(frame, str) else np.asarray(frame, dtype=float).tobytes(), axis)
+        cached = self._mode_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
         a = self._mode_arrays(arr, "mode_sensitivity")
-        return grounded_mode_derivatives(self._base.powertrain, self._mounts(arr), a.stiffness[0], a.offsets, a.spins,
-                                         frame=frame, crank_axis=crank_axis)
+        result = grounded_mode_derivatives(self._base.powertrain, self._mounts(arr), a.stiffness[0], a.offsets,
+                                           a.spins, frame=frame, crank_axis=crank_axis)
+        self._mode_cache = (key, result)
+        return result
 
     def coupled_mode_sensitivity(self, x: Any, count: Optional[int] = None,
                                  max_frequency: Optional[float] = None) -> Any:
@@ -588,12 +603,7 @@ class DesignSpace:
                     add((m.node, d + 1), -kg[:, d])
         adjoint = model.frequency_response(f, powertrain_load=c_pt, chassis_load=loads or None, outputs=attach,
                                            modal=False)
-        stiffness, damping, loss = model._mount_arrays(f)
-        arrays = self._arrays(x, f)
-        pv = len(self._variables)
-        args = (f, stiffness, damping, loss, arrays.stiffness.reshape(-1, nm, 3), arrays.damping.reshape(-1, nm, 3),
-                arrays.loss_factor.reshape(-1, nm), arrays.offsets.reshape(pv, nm, 3), arrays.spins.reshape(pv, nm, 3),
-                np.ascontiguousarray(forward.powertrain),
+        args = (f, *self._mount_arguments(model, f, x), np.ascontiguousarray(forward.powertrain),
                 np.ascontiguousarray(forward.outputs[:, outputs:outputs + 3 * nm]),
                 np.ascontiguousarray(adjoint.powertrain), np.ascontiguousarray(adjoint.outputs),
                 np.zeros((0, 3 * nm), dtype=complex) if g_f is None else g_f.reshape(f.size, 3 * nm))
@@ -634,13 +644,9 @@ class DesignSpace:
         arr = self.check(x)
         model = self.model(arr)
         f = _frequencies(frequencies)
-        stiffness, damping, loss = model._mount_arrays(f)
-        arrays = self._arrays(arr, f)
-        pv, nm = len(self._variables), len(model.mounts)
-        rho, drho = model._solve(f, stiffness, damping, loss, model._core.spectral_radius_sensitivity, f, stiffness,
-                                 damping, loss, arrays.stiffness.reshape(-1, nm, 3), arrays.damping.reshape(-1, nm, 3),
-                                 arrays.loss_factor.reshape(-1, nm), arrays.offsets.reshape(pv, nm, 3),
-                                 arrays.spins.reshape(pv, nm, 3))
+        pv = len(self._variables)
+        args = self._mount_arguments(model, f, arr)
+        rho, drho = model._solve(f, *args[:3], model._core.spectral_radius_sensitivity, f, *args)
         drho = drho.reshape(f.size, pv)
         bad = ~np.isfinite(drho).all(axis=1)
         if bad.any():

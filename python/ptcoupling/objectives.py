@@ -614,15 +614,7 @@ class _ModeObjective(Objective):
     def _modes(self, space: Any, x: Any) -> Tuple[Any, int, int]:
         """The derivatives of the design's grounded modes, the mode's index and its DOF."""
         arr = space.check(x)
-        # The mode objectives of one design share its eigen-solution and its derivatives.
-        axis = None if self.crank_axis is None else np.asarray(self.crank_axis, dtype=float).tobytes()
-        key = (arr.tobytes(), self.frame, axis)
-        cache = getattr(space, "_mode_cache", None)
-        if cache is not None and cache[0] == key:
-            d = cache[1]
-        else:
-            d = space.mode_sensitivity(arr, frame=self.frame, crank_axis=self.crank_axis)
-            space._mode_cache = (key, d)
+        d = space.mode_sensitivity(arr, frame=self.frame, crank_axis=self.crank_axis)
         if isinstance(self.mode, str):
             if self.mode not in d.dof_names:
                 raise InputError(f"mode: expected a DOF name of the {self.frame} frame ({', '.join(d.dof_names)}), "
