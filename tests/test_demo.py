@@ -30,6 +30,13 @@ def demo(tmp_path_factory, city_bus_cache):
     return out, run.stdout
 
 
+@pytest.fixture(scope="module")
+def bus(city_bus_cache):
+    """The example the demo ran on: loaded from the cache folder the demo read (a basis built
+    again elsewhere would differ from it at round-off, which resonances amplify)."""
+    return city_bus_cache[1]
+
+
 def test_demo_writes_every_file(demo):
     out, stdout = demo
     for name in ("results.npz", "outputs.csv", "spectral_radius.csv", "mount_forces.csv", "report.html",
@@ -40,9 +47,8 @@ def test_demo_writes_every_file(demo):
     assert "64146 DOF" in stdout and "vs direct FE solution" in stdout
 
 
-def test_demo_results_against_the_dense_coupling_matrix(demo):
+def test_demo_results_against_the_dense_coupling_matrix(demo, bus):
     out, _ = demo
-    bus = ptc.examples.city_bus(progress=False)
     model = bus.model()
     with np.load(out / "results.npz", allow_pickle=False) as data:
         f = data["frequencies_hz"]
@@ -83,11 +89,10 @@ def test_demo_report_renders_every_figure(demo, tmp_path):
     assert total == html.count('<figure id="figure-') == 12 and rendered == total
 
 
-def test_demo_mount_system_against_a_dense_grounded_solution(demo):
+def test_demo_mount_system_against_a_dense_grounded_solution(demo, bus):
     from test_mounting import grounded_k, mass_matrix
     import scipy.linalg as sla
     out, stdout = demo
-    bus = ptc.examples.city_bus(progress=False)
     lam = sla.eigh(grounded_k(bus.powertrain, bus.mounts), mass_matrix(bus.powertrain), eigvals_only=True)
     with open(out / "rigid_body_modes.csv", newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
@@ -102,10 +107,9 @@ def test_demo_mount_system_against_a_dense_grounded_solution(demo):
         assert (out / name).is_file(), name
 
 
-def test_demo_run_up_keeps_the_inline_six_orders_and_matches_a_sweep(demo):
+def test_demo_run_up_keeps_the_inline_six_orders_and_matches_a_sweep(demo, bus):
     out, stdout = demo
     run = ptc.RunUp.load(out / "run_up.npz")
-    bus = ptc.examples.city_bus(progress=False)
     # An evenly firing in-line six excites only orders that are multiples of 3 at the seat
     # (its inertia forces and moments of orders 1 and 2 cancel, its gas torque keeps 3, 6, ...).
     level = np.abs(run.outputs[..., 0])
@@ -126,14 +130,13 @@ def test_demo_run_up_keeps_the_inline_six_orders_and_matches_a_sweep(demo):
     np.testing.assert_allclose([float(r[0]) for r in rows[1:]], run.rpm)
 
 
-def test_demo_mount_optimisation_meets_its_constraints_on_the_optimised_mounts(demo):
+def test_demo_mount_optimisation_meets_its_constraints_on_the_optimised_mounts(demo, bus):
     """The bus's optimised case: its mounts, read back, lower the seat level the report says and
     hold the constraints, checked by the mount-system functions and a sweep of their own."""
     from ptcoupling.case import read_case
     out, stdout = demo
     assert "mount optimisation (SLSQP, success)" in stdout
     optimised = read_case(out / "optimized_case.toml")
-    bus = ptc.examples.city_bus(progress=False)
     modes = ptc.mounting.grounded_modes(bus.powertrain, optimised.mounts)
     roll = int(np.argmax(modes.energy[3]))
     bounce = int(np.argmax(modes.energy[2]))
