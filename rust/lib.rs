@@ -22,6 +22,7 @@
 
 pub mod condition;
 pub mod coupling;
+pub mod designs;
 pub mod error;
 pub mod linalg;
 pub mod mount;

@@ -79,7 +79,7 @@ pub struct SweepOutput {
 /// Refuses outputs of `values` complex numbers (the product of their extents, which may
 /// overflow) that the machine cannot hold: beyond its physical memory, the allocation would
 /// succeed on an overcommitting system and the process be killed when it wrote the pages.
-fn check_output_size(extents: &[&[usize]]) -> Result<usize> {
+pub(crate) fn check_output_size(extents: &[&[usize]]) -> Result<usize> {
     let mut total: usize = 0;
     for dims in extents {
         let count = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));

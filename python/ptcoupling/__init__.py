@@ -54,8 +54,8 @@ try:
 except PackageNotFoundError:  # imported from a source tree that was never installed
     __version__ = "0+unknown"
 
-# Submodules that pull in scipy load on first use: ``ptc.fe``, ``ptc.examples``.
-_LAZY = ("fe", "examples")
+# Submodules that pull in scipy or xarray load on first use: ``ptc.fe``, ``ptc.examples``, ``ptc.sweep``.
+_LAZY = ("fe", "examples", "sweep")
 
 
 def __getattr__(name: str):

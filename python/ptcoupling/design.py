@@ -403,6 +403,65 @@ class DesignSpace:
             dl = arr * np.log(b[:, 1] / b[:, 0])
         return np.where(log, dl, b[:, 1] - b[:, 0])
 
+    # -- many designs at once ----------------------------------------------------------------
+    def evaluate(self, designs: Any, frequencies: Any, powertrain_load: Any = None, chassis_load: Any = None,
+                 outputs: Sequence[Tuple[int, int]] = (), method: str = "exact", metrics: Any = (),
+                 keep: Sequence[str] = ("powertrain", "outputs", "mount_forces")) -> Any:
+        """The responses of D designs in one call of the core.
+
+        The designs' mount properties (and geometry, when variables move or turn mounts) are
+        formed for all designs at once; the core sweeps every design over the same frequencies
+        and loads, in parallel over designs and frequencies, reusing the chassis rows, modes and
+        damping: no Python runs per design, and the result equals a loop of
+        ``space.model(x).frequency_response(...)`` to round-off.
+
+        Parameters
+        ----------
+        designs : array_like, shape (D, P)
+            One design per row, in the variables' units, inside the bounds.
+        frequencies : array_like, shape (F,)
+            Hz, >= 0.
+        powertrain_load : array_like, shape (6,) or (F, 6), complex, optional
+            At the CG, global axes (N, N m), as :meth:`CoupledModel.frequency_response`.
+        chassis_load : mapping, optional
+            ``{(node, component): amplitude}`` (N, N m), as :meth:`CoupledModel.frequency_response`.
+        outputs : sequence of (node, component)
+            Chassis DOFs whose displacement is kept.
+        method : {"exact", "second_order", "diagonal"}
+        metrics : sequence of Objective, optional
+            Scalar values per design (:mod:`ptcoupling.objectives`): band, force and run-up levels
+            (and their sums and maxima) are batched like the response, each over its own
+            frequencies and loads; mode, static-deflection, ρ(D) and user-function objectives are
+            evaluated design by design.
+        keep : sequence of {"powertrain", "outputs", "mount_forces"}
+            Which response arrays to return (each D × F × ...); ``()`` keeps only the metrics,
+            for memory.
+
+        Returns
+        -------
+        DesignSweep
+            ``powertrain`` (D, F, 6), ``outputs`` (D, F, k), ``mount_forces`` (D, F, Nm, 3) (None
+            where not kept) and ``metrics`` (D, m).
+
+        Raises
+        ------
+        InputError
+            Bad arguments; a design outside the bounds (named by its row and variable).
+        SingularSystemError
+            A design's system is singular at some frequency (the message names the design).
+        """
+        from .batch import evaluate
+        return evaluate(self, designs, frequencies, powertrain_load, chassis_load, outputs, method, metrics, keep)
+
+    def _on_model(self, model: CoupledModel) -> "DesignSpace":
+        """The same variables on another model of the same mounts (a sweep's worker gets the
+        model on the chassis rows it needs only)."""
+        new = copy.copy(self)
+        new._base = model
+        new._cache = None
+        new._mode_cache = None
+        return new
+
     # -- derivatives -------------------------------------------------------------------------
     def _arrays(self, x: np.ndarray, f: np.ndarray) -> _DesignArrays:
         """The derivatives of the mounts' local properties, offsets and axes with respect to

@@ -202,20 +202,23 @@ class Constraint:
 
 
 # -- levels over frequencies and their adjoint weights ----------------------------------------
+def _levels(a: np.ndarray, norm: str, scale: float = 1.0) -> np.ndarray:
+    """The levels of amplitudes ``a`` (..., G, c), one per leading index: per group g the energy
+    ``e_g = scale Σ_c |a_gc|²``; ``"rms"``: ``sqrt(mean_g e_g)``, ``"max"``: ``sqrt(max_g e_g)``."""
+    energy = scale * (np.abs(a) ** 2).sum(axis=-1)
+    return np.sqrt(energy.mean(axis=-1) if norm == "rms" else energy.max(axis=-1))
+
+
 def _level(a: np.ndarray, norm: str, scale: float = 1.0) -> Tuple[float, np.ndarray]:
-    """A level of the complex amplitudes ``a`` (G, c): per group g the energy
-    ``e_g = scale Σ_c |a_gc|²``; ``"rms"``: ``sqrt(mean_g e_g)``, ``"max"``: ``sqrt(max_g e_g)``.
-    Returns the level J and the weights w (G, c) with ``dJ = Re Σ w da``."""
-    energy = scale * (np.abs(a) ** 2).sum(axis=1)
+    """The level J of the complex amplitudes ``a`` (G, c) (:func:`_levels`) and the weights
+    w (G, c) with ``dJ = Re Σ w da``."""
+    level = float(_levels(a, norm, scale))
     w = np.zeros_like(a)
-    if norm == "rms":
-        level = math.sqrt(float(energy.mean()))
-        if level > 0:
+    if level > 0:
+        if norm == "rms":
             w = scale * np.conj(a) / (a.shape[0] * level)
-    else:
-        g = int(np.argmax(energy))
-        level = math.sqrt(float(energy[g]))
-        if level > 0:
+        else:
+            g = int(np.argmax((np.abs(a) ** 2).sum(axis=1)))
             w[g] = scale * np.conj(a[g]) / level
     return level, w
 
@@ -282,6 +285,20 @@ class _SweepObjective(Objective):
         """The value and the weights on the CG motion, outputs and mount forces (or None)."""
         raise NotImplementedError
 
+    #: Whether the value needs the mount forces (else the outputs).
+    needs_forces = False
+
+    def _amplitudes(self, outputs: np.ndarray, forces: np.ndarray) -> Tuple[np.ndarray, float]:
+        """The amplitudes the level is taken of, (..., G, c), from outputs (..., F, k) and
+        mount forces (..., F, Nm, 3) with any leading axes, and the energy's scale."""
+        raise NotImplementedError
+
+    def values(self, outputs: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """The objective for many designs at once, from their responses over
+        :attr:`frequencies`: outputs (D, F, k) at :attr:`outputs`, mount forces (D, F, Nm, 3)."""
+        a, scale = self._amplitudes(outputs, forces)
+        return _levels(a, self.norm, scale)
+
     def response(self, space: Any, x: Any) -> Any:
         """The design's exact response over this objective's frequencies."""
         powertrain_load, chassis_load = self._loads(space)
@@ -326,9 +343,13 @@ class BandLevel(_SweepObjective):
     def _loads(self, space: Any) -> Tuple[Any, Any]:
         return self.powertrain_load, self.chassis_load
 
+    def _amplitudes(self, outputs: np.ndarray, forces: np.ndarray) -> Tuple[np.ndarray, float]:
+        c = _quantity_factor(self.quantity, self.frequencies)
+        return (outputs[..., 0] * c)[..., None], 1.0
+
     def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
         c = _quantity_factor(self.quantity, self.frequencies)
-        a = (response.outputs[:, 0] * c)[:, None]
+        a, _ = self._amplitudes(response.outputs, response.mount_forces)
         level, w = _level(a, self.norm)
         return level, None, w * c[:, None], None
 
@@ -392,10 +413,16 @@ class MountForce(_SweepObjective):
     def _selected(self, nm: int) -> np.ndarray:
         return np.arange(nm) if self.mounts is None else np.asarray(self.mounts)
 
+    needs_forces = True
+
+    def _amplitudes(self, outputs: np.ndarray, forces: np.ndarray) -> Tuple[np.ndarray, float]:
+        sel = self._selected(forces.shape[-2])
+        return forces[..., sel, :].reshape(forces.shape[:-2] + (-1,)), 1.0
+
     def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
         forces = response.mount_forces
         sel = self._selected(forces.shape[1])
-        a = forces[:, sel, :].reshape(forces.shape[0], -1)
+        a, _ = self._amplitudes(response.outputs, forces)
         level, w = _level(a, self.norm)
         weights = np.zeros_like(forces)
         weights[:, sel, :] = w.reshape(forces.shape[0], sel.size, 3)
@@ -472,9 +499,14 @@ class RunUpLevel(_SweepObjective):
                 self._cg = cg.tobytes()
         return self._loads_at, None
 
+    def _amplitudes(self, outputs: np.ndarray, forces: np.ndarray) -> Tuple[np.ndarray, float]:
+        c = _quantity_factor(self.quantity, self.frequencies)
+        a = outputs[..., 0] * c
+        return a.reshape(a.shape[:-1] + (self.rpm.size, self.orders.size)), 0.5
+
     def _value(self, response: Any) -> Tuple[float, Any, Any, Any]:
         c = _quantity_factor(self.quantity, self.frequencies)
-        a = (response.outputs[:, 0] * c).reshape(self.rpm.size, self.orders.size)
+        a, _ = self._amplitudes(response.outputs, response.mount_forces)
         level, w = _level(a, self.norm, scale=0.5)
         return level, None, (w.reshape(-1) * c)[:, None], None
 

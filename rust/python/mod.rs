@@ -14,6 +14,7 @@ use pyo3::import_exception;
 use pyo3::prelude::*;
 
 use crate::coupling::coupling_matrices;
+use crate::designs::{Designs, Keep, design_responses};
 use crate::mount::{MountGeometry, MountProperties};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::Method;
@@ -335,6 +336,117 @@ impl CoupledCore {
             PyArray1::from_vec(py, out.mount_forces),
             PyArray1::from_vec(py, out.converged),
             PyArray1::from_vec(py, out.terms),
+        ))
+    }
+
+    /// The responses of D designs in one call: properties (D·R, Nm, 3), (D·R, Nm, 3), (D·R, Nm)
+    /// with R = 1 or F, and optionally each design's mount geometry, offsets (D·Nm, 3) and axes
+    /// (D·Nm, 3, 3) (both empty: the core's). Flat row-major (D, F, 6), (D, F, k), (D, F, 3 Nm),
+    /// each empty unless kept.
+    #[pyo3(signature = (shapes, output_rows, load_rows, frequencies, designs, stiffness, mount_damping,
+                        loss_factor, offsets, axes, powertrain_load, chassis_load, method, order, tolerance,
+                        max_terms, keep_powertrain, keep_outputs, keep_mount_forces))]
+    fn design_responses<'py>(
+        &self,
+        py: Python<'py>,
+        shapes: PyReadonlyArray2<'py, f64>,
+        output_rows: PyReadonlyArray1<'py, i64>,
+        load_rows: PyReadonlyArray1<'py, i64>,
+        frequencies: PyReadonlyArray1<'py, f64>,
+        designs: usize,
+        stiffness: PyReadonlyArray3<'py, f64>,
+        mount_damping: PyReadonlyArray3<'py, f64>,
+        loss_factor: PyReadonlyArray2<'py, f64>,
+        offsets: PyReadonlyArray2<'py, f64>,
+        axes: PyReadonlyArray3<'py, f64>,
+        powertrain_load: PyReadonlyArray2<'py, Complex64>,
+        chassis_load: PyReadonlyArray2<'py, Complex64>,
+        method: &str,
+        order: Option<usize>,
+        tolerance: f64,
+        max_terms: usize,
+        keep_powertrain: bool,
+        keep_outputs: bool,
+        keep_mount_forces: bool,
+    ) -> PyResult<DesignArrays<'py>> {
+        let view = shapes.as_array();
+        if view.dim().1 != self.problem.n_modes() {
+            return Err(input_err(
+                "shapes: the basis has changed since the model was built",
+            ));
+        }
+        let problem = self.problem_with_rows(
+            gather_rows(&view, slice(&output_rows, "outputs")?, "outputs")?,
+            gather_rows(&view, slice(&load_rows, "chassis_load")?, "chassis_load")?,
+        )?;
+        let freqs = slice(&frequencies, "frequencies")?;
+        let f = freqs.len();
+        let nm = problem.n_mounts();
+        let rows_total = stiffness.as_array().dim().0;
+        if designs == 0 || !rows_total.is_multiple_of(designs) {
+            return Err(input_err(
+                "designs: the property arrays must hold R sets per design",
+            ));
+        }
+        let rows = rows_total / designs;
+        let props = mount_properties(&stiffness, &mount_damping, &loss_factor, rows_total, nm)?;
+        let geometry = if offsets.as_array().dim().0 == 0 {
+            Vec::new()
+        } else {
+            mounts_from(&offsets, &axes)?
+        };
+        let fp_view = powertrain_load.as_array();
+        if fp_view.dim() != (f, 6) && fp_view.dim() != (1, 6) {
+            return Err(input_err(format!(
+                "powertrain_load: expected ({f}, 6) or (1, 6)"
+            )));
+        }
+        let fp: Vec<Complex64> = fp_view.iter().copied().collect();
+        let fc = complex_rows(&chassis_load, f, problem.n_loads(), "chassis_load")?;
+        let method = parse_method(method, order, tolerance, max_terms)?;
+        let input = SweepInput {
+            frequencies_hz: freqs,
+            mount_properties: &[],
+            powertrain_load: &fp,
+            chassis_load: &fc,
+            cases: 1,
+            modal: false,
+        };
+        let batch = Designs {
+            properties: &props,
+            rows,
+            geometry: &geometry,
+        };
+        let keep = Keep {
+            powertrain: keep_powertrain,
+            outputs: keep_outputs,
+            mount_forces: keep_mount_forces,
+        };
+        let work = designs
+            .saturating_mul(f)
+            .saturating_mul(work_per_frequency(&problem));
+        // A failure names its design; the exception keeps the class of the kernel's error.
+        let failed = Mutex::new(None);
+        let out = run_interruptible(py, work, |cancel| {
+            design_responses(&problem, &batch, &input, method, keep, cancel).map_err(|failure| {
+                *failed.lock().unwrap_or_else(|e| e.into_inner()) = Some(failure.design);
+                failure.error
+            })
+        })
+        .map_err(
+            |err| match *failed.lock().unwrap_or_else(|e| e.into_inner()) {
+                Some(d) if !err.is_instance_of::<PyKeyboardInterrupt>(py) => {
+                    let message = format!("design {d}: {}", err.value(py));
+                    let kind = err.get_type(py);
+                    PyErr::from_type(kind, message)
+                }
+                _ => err,
+            },
+        )?;
+        Ok((
+            PyArray1::from_vec(py, out.powertrain),
+            PyArray1::from_vec(py, out.outputs),
+            PyArray1::from_vec(py, out.mount_forces),
         ))
     }
 
@@ -836,6 +948,11 @@ fn parse_method(
 
 /// The CG-motion, output and mount-force derivatives of `CoupledCore.sensitivity`.
 type DerivativeArrays<'py> = (
+    Bound<'py, PyArray1<Complex64>>,
+    Bound<'py, PyArray1<Complex64>>,
+    Bound<'py, PyArray1<Complex64>>,
+);
+type DesignArrays<'py> = (
     Bound<'py, PyArray1<Complex64>>,
     Bound<'py, PyArray1<Complex64>>,
     Bound<'py, PyArray1<Complex64>>,
