@@ -42,6 +42,14 @@ class CoupledCore:
     def coupling_matrix(self, frequency: float, stiffness: _F64, mount_damping: _F64,
                         loss_factor: _F64) -> Tuple[_C128, _C128, _C128, _C128, float]: ...
     def with_mounts(self, offsets: _F64, axes: _F64) -> "CoupledCore": ...
+    # D designs: properties (D R, Nm, 3), (D R, Nm, 3), (D R, Nm), R = 1 or F; geometry (D Nm, 3)
+    # and (D Nm, 3, 3) or empty; flat row-major (D, F, 6), (D, F, k), (D, F, 3 Nm), empty unless kept.
+    def design_responses(
+        self, shapes: _F64, output_rows: _I64, load_rows: _I64, frequencies: _F64, designs: int,
+        stiffness: _F64, mount_damping: _F64, loss_factor: _F64, offsets: _F64, axes: _F64,
+        powertrain_load: _C128, chassis_load: _C128, method: str, order: Optional[int], tolerance: float,
+        max_terms: int, keep_powertrain: bool, keep_outputs: bool, keep_mount_forces: bool,
+    ) -> Tuple[_C128, _C128, _C128]: ...
     # Derivatives with respect to P design variables, flat row-major (F, 6, P), (F, k, P), (F, 3 Nm, P).
     def sensitivity(
         self, shapes: _F64, output_rows: _I64, load_rows: _I64, frequencies: _F64, stiffness: _F64,

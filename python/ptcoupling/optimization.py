@@ -6,7 +6,7 @@ import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from ._validate import real_scalar
 from .objectives import Constraint, Objective
 
 METHODS = ("SLSQP", "trust-constr", "differential_evolution")
+#: Designs whose values an optimisation keeps (scipy asks for each design's value, gradient and
+#: constraints in turn; a differential-evolution population is evaluated as a whole first).
+CACHE_DESIGNS = 4096
 
 
 @dataclass
@@ -156,11 +159,44 @@ class _Problem:
         self.gradients += int(gradient)
         entry = {"x": x, "value": value, "grad": None if grad is None else grad * scale,
                  "constraints": np.array(values), "constraint_grads": grads, "gradient": gradient}
-        if len(self._cache) > 64:
+        if len(self._cache) > CACHE_DESIGNS:
             self._cache.clear()
         self._cache[key] = entry
         self.history.append(Evaluation(x, value, np.array(values), gradient))
         return entry
+
+    def record(self, u: np.ndarray, value: float, constraints: np.ndarray) -> None:
+        """Enters an evaluation made elsewhere (a Dask worker) as :meth:`_at` would have."""
+        key = np.asarray(u, dtype=np.float64).tobytes()
+        if key in self._cache:
+            return
+        x = self.space.from_unit(u)
+        self.evaluations += 1
+        entry = {"x": x, "value": value, "grad": None, "constraints": np.asarray(constraints, dtype=np.float64),
+                 "constraint_grads": [None] * len(self.constraints), "gradient": False}
+        if len(self._cache) > CACHE_DESIGNS:
+            self._cache.clear()
+        self._cache[key] = entry
+        self.history.append(Evaluation(x, value, entry["constraints"], False))
+
+    def batched(self, population: Callable[["_Problem", List[np.ndarray]], Any]) -> Tuple[Any, List[Any]]:
+        """The objective and constraints for scipy's ``vectorized=True`` (arrays (P, S) of
+        designs in columns): the designs not yet evaluated go to ``population(self, us)``, which
+        records them (:meth:`record`), in one batch."""
+        def values(u_columns: np.ndarray) -> List[Dict[str, Any]]:
+            us = [np.ascontiguousarray(u, dtype=np.float64) for u in np.asarray(u_columns).reshape(len(self.space), -1).T]
+            missing = [u for u in us if u.tobytes() not in self._cache]
+            if missing:
+                population(self, missing)
+            return [self._cache[u.tobytes()] for u in us]
+
+        def fun(u_columns: np.ndarray) -> np.ndarray:
+            return np.array([e["value"] for e in values(u_columns)])
+
+        def constraint(i: int) -> Callable[[np.ndarray], np.ndarray]:
+            return lambda u_columns: np.array([[e["constraints"][i] for e in values(u_columns)]])
+
+        return fun, [constraint(i) for i in range(len(self.constraints))]
 
     def fun(self, u: np.ndarray) -> float:
         return self._at(u, False)["value"]
@@ -259,11 +295,18 @@ def optimize(space: DesignSpace, objective: Objective, constraints: Sequence[Con
         workers, pool = _workers(opts.pop("workers", 1))
         polish = bool(opts.pop("polish", True))
         opts.setdefault("updating", "deferred" if workers != 1 else "immediate")
-        nonlinear = [so.NonlinearConstraint(problem.constraint(i, 1.0, 0.0),
-                                            -np.inf if c.lower is None else c.lower,
+        population = getattr(workers, "population", None)
+        if population is not None:
+            # A Dask map (ptcoupling.sweep.mapper): whole populations, batched per worker.
+            fun, constraint_funs = problem.batched(population)
+            opts.update(vectorized=True, updating="deferred")
+            workers = 1
+        else:
+            fun, constraint_funs = problem.fun, [problem.constraint(i, 1.0, 0.0) for i in range(len(cons))]
+        nonlinear = [so.NonlinearConstraint(constraint_funs[i], -np.inf if c.lower is None else c.lower,
                                             np.inf if c.upper is None else c.upper) for i, c in enumerate(cons)]
         try:
-            res = so.differential_evolution(problem.fun, [(0.0, 1.0)] * p, x0=u0, constraints=nonlinear,
+            res = so.differential_evolution(fun, [(0.0, 1.0)] * p, x0=u0, constraints=nonlinear,
                                             workers=workers, polish=False, **opts)
         finally:
             if pool is not None:

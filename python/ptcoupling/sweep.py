@@ -656,21 +656,54 @@ def ranking(ds: Any, metric: Any = 0) -> List[Tuple[str, float]]:
 
 def mapper(client: Any) -> Callable[[Callable[[Any], Any], Any], List[Any]]:
     """A map over a Dask client's workers, for ``scipy.optimize.differential_evolution``'s
-    ``workers`` (``optimize(..., options={"workers": mapper(client)})``): ``map(func, items)``
-    submits one task per item and returns the results in order."""
+    ``workers``: ``optimize(space, objective, constraints, method="differential_evolution",
+    options={"workers": mapper(client)})``.
+
+    Called by :func:`ptcoupling.optimize` with a population, it sends the design space, the
+    objective and the constraints to each worker once and the population as a few batched chunks
+    (one :meth:`DesignSpace.evaluate` each, objective and constraints as its metrics); the
+    evaluations are recorded in the result's history as in process. Any other function is mapped
+    one task per item, results in order.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client
+    """
     try:
         from dask.distributed import Client
     except ImportError:
         raise InputError("client: a Dask map needs dask.distributed (pip install 'ptcoupling[distributed]')") from None
     if not isinstance(client, Client):
         raise InputError(f"client: expected a dask.distributed.Client, got {client!r}")
+    return _DaskMap(client)
 
-    def map_(func: Callable[[Any], Any], items: Any) -> List[Any]:
-        items = list(items)
-        futures = client.map(func, items, pure=False)
-        return client.gather(futures)
 
-    return map_
+class _DaskMap:
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self._shared: Optional[Tuple[int, Any]] = None
+
+    def __call__(self, func: Callable[[Any], Any], items: Any) -> List[Any]:
+        return self.client.gather(self.client.map(func, list(items), pure=False))
+
+    def population(self, problem: Any, us: List[Any]) -> List[float]:
+        """Evaluates the designs ``us`` (normalised coordinates) of an optimisation's problem on
+        the workers and records them in its history."""
+        space = problem.space
+        if self._shared is None or self._shared[0] != id(problem):
+            metrics = [problem.objective] + [c.objective for c in problem.constraints]
+            reduced = space._on_model(_reduced_model(space.base_model, _metric_dofs(metrics)))
+            task = _SweepTask(reduced, np.zeros(0), None, None, [], "exact", metrics, ())
+            self._shared = (id(problem), self.client.scatter(task, broadcast=True, hash=False))
+        shared = self._shared[1]
+        x = np.array([space.from_unit(u) for u in us])
+        workers = max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))
+        size = max(1, math.ceil(len(us) / workers))
+        futures = [self.client.submit(_run_chunk, shared, x[a:a + size], pure=False) for a in range(0, len(us), size)]
+        values = np.concatenate([part["metrics"] for part in self.client.gather(futures)])
+        for u, row in zip(us, values):
+            problem.record(np.asarray(u, dtype=np.float64), float(row[0]), row[1:])
+        return [float(v) for v in values[:, 0]]
 
 
 __all__ = ["AXIS_LABELS", "DISTRIBUTIONS", "DOF_LABELS", "envelope", "grid", "latin_hypercube", "local_cluster",
