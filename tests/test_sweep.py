@@ -357,3 +357,12 @@ def test_differential_evolution_on_the_workers_matches_in_process(client):
         assert e.constraints[0] == pytest.approx(constraint.objective(space, e.x), rel=1e-12)
     with pytest.raises(ptc.InputError, match="Client"):
         sweep.mapper("local")
+
+
+def test_a_metric_on_the_sweeps_own_frequencies_and_loads_reuses_it():
+    space = _space(_model(full_damping=True))
+    x = _designs(space, 4, seed=12)
+    band = ob.band_level((5, 1), (5, 40), quantity="velocity", powertrain_load=LOAD)
+    r = space.evaluate(x, band.frequencies, powertrain_load=band.powertrain_load, outputs=OUTPUTS, metrics=[band],
+                       keep=("outputs",))
+    np.testing.assert_allclose(r.metrics[:, 0], [band(space, xd) for xd in x], rtol=1e-11)

@@ -4,4 +4,7 @@ import sys
 
 from .cli import main
 
-sys.exit(main())
+# Guarded: the worker processes of a local Dask cluster (`ptcoupling sweep --workers N`) import
+# the main module again, and must not run the command themselves.
+if __name__ == "__main__":
+    sys.exit(main())

@@ -185,23 +185,44 @@ def _batched(objective: Objective) -> bool:
             and type(objective)._amplitudes is not _SweepObjective._amplitudes)
 
 
-def metric_values(space: Any, designs: np.ndarray, metrics: Sequence[Objective]) -> np.ndarray:
+def metric_values(space: Any, designs: np.ndarray, metrics: Sequence[Objective], swept: Any = None) -> np.ndarray:
     """(D, m): each metric's value for each design. Band, force and run-up levels (and their
-    sums and maxima) come from one batched sweep of all designs per metric; the others
-    (modes, static deflection, ρ(D), a user's function) are evaluated design by design."""
+    sums and maxima) come from one batched sweep of all designs per metric, or from ``swept``
+    (the call's own sweep: frequencies, loads, output labels, outputs, mount forces) when the
+    metric asks for those same frequencies and loads; the others (modes, static deflection,
+    ρ(D), a user's function) are evaluated design by design."""
     out = np.empty((designs.shape[0], len(metrics)))
     for j, m in enumerate(metrics):
-        out[:, j] = _values(space, designs, m)
+        out[:, j] = _values(space, designs, m, swept)
     return out
 
 
-def _values(space: Any, designs: np.ndarray, objective: Objective) -> np.ndarray:
+def _reuse(sweep: Any, space: Any, swept: Any) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """The outputs and forces of ``swept`` as the metric ``sweep`` wants them, if it has them."""
+    if swept is None:
+        return None
+    f, powertrain_load, chassis_load, labels, outputs, forces = swept
+    pl, cl = sweep._loads(space)
+    if not (np.array_equal(sweep.frequencies, f) and pl is powertrain_load and cl is chassis_load):
+        return None
+    if sweep.needs_forces and forces is None:
+        return None
+    if outputs is None or not all(tuple(o) in labels for o in sweep.outputs):
+        return None
+    columns = [labels.index(tuple(o)) for o in sweep.outputs]
+    return outputs[:, :, columns], forces
+
+
+def _values(space: Any, designs: np.ndarray, objective: Objective, swept: Any = None) -> np.ndarray:
     if isinstance(objective, Sum) and _batched(objective):
-        return sum(w * _values(space, designs, o) for w, o in objective.terms)      # type: ignore[return-value]
+        return sum(w * _values(space, designs, o, swept) for w, o in objective.terms)  # type: ignore[return-value]
     if isinstance(objective, Maximum) and _batched(objective):
-        return np.max([_values(space, designs, o) for o in objective.objectives], axis=0)
+        return np.max([_values(space, designs, o, swept) for o in objective.objectives], axis=0)
     if _batched(objective):
         sweep: Any = objective
+        reused = _reuse(sweep, space, swept)
+        if reused is not None:
+            return sweep.values(*reused)
         powertrain_load, chassis_load = sweep._loads(space)
         keep = ("outputs", "mount_forces") if sweep.needs_forces else ("outputs",)
         _, outputs, forces, _ = _responses(space, designs, sweep.frequencies, powertrain_load, chassis_load,
@@ -228,8 +249,9 @@ def evaluate(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = 
     else:
         pt = out = forces = None
         labels = space.base_model._output_rows(outputs)[1]
+    swept = (f, powertrain_load, chassis_load, [tuple(label) for label in labels], out, forces)
     return DesignSweep(designs=x, names=space.names, frequencies=f, output_labels=labels, powertrain=pt,
-                       outputs=out, mount_forces=forces, metrics=metric_values(space, x, objectives),
+                       outputs=out, mount_forces=forces, metrics=metric_values(space, x, objectives, swept),
                        metric_labels=[m.label for m in objectives], method=method)
 
 

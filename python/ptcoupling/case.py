@@ -183,6 +183,21 @@ class DesignSettings:
 
 
 @dataclass
+class SweepSettings:
+    """``[sweep]``: a tolerance study of the ``[[design.variables]]`` about the case's own mounts
+    (:mod:`ptcoupling.sweep`): ``samples`` designs from ``generator``, each swept for the
+    ``[objective]`` (the metric) and the objective's output over its band (the envelope)."""
+
+    generator: str = "monte_carlo"
+    samples: int = 2000
+    seed: int = 0
+    distribution: str = "normal"
+    tolerance: float = 15.0            # percent of each variable's nominal value
+    limit: Optional[float] = None      # in the objective's unit: the share of designs within it
+    chunk: Optional[int] = None
+
+
+@dataclass
 class Case:
     """A checked case file. Fields left out of an example case are taken from the example
     when the study runs (``None`` here)."""
@@ -209,6 +224,7 @@ class Case:
     engine: Optional[Any] = None               # a ptcoupling.Engine, from [engine]
     run_up: Optional[RunUpSettings] = None
     design: Optional[DesignSettings] = None
+    sweep: Optional[SweepSettings] = None
     settings: Dict[str, Any] = field(default_factory=dict)
     #: The TOML data as read (the optimised case file is written from it).
     raw: Dict[str, Any] = field(default_factory=dict)
@@ -670,6 +686,12 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
     elif objective is not None or constraints is not None:
         raise CaseError(f"{'objective' if objective is not None else 'constraints'}: given without a [design] "
                         f"section, which says the variables")
+    sweep = root.table("sweep")
+    if sweep is not None:
+        if case.design is None:
+            raise CaseError("sweep: a tolerance study varies the [[design.variables]] and evaluates the [objective]: "
+                            "give a [design] section")
+        case.sweep = _sweep(sweep)
     if case.direct_check and example is None:
         raise CaseError("analysis.direct_check: the full FE solution needs the FE model, which only the built-in "
                         "examples carry; set it to 0 for a file source")
@@ -924,6 +946,25 @@ def _design(t: _Fields, objective: _Fields, constraints: List[_Fields], case: "C
         c.finish()
         cons.append(fields)
     return DesignSettings(variables, obj, cons, method, iterations, seed)
+
+
+SWEEP_GENERATORS = ("monte_carlo", "latin_hypercube", "sobol")
+
+
+def _sweep(t: _Fields) -> SweepSettings:
+    out = SweepSettings(
+        generator=t.string("generator", default="monte_carlo", choices=SWEEP_GENERATORS),
+        samples=t.integer("samples", default=2000, minimum=1),
+        seed=t.integer("seed", default=0, minimum=0),
+        distribution=t.string("distribution", default="normal", choices=("normal", "uniform")),
+        tolerance=t.number("tolerance", "%", default=15.0, minimum=0.0),
+        limit=t.number("limit", "", positive=True),
+        chunk=t.integer("chunk", minimum=1))
+    if out.generator != "monte_carlo" and (t.has("distribution") or t.has("tolerance")):
+        raise CaseError(f"{t.name('tolerance')}: distribution and tolerance describe generator = 'monte_carlo'; "
+                        f"{out.generator!r} spreads the designs between the variables' bounds")
+    t.finish()
+    return out
 
 
 def _flat_settings(data: Dict[str, Any], prefix: str = "") -> Dict[str, Any]:

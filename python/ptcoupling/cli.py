@@ -58,6 +58,19 @@ def _parser() -> argparse.ArgumentParser:
     opt.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
     opt.add_argument("--no-plots", action="store_true", help="skip the figures and report.html")
 
+    swp = sub.add_parser("sweep", help="run a case file with its tolerance study ([sweep]), in process or on Dask",
+                         description="Run a case file with a [sweep] section: the study and its tolerance study, "
+                         "streamed into the Zarr store OUTPUT/sweep.zarr (chunked by design), on this machine or on a "
+                         "Dask cluster; --resume completes an interrupted store instead of replacing it.")
+    swp.add_argument("case", type=Path, help="the case file (.toml)")
+    swp.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
+    where = swp.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler's address (tcp://host:8786)")
+    where.add_argument("--workers", type=int, metavar="N", help="a local Dask cluster of N worker processes")
+    swp.add_argument("--resume", action="store_true", help="compute only the chunks OUTPUT/sweep.zarr lacks")
+    swp.add_argument("-q", "--quiet", action="store_true", help="no progress, only the summary")
+    swp.add_argument("--no-plots", action="store_true", help="skip the figures and report.html")
+
     demo = sub.add_parser("demo", help="run a built-in example end to end (default: the city bus)")
     demo.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
     demo.add_argument("--example", choices=DEMOS, default="city_bus", help="which example (default: city_bus)")
@@ -126,6 +139,16 @@ def _summary(result) -> List[str]:
                      f"the optimised case: {result.files.get('optimized_case')}")
         for c, before, after in zip(d.constraints, d.constraints_before, d.constraints_after):
             lines.append(f"    {c.label}: {before:.4g} -> {after:.4g}")
+    tolerance = getattr(result, "tolerance", None)
+    if tolerance is not None:
+        values = np.asarray(tolerance.dataset["metrics"].values)[:, 0]
+        p5, p50, p95 = np.percentile(values, [5, 50, 95])
+        a = tolerance.dataset.attrs
+        share = "" if tolerance.share is None else f"; {100 * tolerance.share:.1f} % within {tolerance.limit:g}"
+        lines.append(f"  tolerance study ({a['designs']} designs, {a['where']}, {a['chunks_computed']} of {a['chunks']} "
+                     f"chunks computed in {a['seconds']:.1f} s): {tolerance.metric_label} P5 {p5:.4g}, P50 {p50:.4g}, "
+                     f"P95 {p95:.4g} (nominal {tolerance.nominal_metric:.4g}){share}; most influential: "
+                     + ", ".join(f"{n} ({r:+.2f})" for n, r in tolerance.ranking[:3]))
     for note in result.notes:
         lines.append(f"  note: {note}")
     lines.append("  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in result.timings.items()))
@@ -135,11 +158,48 @@ def _summary(result) -> List[str]:
     return lines
 
 
-def _run(case, output: Path, quiet: bool, plots: bool = True) -> int:
+def _run(case, output: Path, quiet: bool, plots: bool = True, client: Any = None, store: Any = None) -> int:
     from .study import run_case
-    result = run_case(case, output, progress=False if quiet else None, plots=plots)
+    result = run_case(case, output, progress=False if quiet else None, plots=plots, sweep_client=client,
+                      sweep_store=store)
     print("\n".join(_summary(result)))
     return 0
+
+
+def _sweep(args: argparse.Namespace, read_case: Any) -> int:
+    case = read_case(args.case)
+    if case.sweep is None:
+        raise InputError(f"{args.case}: no [sweep] section: `ptcoupling sweep` needs the tolerance study's settings "
+                         f"(and a [design] section with its variables and [objective])")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: expected an integer >= 1, got {args.workers}")
+    store = Path(args.output) / "sweep.zarr"
+    if store.exists() and not args.resume:
+        import shutil
+        shutil.rmtree(store)
+    if args.resume and not store.exists():
+        raise InputError(f"--resume: {str(store)!r} does not exist; run without --resume first")
+    client = cluster = None
+    try:
+        if args.scheduler or args.workers:
+            try:
+                from dask.distributed import Client
+            except ImportError:
+                raise InputError("--scheduler/--workers need dask.distributed "
+                                 "(pip install 'ptcoupling[distributed]')") from None
+            from .sweep import local_cluster
+            if args.scheduler:
+                client = Client(args.scheduler)
+            else:
+                cluster = local_cluster(workers=args.workers)
+                client = Client(cluster)
+        Path(args.output).mkdir(parents=True, exist_ok=True)
+        return _run(case, args.output, args.quiet, plots=not args.no_plots, client=client, store=store)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
@@ -189,6 +249,8 @@ def _command(args: argparse.Namespace, read_case: Any) -> int:
             raise InputError(f"{args.case}: no [design] section: `ptcoupling optimize` needs the variables "
                              f"([design] with [[design.variables]]) and an [objective]")
         return _run(case, args.output, args.quiet, plots=not args.no_plots)
+    if args.command == "sweep":
+        return _sweep(args, read_case)
     if args.command == "demo":
         text = _demo_case_text(args.example)
         if args.print_case:

@@ -44,6 +44,8 @@ __all__ = [
     "method_bands",
     "mount_forces",
     "mount_layout",
+    "sensitivity_ranking",
+    "tolerance_envelope",
     "mount_system_frequencies",
     "order_cuts",
     "powertrain_response",
@@ -613,6 +615,64 @@ def _spectrum_objective(objective: Any) -> Any:
         if found is not None:
             return found
     return None
+
+
+def tolerance_envelope(envelope: Any, nominal: Any = None, limit: Optional[float] = None, *,
+                       title: Optional[str] = None, ax: Any = None) -> "Figure":
+    """A design sweep's envelope (:func:`ptcoupling.sweep.envelope`): the P5-P95 band (or the
+    outermost percentiles given) shaded, the median, the nominal design's level and a limit line.
+
+    Parameters
+    ----------
+    envelope : xarray.DataArray
+        Dims (percentile, frequency).
+    nominal : array_like, shape (F,), optional
+        The nominal design's level.
+    limit : float, optional
+        A level drawn as a horizontal line.
+    """
+    f = _frequencies(np.asarray(envelope["frequency"].values))
+    p = np.asarray(envelope["percentile"].values, dtype=float)
+    values = np.asarray(envelope.values, dtype=float)
+    if values.shape != (p.size, f.size) or p.size < 2:
+        raise InputError("envelope: expected a DataArray (percentile, frequency) with at least two percentiles")
+    fig, ax = _target(ax)
+    lo, hi = int(np.argmin(p)), int(np.argmax(p))
+    ax.fill_between(f, _positive(values[lo]), _positive(values[hi]), alpha=0.3, label=f"P{p[lo]:g}-P{p[hi]:g}")
+    mid = int(np.argmin(np.abs(p - 50.0)))
+    ax.semilogy(f, _positive(values[mid]), lw=1.2, label=f"P{p[mid]:g}")
+    if nominal is not None:
+        ax.semilogy(f, _positive(_real_curve(nominal, "nominal", f.size)), "k--", lw=1, label="nominal")
+    if limit is not None:
+        ax.axhline(float(limit), color="tab:red", lw=1, label=f"limit {float(limit):g}")
+    ax.set_yscale("log")
+    _frequency_axis(ax, f, log=False)
+    ax.set_ylabel(_plain(str(envelope.name or "level")))
+    ax.set_title(_plain(title or f"envelope of {envelope.name}"), fontsize="medium")
+    ax.legend(fontsize="small")
+    _grid(ax)
+    return fig
+
+
+def sensitivity_ranking(ranking: Sequence[Tuple[str, float]], *, title: Optional[str] = None,
+                        ax: Any = None) -> "Figure":
+    """The variables' ranking of :func:`ptcoupling.sweep.ranking` as horizontal bars (rank
+    correlation with the metric, most influential on top)."""
+    if not ranking:
+        raise InputError("ranking: expected at least one (variable, correlation) pair")
+    names = [_plain(str(n)) for n, _ in ranking]
+    rho = np.array([float(r) for _, r in ranking])
+    fig, ax = _target(ax)
+    y = np.arange(len(names))[::-1]
+    ax.barh(y, rho, color=np.where(rho >= 0, "tab:blue", "tab:orange"))
+    ax.set_yticks(y)
+    ax.set_yticklabels(names, fontsize="small")
+    ax.set_xlim(-1.0, 1.0)
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("Spearman rank correlation with the metric")
+    ax.set_title(_plain(title or "variables ranked by influence"), fontsize="medium")
+    _grid(ax)
+    return fig
 
 
 def design_result(result: Any, *, ax: Any = None) -> "Figure":

@@ -211,6 +211,7 @@ class StudyResult:
     run_up: Any = None                      # a ptcoupling.RunUp, with [run_up]
     campbell: Any = None                    # its ptcoupling.engine.Campbell
     design: Any = None                      # a ptcoupling.design_case.DesignStudy, with [design]
+    tolerance: Any = None                   # a ptcoupling.tolerance_case.ToleranceStudy, with [sweep]
 
 
 def _unit(quantity: str, component: int) -> str:
@@ -344,7 +345,8 @@ def _note_warnings(result: "StudyResult", caught: List[warnings.WarningMessage])
             result.notes.append(f"{key[0]}: {key[1]}")
 
 
-def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: bool = True) -> StudyResult:
+def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: bool = True,
+             sweep_client: Any = None, sweep_store: Any = None) -> StudyResult:
     """Run ``case`` and write its results, figures and report into ``out_dir`` (created).
 
     Every warning raised during the run is recorded whatever the warning filters, and is among
@@ -363,17 +365,20 @@ def run_case(case: Case, out_dir: Any, progress: Optional[bool] = None, plots: b
         Progress on stderr (default: when stderr is a terminal).
     plots : bool, default True
         Write the figures and ``report.html`` (needs matplotlib).
+    sweep_client, sweep_store
+        The ``[sweep]`` tolerance study's ``client`` and ``store`` (:func:`ptcoupling.sweep.run`):
+        by default in process, in memory.
 
     Returns
     -------
     StudyResult
     """
     with _recorded_warnings() as caught:
-        return _run_case(case, out_dir, progress, plots, caught)
+        return _run_case(case, out_dir, progress, plots, caught, sweep_client, sweep_store)
 
 
 def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
-              caught: List[warnings.WarningMessage]) -> StudyResult:
+              caught: List[warnings.WarningMessage], sweep_client: Any = None, sweep_store: Any = None) -> StudyResult:
     show = _progress.enabled(progress)
     out = Path(out_dir)
     try:
@@ -561,11 +566,17 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
         timings["mount optimisation"] = time.perf_counter() - t
         if not design.result.success:
             notes.append(f"Mount optimisation: {design.result.message}")
+    tolerance = None
+    if prepared is not None and case.sweep is not None:
+        from .tolerance_case import run_tolerance
+        t = time.perf_counter()
+        tolerance = run_tolerance(case, prepared, progress=show, client=sweep_client, store=sweep_store)
+        timings["tolerance study"] = time.perf_counter() - t
     result = StudyResult(case=case, basis=basis, condensed=condensed, frequencies=f, responses=responses,
                          reference=reference, rho_full=rho_full, rho_condensed=rho_cond, agreement=agreement,
                          bands=bands, notes=notes, mounts=list(mounts), output_names=names, timings=timings,
                          direct=direct, mount_system=system, powertrain=powertrain,
-                         run_up=run, campbell=diagram, design=design)
+                         run_up=run, campbell=diagram, design=design, tolerance=tolerance)
     _note_warnings(result, caught)
     t = time.perf_counter()
     _write_tables(result, out, names, folder)
@@ -586,7 +597,7 @@ MARKER = "RUN-INCOMPLETE.txt"
 #: The names a run writes (relative to its folder): only files so named are ever removed as an
 #: earlier run's outputs, whatever a manifest lists.
 _OUTPUT_NAME = re.compile(r"(results\.npz|outputs\.csv|spectral_radius\.csv|mount_forces\.csv|response\.uff"
-                          r"|rigid_body_modes\.csv|run_up\.npz|order_cuts\.csv|report\.html|optimized_case\.toml|design_history\.csv|design\.txt|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
+                          r"|rigid_body_modes\.csv|run_up\.npz|order_cuts\.csv|report\.html|optimized_case\.toml|design_history\.csv|design\.txt|tolerance_designs\.csv|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
 
 
 class _RunFolder:
@@ -756,6 +767,10 @@ def _write_tables(result: StudyResult, out: Path, names: List[str], folder: "_Ru
         from .design_case import write_design_files
         for key, path in write_design_files(result.design, case, out).items():
             folder.record(result, key, path)
+    if result.tolerance is not None:
+        from .tolerance_case import write_tolerance_files
+        for key, path in write_tolerance_files(result.tolerance, out).items():
+            folder.record(result, key, path)
 
     # Dataset 58b is written by our own code; reading it back elsewhere needs pyuff or any UFF tool.
     ref.to_uff(out / "response.uff", quantity=case.quantity)
@@ -847,6 +862,17 @@ def _write_figures(result: StudyResult, out: Path, names: List[str], folder: "_R
         add(f"Mount optimisation ({dr.method}): the objective over the evaluations, its response at the start and at "
             f"the optimum, and the grounded modes' decoupling at both.", dr.plot(), "design_result.png")
         sections.append(("Mount optimisation", design_tables(result.design), figures[before:]))
+        del figures[before:]
+    if result.tolerance is not None:
+        from .tolerance_case import tolerance_tables
+        tol = result.tolerance
+        before = len(figures)
+        add(f"Tolerance study: the envelope of the {tol.quantity} at {tol.output_label} over the "
+            f"designs ({tol.description}), P5-P95 shaded, the median and the nominal design.",
+            plots.tolerance_envelope(tol.envelope, tol.nominal, tol.limit), "tolerance_envelope.png")
+        add("Tolerance study: the variables ranked by their rank correlation with the metric.",
+            plots.sensitivity_ranking(tol.ranking), "tolerance_ranking.png")
+        sections.append(("Tolerance study", tolerance_tables(tol, names[0]), figures[before:]))
         del figures[before:]
 
     settings = dict(case.settings)

@@ -1,0 +1,121 @@
+"""A case file's tolerance study (``[sweep]``): the ``[[design.variables]]`` scattered about the
+case's own mounts, each design swept for the ``[objective]`` and for the objective's output over
+its band; the envelope, the share within a limit, the variables' ranking, the report section and
+the design table it writes."""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+
+from . import sweep as _sweep
+from ._files import write_bytes_atomically
+from .case import Case, CaseError
+from .errors import InputError
+
+#: The percentiles of the envelope and of the metric's table.
+PERCENTILES = (5.0, 50.0, 95.0)
+
+
+@dataclass
+class ToleranceStudy:
+    """The result of a case's ``[sweep]``."""
+
+    dataset: Any                      # xarray.Dataset of ptcoupling.sweep.run
+    envelope: Any                     # xarray.DataArray (percentile, frequency)
+    nominal: np.ndarray               # the nominal design's level over the frequencies
+    nominal_metric: float
+    ranking: List[Tuple[str, float]]
+    share: Optional[float]
+    limit: Optional[float]
+    output_label: str
+    metric_label: str
+    quantity: str
+    description: str
+
+
+def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any = None,
+                  store: Any = None) -> ToleranceStudy:
+    """Runs ``case.sweep`` on a prepared design (``design_case.prepare_design``)."""
+    settings = case.sweep
+    assert settings is not None
+    space, objective = prepared.space, prepared.objective
+    sweep_objective = objective
+    if not hasattr(sweep_objective, "output") or not hasattr(sweep_objective, "quantity"):
+        raise CaseError("sweep: the tolerance study's envelope needs a band_level or run_up_level [objective] "
+                        f"(an output's level), not {objective.label!r}")
+    nominal = space.x0
+    try:
+        if settings.generator == "monte_carlo":
+            designs = _sweep.monte_carlo(space, nominal, settings.tolerance, settings.samples, settings.seed,
+                                         settings.distribution)
+            description = (f"{settings.samples} designs, each variable {settings.distribution} about the case's mounts "
+                           f"(±{settings.tolerance:g} %" + (", 3 standard deviations)" if settings.distribution == "normal"
+                                                            else ", uniform)"))
+        elif settings.generator == "latin_hypercube":
+            designs = _sweep.latin_hypercube(space, settings.samples, settings.seed)
+            description = f"{settings.samples} designs, a Latin hypercube between the variables' bounds"
+        else:
+            designs = _sweep.sobol(space, settings.samples, settings.seed)
+            description = f"{settings.samples} designs, a scrambled Sobol' sequence between the variables' bounds"
+        f = sweep_objective.frequencies
+        powertrain_load, chassis_load = sweep_objective._loads(space)
+        ds = _sweep.run(space, designs, f, powertrain_load=powertrain_load, chassis_load=chassis_load,
+                        outputs=[sweep_objective.output], metrics=[objective], client=client, store=store,
+                        chunk=settings.chunk, progress=progress, keep=("outputs",))
+    except InputError as err:
+        if isinstance(err, CaseError):
+            raise
+        raise CaseError(f"sweep: {err}") from None
+    label = f"{sweep_objective.output[0]}:{sweep_objective.output[1]}"
+    quantity = sweep_objective.quantity
+    envelope = _sweep.envelope(ds, label, quantity, PERCENTILES)
+    ref = space.model(nominal).frequency_response(f, powertrain_load=powertrain_load, chassis_load=chassis_load,
+                                                  outputs=[sweep_objective.output], modal=False)
+    factor = {"displacement": 1.0, "velocity": 2j * np.pi * f, "acceleration": (2j * np.pi * f) ** 2}[quantity]
+    level = np.abs(ref.outputs[:, 0] * factor)
+    share = None if settings.limit is None else _sweep.share_within(ds, settings.limit, metric=0)
+    return ToleranceStudy(ds, envelope, level, float(objective(space, nominal)), _sweep.ranking(ds, 0), share,
+                          settings.limit, label, objective.label, quantity, description)
+
+
+def tolerance_tables(study: ToleranceStudy, output_name: str) -> List[Tuple[str, List[str], List[List[Any]]]]:
+    """The report's tables: the metric's spread, and the variables' ranking."""
+    values = np.asarray(study.dataset["metrics"].values)[:, 0]
+    p = np.percentile(values, PERCENTILES)
+    spread = [["nominal design", f"{study.nominal_metric:.4g}"]] + [
+        [f"P{q:g}", f"{v:.4g}"] for q, v in zip(PERCENTILES, p)] + [
+        ["min / max", f"{values.min():.4g} / {values.max():.4g}"]]
+    if study.share is not None:
+        spread.append([f"share within {study.limit:g}", f"{100 * study.share:.1f} %"])
+    a = study.dataset.attrs
+    spread.append(["designs, time", f"{a['designs']} in {a['seconds']:.1f} s ({a['designs_per_second']:.0f} designs/s, "
+                                    f"{a['where']})"])
+    ranking = [[name, f"{rho:+.3f}"] for name, rho in study.ranking]
+    return [(f"{study.metric_label} over the designs ({study.description})", ["", "value"], spread),
+            ("Variables ranked by their influence (Spearman's rank correlation with the metric)",
+             ["variable", "rank correlation"], ranking)]
+
+
+def write_tolerance_files(study: ToleranceStudy, out: Path) -> Dict[str, Path]:
+    """``tolerance_designs.csv``: one row per design, its variables' values and the metric."""
+    ds = study.dataset
+    names = [str(v) for v in ds["variable"].values]
+    table = np.asarray(ds["design_table"].values)
+    metric = np.asarray(ds["metrics"].values)[:, 0]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["design"] + names + [study.metric_label])
+    for d in range(table.shape[0]):
+        w.writerow([d] + [f"{v:.10g}" for v in table[d]] + [f"{metric[d]:.10g}"])
+    path = out / "tolerance_designs.csv"
+    write_bytes_atomically(path, buf.getvalue().encode("utf-8"))
+    return {"tolerance_designs": path}
+
+
+__all__ = ["PERCENTILES", "ToleranceStudy", "run_tolerance", "tolerance_tables", "write_tolerance_files"]
