@@ -9,22 +9,42 @@
 //! across designs and frequencies alike, with no per-design start-up. Designs that move or
 //! turn mounts get the problem with their geometry, one design at a time.
 //!
+//! With a full β the dense route would factor a (6 + n) system per design and frequency. But
+//! the chassis does not change with the mounts: per frequency, the chassis receptances at the
+//! mounts, outputs and loads (`Φ_a Z_c⁻¹ Φ_aᵀ`, `Φ_o Z_c⁻¹ Φ_aᵀ`, and the displacements the
+//! chassis load gives there, `Z_c = Λ − ω² I + jωβ`) are formed once from one n × n
+//! factorisation, and each design is then the (6 + 3Nm) interface system of the elimination
+//! route ([`crate::solve::scalar`]) with that receptance in place of the diagonal one. Where
+//! `Z_c` is ill-conditioned (near a lightly damped chassis mode; the threshold is
+//! [`CHASSIS_RECEPTANCE_CONDITION`]) that frequency goes to the dense route, design by design.
+//!
 //! The grouping depends on the number of frequencies only (never on the thread count), so a
 //! set of designs gives the same bits however it is split among processes, as long as the
 //! split is the same.
 
 use std::borrow::Cow;
 
+use faer::Mat;
+use faer::linalg::solvers::Solve;
+use rayon::prelude::*;
+
 use crate::C64;
+use crate::coupling::{MountBlocks, modal_load};
 use crate::error::{Error, Result, invalid};
+use crate::linalg::{SmallLu, all_finite, lu_with_condition};
 use crate::mount::{MountGeometry, MountProperties};
-use crate::problem::{Problem, SweepInput};
+use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::{Cancel, Method, compliance};
 use crate::sweep;
+use crate::tolerances::CHASSIS_RECEPTANCE_CONDITION;
 
 /// Design-frequency entries per grouped sweep: enough for every thread to have several chunks
 /// of whole SIMD batches, few enough that the group's tiled inputs stay small.
 const GROUP_ENTRIES: usize = 4096;
+
+/// Bytes of results a group of full-β designs holds at most (the receptance is formed once per
+/// frequency and group: large groups amortise it).
+const FULL_GROUP_BYTES: usize = 64 << 20;
 
 /// The designs of a call.
 #[derive(Debug, Clone, Copy)]
@@ -141,7 +161,14 @@ pub fn design_responses(
     if d == 0 || f == 0 {
         return Ok(out);
     }
-    let group = if designs.geometry.is_empty() {
+    // Full β, the mounts' geometry unchanged, the exact method: through the chassis receptance.
+    let receptance = designs.geometry.is_empty()
+        && method == Method::Exact
+        && matches!(problem.damping, ModalDamping::Full(_));
+    let per_design = f * (6 + k + m) * std::mem::size_of::<C64>();
+    let group = if receptance {
+        (FULL_GROUP_BYTES / per_design.max(1)).clamp(1, d)
+    } else if designs.geometry.is_empty() {
         (GROUP_ENTRIES / f).clamp(1, d)
     } else {
         1
@@ -162,13 +189,24 @@ pub fn design_responses(
             own.mounts = designs.geometry[start * nm..(start + 1) * nm].to_vec();
             Cow::Owned(own)
         };
-        let solved = solve_group(&problem, designs, input, method, start, count, cancel);
+        let solved = if receptance {
+            solve_group_by_receptance(&problem, designs, input, start, count, cancel)
+        } else {
+            solve_group(&problem, designs, input, method, start, count, cancel)
+        };
         let response = match solved {
             Ok(r) => r,
             // Which design of the group failed: each alone (a rare path).
             Err(error) if count > 1 && error != Error::Cancelled => {
                 let design = (start..start + count)
-                    .find(|&g| solve_group(&problem, designs, input, method, g, 1, cancel).is_err())
+                    .find(|&g| {
+                        if receptance {
+                            solve_group_by_receptance(&problem, designs, input, g, 1, cancel)
+                                .is_err()
+                        } else {
+                            solve_group(&problem, designs, input, method, g, 1, cancel).is_err()
+                        }
+                    })
                     .unwrap_or(start);
                 return Err(DesignFailure { design, error });
             }
@@ -237,6 +275,270 @@ fn solve_group(
     sweep::frequency_response_with(problem, &tiled, method, compliance::enabled(), cancel)
 }
 
+/// The chassis receptances at one frequency (full β), shared by every design: `H = Φ_a Z_c⁻¹
+/// Φ_aᵀ` (3Nm × 3Nm), `R = Φ_o Z_c⁻¹ Φ_aᵀ` (k × 3Nm), and the displacements the chassis load
+/// gives on its own at the mounts (`u0 = Φ_a Z_c⁻¹ g`) and the outputs (`o0 = Φ_o Z_c⁻¹ g`),
+/// `g = Φ_lᵀ F^c`. None when `Z_c` is too ill-conditioned for the receptance to keep the
+/// digits the dense route would.
+struct Receptance {
+    h: Vec<C64>,
+    r: Vec<C64>,
+    u0: Vec<C64>,
+    o0: Vec<C64>,
+}
+
+fn receptance_at(
+    problem: &Problem,
+    beta: &Mat<f64>,
+    input: &SweepInput<'_>,
+    j: usize,
+) -> Option<Receptance> {
+    let n = problem.n_modes();
+    let (m, k, l) = (
+        problem.n_interface(),
+        problem.n_outputs(),
+        problem.n_loads(),
+    );
+    let omega = input.omega(j);
+    let zc = Mat::<C64>::from_fn(n, n, |r, c| {
+        let mut z = C64::new(0.0, omega * beta[(r, c)]);
+        if r == c {
+            let wk = problem.omega_modes[r];
+            z += C64::new(wk * wk - omega * omega, 0.0);
+        }
+        z
+    });
+    let (lu, condition) = lu_with_condition(zc.as_ref()).ok()?;
+    if !(condition <= CHASSIS_RECEPTANCE_CONDITION) {
+        return None;
+    }
+    // Z_c⁻¹ [Φ_aᵀ | g].
+    let mut rhs = Mat::<C64>::from_fn(n, m + 1, |r, c| {
+        if c < m {
+            C64::new(problem.phi_attach[(c, r)], 0.0)
+        } else {
+            C64::new(0.0, 0.0)
+        }
+    });
+    if l > 0 {
+        let mut g = vec![C64::new(0.0, 0.0); n];
+        modal_load(problem, input.chassis_load_at(j, l), &mut g);
+        for (r, v) in g.into_iter().enumerate() {
+            rhs[(r, m)] = v;
+        }
+    }
+    let x = lu.solve(&rhs);
+    let project = |phi: &Mat<f64>, row: usize, col: usize| {
+        (0..n).fold(C64::new(0.0, 0.0), |s, q| s + x[(q, col)] * phi[(row, q)])
+    };
+    let h = (0..m * m)
+        .map(|p| project(&problem.phi_attach, p / m, p % m))
+        .collect();
+    let r = (0..k * m)
+        .map(|p| project(&problem.phi_output, p / m, p % m))
+        .collect();
+    let u0 = (0..m).map(|a| project(&problem.phi_attach, a, m)).collect();
+    let o0 = (0..k).map(|o| project(&problem.phi_output, o, m)).collect();
+    let out = Receptance { h, r, u0, o0 };
+    [&out.h, &out.r, &out.u0, &out.o0]
+        .iter()
+        .all(|v| all_finite(v))
+        .then_some(out)
+}
+
+/// One design at one frequency through the chassis receptance: the (6 + 3Nm) system of the
+/// elimination route, `[K^p − ω² M^p, −K̂^pc; −H K̂^cp, I + H K̂^cc] [Q; u] = [F^p; u0]`, then the
+/// mount forces on the chassis `k_i (T_i Q − u_i)` and the outputs `o0 + R (forces)`.
+fn design_by_receptance(
+    problem: &Problem,
+    rec: &Receptance,
+    props: &[MountProperties],
+    load: &[C64],
+    omega: f64,
+    frequency_hz: f64,
+    ws: &mut (MountBlocks, SmallLu, Vec<C64>),
+    out: (&mut [C64], &mut [C64], &mut [C64]),
+) -> Result<()> {
+    let (m, k) = (problem.n_interface(), problem.n_outputs());
+    let (blocks, lu, rhs) = ws;
+    blocks.evaluate(problem, props, omega);
+    lu.reset(6 + m);
+    let pt = blocks.powertrain_dynamic_stiffness(problem, omega);
+    for r in 0..6 {
+        for c in 0..6 {
+            lu.set(r, c, pt[(r, c)]);
+        }
+        for (mi, kpc) in blocks.kpc.iter().enumerate() {
+            for d in 0..3 {
+                lu.set(r, 6 + 3 * mi + d, -kpc[(r, d)]);
+            }
+        }
+    }
+    for a in 0..m {
+        let row = 6 + a;
+        let hrow = &rec.h[a * m..(a + 1) * m];
+        for (mi, (kpc, km)) in blocks.kpc.iter().zip(&blocks.k).enumerate() {
+            let hb = [hrow[3 * mi], hrow[3 * mi + 1], hrow[3 * mi + 2]];
+            for c in 0..6 {
+                let s = hb[0] * kpc[(c, 0)] + hb[1] * kpc[(c, 1)] + hb[2] * kpc[(c, 2)];
+                lu.add(row, c, -s);
+            }
+            for d in 0..3 {
+                let s = hb[0] * km[(0, d)] + hb[1] * km[(1, d)] + hb[2] * km[(2, d)];
+                lu.add(row, 6 + 3 * mi + d, s);
+            }
+        }
+        lu.add(row, 6 + a, C64::new(1.0, 0.0));
+    }
+    lu.factor().map_err(|_| Error::Singular {
+        what: "the coupled system (eq. 25)",
+        frequency_hz,
+    })?;
+    rhs.clear();
+    rhs.extend_from_slice(&load[..6]);
+    rhs.extend_from_slice(&rec.u0);
+    lu.solve(rhs);
+    let (powertrain, outputs, forces) = out;
+    powertrain.copy_from_slice(&rhs[..6]);
+    let q = nalgebra::Vector6::from_column_slice(&rhs[..6]);
+    blocks.mount_forces(&q, &rhs[6..6 + m], forces);
+    for o in 0..k {
+        let row = &rec.r[o * m..(o + 1) * m];
+        outputs[o] = rec.o0[o]
+            + row
+                .iter()
+                .zip(forces.iter())
+                .map(|(a, b)| a * b)
+                .sum::<C64>();
+    }
+    if all_finite(powertrain) && all_finite(outputs) && all_finite(forces) {
+        Ok(())
+    } else {
+        Err(Error::NonFinite {
+            what: "the coupled response",
+            frequency_hz,
+        })
+    }
+}
+
+/// One frequency's results for a group of designs: CG motion, outputs, mount forces.
+type FrequencyParts = (Vec<C64>, Vec<C64>, Vec<C64>);
+
+/// Designs `start..start + count` with a full β through the chassis receptance, in parallel
+/// over frequencies; a frequency where the receptance is refused goes to the dense route.
+fn solve_group_by_receptance(
+    problem: &Problem,
+    designs: &Designs<'_>,
+    input: &SweepInput<'_>,
+    start: usize,
+    count: usize,
+    cancel: &Cancel,
+) -> Result<sweep::SweepOutput> {
+    let ModalDamping::Full(beta) = &problem.damping else {
+        return Err(invalid(
+            "the chassis receptance route needs a full modal damping matrix",
+        ));
+    };
+    let nm = problem.n_mounts();
+    let f = input.len();
+    let (m, k) = (problem.n_interface(), problem.n_outputs());
+    let zero = C64::new(0.0, 0.0);
+    // Per frequency, every design: (count × 6), (count × k), (count × m).
+    let per_frequency: Vec<Result<FrequencyParts>> = (0..f)
+        .into_par_iter()
+        .map_init(
+            || (MountBlocks::new(nm), SmallLu::default(), Vec::new()),
+            |ws, j| {
+                if cancel.is_set() {
+                    return Err(Error::Cancelled);
+                }
+                let mut pt = vec![zero; count * 6];
+                let mut out = vec![zero; count * k];
+                let mut forces = vec![zero; count * m];
+                let frequency_hz = input.frequencies_hz[j];
+                let load = input.powertrain_load_at(j);
+                if let Some(rec) = receptance_at(problem, beta, input, j) {
+                    for g in 0..count {
+                        let own = designs.properties_of(start + g, nm);
+                        let props = if designs.rows == 1 {
+                            own
+                        } else {
+                            &own[j * nm..(j + 1) * nm]
+                        };
+                        design_by_receptance(
+                            problem,
+                            &rec,
+                            props,
+                            load,
+                            input.omega(j),
+                            frequency_hz,
+                            ws,
+                            (
+                                &mut pt[g * 6..(g + 1) * 6],
+                                &mut out[g * k..(g + 1) * k],
+                                &mut forces[g * m..(g + 1) * m],
+                            ),
+                        )?;
+                    }
+                } else {
+                    for g in 0..count {
+                        let one = single_frequency(problem, designs, input, start + g, j, cancel)?;
+                        pt[g * 6..(g + 1) * 6].copy_from_slice(&one.powertrain);
+                        out[g * k..(g + 1) * k].copy_from_slice(&one.outputs);
+                        forces[g * m..(g + 1) * m].copy_from_slice(&one.mount_forces);
+                    }
+                }
+                Ok((pt, out, forces))
+            },
+        )
+        .collect();
+    let mut result = sweep::SweepOutput {
+        powertrain: vec![zero; count * f * 6],
+        outputs: vec![zero; count * f * k],
+        mount_forces: vec![zero; count * f * m],
+        ..Default::default()
+    };
+    for (j, solved) in per_frequency.into_iter().enumerate() {
+        let (pt, out, forces) = solved?;
+        for g in 0..count {
+            let at = g * f + j;
+            result.powertrain[at * 6..(at + 1) * 6].copy_from_slice(&pt[g * 6..(g + 1) * 6]);
+            result.outputs[at * k..(at + 1) * k].copy_from_slice(&out[g * k..(g + 1) * k]);
+            result.mount_forces[at * m..(at + 1) * m].copy_from_slice(&forces[g * m..(g + 1) * m]);
+        }
+    }
+    Ok(result)
+}
+
+/// One design at one frequency by the problem's own route (the dense one for a full β).
+fn single_frequency(
+    problem: &Problem,
+    designs: &Designs<'_>,
+    input: &SweepInput<'_>,
+    design: usize,
+    j: usize,
+    cancel: &Cancel,
+) -> Result<sweep::SweepOutput> {
+    let nm = problem.n_mounts();
+    let own = designs.properties_of(design, nm);
+    let props = if designs.rows == 1 {
+        own
+    } else {
+        &own[j * nm..(j + 1) * nm]
+    };
+    let load = input.powertrain_load_at(j);
+    let n_loads = problem.n_loads();
+    let one = SweepInput {
+        frequencies_hz: &input.frequencies_hz[j..j + 1],
+        mount_properties: props,
+        powertrain_load: load,
+        chassis_load: &input.chassis_load[j * n_loads..(j + 1) * n_loads],
+        cases: 1,
+        modal: false,
+    };
+    sweep::frequency_response_with(problem, &one, Method::Exact, compliance::enabled(), cancel)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -276,7 +578,7 @@ mod tests {
                 let mut geometry = Vec::new();
                 for (g, _) in scales.iter().enumerate() {
                     for mount in &problem.mounts {
-                        let mut moved = mount.clone();
+                        let mut moved = *mount;
                         moved.offset.x += 0.01 * g as f64;
                         geometry.push(moved);
                     }
@@ -338,6 +640,75 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    /// A full β with an undamped mode, swept through its natural frequency exactly: there the
+    /// chassis block is singular, the receptance is refused and the designs take the dense
+    /// route; everywhere the results equal each design's own dense sweep.
+    #[test]
+    fn an_undamped_mode_at_resonance_takes_the_dense_route() {
+        let (mut problem, base) = random_problem(11, 10, 3, true, 0.03);
+        let ModalDamping::Full(beta) = &mut problem.damping else {
+            unreachable!()
+        };
+        for i in 0..10 {
+            beta[(4, i)] = 0.0;
+            beta[(i, 4)] = 0.0;
+        }
+        let f4 = problem.omega_modes[4] / (2.0 * std::f64::consts::PI);
+        let freqs = [0.5 * f4, f4, 1.3 * f4];
+        let inputs = SweepInput {
+            frequencies_hz: &freqs,
+            mount_properties: &[],
+            powertrain_load: &[C64::new(3.0, 0.0); 6],
+            chassis_load: &[C64::new(1.0, 0.0); 3],
+            cases: 1,
+            modal: false,
+        };
+        assert!(receptance_at(&problem, &Mat::zeros(10, 10), &inputs, 1).is_none());
+        let ModalDamping::Full(b) = &problem.damping else {
+            unreachable!()
+        };
+        assert!(receptance_at(&problem, b, &inputs, 1).is_none());
+        assert!(receptance_at(&problem, b, &inputs, 0).is_some());
+        let mut properties = props_of(&base, 0.8);
+        properties.extend(props_of(&base, 1.4));
+        let designs = Designs {
+            properties: &properties,
+            rows: 1,
+            geometry: &[],
+        };
+        let keep = Keep {
+            powertrain: true,
+            outputs: true,
+            mount_forces: true,
+        };
+        let out = design_responses(
+            &problem,
+            &designs,
+            &inputs,
+            Method::Exact,
+            keep,
+            &Cancel::default(),
+        )
+        .unwrap();
+        for (g, s) in [0.8, 1.4].into_iter().enumerate() {
+            let props = props_of(&base, s);
+            let single = sweep::frequency_response(
+                &problem,
+                &SweepInput {
+                    mount_properties: &props,
+                    ..inputs
+                },
+                Method::Exact,
+            )
+            .unwrap();
+            let w = problem.n_outputs();
+            let got = &out.outputs[g * 3 * w..(g + 1) * 3 * w];
+            for (a, b) in got.iter().zip(&single.outputs) {
+                assert!((a - b).norm() <= 1e-10 * b.norm(), "{a} vs {b}");
             }
         }
     }

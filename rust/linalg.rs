@@ -217,6 +217,16 @@ impl SmallLu {
 /// largest entry of A or the equilibrated condition number (estimated, see
 /// [`crate::condition`]) is beyond the limit.
 pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatrix> {
+    let (lu, condition) = lu_with_condition(a)?;
+    if crate::condition::is_singular(condition) {
+        return Err(SingularMatrix);
+    }
+    Ok(lu)
+}
+
+/// faer's partial-pivoting LU of A and the estimated equilibrated condition number of A, or
+/// `Err` when a pivot of U is negligible against the largest entry of A.
+pub fn lu_with_condition(a: MatRef<'_, C64>) -> Result<(PartialPivLu<C64>, f64), SingularMatrix> {
     let scale = max_norm1(a);
     if !(scale > 0.0) || !scale.is_finite() {
         return Err(SingularMatrix);
@@ -239,10 +249,7 @@ pub fn checked_lu(a: MatRef<'_, C64>) -> Result<PartialPivLu<C64>, SingularMatri
         |x| lu.solve_in_place(columns_mut(x, n)),
         |x| lu.solve_adjoint_in_place(columns_mut(x, n)),
     );
-    if crate::condition::is_singular(condition) {
-        return Err(SingularMatrix);
-    }
-    Ok(lu)
+    Ok((lu, condition))
 }
 
 /// Consecutive n-long vectors as the columns of a faer matrix.

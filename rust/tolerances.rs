@@ -69,6 +69,12 @@ pub const DENSE_MAX_MULTIPLIER: f64 = 1e4;
 /// The largest condition number (rows and columns equilibrated) of a system still solved.
 pub const CONDITION_LIMIT: f64 = 1e13;
 
+/// The largest equilibrated condition number of the chassis block `Λ − ω² I + jωβ` at which a
+/// batch of designs with a full β is solved through the chassis receptance `Φ_a Z_c⁻¹ Φ_aᵀ`
+/// (formed once per frequency for every design); beyond it, near an undamped or lightly damped
+/// chassis mode, each design takes the dense route, whose error does not grow with this number.
+pub const CHASSIS_RECEPTANCE_CONDITION: f64 = 1e6;
+
 /// A mount whose dynamic stiffness exceeds the chassis's static stiffness at its node by more
 /// than this is named when a system is singular (the Python layer's explanation): the coupled
 /// system's condition number grows with that ratio, so past it such a mount is the likely cause.

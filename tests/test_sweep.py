@@ -291,7 +291,7 @@ def test_a_stopped_sweep_resumes_on_its_store(tmp_path):
 @pytest.fixture(scope="module")
 def client():
     distributed = pytest.importorskip("dask.distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                                        env={"RAYON_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
     c = distributed.Client(cluster)
     yield c

@@ -442,7 +442,7 @@ def local_cluster(workers: Optional[int] = None, threads: Optional[int] = None, 
     ----------
     workers, threads : int, optional
     **options
-        Passed to ``LocalCluster`` (``dashboard_address=None`` by default).
+        Passed to ``LocalCluster`` (``dashboard_address=":0"``, a free port, by default).
     """
     from dask.distributed import LocalCluster
     cores = max(1, os.cpu_count() or 1)
@@ -454,7 +454,7 @@ def local_cluster(workers: Optional[int] = None, threads: Optional[int] = None, 
         raise InputError(f"threads: expected an integer >= 1, got {t}")
     env = {"RAYON_NUM_THREADS": str(t), "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1", "PTCOUPLING_QUIET": "1"}
-    options.setdefault("dashboard_address", None)
+    options.setdefault("dashboard_address", ":0")
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env, **options)
 
 
