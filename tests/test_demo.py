@@ -85,8 +85,9 @@ def test_demo_report_renders_every_figure(demo, tmp_path):
     out, _ = demo
     rendered, total = rendered_count(tmp_path, out / "report.html")
     html = (out / "report.html").read_text(encoding="utf-8")
-    # The method figures (5), the mount system's (3), the run-up's (3) and the optimisation's (1).
-    assert total == html.count('<figure id="figure-') == 12 and rendered == total
+    # The method figures (5), the mount system's (3), the run-up's (3), the optimisation's (1) and
+    # the tolerance study's (2).
+    assert total == html.count('<figure id="figure-') == 14 and rendered == total
 
 
 def test_demo_mount_system_against_a_dense_grounded_solution(demo, bus):
@@ -156,3 +157,33 @@ def test_demo_mount_optimisation_meets_its_constraints_on_the_optimised_mounts(d
     assert after < before
     html = (out / "report.html").read_text(encoding="utf-8")
     assert "<h2>Mount optimisation</h2>" in html
+
+
+def test_demo_tolerance_study_against_designs_solved_one_by_one(demo, bus):
+    """The bus's tolerance study: the nine rates scatter as a normal distribution of 5 % standard
+    deviation about the case's mounts (±15 % at three), and the metric of the designs in
+    tolerance_designs.csv equals the seat level of those mounts, each solved on its own."""
+    from ptcoupling.case import read_case
+    from ptcoupling.design_case import design_space
+    out, stdout = demo
+    assert "tolerance study (2000 designs, in process" in stdout
+    with open(out / "tolerance_designs.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert len(rows) == 2001 and len(rows[0]) == 11
+    table = np.array([[float(v) for v in r[1:10]] for r in rows[1:]])
+    metric = np.array([float(r[10]) for r in rows[1:]])
+    case = read_case(str(ptc.__path__[0]) + "/cases/city_bus.toml")
+    space, _ = design_space(case.design, bus.model())
+    nominal = space.x0
+    ratio = table / nominal
+    np.testing.assert_allclose(ratio.mean(axis=0), 1.0, atol=2e-3)
+    np.testing.assert_allclose(ratio.std(axis=0), 0.05, rtol=0.03)
+    f = bus.frequencies[(bus.frequencies >= 5.0) & (bus.frequencies <= 40.0)]
+    for d in (0, 777, 1999):
+        r = space.model(table[d]).frequency_response(f, powertrain_load=bus.powertrain_load, outputs=bus.outputs)
+        seat = float(np.sqrt(np.mean(np.abs((2 * np.pi * f) ** 2 * r.outputs[:, 0]) ** 2)))
+        assert metric[d] == pytest.approx(seat, rel=1e-8)
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "<h2>Tolerance study</h2>" in html
+    for name in ("tolerance_envelope.png", "tolerance_ranking.png"):
+        assert (out / name).is_file(), name

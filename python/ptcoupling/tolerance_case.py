@@ -75,6 +75,10 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
     label = f"{sweep_objective.output[0]}:{sweep_objective.output[1]}"
     quantity = sweep_objective.quantity
     envelope = _sweep.envelope(ds, label, quantity, PERCENTILES)
+    k = int(case.design.objective.get("output", 0) or 0) if case.design is not None else 0
+    names = prepared.output_names
+    unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[quantity]
+    envelope.name = f"{quantity} ({unit}) at {names[k] if k < len(names) else label}"
     ref = space.model(nominal).frequency_response(f, powertrain_load=powertrain_load, chassis_load=chassis_load,
                                                   outputs=[sweep_objective.output], modal=False)
     factor = {"displacement": 1.0, "velocity": 2j * np.pi * f, "acceleration": (2j * np.pi * f) ** 2}[quantity]
