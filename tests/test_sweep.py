@@ -366,3 +366,28 @@ def test_a_metric_on_the_sweeps_own_frequencies_and_loads_reuses_it():
     r = space.evaluate(x, band.frequencies, powertrain_load=band.powertrain_load, outputs=OUTPUTS, metrics=[band],
                        keep=("outputs",))
     np.testing.assert_allclose(r.metrics[:, 0], [band(space, xd) for xd in x], rtol=1e-11)
+
+
+def test_envelope_and_ranking_plots_draw_the_data():
+    import xarray as xr
+    from ptcoupling import plots
+    f = np.linspace(1.0, 10.0, 7)
+    values = np.array([np.full(7, 1.0), np.linspace(2, 3, 7), np.full(7, 4.0)])
+    env = xr.DataArray(values, dims=("percentile", "frequency"), coords={"percentile": [5.0, 50.0, 95.0], "frequency": f},
+                       name="acceleration (m/s²) at seat")
+    nominal = np.linspace(2.1, 3.1, 7)
+    fig = plots.tolerance_envelope(env, nominal, limit=3.5)
+    ax = fig.axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    np.testing.assert_allclose(lines["P50"].get_ydata(), values[1])
+    np.testing.assert_allclose(lines["nominal"].get_ydata(), nominal)
+    np.testing.assert_allclose(lines["limit 3.5"].get_ydata(), [3.5, 3.5])
+    band = ax.collections[0].get_paths()[0].vertices
+    assert band[:, 1].min() == pytest.approx(1.0) and band[:, 1].max() == pytest.approx(4.0)
+    fig = plots.sensitivity_ranking([("a", -0.9), ("b", 0.4), ("c", 0.0)])
+    widths = [p.get_width() for p in fig.axes[0].patches]
+    np.testing.assert_allclose(widths, [-0.9, 0.4, 0.0])
+    with pytest.raises(ptc.InputError, match="ranking"):
+        plots.sensitivity_ranking([])
+    with pytest.raises(ptc.InputError, match="envelope"):
+        plots.tolerance_envelope(env.isel(percentile=[0]))
