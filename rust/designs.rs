@@ -16,24 +16,28 @@
 //! factorisation, and each design is then the (6 + 3Nm) interface system of the elimination
 //! route ([`crate::solve::scalar`]) with that receptance in place of the diagonal one. Where
 //! `Z_c` is ill-conditioned (near a lightly damped chassis mode; the threshold is
-//! [`CHASSIS_RECEPTANCE_CONDITION`]) that frequency goes to the dense route, design by design.
+//! [`CHASSIS_RECEPTANCE_CONDITION`]) that frequency goes to the dense route, design by design,
+//! and so does a design for which a mode is near resonance by the elimination route's own test
+//! (which would keep that mode as an unknown).
 //!
-//! The grouping depends on the number of frequencies only (never on the thread count), so a
-//! set of designs gives the same bits however it is split among processes, as long as the
-//! split is the same.
+//! Nothing here depends on the thread count: the grouping depends on the number of frequencies
+//! only and the factorisations are sequential, so the same designs in the same call give the
+//! same bits on any machine's pool. (Across groupings a design can differ at round-off: the
+//! batched route picks one form per SIMD batch of eight entries, and a batch may hold the
+//! frequencies of two designs.)
 
 use std::borrow::Cow;
 
 use faer::Mat;
-use faer::linalg::solvers::Solve;
 use rayon::prelude::*;
 
 use crate::C64;
 use crate::coupling::{MountBlocks, modal_load};
 use crate::error::{Error, Result, invalid};
-use crate::linalg::{SmallLu, all_finite, lu_with_condition};
+use crate::linalg::{SmallLu, all_finite};
 use crate::mount::{MountGeometry, MountProperties};
 use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::solve::chassis::{modal_impedance, near_resonance};
 use crate::solve::{Cancel, Method, compliance};
 use crate::sweep;
 use crate::tolerances::CHASSIS_RECEPTANCE_CONDITION;
@@ -134,6 +138,12 @@ pub fn design_responses(
     let d = designs.count(problem, f)?;
     if input.cases != 1 {
         return Err(invalid("powertrain_load: designs are swept with one load case").into());
+    }
+    if d > 0 {
+        problem.check_input(&SweepInput {
+            mount_properties: designs.properties_of(0, nm),
+            ..*input
+        })?;
     }
     let k = problem.n_outputs();
     let m = problem.n_interface();
@@ -300,7 +310,7 @@ fn receptance_at(
         problem.n_loads(),
     );
     let omega = input.omega(j);
-    let zc = Mat::<C64>::from_fn(n, n, |r, c| {
+    let mut zc = Mat::<C64>::from_fn(n, n, |r, c| {
         let mut z = C64::new(0.0, omega * beta[(r, c)]);
         if r == c {
             let wk = problem.omega_modes[r];
@@ -308,12 +318,8 @@ fn receptance_at(
         }
         z
     });
-    let (lu, condition) = lu_with_condition(zc.as_ref()).ok()?;
-    if !(condition <= CHASSIS_RECEPTANCE_CONDITION) {
-        return None;
-    }
     // Z_c⁻¹ [Φ_aᵀ | g].
-    let mut rhs = Mat::<C64>::from_fn(n, m + 1, |r, c| {
+    let mut x = Mat::<C64>::from_fn(n, m + 1, |r, c| {
         if c < m {
             C64::new(problem.phi_attach[(c, r)], 0.0)
         } else {
@@ -324,10 +330,13 @@ fn receptance_at(
         let mut g = vec![C64::new(0.0, 0.0); n];
         modal_load(problem, input.chassis_load_at(j, l), &mut g);
         for (r, v) in g.into_iter().enumerate() {
-            rhs[(r, m)] = v;
+            x[(r, m)] = v;
         }
     }
-    let x = lu.solve(&rhs);
+    let condition = factor_and_solve(&mut zc, &mut x)?;
+    if !(condition <= CHASSIS_RECEPTANCE_CONDITION) {
+        return None;
+    }
     let project = |phi: &Mat<f64>, row: usize, col: usize| {
         (0..n).fold(C64::new(0.0, 0.0), |s, q| s + x[(q, col)] * phi[(row, q)])
     };
@@ -346,11 +355,82 @@ fn receptance_at(
         .then_some(out)
 }
 
+/// Factors the complex symmetric `a` in place (pivoted LU, sequential: the result must not
+/// depend on the thread count) and solves `a x = rhs` in place; returns the estimated
+/// equilibrated condition number of `a`, or None when a pivot is negligible or an entry is not
+/// finite.
+fn factor_and_solve(a: &mut Mat<C64>, rhs: &mut Mat<C64>) -> Option<f64> {
+    use crate::linalg::{columns_mut, max_norm1, norm1};
+    use faer::Par;
+    use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+    use faer::linalg::lu::partial_pivoting::{factor, solve};
+    let n = a.nrows();
+    let scale = max_norm1(a.as_ref());
+    if !(scale > 0.0) || !scale.is_finite() {
+        return None;
+    }
+    let (mut row, mut col) = (vec![0.0; n], vec![0.0; n]);
+    let norm = crate::condition::equilibrate(n, |i, j| norm1(a[(i, j)]), &mut row, &mut col);
+    if !norm.is_finite() {
+        return None;
+    }
+    let mut memory = MemBuffer::new(StackReq::any_of(&[
+        factor::lu_in_place_scratch::<usize, C64>(n, n, Par::Seq, Default::default()),
+        solve::solve_in_place_scratch::<usize, C64>(n, rhs.ncols().max(2), Par::Seq),
+    ]));
+    let stack = MemStack::new(&mut memory);
+    let (mut perm, mut perm_inv) = (vec![0usize; n], vec![0usize; n]);
+    let (_, p) = factor::lu_in_place(
+        a.as_mut(),
+        &mut perm,
+        &mut perm_inv,
+        Par::Seq,
+        stack,
+        Default::default(),
+    );
+    if (0..n).any(|i| !(norm1(a[(i, i)]) > crate::tolerances::NEGLIGIBLE_PIVOT * scale)) {
+        return None;
+    }
+    let f = a.as_ref();
+    solve::solve_in_place(f, f, p, rhs.as_mut(), Par::Seq, &mut *stack);
+    let solve = std::cell::RefCell::new(|x: &mut [C64]| {
+        solve::solve_in_place(f, f, p, columns_mut(x, n), Par::Seq, &mut *stack)
+    });
+    // Z_c is complex symmetric: A⁻ᴴ x = conj(A⁻¹ conj(x)).
+    let conjugate = |x: &mut [C64]| x.iter_mut().for_each(|v| *v = v.conj());
+    let mut scratch = vec![C64::new(0.0, 0.0); 2 * n];
+    let condition = crate::condition::estimate_condition(
+        n,
+        &row,
+        &col,
+        norm,
+        &mut scratch,
+        |x| (solve.borrow_mut())(x),
+        |x: &mut [C64]| {
+            conjugate(x);
+            (solve.borrow_mut())(x);
+            conjugate(x);
+        },
+    );
+    Some(condition)
+}
+
+/// Whether a design at this frequency must leave the receptance route: a chassis mode so near
+/// resonance (the elimination route's test, against this design's mounts) that `Z_c⁻¹` would
+/// lose the digits the dense route keeps.
+fn near_a_resonance(problem: &Problem, beta: &Mat<f64>, blocks: &MountBlocks, omega: f64) -> bool {
+    (0..problem.n_modes()).any(|q| {
+        let delta = modal_impedance(problem.omega_modes[q], beta[(q, q)], omega);
+        near_resonance(delta, blocks.scale, problem.attach_weight[q])
+    })
+}
+
 /// One design at one frequency through the chassis receptance: the (6 + 3Nm) system of the
 /// elimination route, `[K^p − ω² M^p, −K̂^pc; −H K̂^cp, I + H K̂^cc] [Q; u] = [F^p; u0]`, then the
 /// mount forces on the chassis `k_i (T_i Q − u_i)` and the outputs `o0 + R (forces)`.
 fn design_by_receptance(
     problem: &Problem,
+    beta: &Mat<f64>,
     rec: &Receptance,
     props: &[MountProperties],
     load: &[C64],
@@ -362,6 +442,12 @@ fn design_by_receptance(
     let (m, k) = (problem.n_interface(), problem.n_outputs());
     let (blocks, lu, rhs) = ws;
     blocks.evaluate(problem, props, omega);
+    if near_a_resonance(problem, beta, blocks, omega) {
+        return Err(Error::Singular {
+            what: "the chassis receptance (a mode near resonance)",
+            frequency_hz,
+        });
+    }
     lu.reset(6 + m);
     let pt = blocks.powertrain_dynamic_stiffness(problem, omega);
     for r in 0..6 {
@@ -457,36 +543,41 @@ fn solve_group_by_receptance(
                 let mut forces = vec![zero; count * m];
                 let frequency_hz = input.frequencies_hz[j];
                 let load = input.powertrain_load_at(j);
-                if let Some(rec) = receptance_at(problem, beta, input, j) {
-                    for g in 0..count {
+                let rec = receptance_at(problem, beta, input, j);
+                for g in 0..count {
+                    let parts = (
+                        &mut pt[g * 6..(g + 1) * 6],
+                        &mut out[g * k..(g + 1) * k],
+                        &mut forces[g * m..(g + 1) * m],
+                    );
+                    if let Some(rec) = &rec {
                         let own = designs.properties_of(start + g, nm);
                         let props = if designs.rows == 1 {
                             own
                         } else {
                             &own[j * nm..(j + 1) * nm]
                         };
-                        design_by_receptance(
+                        let solved = design_by_receptance(
                             problem,
-                            &rec,
+                            beta,
+                            rec,
                             props,
                             load,
                             input.omega(j),
                             frequency_hz,
                             ws,
-                            (
-                                &mut pt[g * 6..(g + 1) * 6],
-                                &mut out[g * k..(g + 1) * k],
-                                &mut forces[g * m..(g + 1) * m],
-                            ),
-                        )?;
+                            (&mut *parts.0, &mut *parts.1, &mut *parts.2),
+                        );
+                        if solved.is_ok() {
+                            continue;
+                        }
                     }
-                } else {
-                    for g in 0..count {
-                        let one = single_frequency(problem, designs, input, start + g, j, cancel)?;
-                        pt[g * 6..(g + 1) * 6].copy_from_slice(&one.powertrain);
-                        out[g * k..(g + 1) * k].copy_from_slice(&one.outputs);
-                        forces[g * m..(g + 1) * m].copy_from_slice(&one.mount_forces);
-                    }
+                    // The dense route: this frequency's chassis block, or this design's system,
+                    // is too ill-conditioned for the receptance.
+                    let one = single_frequency(problem, designs, input, start + g, j, cancel)?;
+                    parts.0.copy_from_slice(&one.powertrain);
+                    parts.1.copy_from_slice(&one.outputs);
+                    parts.2.copy_from_slice(&one.mount_forces);
                 }
                 Ok((pt, out, forces))
             },
@@ -658,12 +749,19 @@ mod tests {
             beta[(i, 4)] = 0.0;
         }
         let f4 = problem.omega_modes[4] / (2.0 * std::f64::consts::PI);
-        let freqs = [0.5 * f4, f4, 1.3 * f4];
+        // At, near (where the receptance would lose digits) and far from the resonance.
+        let freqs = [
+            0.5 * f4,
+            f4,
+            1.3 * f4,
+            f4 * (1.0 + 1e-10),
+            f4 * (1.0 - 1e-12),
+        ];
         let inputs = SweepInput {
             frequencies_hz: &freqs,
             mount_properties: &[],
             powertrain_load: &[C64::new(3.0, 0.0); 6],
-            chassis_load: &[C64::new(1.0, 0.0); 3],
+            chassis_load: &[C64::new(1.0, 0.0); 5],
             cases: 1,
             modal: false,
         };
@@ -706,9 +804,18 @@ mod tests {
             )
             .unwrap();
             let w = problem.n_outputs();
-            let got = &out.outputs[g * 3 * w..(g + 1) * 3 * w];
+            let got = &out.outputs[g * 5 * w..(g + 1) * 5 * w];
             for (a, b) in got.iter().zip(&single.outputs) {
-                assert!((a - b).norm() <= 1e-10 * b.norm(), "{a} vs {b}");
+                assert!((a - b).norm() <= 1e-11 * b.norm(), "{a} vs {b}");
+            }
+            let got = &out.mount_forces[g * 5 * 9..(g + 1) * 5 * 9];
+            let scale = single
+                .mount_forces
+                .iter()
+                .map(|v| v.norm())
+                .fold(0.0, f64::max);
+            for (a, b) in got.iter().zip(&single.mount_forces) {
+                assert!((a - b).norm() <= 1e-11 * scale, "{a} vs {b}");
             }
         }
     }

@@ -338,7 +338,10 @@ def test_a_worker_killed_mid_sweep_loses_nothing(client, tmp_path):
     np.testing.assert_array_equal(remote["outputs"].values, local["outputs"].values)
 
 
-def test_differential_evolution_on_the_workers_matches_in_process(client):
+def test_differential_evolution_on_the_workers_matches_in_process(client, monkeypatch):
+    # A cache smaller than a population: it is cleared between populations, never inside one.
+    import ptcoupling.optimization
+    monkeypatch.setattr(ptcoupling.optimization, "CACHE_DESIGNS", 8)
     model = _model()
     space = ptc.DesignSpace(model)
     space.add("stiffness", 0, axis="w", bounds=(1e5, 2e6), scale="log")
@@ -351,7 +354,9 @@ def test_differential_evolution_on_the_workers_matches_in_process(client):
     local = ptc.optimize(space, objective, [constraint], method="differential_evolution",
                          options=dict(options, workers=map))
     np.testing.assert_allclose(remote.x, local.x, rtol=1e-12)
-    assert remote.evaluations == local.evaluations
+    # Every member of the 4 + 1 populations of 10 was evaluated (at least once: the small cache
+    # makes scipy's repeated requests evaluate some again).
+    assert remote.evaluations >= 50 and len(remote.history) == remote.evaluations
     for e in remote.history:
         assert e.objective == pytest.approx(objective(space, e.x), rel=1e-12)
         assert e.constraints[0] == pytest.approx(constraint.objective(space, e.x), rel=1e-12)
@@ -391,3 +396,56 @@ def test_envelope_and_ranking_plots_draw_the_data():
         plots.sensitivity_ranking([])
     with pytest.raises(ptc.InputError, match="envelope"):
         plots.tolerance_envelope(env.isel(percentile=[0]))
+
+
+def test_store_fingerprint_covers_loads_method_and_model(tmp_path):
+    pytest.importorskip("zarr")
+    space = _space(_model(), geometry=False)
+    x = _designs(space, 12, seed=3)
+    f = np.linspace(1, 40, 9)
+    store = tmp_path / "s.zarr"
+
+    def stop(done, total):
+        raise _Stop
+
+    with pytest.raises(_Stop):
+        sweep.run(space, x, f, powertrain_load=LOAD, outputs=OUTPUTS, chunk=4, store=store, progress=stop)
+    for changed in (dict(powertrain_load=[10 * v for v in LOAD]), dict(powertrain_load=LOAD, method="diagonal")):
+        with pytest.raises(ptc.InputError, match="another sweep"):
+            sweep.run(space, x, f, outputs=OUTPUTS, chunk=4, store=store, progress=False, **changed)
+    other = _space(_model(seed=4), geometry=False)
+    with pytest.raises(ptc.InputError, match="another sweep"):
+        sweep.run(other, x, f, powertrain_load=LOAD, outputs=OUTPUTS, chunk=4, store=store, progress=False)
+    # Without an explicit chunk a resumed store keeps its own.
+    done = sweep.run(space, x, f, powertrain_load=LOAD, outputs=OUTPUTS, store=store, progress=False)
+    assert done.attrs["chunk_designs"] == 4 and done.attrs["chunks_computed"] == 2
+
+
+def test_a_singular_design_is_named_by_its_index_in_the_sweep():
+    model = _model()
+    space = ptc.DesignSpace(model)
+    space.add("stiffness", [0, 1, 2], bounds=(0.0, 1e6))
+    space.add("damping", [0, 1, 2], bounds=(0.0, 1e3))
+    space.add("loss_factor", [0, 1, 2], bounds=(0.0, 0.3))
+    x = np.tile([3e5, 100.0, 0.05], (7, 1))
+    x[5] = 0.0
+    with pytest.raises(ptc.SingularSystemError, match="design 5"):
+        sweep.run(space, x, [0.0, 5.0], powertrain_load=LOAD, chunk=2, progress=False)
+
+
+def test_a_metric_is_not_taken_from_an_approximate_sweep():
+    space = _space(_model())
+    x = _designs(space, 3, seed=13)
+    band = ob.band_level((4, 3), (5, 40), powertrain_load=LOAD)
+    r = space.evaluate(x, band.frequencies, powertrain_load=band.powertrain_load, outputs=[(4, 3)], metrics=[band],
+                       method="second_order")
+    np.testing.assert_allclose(r.metrics[:, 0], [band(space, xd) for xd in x], rtol=1e-11)
+
+
+def test_no_design_and_nothing_kept():
+    space = _space(_model())
+    f = np.linspace(1, 10, 4)
+    r = space.evaluate(np.zeros((0, len(space))), f, powertrain_load=LOAD, outputs=OUTPUTS)
+    assert r.outputs.shape == (0, 4, 2) and r.mount_forces.shape == (0, 4, 3, 3) and r.metrics.shape == (0, 0)
+    r = space.evaluate(_designs(space, 2), f, powertrain_load=LOAD, keep=())
+    assert r.outputs is None and r.powertrain is None and r.metrics.shape == (2, 0)

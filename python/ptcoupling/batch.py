@@ -201,7 +201,9 @@ def _reuse(sweep: Any, space: Any, swept: Any) -> Optional[Tuple[np.ndarray, np.
     """The outputs and forces of ``swept`` as the metric ``sweep`` wants them, if it has them."""
     if swept is None:
         return None
-    f, powertrain_load, chassis_load, labels, outputs, forces = swept
+    f, powertrain_load, chassis_load, labels, outputs, forces, method = swept
+    if method != "exact":          # the objectives are levels of the exact response
+        return None
     pl, cl = sweep._loads(space)
     if not (np.array_equal(sweep.frequencies, f) and pl is powertrain_load and cl is chassis_load):
         return None
@@ -244,12 +246,15 @@ def evaluate(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = 
         raise InputError("method: 'diagonal' (eq. 40) needs a diagonal modal damping; the basis has a full damping_matrix")
     keep = _keep(keep)
     objectives = _metric_list(metrics)
-    if x.shape[0] and (keep or not objectives):
+    labels = space.base_model._output_rows(outputs)[1]
+    pt = out = forces = None
+    if x.shape[0] and keep:
         pt, out, forces, labels = _responses(space, x, f, powertrain_load, chassis_load, outputs, method, keep)
-    else:
-        pt = out = forces = None
-        labels = space.base_model._output_rows(outputs)[1]
-    swept = (f, powertrain_load, chassis_load, [tuple(label) for label in labels], out, forces)
+    elif keep:          # no design: empty arrays of the kept shapes
+        nm = len(space.base_model.mounts)
+        empty = {"powertrain": (0, f.size, 6), "outputs": (0, f.size, len(labels)), "mount_forces": (0, f.size, nm, 3)}
+        pt, out, forces = (np.zeros(empty[k], dtype=complex) if k in keep else None for k in KEEP)
+    swept = (f, powertrain_load, chassis_load, [tuple(label) for label in labels], out, forces, method)
     return DesignSweep(designs=x, names=space.names, frequencies=f, output_labels=labels, powertrain=pt,
                        outputs=out, mount_forces=forces, metrics=metric_values(space, x, objectives, swept),
                        metric_labels=[m.label for m in objectives], method=method)

@@ -174,8 +174,6 @@ class _Problem:
         self.evaluations += 1
         entry = {"x": x, "value": value, "grad": None, "constraints": np.asarray(constraints, dtype=np.float64),
                  "constraint_grads": [None] * len(self.constraints), "gradient": False}
-        if len(self._cache) > CACHE_DESIGNS:
-            self._cache.clear()
         self._cache[key] = entry
         self.history.append(Evaluation(x, value, entry["constraints"], False))
 
@@ -185,6 +183,8 @@ class _Problem:
         records them (:meth:`record`), in one batch."""
         def values(u_columns: np.ndarray) -> List[Dict[str, Any]]:
             us = [np.ascontiguousarray(u, dtype=np.float64) for u in np.asarray(u_columns).reshape(len(self.space), -1).T]
+            if len(self._cache) + len(us) > CACHE_DESIGNS:
+                self._cache.clear()          # between populations, never inside one
             missing = [u for u in us if u.tobytes() not in self._cache]
             if missing:
                 population(self, missing)

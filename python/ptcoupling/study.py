@@ -869,7 +869,7 @@ def _write_figures(result: StudyResult, out: Path, names: List[str], folder: "_R
         before = len(figures)
         add(f"Tolerance study: the envelope of the {tol.quantity} at {tol.output_label} over the "
             f"designs ({tol.description}), P5-P95 shaded, the median and the nominal design.",
-            plots.tolerance_envelope(tol.envelope, tol.nominal, tol.limit), "tolerance_envelope.png")
+            plots.tolerance_envelope(tol.envelope, tol.nominal), "tolerance_envelope.png")
         add("Tolerance study: the variables ranked by their rank correlation with the metric.",
             plots.sensitivity_ranking(tol.ranking), "tolerance_ranking.png")
         sections.append(("Tolerance study", tolerance_tables(tol, names[0]), figures[before:]))

@@ -18,8 +18,10 @@ to each worker once (``client.scatter(..., broadcast=True)``); a task carries on
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+import re
 import time
 import warnings
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
@@ -29,7 +31,7 @@ import numpy as np
 from . import _progress
 from .basis import ModalBasis
 from .batch import KEEP, BATCH_METHODS, check_designs, evaluate
-from .errors import InputError
+from .errors import InputError, PtcouplingError
 from ._validate import frequencies as _frequencies, integer, is_sequence, real_array
 from .model import CoupledModel
 
@@ -221,9 +223,17 @@ class _SweepTask:
         self.metrics = metrics
         self.keep = keep
 
-    def compute(self, designs: np.ndarray) -> Dict[str, np.ndarray]:
-        r = evaluate(self.space, designs, self.frequencies, self.powertrain_load, self.chassis_load, self.outputs,
-                     self.method, self.metrics, self.keep)
+    def compute(self, designs: np.ndarray, start: int = 0) -> Dict[str, np.ndarray]:
+        """The chunk of ``designs`` that begins at design ``start`` of the sweep (an error names
+        the sweep's design, not the chunk's)."""
+        try:
+            r = evaluate(self.space, designs, self.frequencies, self.powertrain_load, self.chassis_load,
+                         self.outputs, self.method, self.metrics, self.keep)
+        except PtcouplingError as err:
+            found = re.match(r"design (\d+): (.*)", str(err), re.S)
+            if found is None or start == 0:
+                raise
+            raise type(err)(f"design {start + int(found[1])}: {found[2]}") from None
         out = {"metrics": r.metrics}
         for k in self.keep:
             out[k] = getattr(r, k)
@@ -284,9 +294,9 @@ def _metric_dofs(metrics: Sequence[Any]) -> List[Tuple[int, int]]:
     return out
 
 
-def _run_chunk(task: _SweepTask, designs: np.ndarray) -> Dict[str, np.ndarray]:
-    """A Dask task: one chunk of designs."""
-    return task.compute(designs)
+def _run_chunk(task: _SweepTask, designs: np.ndarray, start: int = 0) -> Dict[str, np.ndarray]:
+    """A Dask task: one chunk of designs, the first being design ``start`` of the sweep."""
+    return task.compute(designs, start)
 
 
 # -- the sweep ---------------------------------------------------------------------------------
@@ -354,14 +364,20 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
     else:
         client, own_cluster = _client(client)
         workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
-    per_design = 16 * f.size * (6 * ("powertrain" in keep_t) + len(labels) * ("outputs" in keep_t)
-                                + 3 * nm * ("mount_forces" in keep_t)) + 8 * max(1, len(metric_list))
-    size = _chunk_size(chunk, d, workers, per_design)
+    # What a chunk's designs hold while they are solved: the call's response (kept or not) and
+    # each batched metric's own sweep, twice over (the core's arrays and numpy's copies).
+    entries = f.size * (6 + len(labels) + 3 * nm) + sum(
+        np.size(getattr(m, "frequencies", [])) * (len(getattr(m, "outputs", [])) + 3 * nm) for m in metric_list)
+    size = _chunk_size(chunk, d, workers, 2 * 16 * entries + 8 * max(1, len(metric_list)))
+    if store is not None and chunk is None:
+        size = _stored_chunk(os.fspath(store), d, size)
     starts = list(range(0, d, size))
     dofs = list(labels) + _load_dofs(chassis_load) + _metric_dofs(metric_list)
     reduced = space._on_model(_reduced_model(space.base_model, dofs))
     task = _SweepTask(reduced, f, powertrain_load, chassis_load, list(labels), method, metric_list, keep_t)
     layout = _Layout(x, space.names, f, labels, nm, [m.label for m in metric_list], keep_t, size)
+    if store is not None:
+        layout.identity = _identity(task)
     done = np.zeros(len(starts), dtype=bool)
     if store is not None:
         store = os.fspath(store)
@@ -386,7 +402,7 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
         with bar:
             if client is None:
                 for c in todo:
-                    finished(c, task.compute(x[starts[c]:starts[c] + size]))
+                    finished(c, task.compute(x[starts[c]:starts[c] + size], starts[c]))
             else:
                 _distributed(client, task, x, starts, size, todo, finished)
     finally:
@@ -405,6 +421,19 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
                              ("metrics",) + keep_t})
     ds.attrs.update(summary)
     return ds
+
+
+def _stored_chunk(store: str, designs: int, default: int) -> int:
+    """The chunk size of an existing store of a sweep (a resumed sweep keeps its chunks, whatever
+    the workers now), else ``default``."""
+    if not os.path.exists(store):
+        return default
+    try:
+        import xarray as xr
+        size = int(xr.open_zarr(store).attrs.get("chunk_designs", default))
+    except Exception:           # not a sweep's store: open_store says so
+        return default
+    return size if 1 <= size <= designs else default
 
 
 def _chunk_size(chunk: Any, designs: int, workers: int, per_design: int) -> int:
@@ -452,10 +481,24 @@ def local_cluster(workers: Optional[int] = None, threads: Optional[int] = None, 
     t = max(1, cores // n) if threads is None else integer(threads, "threads")
     if t < 1:
         raise InputError(f"threads: expected an integer >= 1, got {t}")
+    import dask
     env = {"RAYON_NUM_THREADS": str(t), "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1", "PTCOUPLING_QUIET": "1"}
     options.setdefault("dashboard_address", ":0")
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env, **options)
+    # Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's adaptive
+    # mmap threshold: the core's per-chunk arrays would then be mapped and faulted in afresh
+    # every time. The workers keep the allocator's defaults, as in process; and starting the
+    # cluster leaves this process's environment as it was.
+    spawn = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+             if k != "MALLOC_TRIM_THRESHOLD_"}
+    saved = dict(os.environ)
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env, **options)
+    finally:
+        for key in set(os.environ) - set(saved):
+            del os.environ[key]
+        os.environ.update(saved)
 
 
 def _distributed(client: Any, task: _SweepTask, x: np.ndarray, starts: List[int], size: int, todo: List[int],
@@ -464,7 +507,7 @@ def _distributed(client: Any, task: _SweepTask, x: np.ndarray, starts: List[int]
     shared = client.scatter(task, broadcast=True, hash=False)
     futures = {}
     for c in todo:
-        fut = client.submit(_run_chunk, shared, x[starts[c]:starts[c] + size], pure=False)
+        fut = client.submit(_run_chunk, shared, x[starts[c]:starts[c] + size], starts[c], pure=False)
         futures[fut] = c
     try:
         for fut in as_completed(list(futures)):
@@ -477,6 +520,44 @@ def _distributed(client: Any, task: _SweepTask, x: np.ndarray, starts: List[int]
         client.cancel([shared])
 
 
+def _hash_array(h: Any, a: Any) -> None:
+    arr = np.ascontiguousarray(np.asarray(a))
+    h.update(repr((arr.dtype.str, arr.shape)).encode())
+    h.update(arr.tobytes())
+
+
+def _hash_value(h: Any, value: Any) -> None:
+    """Feeds ``value`` (arrays, numbers, strings, mappings, sequences, plain objects) to the hash."""
+    if isinstance(value, np.ndarray):
+        _hash_array(h, value)
+    elif isinstance(value, dict):
+        for k in sorted(value, key=repr):
+            h.update(repr(k).encode())
+            _hash_value(h, value[k])
+    elif isinstance(value, (list, tuple)):
+        h.update(f"[{len(value)}".encode())
+        for v in value:
+            _hash_value(h, v)
+    elif value is None or isinstance(value, (bool, int, float, complex, str, bytes)):
+        h.update(repr(value).encode())
+    elif hasattr(value, "__dict__"):
+        h.update(type(value).__qualname__.encode())
+        _hash_value(h, {k: v for k, v in vars(value).items() if not k.startswith("_")})
+    else:
+        h.update(repr(value).encode())
+
+
+def _identity(task: "_SweepTask") -> bytes:
+    """What a sweep's results depend on besides its layout: the method, loads, metrics (their
+    public fields), the variables and the reduced model (powertrain, mounts, rows, modes, damping)."""
+    h = hashlib.sha256()
+    model = task.space.base_model
+    basis = model.chassis
+    _hash_value(h, [task.method, task.powertrain_load, task.chassis_load, task.metrics, task.space.variables,
+                    model.powertrain, model.mounts, basis.shapes, basis.frequencies, _damping(basis), basis.dofs])
+    return h.digest()
+
+
 class _Layout:
     """The Dataset of a sweep: its arrays, coordinates and chunks, in memory or in a store."""
 
@@ -485,6 +566,8 @@ class _Layout:
         self.x, self.names, self.f, self.labels = x, names, f, labels
         self.nm, self.metric_labels, self.keep, self.size = nm, metric_labels, keep, size
         self.chunks = math.ceil(x.shape[0] / size)
+        #: The rest of what the results depend on (set by run: :func:`_identity`).
+        self.identity = b""
 
     def dims(self) -> Dict[str, Tuple[Tuple[str, ...], Tuple[int, ...]]]:
         d, nf, k, m = self.x.shape[0], self.f.size, len(self.labels), len(self.metric_labels)
@@ -509,11 +592,13 @@ class _Layout:
         return ds
 
     def _fingerprint(self) -> str:
-        import hashlib
+        """A hash of everything the results depend on: the designs, frequencies, method, loads,
+        outputs, metrics, chunks, the variables and the (reduced) model."""
         h = hashlib.sha256()
         for a in (self.x, self.f):
-            h.update(np.ascontiguousarray(a).tobytes())
+            _hash_array(h, a)
         h.update(repr((self.names, self.labels, self.nm, self.metric_labels, self.keep, self.size)).encode())
+        h.update(self.identity)
         return h.hexdigest()
 
     def open_store(self, store: str, overwrite: bool) -> np.ndarray:
@@ -537,11 +622,13 @@ class _Layout:
             dtype = np.float64 if name == "metrics" else np.complex128
             data[name] = (dims, da.zeros(shape, dtype=dtype, chunks=chunks))
             encoding[name] = {"chunks": chunks}
-        data["computed"] = (("chunk",), da.zeros(self.chunks, dtype=bool, chunks=1))
+        # Written now (numpy), not left to the fill value: a chunk is done only once marked.
+        data["computed"] = (("chunk",), np.zeros(self.chunks, dtype=bool))
         encoding["computed"] = {"chunks": (1,)}
         ds = xr.Dataset(data, coords=self.coords())
         ds["frequency"].attrs["units"] = "Hz"
         ds.attrs["sweep"] = self._fingerprint()
+        ds.attrs["chunk_designs"] = self.size
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)
             ds.to_zarr(store, mode="w", compute=False, encoding=encoding, zarr_format=2)
@@ -681,7 +768,7 @@ def mapper(client: Any) -> Callable[[Callable[[Any], Any], Any], List[Any]]:
 class _DaskMap:
     def __init__(self, client: Any) -> None:
         self.client = client
-        self._shared: Optional[Tuple[int, Any]] = None
+        self._shared: Optional[Tuple[Any, Any]] = None
 
     def __call__(self, func: Callable[[Any], Any], items: Any) -> List[Any]:
         return self.client.gather(self.client.map(func, list(items), pure=False))
@@ -690,16 +777,18 @@ class _DaskMap:
         """Evaluates the designs ``us`` (normalised coordinates) of an optimisation's problem on
         the workers and records them in its history."""
         space = problem.space
-        if self._shared is None or self._shared[0] != id(problem):
+        if self._shared is None or self._shared[0] is not problem:
+            if self._shared is not None:
+                self.client.cancel([self._shared[1]])
             metrics = [problem.objective] + [c.objective for c in problem.constraints]
             reduced = space._on_model(_reduced_model(space.base_model, _metric_dofs(metrics)))
             task = _SweepTask(reduced, np.zeros(0), None, None, [], "exact", metrics, ())
-            self._shared = (id(problem), self.client.scatter(task, broadcast=True, hash=False))
+            self._shared = (problem, self.client.scatter(task, broadcast=True, hash=False))
         shared = self._shared[1]
         x = np.array([space.from_unit(u) for u in us])
         workers = max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))
         size = max(1, math.ceil(len(us) / workers))
-        futures = [self.client.submit(_run_chunk, shared, x[a:a + size], pure=False) for a in range(0, len(us), size)]
+        futures = [self.client.submit(_run_chunk, shared, x[a:a + size], a, pure=False) for a in range(0, len(us), size)]
         values = np.concatenate([part["metrics"] for part in self.client.gather(futures)])
         for u, row in zip(us, values):
             problem.record(np.asarray(u, dtype=np.float64), float(row[0]), row[1:])

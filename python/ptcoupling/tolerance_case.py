@@ -13,6 +13,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
+from . import objectives as ob
 from . import sweep as _sweep
 from ._files import write_bytes_atomically
 from .case import Case, CaseError
@@ -46,9 +47,9 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
     assert settings is not None
     space, objective = prepared.space, prepared.objective
     sweep_objective = objective
-    if not hasattr(sweep_objective, "output") or not hasattr(sweep_objective, "quantity"):
-        raise CaseError("sweep: the tolerance study's envelope needs a band_level or run_up_level [objective] "
-                        f"(an output's level), not {objective.label!r}")
+    if not isinstance(sweep_objective, ob.BandLevel):
+        raise CaseError("sweep: the tolerance study's envelope is an output's level over a band: it needs a "
+                        f"band_level [objective], not {objective.label!r}")
     nominal = space.x0
     try:
         if settings.generator == "monte_carlo":
