@@ -405,6 +405,11 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
                     finished(c, task.compute(x[starts[c]:starts[c] + size], starts[c]))
             else:
                 _distributed(client, task, x, starts, size, todo, finished)
+        computed = sum(min(size, d - starts[c]) for c in todo)
+        elapsed = time.perf_counter() - started
+        bar.stage(f"{computed} of {d} designs computed ({len(todo)} chunks of {size}), "
+                  f"{computed / elapsed if elapsed > 0 else float('inf'):.0f} designs/s, "
+                  f"{'in process' if client is None else f'{workers} Dask workers'}")
     finally:
         if own_cluster is not None:
             client.close()
