@@ -224,12 +224,13 @@ def _property(value: Any) -> Any:
 
 def optimised_case_text(case: Case, mounts: Sequence[Mount], result: DesignResult) -> str:
     """The case file with the optimum's mounts, runnable as it is: the ``[[mounts]]`` written out in
-    full, the design sections left out (the case describes the optimised design), and file paths
-    made absolute (the file is written elsewhere)."""
+    full, the design sections left out (the case describes the optimised design; a ``[sweep]``
+    too, which varies the design's variables), and file paths made absolute (the file is
+    written elsewhere)."""
     import tomli_w
 
     data = copy.deepcopy(case.raw)
-    for key in ("design", "objective", "constraints"):
+    for key in ("design", "objective", "constraints", "sweep"):
         data.pop(key, None)
     base = case.path.resolve().parent if case.path is not None and case.path.suffix else Path.cwd()
     src = data.get("chassis", {}).get("source")
