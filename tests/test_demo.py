@@ -169,7 +169,7 @@ def test_demo_tolerance_study_against_designs_solved_one_by_one(demo, bus):
     assert "tolerance study (2000 designs, in process" in stdout
     with open(out / "tolerance_designs.csv", newline="") as fh:
         rows = list(csv.reader(fh))
-    assert len(rows) == 2001 and len(rows[0]) == 11
+    assert len(rows) == 2001 and len(rows[0]) == 13      # design, 9 rates, 3 metrics
     table = np.array([[float(v) for v in r[1:10]] for r in rows[1:]])
     metric = np.array([float(r[10]) for r in rows[1:]])
     case = read_case(str(ptc.__path__[0]) + "/cases/city_bus.toml")
@@ -182,7 +182,10 @@ def test_demo_tolerance_study_against_designs_solved_one_by_one(demo, bus):
     for d in (0, 777, 1999):
         r = space.model(table[d]).frequency_response(f, powertrain_load=bus.powertrain_load, outputs=bus.outputs)
         seat = float(np.sqrt(np.mean(np.abs((2 * np.pi * f) ** 2 * r.outputs[:, 0]) ** 2)))
-        assert metric[d] == pytest.approx(seat, rel=1e-8)
+        assert metric[d] == pytest.approx(seat, rel=1e-10)
+        modes = ptc.mounting.grounded_modes(bus.powertrain, space.mounts(table[d]))
+        roll = int(np.argmax(modes.energy[3]))
+        assert float(rows[1 + d][12]) == pytest.approx(modes.frequencies[roll], rel=1e-10)
     html = (out / "report.html").read_text(encoding="utf-8")
     assert "<h2>Tolerance study</h2>" in html
     for name in ("tolerance_envelope.png", "tolerance_ranking.png"):

@@ -37,8 +37,12 @@ SWEEP = """
 [sweep]
 samples = 48
 seed = 3
-tolerance = 20.0
+tolerance = [20.0, 10.0]
 chunk = 8
+
+[[sweep.metrics]]
+kind = "static_deflection"
+axis = "w"
 """
 
 
@@ -68,8 +72,10 @@ def test_sweep_command_on_workers_writes_the_store_the_table_and_the_report_and_
     with open(out / "tolerance_designs.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     assert len(rows) == 49
+    assert rows[0][3:] == [str(v) for v in store["metric"].values] and len(rows[0]) == 5
     table = np.array([[float(v) for v in r[1:3]] for r in rows[1:]])
     metric = np.array([float(r[3]) for r in rows[1:]])
+    deflection = np.array([float(r[4]) for r in rows[1:]])
     np.testing.assert_allclose(table, store["design_table"].values, rtol=1e-9)
     # Metrics recomputed design by design with the public API (a model per design, not the
     # batched kernel), on the case's own design space.
@@ -80,8 +86,13 @@ def test_sweep_command_on_workers_writes_the_store_the_table_and_the_report_and_
     space, _ = design_space(case.design, model)
     objective = ob.band_level(example.outputs[0], (5.0, 60.0), frequencies=example.frequencies,
                               powertrain_load=example.powertrain_load)
+    static = ob.static_deflection(axis="w")
     for d in (0, 17, 47):
-        assert metric[d] == pytest.approx(objective(space, table[d]), rel=1e-8)
+        assert metric[d] == pytest.approx(objective(space, table[d]), rel=1e-10)
+        assert deflection[d] == pytest.approx(static(space, table[d]), rel=1e-10)
+    # The two variables scatter by their own tolerances (normal, a third of it as deviation).
+    spread = table.std(axis=0) / space.x0
+    assert 0.05 < spread[0] < 0.085 and 0.025 < spread[1] < 0.042
     # A rerun with --resume on the finished store computes nothing again.
     again = _run("sweep", path, "-o", out, "--resume", "--quiet", "--no-plots")
     assert again.returncode == 0, again.stderr
@@ -97,6 +108,16 @@ def test_sweep_section_errors(tmp_path):
         read_case(_case_file(tmp_path, DESIGN + SWEEP.replace("samples = 48", 'generator = "sobol"')))
     with pytest.raises(CaseError, match="sweep.samples"):
         read_case(_case_file(tmp_path, DESIGN + SWEEP.replace("samples = 48", "samples = 0")))
+    with pytest.raises(CaseError, match=r"sweep.tolerance: expected one percentage or 2"):
+        read_case(_case_file(tmp_path, DESIGN + SWEEP.replace("[20.0, 10.0]", "[20.0]")))
+    with pytest.raises(CaseError, match="sweep.levels"):
+        read_case(_case_file(tmp_path, DESIGN + SWEEP.replace("samples = 48", 'generator = "grid"')
+                             .replace("tolerance = [20.0, 10.0]\n", "")))
+    with pytest.raises(CaseError, match=r"sweep.metrics\[0\].kind"):
+        read_case(_case_file(tmp_path, DESIGN + SWEEP.replace('"static_deflection"', '"decoupling"')))
+    grid = read_case(_case_file(tmp_path, DESIGN + SWEEP.replace("samples = 48", 'generator = "grid"\nlevels = 3')
+                                .replace("tolerance = [20.0, 10.0]\n", "")))
+    assert grid.sweep.generator == "grid" and grid.sweep.levels == 3
     done = _run("sweep", _case_file(tmp_path, DESIGN), "-o", tmp_path / "o", "--quiet")
     assert done.returncode == 2 and "no [sweep] section" in done.stderr
     done = _run("sweep", _case_file(tmp_path), "-o", tmp_path / "o2", "--resume", "--quiet")

@@ -192,9 +192,12 @@ class SweepSettings:
     samples: int = 2000
     seed: int = 0
     distribution: str = "normal"
-    tolerance: float = 15.0            # percent of each variable's nominal value
+    tolerance: Any = 15.0              # percent of each variable's nominal value: one, or one per variable
     limit: Optional[float] = None      # in the objective's unit: the share of designs within it
     chunk: Optional[int] = None
+    levels: Optional[int] = None       # generator = "grid": values per variable
+    #: ``[[sweep.metrics]]``: more metrics than the objective, as objective tables.
+    metrics: List[Dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
@@ -691,7 +694,7 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
         if case.design is None:
             raise CaseError("sweep: a tolerance study varies the [[design.variables]] and evaluates the [objective]: "
                             "give a [design] section")
-        case.sweep = _sweep(sweep)
+        case.sweep = _sweep(sweep, case)
     if case.direct_check and example is None:
         raise CaseError("analysis.direct_check: the full FE solution needs the FE model, which only the built-in "
                         "examples carry; set it to 0 for a file source")
@@ -948,21 +951,44 @@ def _design(t: _Fields, objective: _Fields, constraints: List[_Fields], case: "C
     return DesignSettings(variables, obj, cons, method, iterations, seed)
 
 
-SWEEP_GENERATORS = ("monte_carlo", "latin_hypercube", "sobol")
+SWEEP_GENERATORS = ("monte_carlo", "latin_hypercube", "sobol", "grid")
+#: What a tolerance study can evaluate for each design besides its objective.
+METRIC_KINDS = OBJECTIVE_KINDS + ("mode_frequency", "mode_energy", "static_deflection")
 
 
-def _sweep(t: _Fields) -> SweepSettings:
+def _sweep(t: _Fields, case: "Case") -> SweepSettings:
+    generator = t.string("generator", default="monte_carlo", choices=SWEEP_GENERATORS)
+    assert case.design is not None
+    count = len(case.design.variables)
+    raw = t.raw("tolerance")
+    if raw is None:
+        tolerance: Any = 15.0
+    elif isinstance(raw, list):
+        if len(raw) != count:
+            raise CaseError(f"{t.name('tolerance')}: expected one percentage or {count} (one per "
+                            f"[[design.variables]]), got {len(raw)}")
+        tolerance = [_number(v, f"{t.name('tolerance')}[{i}]", "%", minimum=0.0) for i, v in enumerate(raw)]
+    else:
+        tolerance = _number(raw, t.name("tolerance"), "%", minimum=0.0)
     out = SweepSettings(
-        generator=t.string("generator", default="monte_carlo", choices=SWEEP_GENERATORS),
+        generator=generator,
         samples=t.integer("samples", default=2000, minimum=1),
         seed=t.integer("seed", default=0, minimum=0),
         distribution=t.string("distribution", default="normal", choices=("normal", "uniform")),
-        tolerance=t.number("tolerance", "%", default=15.0, minimum=0.0),
+        tolerance=tolerance,
         limit=t.number("limit", "", positive=True),
-        chunk=t.integer("chunk", minimum=1))
-    if out.generator != "monte_carlo" and (t.has("distribution") or t.has("tolerance")):
+        chunk=t.integer("chunk", minimum=1),
+        levels=t.integer("levels", minimum=1))
+    if generator != "monte_carlo" and (t.has("distribution") or t.has("tolerance")):
         raise CaseError(f"{t.name('tolerance')}: distribution and tolerance describe generator = 'monte_carlo'; "
-                        f"{out.generator!r} spreads the designs between the variables' bounds")
+                        f"{generator!r} spreads the designs between the variables' bounds")
+    if (generator == "grid") != t.has("levels"):
+        raise CaseError(f"{t.name('levels')}: the values per variable of generator = 'grid' (and of it only)")
+    if generator == "grid" and t.has("samples"):
+        raise CaseError(f"{t.name('samples')}: a grid has levels ** variables designs; give levels, not samples")
+    for m in t.tables("metrics") or []:
+        out.metrics.append(_objective_fields(m, METRIC_KINDS, case))
+        m.finish()
     t.finish()
     return out
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -140,6 +141,8 @@ class PreparedDesign:
     objective: ob.Objective
     constraints: List[ob.Constraint]
     output_names: List[str]
+    #: The ``[[sweep.metrics]]`` of a tolerance study.
+    metrics: List[ob.Objective] = dataclasses.field(default_factory=list)
 
 
 def prepare_design(case: Case, model: CoupledModel, f: np.ndarray, load: Any, outputs: List[Tuple[int, int]],
@@ -162,7 +165,15 @@ def prepare_design(case: Case, model: CoupledModel, f: np.ndarray, load: Any, ou
         objective.evaluate(space, x0, gradient=False)
     except InputError as err:
         raise CaseError(f"objective: {err}") from None
-    return PreparedDesign(space, x0, objective, constraints, output_names)
+    metrics = []
+    for i, fields in enumerate(case.sweep.metrics if case.sweep is not None else []):
+        metric = _objective(fields, model, case, f, load, outputs, engine, output_names)
+        try:
+            metric.evaluate(space, space.x0, gradient=False)
+        except InputError as err:
+            raise CaseError(f"sweep.metrics[{i}]: {err}") from None
+        metrics.append(metric)
+    return PreparedDesign(space, x0, objective, constraints, output_names, metrics)
 
 
 def run_design(case: Case, prepared: PreparedDesign) -> DesignStudy:

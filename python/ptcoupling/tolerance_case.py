@@ -56,8 +56,12 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
             designs = _sweep.monte_carlo(space, nominal, settings.tolerance, settings.samples, settings.seed,
                                          settings.distribution)
             description = (f"{settings.samples} designs, each variable {settings.distribution} about the case's mounts "
-                           f"(±{settings.tolerance:g} %" + (", 3 standard deviations)" if settings.distribution == "normal"
-                                                            else ", uniform)"))
+                           f"(±{_percent(settings.tolerance)} %" + (", 3 standard deviations)"
+                                                                   if settings.distribution == "normal" else ", uniform)"))
+        elif settings.generator == "grid":
+            designs = _sweep.grid(space, settings.levels)
+            description = (f"{designs.shape[0]} designs, a grid of {settings.levels} values per variable between "
+                           f"the bounds")
         elif settings.generator == "latin_hypercube":
             designs = _sweep.latin_hypercube(space, settings.samples, settings.seed)
             description = f"{settings.samples} designs, a Latin hypercube between the variables' bounds"
@@ -67,7 +71,8 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
         f = sweep_objective.frequencies
         powertrain_load, chassis_load = sweep_objective._loads(space)
         ds = _sweep.run(space, designs, f, powertrain_load=powertrain_load, chassis_load=chassis_load,
-                        outputs=[sweep_objective.output], metrics=[objective], client=client, store=store,
+                        outputs=[sweep_objective.output], metrics=[objective] + list(prepared.metrics),
+                        client=client, store=store,
                         chunk=settings.chunk, progress=progress, keep=("outputs",))
     except InputError as err:
         if isinstance(err, CaseError):
@@ -89,35 +94,47 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
                           settings.limit, label, objective.label, quantity, description)
 
 
+def _percent(tolerance: Any) -> str:
+    values = np.atleast_1d(np.asarray(tolerance, dtype=float))
+    return f"{values[0]:g}" if np.all(values == values[0]) else f"{values.min():g}-{values.max():g}"
+
+
 def tolerance_tables(study: ToleranceStudy, output_name: str) -> List[Tuple[str, List[str], List[List[Any]]]]:
-    """The report's tables: the metric's spread, and the variables' ranking."""
-    values = np.asarray(study.dataset["metrics"].values)[:, 0]
-    p = np.percentile(values, PERCENTILES)
-    spread = [["nominal design", f"{study.nominal_metric:.4g}"]] + [
-        [f"P{q:g}", f"{v:.4g}"] for q, v in zip(PERCENTILES, p)] + [
-        ["min / max", f"{values.min():.4g} / {values.max():.4g}"]]
-    if study.share is not None:
-        spread.append([f"share within {study.limit:g}", f"{100 * study.share:.1f} %"])
+    """The report's tables: each metric's spread (the objective first), and the variables'
+    ranking for the objective."""
+    values = np.asarray(study.dataset["metrics"].values)
+    labels = [str(v) for v in study.dataset["metric"].values]
+    rows = []
+    for j, label in enumerate(labels):
+        p = np.percentile(values[:, j], PERCENTILES)
+        nominal = f"{study.nominal_metric:.4g}" if j == 0 else "-"
+        rows.append([label, nominal] + [f"{v:.4g}" for v in p] + [f"{values[:, j].min():.4g}",
+                                                                   f"{values[:, j].max():.4g}"])
     a = study.dataset.attrs
-    spread.append(["designs, time", f"{a['designs']} in {a['seconds']:.1f} s ({a['designs_per_second']:.0f} designs/s, "
-                                    f"{a['where']})"])
+    head = ["metric", "nominal design"] + [f"P{q:g}" for q in PERCENTILES] + ["min", "max"]
+    tables = [(f"The metrics over the designs ({study.description}; {a['designs']} designs in {a['seconds']:.1f} s, "
+               f"{a['designs_per_second']:.0f} designs/s, {a['where']})", head, rows)]
+    if study.share is not None:
+        tables.append((f"The share of designs within the limit of {study.metric_label}",
+                       ["limit", "share"], [[f"{study.limit:g}", f"{100 * study.share:.1f} %"]]))
     ranking = [[name, f"{rho:+.3f}"] for name, rho in study.ranking]
-    return [(f"{study.metric_label} over the designs ({study.description})", ["", "value"], spread),
-            ("Variables ranked by their influence (Spearman's rank correlation with the metric)",
-             ["variable", "rank correlation"], ranking)]
+    tables.append((f"Variables ranked by their influence on {study.metric_label} (Spearman's rank correlation)",
+                   ["variable", "rank correlation"], ranking))
+    return tables
 
 
 def write_tolerance_files(study: ToleranceStudy, out: Path) -> Dict[str, Path]:
-    """``tolerance_designs.csv``: one row per design, its variables' values and the metric."""
+    """``tolerance_designs.csv``: one row per design, its variables' values and the metrics (the
+    objective first)."""
     ds = study.dataset
     names = [str(v) for v in ds["variable"].values]
     table = np.asarray(ds["design_table"].values)
-    metric = np.asarray(ds["metrics"].values)[:, 0]
+    metrics = np.asarray(ds["metrics"].values)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["design"] + names + [study.metric_label])
+    w.writerow(["design"] + names + [str(v) for v in ds["metric"].values])
     for d in range(table.shape[0]):
-        w.writerow([d] + [f"{v:.10g}" for v in table[d]] + [f"{metric[d]:.10g}"])
+        w.writerow([d] + [f"{v:.12g}" for v in table[d]] + [f"{v:.12g}" for v in metrics[d]])
     path = out / "tolerance_designs.csv"
     write_bytes_atomically(path, buf.getvalue().encode("utf-8"))
     return {"tolerance_designs": path}
