@@ -368,9 +368,12 @@ def test_a_metric_on_the_sweeps_own_frequencies_and_loads_reuses_it():
     space = _space(_model(full_damping=True))
     x = _designs(space, 4, seed=12)
     band = ob.band_level((5, 1), (5, 40), quantity="velocity", powertrain_load=LOAD)
-    r = space.evaluate(x, band.frequencies, powertrain_load=band.powertrain_load, outputs=OUTPUTS, metrics=[band],
-                       keep=("outputs",))
+    force = ob.mount_force((5, 40), mounts=[1], powertrain_load=band.powertrain_load)
+    r = space.evaluate(x, band.frequencies, powertrain_load=band.powertrain_load, outputs=OUTPUTS,
+                       metrics=[band, force], keep=("outputs",))
     np.testing.assert_allclose(r.metrics[:, 0], [band(space, xd) for xd in x], rtol=1e-11)
+    np.testing.assert_allclose(r.metrics[:, 1], [force(space, xd) for xd in x], rtol=1e-11)
+    assert r.mount_forces is None
 
 
 def test_envelope_and_ranking_plots_draw_the_data():

@@ -248,16 +248,33 @@ def evaluate(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = 
     objectives = _metric_list(metrics)
     labels = space.base_model._output_rows(outputs)[1]
     pt = out = forces = None
+    # The call's sweep also gives the mount forces a metric on its frequencies and loads needs
+    # (the core computes them anyway; only keeping them costs).
+    probe = (f, powertrain_load, chassis_load, [tuple(label) for label in labels], np.zeros((0, 0, len(labels))),
+             np.zeros(0), method)
+    solve = tuple(k for k in KEEP if k in keep or (k == "mount_forces" and "outputs" in keep and any(
+        _reuse_wants_forces(m, space, probe) for m in objectives)))
     if x.shape[0] and keep:
-        pt, out, forces, labels = _responses(space, x, f, powertrain_load, chassis_load, outputs, method, keep)
+        pt, out, forces, labels = _responses(space, x, f, powertrain_load, chassis_load, outputs, method, solve)
     elif keep:          # no design: empty arrays of the kept shapes
         nm = len(space.base_model.mounts)
         empty = {"powertrain": (0, f.size, 6), "outputs": (0, f.size, len(labels)), "mount_forces": (0, f.size, nm, 3)}
         pt, out, forces = (np.zeros(empty[k], dtype=complex) if k in keep else None for k in KEEP)
     swept = (f, powertrain_load, chassis_load, [tuple(label) for label in labels], out, forces, method)
+    values = metric_values(space, x, objectives, swept)
     return DesignSweep(designs=x, names=space.names, frequencies=f, output_labels=labels, powertrain=pt,
-                       outputs=out, mount_forces=forces, metrics=metric_values(space, x, objectives, swept),
+                       outputs=out, mount_forces=forces if "mount_forces" in keep else None, metrics=values,
                        metric_labels=[m.label for m in objectives], method=method)
+
+
+def _reuse_wants_forces(objective: Objective, space: Any, probe: Any) -> bool:
+    """Whether ``objective`` (or a term of it) would reuse the call's sweep and needs its forces."""
+    if isinstance(objective, Sum):
+        return any(_reuse_wants_forces(o, space, probe) for _, o in objective.terms)
+    if isinstance(objective, Maximum):
+        return any(_reuse_wants_forces(o, space, probe) for o in objective.objectives)
+    return (_batched(objective) and getattr(objective, "needs_forces", False)
+            and _reuse(objective, space, probe) is not None)
 
 
 def _keep(keep: Any) -> Tuple[str, ...]:
