@@ -122,3 +122,21 @@ def test_sweep_section_errors(tmp_path):
     assert done.returncode == 2 and "no [sweep] section" in done.stderr
     done = _run("sweep", _case_file(tmp_path), "-o", tmp_path / "o2", "--resume", "--quiet")
     assert done.returncode == 2 and "--resume" in done.stderr
+
+
+def test_sweep_command_on_a_running_scheduler(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    from ptcoupling.sweep import local_cluster
+    path = _case_file(tmp_path)
+    with local_cluster(workers=1) as cluster:
+        done = _run("sweep", path, "-o", tmp_path / "out", "--scheduler", cluster.scheduler_address, "--quiet",
+                    "--no-plots")
+        assert done.returncode == 0, done.stderr
+        assert "tolerance study (48 designs, dask, 6 of 6 chunks" in done.stdout
+        with distributed.Client(cluster) as client:
+            # The command's client has gone; the cluster's worker ran the chunks.
+            assert len(client.scheduler_info(n_workers=-1)["workers"]) == 1
+    local = _run("sweep", path, "-o", tmp_path / "here", "--quiet", "--no-plots")
+    assert local.returncode == 0, local.stderr
+    with open(tmp_path / "out" / "tolerance_designs.csv") as a, open(tmp_path / "here" / "tolerance_designs.csv") as b:
+        assert a.read() == b.read()
