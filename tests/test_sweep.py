@@ -314,6 +314,11 @@ def test_distributed_equals_in_process_bitwise_and_sends_the_task_once(client):
         np.testing.assert_array_equal(remote[name].values, local[name].values)
     # The shared data reached each worker once for the 14 tasks.
     assert {w: after[w] - before.get(w, 0) for w in after} == {w: 1 for w in after}
+    # A scheduler's address: a client of its own for the sweep, the same bits.
+    by_address = sweep.run(space, x, f, progress=False, client=client.scheduler.address, **args)
+    np.testing.assert_array_equal(by_address["outputs"].values, local["outputs"].values)
+    with pytest.raises(ptc.InputError, match="client"):
+        sweep.run(space, x, f, progress=False, client="nowhere", **args)
 
 
 def test_a_worker_killed_mid_sweep_loses_nothing(client, tmp_path):

@@ -317,11 +317,12 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
         From :func:`grid`, :func:`latin_hypercube`, :func:`sobol`, :func:`monte_carlo` or any.
     frequencies, powertrain_load, chassis_load, outputs, method, metrics, keep
         As :meth:`DesignSpace.evaluate`.
-    client : None, "local" or dask.distributed.Client
+    client : None, "local", a scheduler address or dask.distributed.Client
         None: in this process (the core's threads use every core). ``"local"``: a
         ``LocalCluster`` of worker processes started for this sweep and closed after it, one
-        core thread each (workers × threads = cores). A ``Client`` (of a scheduler address, or of
-        a cluster) is used as given; its workers need ptcoupling installed.
+        core thread each (workers × threads = cores). An address (``"tcp://host:8786"``): a
+        client of that scheduler for this sweep. A ``Client`` is used as given. The workers need
+        ptcoupling installed.
     store : path, optional
         A Zarr store (a folder) the results stream into, chunk by chunk, chunked by design:
         a rerun of the same sweep on the same store computes only the chunks it lacks (after an
@@ -462,9 +463,27 @@ def _client(client: Any) -> Tuple[Any, Any]:
         cores = max(1, os.cpu_count() or 1)
         cluster = local_cluster(workers=cores)
         return Client(cluster), cluster
+    if isinstance(client, str) and "://" in client:
+        # A scheduler's address: a client for this sweep, closed after it (the cluster stays).
+        try:
+            own = Client(client, timeout=30)
+        except (OSError, TimeoutError) as err:
+            raise InputError(f"client: cannot reach the scheduler at {client!r} ({err})") from None
+        return own, _Closing(own)
     if isinstance(client, Client):
         return client, None
-    raise InputError(f"client: expected None, 'local' or a dask.distributed.Client, got {client!r}")
+    raise InputError(f"client: expected None, 'local', a scheduler address ('tcp://host:8786') or a "
+                     f"dask.distributed.Client, got {client!r}")
+
+
+class _Closing:
+    """What run closes after a sweep on a client it made for a scheduler address."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+
+    def close(self) -> None:
+        pass                      # run closes the client itself; the cluster is not ours
 
 
 def local_cluster(workers: Optional[int] = None, threads: Optional[int] = None, **options: Any) -> Any:
