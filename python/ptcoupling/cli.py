@@ -61,7 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     swp = sub.add_parser("sweep", help="run a case file with its tolerance study ([sweep]), in process or on Dask",
                          description="Run a case file with a [sweep] section: the study and its tolerance study, "
                          "streamed into the Zarr store OUTPUT/sweep.zarr (chunked by design), on this machine or on a "
-                         "Dask cluster; --resume completes an interrupted store instead of replacing it.")
+                         "Dask cluster; --resume completes an interrupted store instead of replacing it. Needs the "
+                         "distributed extra (pip install 'ptcoupling[distributed]': Dask and Zarr).")
     swp.add_argument("case", type=Path, help="the case file (.toml)")
     swp.add_argument("-o", "--output", type=_folder, default=Path("out"), help="output folder (default: out/)")
     where = swp.add_mutually_exclusive_group()

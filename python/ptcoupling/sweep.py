@@ -381,6 +381,11 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
         layout.identity = _identity(task)
     done = np.zeros(len(starts), dtype=bool)
     if store is not None:
+        try:
+            import dask.array  # noqa: F401
+            import zarr  # noqa: F401
+        except ImportError:
+            raise InputError("store: a Zarr store needs zarr and dask (pip install 'ptcoupling[distributed]')") from None
         store = os.fspath(store)
         done = layout.open_store(store, overwrite)
     todo = [c for c in range(len(starts)) if not done[c]]
