@@ -457,3 +457,27 @@ def test_no_design_and_nothing_kept():
     assert r.outputs.shape == (0, 4, 2) and r.mount_forces.shape == (0, 4, 3, 3) and r.metrics.shape == (0, 0)
     r = space.evaluate(_designs(space, 2), f, powertrain_load=LOAD, keep=())
     assert r.outputs is None and r.powertrain is None and r.metrics.shape == (2, 0)
+
+
+def test_a_local_cluster_is_closed_when_the_sweep_is_refused(tmp_path, monkeypatch):
+    """client="local" with a store of another sweep: the InputError comes after the cluster
+    started, which is closed all the same."""
+    pytest.importorskip("dask.distributed")
+    closed = []
+    real = sweep.local_cluster
+
+    def tracked(*args, **kwargs):
+        cluster = real(*args, **{**kwargs, "workers": 1})
+        close = cluster.close
+        cluster.close = lambda *a, **k: (closed.append(True), close(*a, **k))
+        return cluster
+
+    monkeypatch.setattr(sweep, "local_cluster", tracked)
+    space = _space(_model(), geometry=False)
+    x = _designs(space, 6, seed=1)
+    store = tmp_path / "s.zarr"
+    sweep.run(space, x, [5.0, 10.0], powertrain_load=LOAD, chunk=3, store=store, progress=False)
+    with pytest.raises(ptc.InputError, match="another sweep"):
+        sweep.run(space, x[:4], [5.0, 10.0], powertrain_load=LOAD, chunk=3, store=store, progress=False,
+                  client="local")
+    assert closed == [True]

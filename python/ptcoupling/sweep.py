@@ -346,7 +346,6 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
         (labels). Attributes: a summary (designs, chunks computed, seconds, designs per second,
         workers). With a store, the Dataset is opened from it (lazily, with dask).
     """
-    import xarray as xr
     x = check_designs(space, designs)
     f = _frequencies(frequencies)
     if not isinstance(method, str) or method not in BATCH_METHODS:
@@ -354,17 +353,31 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
     from .batch import _keep, _metric_list
     keep_t = _keep(keep)
     metric_list = _metric_list(metrics)
-    out_rows, labels = space.base_model._output_rows(outputs)
-    del out_rows
-    d, nm = x.shape[0], len(space.base_model.mounts)
-    if d == 0:
+    labels = space.base_model._output_rows(outputs)[1]
+    if x.shape[0] == 0:
         raise InputError("designs: expected at least one design")
     own_cluster = None
     if client is None:
         workers = max(1, os.cpu_count() or 1)
     else:
         client, own_cluster = _client(client)
-        workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
+    try:
+        if client is not None:
+            workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
+        return _run_chunks(space, x, f, labels, powertrain_load, chassis_load, method, metric_list, keep_t, client,
+                           workers, store, chunk, progress, overwrite)
+    finally:
+        if own_cluster is not None:
+            client.close()
+            own_cluster.close()
+
+
+def _run_chunks(space: Any, x: np.ndarray, f: np.ndarray, labels: List[Tuple[int, int]], powertrain_load: Any,
+                chassis_load: Any, method: str, metric_list: List[Any], keep_t: Tuple[str, ...], client: Any,
+                workers: int, store: Any, chunk: Any, progress: Any, overwrite: bool) -> Any:
+    """The body of :func:`run`, once the client is there (run closes one it made)."""
+    import xarray as xr
+    d, nm = x.shape[0], len(space.base_model.mounts)
     # What a chunk's designs hold while they are solved: the call's response (kept or not) and
     # each batched metric's own sweep, twice over (the core's arrays and numpy's copies).
     entries = f.size * (6 + len(labels) + 3 * nm) + sum(
@@ -404,22 +417,17 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
         if callback is not None:
             callback(bar.done, len(starts))
 
-    try:
-        with bar:
-            if client is None:
-                for c in todo:
-                    finished(c, task.compute(x[starts[c]:starts[c] + size], starts[c]))
-            else:
-                _distributed(client, task, x, starts, size, todo, finished)
-        computed = sum(min(size, d - starts[c]) for c in todo)
-        elapsed = time.perf_counter() - started
-        bar.stage(f"{computed} of {d} designs computed ({len(todo)} chunks of {size}), "
-                  f"{computed / elapsed if elapsed > 0 else float('inf'):.0f} designs/s, "
-                  f"{'in process' if client is None else f'{workers} Dask workers'}")
-    finally:
-        if own_cluster is not None:
-            client.close()
-            own_cluster.close()
+    with bar:
+        if client is None:
+            for c in todo:
+                finished(c, task.compute(x[starts[c]:starts[c] + size], starts[c]))
+        else:
+            _distributed(client, task, x, starts, size, todo, finished)
+    computed = sum(min(size, d - starts[c]) for c in todo)
+    elapsed = time.perf_counter() - started
+    bar.stage(f"{computed} of {d} designs computed ({len(todo)} chunks of {size}), "
+              f"{computed / elapsed if elapsed > 0 else float('inf'):.0f} designs/s, "
+              f"{'in process' if client is None else f'{workers} Dask workers'}")
     seconds = time.perf_counter() - started
     summary = {"designs": d, "chunks": len(starts), "chunks_computed": len(todo), "chunk_designs": size,
                "seconds": seconds, "designs_per_second": (sum(min(size, d - starts[c]) for c in todo) / seconds
