@@ -29,15 +29,17 @@
 use std::borrow::Cow;
 
 use faer::Mat;
+use faer::linalg::solvers::Solve;
 use rayon::prelude::*;
 
 use crate::C64;
 use crate::coupling::{MountBlocks, modal_load};
 use crate::error::{Error, Result, invalid};
-use crate::linalg::{SmallLu, all_finite};
+use crate::linalg::{SmallLu, all_finite, lu_with_condition};
 use crate::mount::{MountGeometry, MountProperties};
 use crate::problem::{ModalDamping, Problem, SweepInput};
 use crate::solve::chassis::{modal_impedance, near_resonance};
+use crate::solve::scalar::interface_system;
 use crate::solve::{Cancel, Method, compliance};
 use crate::sweep;
 use crate::tolerances::CHASSIS_RECEPTANCE_CONDITION;
@@ -120,6 +122,16 @@ impl<'a> Designs<'a> {
         let per = self.rows * nm;
         &self.properties[design * per..(design + 1) * per]
     }
+
+    /// The mounts' properties of `design` at frequency `j`.
+    fn properties_at(&self, design: usize, j: usize, nm: usize) -> &'a [MountProperties] {
+        let own = self.properties_of(design, nm);
+        if self.rows == 1 {
+            own
+        } else {
+            &own[j * nm..(j + 1) * nm]
+        }
+    }
 }
 
 /// The response of every design to `input`'s frequencies and loads by `method`
@@ -199,24 +211,19 @@ pub fn design_responses(
             own.mounts = designs.geometry[start * nm..(start + 1) * nm].to_vec();
             Cow::Owned(own)
         };
-        let solved = if receptance {
-            solve_group_by_receptance(&problem, designs, input, start, count, cancel)
-        } else {
-            solve_group(&problem, designs, input, method, start, count, cancel)
+        let solve = |first: usize, count: usize| {
+            if receptance {
+                solve_group_by_receptance(&problem, designs, input, first, count, cancel)
+            } else {
+                solve_group(&problem, designs, input, method, first, count, cancel)
+            }
         };
-        let response = match solved {
+        let response = match solve(start, count) {
             Ok(r) => r,
             // Which design of the group failed: each alone (a rare path).
             Err(error) if count > 1 && error != Error::Cancelled => {
                 let design = (start..start + count)
-                    .find(|&g| {
-                        if receptance {
-                            solve_group_by_receptance(&problem, designs, input, g, 1, cancel)
-                                .is_err()
-                        } else {
-                            solve_group(&problem, designs, input, method, g, 1, cancel).is_err()
-                        }
-                    })
+                    .find(|&g| solve(g, 1).is_err())
                     .unwrap_or(start);
                 return Err(DesignFailure { design, error });
             }
@@ -289,12 +296,14 @@ fn solve_group(
 /// Φ_aᵀ` (3Nm × 3Nm), `R = Φ_o Z_c⁻¹ Φ_aᵀ` (k × 3Nm), and the displacements the chassis load
 /// gives on its own at the mounts (`u0 = Φ_a Z_c⁻¹ g`) and the outputs (`o0 = Φ_o Z_c⁻¹ g`),
 /// `g = Φ_lᵀ F^c`. None when `Z_c` is too ill-conditioned for the receptance to keep the
-/// digits the dense route would.
+/// digits the dense route would. `modal` holds each mode's own impedance `ω_k² − ω² + jωβ_kk`
+/// for the near-resonance test of each design.
 struct Receptance {
     h: Vec<C64>,
     r: Vec<C64>,
     u0: Vec<C64>,
     o0: Vec<C64>,
+    modal: Vec<C64>,
 }
 
 fn receptance_at(
@@ -310,7 +319,7 @@ fn receptance_at(
         problem.n_loads(),
     );
     let omega = input.omega(j);
-    let mut zc = Mat::<C64>::from_fn(n, n, |r, c| {
+    let zc = Mat::<C64>::from_fn(n, n, |r, c| {
         let mut z = C64::new(0.0, omega * beta[(r, c)]);
         if r == c {
             let wk = problem.omega_modes[r];
@@ -333,10 +342,13 @@ fn receptance_at(
             x[(r, m)] = v;
         }
     }
-    let condition = factor_and_solve(&mut zc, &mut x)?;
+    // faer is built without its rayon feature (Cargo.toml): the factorisation is sequential,
+    // so the receptance does not depend on the thread count.
+    let (lu, condition) = lu_with_condition(zc.as_ref()).ok()?;
     if !(condition <= CHASSIS_RECEPTANCE_CONDITION) {
         return None;
     }
+    lu.solve_in_place(x.as_mut());
     let project = |phi: &Mat<f64>, row: usize, col: usize| {
         (0..n).fold(C64::new(0.0, 0.0), |s, q| s + x[(q, col)] * phi[(row, q)])
     };
@@ -348,81 +360,20 @@ fn receptance_at(
         .collect();
     let u0 = (0..m).map(|a| project(&problem.phi_attach, a, m)).collect();
     let o0 = (0..k).map(|o| project(&problem.phi_output, o, m)).collect();
-    let out = Receptance { h, r, u0, o0 };
+    let modal = (0..n)
+        .map(|q| modal_impedance(problem.omega_modes[q], beta[(q, q)], omega))
+        .collect();
+    let out = Receptance {
+        h,
+        r,
+        u0,
+        o0,
+        modal,
+    };
     [&out.h, &out.r, &out.u0, &out.o0]
         .iter()
         .all(|v| all_finite(v))
         .then_some(out)
-}
-
-/// Factors the complex symmetric `a` in place (pivoted LU, sequential: the result must not
-/// depend on the thread count) and solves `a x = rhs` in place; returns the estimated
-/// equilibrated condition number of `a`, or None when a pivot is negligible or an entry is not
-/// finite.
-fn factor_and_solve(a: &mut Mat<C64>, rhs: &mut Mat<C64>) -> Option<f64> {
-    use crate::linalg::{columns_mut, max_norm1, norm1};
-    use faer::Par;
-    use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-    use faer::linalg::lu::partial_pivoting::{factor, solve};
-    let n = a.nrows();
-    let scale = max_norm1(a.as_ref());
-    if !(scale > 0.0) || !scale.is_finite() {
-        return None;
-    }
-    let (mut row, mut col) = (vec![0.0; n], vec![0.0; n]);
-    let norm = crate::condition::equilibrate(n, |i, j| norm1(a[(i, j)]), &mut row, &mut col);
-    if !norm.is_finite() {
-        return None;
-    }
-    let mut memory = MemBuffer::new(StackReq::any_of(&[
-        factor::lu_in_place_scratch::<usize, C64>(n, n, Par::Seq, Default::default()),
-        solve::solve_in_place_scratch::<usize, C64>(n, rhs.ncols().max(2), Par::Seq),
-    ]));
-    let stack = MemStack::new(&mut memory);
-    let (mut perm, mut perm_inv) = (vec![0usize; n], vec![0usize; n]);
-    let (_, p) = factor::lu_in_place(
-        a.as_mut(),
-        &mut perm,
-        &mut perm_inv,
-        Par::Seq,
-        stack,
-        Default::default(),
-    );
-    if (0..n).any(|i| !(norm1(a[(i, i)]) > crate::tolerances::NEGLIGIBLE_PIVOT * scale)) {
-        return None;
-    }
-    let f = a.as_ref();
-    solve::solve_in_place(f, f, p, rhs.as_mut(), Par::Seq, &mut *stack);
-    let solve = std::cell::RefCell::new(|x: &mut [C64]| {
-        solve::solve_in_place(f, f, p, columns_mut(x, n), Par::Seq, &mut *stack)
-    });
-    // Z_c is complex symmetric: A⁻ᴴ x = conj(A⁻¹ conj(x)).
-    let conjugate = |x: &mut [C64]| x.iter_mut().for_each(|v| *v = v.conj());
-    let mut scratch = vec![C64::new(0.0, 0.0); 2 * n];
-    let condition = crate::condition::estimate_condition(
-        n,
-        &row,
-        &col,
-        norm,
-        &mut scratch,
-        |x| (solve.borrow_mut())(x),
-        |x: &mut [C64]| {
-            conjugate(x);
-            (solve.borrow_mut())(x);
-            conjugate(x);
-        },
-    );
-    Some(condition)
-}
-
-/// Whether a design at this frequency must leave the receptance route: a chassis mode so near
-/// resonance (the elimination route's test, against this design's mounts) that `Z_c⁻¹` would
-/// lose the digits the dense route keeps.
-fn near_a_resonance(problem: &Problem, beta: &Mat<f64>, blocks: &MountBlocks, omega: f64) -> bool {
-    (0..problem.n_modes()).any(|q| {
-        let delta = modal_impedance(problem.omega_modes[q], beta[(q, q)], omega);
-        near_resonance(delta, blocks.scale, problem.attach_weight[q])
-    })
 }
 
 /// One design at one frequency through the chassis receptance: the (6 + 3Nm) system of the
@@ -430,7 +381,6 @@ fn near_a_resonance(problem: &Problem, beta: &Mat<f64>, blocks: &MountBlocks, om
 /// mount forces on the chassis `k_i (T_i Q − u_i)` and the outputs `o0 + R (forces)`.
 fn design_by_receptance(
     problem: &Problem,
-    beta: &Mat<f64>,
     rec: &Receptance,
     props: &[MountProperties],
     load: &[C64],
@@ -442,40 +392,21 @@ fn design_by_receptance(
     let (m, k) = (problem.n_interface(), problem.n_outputs());
     let (blocks, lu, rhs) = ws;
     blocks.evaluate(problem, props, omega);
-    if near_a_resonance(problem, beta, blocks, omega) {
+    // A mode so near resonance (the elimination route's test, against this design's mounts)
+    // that Z_c⁻¹ would lose the digits the dense route keeps.
+    let resonant = rec
+        .modal
+        .iter()
+        .zip(&problem.attach_weight)
+        .any(|(&delta, &weight)| near_resonance(delta, blocks.scale, weight));
+    if resonant {
         return Err(Error::Singular {
             what: "the chassis receptance (a mode near resonance)",
             frequency_hz,
         });
     }
     lu.reset(6 + m);
-    let pt = blocks.powertrain_dynamic_stiffness(problem, omega);
-    for r in 0..6 {
-        for c in 0..6 {
-            lu.set(r, c, pt[(r, c)]);
-        }
-        for (mi, kpc) in blocks.kpc.iter().enumerate() {
-            for d in 0..3 {
-                lu.set(r, 6 + 3 * mi + d, -kpc[(r, d)]);
-            }
-        }
-    }
-    for a in 0..m {
-        let row = 6 + a;
-        let hrow = &rec.h[a * m..(a + 1) * m];
-        for (mi, (kpc, km)) in blocks.kpc.iter().zip(&blocks.k).enumerate() {
-            let hb = [hrow[3 * mi], hrow[3 * mi + 1], hrow[3 * mi + 2]];
-            for c in 0..6 {
-                let s = hb[0] * kpc[(c, 0)] + hb[1] * kpc[(c, 1)] + hb[2] * kpc[(c, 2)];
-                lu.add(row, c, -s);
-            }
-            for d in 0..3 {
-                let s = hb[0] * km[(0, d)] + hb[1] * km[(1, d)] + hb[2] * km[(2, d)];
-                lu.add(row, 6 + 3 * mi + d, s);
-            }
-        }
-        lu.add(row, 6 + a, C64::new(1.0, 0.0));
-    }
+    interface_system(problem, blocks, &rec.h, omega, lu);
     lu.factor().map_err(|_| Error::Singular {
         what: "the coupled system (eq. 25)",
         frequency_hz,
@@ -551,15 +482,9 @@ fn solve_group_by_receptance(
                         &mut forces[g * m..(g + 1) * m],
                     );
                     if let Some(rec) = &rec {
-                        let own = designs.properties_of(start + g, nm);
-                        let props = if designs.rows == 1 {
-                            own
-                        } else {
-                            &own[j * nm..(j + 1) * nm]
-                        };
+                        let props = designs.properties_at(start + g, j, nm);
                         let solved = design_by_receptance(
                             problem,
-                            beta,
                             rec,
                             props,
                             load,
@@ -611,12 +536,7 @@ fn single_frequency(
     cancel: &Cancel,
 ) -> Result<sweep::SweepOutput> {
     let nm = problem.n_mounts();
-    let own = designs.properties_of(design, nm);
-    let props = if designs.rows == 1 {
-        own
-    } else {
-        &own[j * nm..(j + 1) * nm]
-    };
+    let props = designs.properties_at(design, j, nm);
     let load = input.powertrain_load_at(j);
     let n_loads = problem.n_loads();
     let one = SweepInput {

@@ -15,7 +15,7 @@ from typing import Any, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .errors import InputError
-from ._validate import frequencies as _frequencies, is_sequence, real_array
+from ._validate import frequencies as _frequencies, is_sequence
 from .model import NEUMANN_MAX_TERMS, NEUMANN_TOLERANCE, CoupledModel
 from .objectives import Maximum, Objective, Sum, _SweepObjective
 
@@ -70,24 +70,6 @@ class DesignSweep:
         kept = [k for k in KEEP if getattr(self, k) is not None]
         return (f"DesignSweep({len(self)} designs × {self.frequencies.size} frequencies, method={self.method!r}, "
                 f"kept: {', '.join(kept) or 'none'}; {len(self.metric_labels)} metrics)")
-
-
-def check_designs(space: Any, designs: Any, name: str = "designs") -> np.ndarray:
-    """``designs`` as a float array (D, P) inside the space's bounds (an InputError names the
-    first design and variable outside them); clipped to the bounds like ``space.check``."""
-    pv = len(space)
-    if pv == 0:
-        raise InputError("space: no variables; add some with space.add(...)")
-    arr = real_array(designs, name, (None, pv))
-    b = space.bounds
-    slack = 1e-9 * (b[:, 1] - b[:, 0])
-    bad = (arr < b[:, 0] - slack) | (arr > b[:, 1] + slack)
-    if bad.any():
-        d, p = (int(i) for i in np.argwhere(bad)[0])
-        v = space.variables[p]
-        raise InputError(f"{name}[{d}, {p}] ({v.name}): {arr[d, p]:g} {v.unit} is outside the bounds "
-                         f"({v.lower:g}, {v.upper:g})")
-    return np.clip(arr, b[:, 0], b[:, 1])
 
 
 def design_arrays(space: Any, designs: np.ndarray, f: np.ndarray) -> Tuple[np.ndarray, ...]:
@@ -237,7 +219,7 @@ def evaluate(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = 
              chassis_load: Any = None, outputs: Sequence[Tuple[int, int]] = (), method: str = "exact",
              metrics: Any = (), keep: Sequence[str] = KEEP) -> DesignSweep:
     """The responses of many designs in one call of the core (see ``DesignSpace.evaluate``)."""
-    x = check_designs(space, designs)
+    x = space.check_designs(designs)
     f = _frequencies(frequencies)
     if not isinstance(method, str) or method not in BATCH_METHODS:
         raise InputError(f"method: expected one of {', '.join(BATCH_METHODS)}, got {method!r} (the Neumann "
@@ -286,4 +268,4 @@ def _keep(keep: Any) -> Tuple[str, ...]:
     return tuple(k for k in KEEP if k in keep)
 
 
-__all__ = ["BATCH_METHODS", "DesignSweep", "KEEP", "check_designs", "design_arrays", "evaluate", "metric_values"]
+__all__ = ["BATCH_METHODS", "DesignSweep", "KEEP", "design_arrays", "evaluate", "metric_values"]

@@ -313,13 +313,27 @@ class DesignSpace:
         """``x`` as a float array (P,) inside the bounds, or an InputError naming the entry."""
         if not self._variables:
             raise InputError("space: no variables; add some with space.add(...)")
-        arr = real_array(x, name, (len(self._variables),))
-        for i, (v, value) in enumerate(zip(self._variables, arr)):
-            slack = BOUNDS_TOLERANCE * (v.upper - v.lower)
-            if not v.lower - slack <= value <= v.upper + slack:
-                raise InputError(f"{name}[{i}] ({v.name}): {value:g} {v.unit} is outside the bounds "
-                                 f"({v.lower:g}, {v.upper:g})")
-        return np.clip(arr, [v.lower for v in self._variables], [v.upper for v in self._variables])
+        return self._inside(real_array(x, name, (len(self._variables),)), name)
+
+    def check_designs(self, designs: Any, name: str = "designs") -> np.ndarray:
+        """``designs`` as a float array (D, P) inside the bounds, or an InputError naming the
+        first design and variable outside them (as :meth:`check`, one design per row)."""
+        if not self._variables:
+            raise InputError("space: no variables; add some with space.add(...)")
+        return self._inside(real_array(designs, name, (None, len(self._variables))), name)
+
+    def _inside(self, arr: np.ndarray, name: str) -> np.ndarray:
+        """``arr`` (..., P) clipped to the bounds, or an InputError naming the first entry
+        outside them by more than :data:`BOUNDS_TOLERANCE` of their width."""
+        lower, upper = self.bounds.T
+        slack = BOUNDS_TOLERANCE * (upper - lower)
+        outside = np.argwhere((arr < lower - slack) | (arr > upper + slack))
+        if outside.size:
+            index = tuple(int(i) for i in outside[0])
+            v = self._variables[index[-1]]
+            raise InputError(f"{name}[{', '.join(map(str, index))}] ({v.name}): {arr[index]:g} {v.unit} is outside "
+                             f"the bounds ({v.lower:g}, {v.upper:g})")
+        return np.clip(arr, lower, upper)
 
     def mounts(self, x: Any) -> List[Mount]:
         """The mounts of design ``x`` (new :class:`Mount` objects; the model's are unchanged)."""
@@ -385,8 +399,13 @@ class DesignSpace:
         return np.where(log, ul, u)
 
     def from_unit(self, u: Any) -> np.ndarray:
-        """The inverse of :meth:`to_unit`; ``u`` is clipped to [0, 1]."""
-        arr = np.clip(real_array(u, "u", (len(self._variables),)), 0.0, 1.0)
+        """The inverse of :meth:`to_unit`; ``u`` (P,) or, for many designs, (D, P) is clipped to
+        [0, 1]."""
+        pv = len(self._variables)
+        arr = real_array(u, "u")
+        if arr.ndim not in (1, 2) or arr.shape[-1] != pv:
+            raise InputError(f"u: expected shape ({pv},) or (D, {pv}), got {arr.shape}")
+        arr = np.clip(arr, 0.0, 1.0)
         b = self.bounds
         log = np.array([v.scale == "log" for v in self._variables])
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -155,27 +155,27 @@ class _Problem:
             v, g = c.objective.evaluate(self.space, x, gradient)
             values.append(v)
             grads.append(None if g is None else g * scale)
-        self.evaluations += 1
-        self.gradients += int(gradient)
-        entry = {"x": x, "value": value, "grad": None if grad is None else grad * scale,
-                 "constraints": np.array(values), "constraint_grads": grads, "gradient": gradient}
         if len(self._cache) > CACHE_DESIGNS:
             self._cache.clear()
-        self._cache[key] = entry
-        self.history.append(Evaluation(x, value, np.array(values), gradient))
-        return entry
+        return self._enter(key, x, value, None if grad is None else grad * scale, np.array(values), grads, gradient)
 
     def record(self, u: np.ndarray, value: float, constraints: np.ndarray) -> None:
         """Enters an evaluation made elsewhere (a Dask worker) as :meth:`_at` would have."""
         key = np.asarray(u, dtype=np.float64).tobytes()
-        if key in self._cache:
-            return
-        x = self.space.from_unit(u)
+        if key not in self._cache:
+            self._enter(key, self.space.from_unit(u), value, None, np.asarray(constraints, dtype=np.float64),
+                        [None] * len(self.constraints), False)
+
+    def _enter(self, key: bytes, x: np.ndarray, value: float, grad: Any, constraints: np.ndarray,
+               constraint_grads: List[Any], gradient: bool) -> Dict[str, Any]:
+        """One evaluation into the cache, the counts and the history."""
         self.evaluations += 1
-        entry = {"x": x, "value": value, "grad": None, "constraints": np.asarray(constraints, dtype=np.float64),
-                 "constraint_grads": [None] * len(self.constraints), "gradient": False}
+        self.gradients += int(gradient)
+        entry = {"x": x, "value": value, "grad": grad, "constraints": constraints,
+                 "constraint_grads": constraint_grads, "gradient": gradient}
         self._cache[key] = entry
-        self.history.append(Evaluation(x, value, entry["constraints"], False))
+        self.history.append(Evaluation(x, value, constraints, gradient))
+        return entry
 
     def batched(self, population: Callable[["_Problem", List[np.ndarray]], Any]) -> Tuple[Any, List[Any]]:
         """The objective and constraints for scipy's ``vectorized=True`` (arrays (P, S) of

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import _progress
 from .basis import ModalBasis
-from .batch import KEEP, BATCH_METHODS, check_designs, evaluate
+from .batch import KEEP, BATCH_METHODS, evaluate
 from .errors import InputError, PtcouplingError
 from ._validate import frequencies as _frequencies, integer, is_sequence, real_array
 from .model import CoupledModel
@@ -52,17 +52,6 @@ def _samples(samples: Any, name: str = "samples") -> int:
     if n < 1:
         raise InputError(f"{name}: expected an integer >= 1, got {n}")
     return n
-
-
-def _from_unit(space: Any, u: np.ndarray) -> np.ndarray:
-    """Rows of [0, 1]^P mapped to designs (linear or log between the bounds, as space.from_unit)."""
-    b = space.bounds
-    log = np.array([v.scale == "log" for v in space.variables])
-    u = np.clip(u, 0.0, 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xl = b[:, 0] * (b[:, 1] / b[:, 0]) ** u
-    x = np.where(log, xl, b[:, 0] + u * (b[:, 1] - b[:, 0]))
-    return np.clip(x, b[:, 0], b[:, 1])
 
 
 def grid(space: Any, levels: Any) -> np.ndarray:
@@ -87,7 +76,7 @@ def grid(space: Any, levels: Any) -> np.ndarray:
     counts = [_samples(c, f"levels[{i}]") for i, c in enumerate(counts)]
     axes = [np.linspace(0.0, 1.0, c) if c > 1 else np.array([0.5]) for c in counts]
     mesh = np.meshgrid(*axes, indexing="ij")
-    return _from_unit(space, np.stack([m.reshape(-1) for m in mesh], axis=1))
+    return space.from_unit(np.stack([m.reshape(-1) for m in mesh], axis=1))
 
 
 def latin_hypercube(space: Any, samples: Any, seed: Any = None) -> np.ndarray:
@@ -107,7 +96,7 @@ def latin_hypercube(space: Any, samples: Any, seed: Any = None) -> np.ndarray:
     """
     from scipy.stats import qmc
     n = _samples(samples)
-    return _from_unit(space, qmc.LatinHypercube(d=len(space), seed=_seed(seed)).random(n))
+    return space.from_unit(qmc.LatinHypercube(d=len(space), seed=_seed(seed)).random(n))
 
 
 def sobol(space: Any, samples: Any, seed: Any = None) -> np.ndarray:
@@ -128,7 +117,7 @@ def sobol(space: Any, samples: Any, seed: Any = None) -> np.ndarray:
     n = _samples(samples)
     engine = qmc.Sobol(d=len(space), scramble=True, seed=_seed(seed))
     m = int(math.ceil(math.log2(n)))
-    return _from_unit(space, engine.random_base2(m)[:n])
+    return space.from_unit(engine.random_base2(m)[:n])
 
 
 def _seed(seed: Any) -> Optional[int]:
@@ -346,7 +335,7 @@ def run(space: Any, designs: Any, frequencies: Any, powertrain_load: Any = None,
         (labels). Attributes: a summary (designs, chunks computed, seconds, designs per second,
         workers). With a store, the Dataset is opened from it (lazily, with dask).
     """
-    x = check_designs(space, designs)
+    x = space.check_designs(designs)
     f = _frequencies(frequencies)
     if not isinstance(method, str) or method not in BATCH_METHODS:
         raise InputError(f"method: expected one of {', '.join(BATCH_METHODS)}, got {method!r}")
@@ -822,7 +811,7 @@ class _DaskMap:
             task = _SweepTask(reduced, np.zeros(0), None, None, [], "exact", metrics, ())
             self._shared = (problem, self.client.scatter(task, broadcast=True, hash=False))
         shared = self._shared[1]
-        x = np.array([space.from_unit(u) for u in us])
+        x = space.from_unit(np.array(us))
         workers = max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))
         size = max(1, math.ceil(len(us) / workers))
         futures = [self.client.submit(_run_chunk, shared, x[a:a + size], a, pure=False) for a in range(0, len(us), size)]

@@ -46,8 +46,7 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
     settings = case.sweep
     assert settings is not None
     space, objective = prepared.space, prepared.objective
-    sweep_objective = objective
-    if not isinstance(sweep_objective, ob.BandLevel):
+    if not isinstance(objective, ob.BandLevel):
         raise CaseError("sweep: the tolerance study's envelope is an output's level over a band: it needs a "
                         f"band_level [objective], not {objective.label!r}")
     nominal = space.x0
@@ -68,29 +67,28 @@ def run_tolerance(case: Case, prepared: Any, progress: Any = True, client: Any =
         else:
             designs = _sweep.sobol(space, settings.samples, settings.seed)
             description = f"{settings.samples} designs, a scrambled Sobol' sequence between the variables' bounds"
-        f = sweep_objective.frequencies
-        powertrain_load, chassis_load = sweep_objective._loads(space)
+        f = objective.frequencies
+        powertrain_load, chassis_load = objective._loads(space)
         ds = _sweep.run(space, designs, f, powertrain_load=powertrain_load, chassis_load=chassis_load,
-                        outputs=[sweep_objective.output], metrics=[objective] + list(prepared.metrics),
+                        outputs=[objective.output], metrics=[objective] + list(prepared.metrics),
                         client=client, store=store,
                         chunk=settings.chunk, progress=progress, keep=("outputs",))
     except InputError as err:
         if isinstance(err, CaseError):
             raise
         raise CaseError(f"sweep: {err}") from None
-    label = f"{sweep_objective.output[0]}:{sweep_objective.output[1]}"
-    quantity = sweep_objective.quantity
+    label = f"{objective.output[0]}:{objective.output[1]}"
+    quantity = objective.quantity
     envelope = _sweep.envelope(ds, label, quantity, PERCENTILES)
     k = int(case.design.objective.get("output", 0) or 0) if case.design is not None else 0
     names = prepared.output_names
-    unit = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²"}[quantity]
-    envelope.name = f"{quantity} ({unit}) at {names[k] if k < len(names) else label}"
-    ref = space.model(nominal).frequency_response(f, powertrain_load=powertrain_load, chassis_load=chassis_load,
-                                                  outputs=[sweep_objective.output], modal=False)
-    factor = {"displacement": 1.0, "velocity": 2j * np.pi * f, "acceleration": (2j * np.pi * f) ** 2}[quantity]
-    level = np.abs(ref.outputs[:, 0] * factor)
+    envelope.name = f"{objective.axis_label} at {names[k] if k < len(names) else label}"
+    # The nominal design's level over the band and its metric, from one sweep.
+    ref = objective.response(space, nominal)
+    level = objective.spectrum(ref)
+    nominal_metric = float(objective.values(ref.outputs[None], ref.mount_forces[None])[0])
     share = None if settings.limit is None else _sweep.share_within(ds, settings.limit, metric=0)
-    return ToleranceStudy(ds, envelope, level, float(objective(space, nominal)), _sweep.ranking(ds, 0), share,
+    return ToleranceStudy(ds, envelope, level, nominal_metric, _sweep.ranking(ds, 0), share,
                           settings.limit, label, objective.label, quantity, description)
 
 

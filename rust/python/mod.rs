@@ -192,6 +192,26 @@ struct CoupledCore {
 }
 
 impl CoupledCore {
+    /// The problem with the Φ rows of the outputs and loaded DOFs of a call, gathered from
+    /// `shapes` (which must still have the model's modes; see [`Self::problem_with_rows`]).
+    fn problem_for(
+        &self,
+        shapes: &PyReadonlyArray2<'_, f64>,
+        output_rows: &PyReadonlyArray1<'_, i64>,
+        load_rows: &PyReadonlyArray1<'_, i64>,
+    ) -> PyResult<Arc<Problem>> {
+        let view = shapes.as_array();
+        if view.dim().1 != self.problem.n_modes() {
+            return Err(input_err(
+                "shapes: the basis has changed since the model was built",
+            ));
+        }
+        self.problem_with_rows(
+            gather_rows(&view, slice(output_rows, "outputs")?, "outputs")?,
+            gather_rows(&view, slice(load_rows, "chassis_load")?, "chassis_load")?,
+        )
+    }
+
     /// `problem.with_rows(..)` for these Φ rows, reused while they are the same values (compared,
     /// not just the row indices: the shapes may have been changed in place since).
     fn problem_with_rows(
@@ -285,16 +305,7 @@ impl CoupledCore {
         max_terms: usize,
         modal: bool,
     ) -> PyResult<SweepArrays<'py>> {
-        let view = shapes.as_array();
-        if view.dim().1 != self.problem.n_modes() {
-            return Err(input_err(
-                "shapes: the basis has changed since the model was built",
-            ));
-        }
-        let problem = self.problem_with_rows(
-            gather_rows(&view, slice(&output_rows, "outputs")?, "outputs")?,
-            gather_rows(&view, slice(&load_rows, "chassis_load")?, "chassis_load")?,
-        )?;
+        let problem = self.problem_for(&shapes, &output_rows, &load_rows)?;
         let freqs = slice(&frequencies, "frequencies")?;
         let f = freqs.len();
         let props = mount_properties(
@@ -369,16 +380,7 @@ impl CoupledCore {
         keep_outputs: bool,
         keep_mount_forces: bool,
     ) -> PyResult<DesignArrays<'py>> {
-        let view = shapes.as_array();
-        if view.dim().1 != self.problem.n_modes() {
-            return Err(input_err(
-                "shapes: the basis has changed since the model was built",
-            ));
-        }
-        let problem = self.problem_with_rows(
-            gather_rows(&view, slice(&output_rows, "outputs")?, "outputs")?,
-            gather_rows(&view, slice(&load_rows, "chassis_load")?, "chassis_load")?,
-        )?;
+        let problem = self.problem_for(&shapes, &output_rows, &load_rows)?;
         let freqs = slice(&frequencies, "frequencies")?;
         let f = freqs.len();
         let nm = problem.n_mounts();
@@ -791,16 +793,7 @@ impl CoupledCore {
         d_offsets: &PyReadonlyArray3<'_, f64>,
         spins: &PyReadonlyArray3<'_, f64>,
     ) -> PyResult<DesignSetup> {
-        let view = shapes.as_array();
-        if view.dim().1 != self.problem.n_modes() {
-            return Err(input_err(
-                "shapes: the basis has changed since the model was built",
-            ));
-        }
-        let problem = self.problem_with_rows(
-            gather_rows(&view, slice(output_rows, "outputs")?, "outputs")?,
-            gather_rows(&view, slice(load_rows, "chassis_load")?, "chassis_load")?,
-        )?;
+        let problem = self.problem_for(shapes, output_rows, load_rows)?;
         let f = slice(frequencies, "frequencies")?.len();
         let nm = problem.n_mounts();
         let props = mount_properties(stiffness, mount_damping, loss_factor, f, nm)?;

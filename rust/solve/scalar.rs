@@ -186,40 +186,13 @@ fn assemble(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, w
 
     let phi_row = |a: usize| &problem.phi_attach_rows[a * n..(a + 1) * n];
     let res = &ws.resonant;
-    let size = 6 + m + res.len();
     let lu = &mut ws.lu;
-    lu.reset(size);
-    // Powertrain rows: [K^p − ω² M^p | −K̂^pc | 0].
-    let pt = b.powertrain_dynamic_stiffness(problem, omega);
-    for r in 0..6 {
-        for col in 0..6 {
-            lu.set(r, col, pt[(r, col)]);
-        }
-        for (mi, kpc) in b.kpc.iter().enumerate() {
-            for d in 0..3 {
-                lu.set(r, 6 + 3 * mi + d, -kpc[(r, d)]);
-            }
-        }
-    }
-    // Interface rows: [−H K̂^cp | I + H K̂^cc | −Φ_aS].
+    lu.reset(6 + m + res.len());
+    interface_system(problem, b, &ws.h, omega, lu);
+    // The interface rows' columns of the near-resonant modes: −Φ_aS.
     for a in 0..m {
-        let row = 6 + a;
-        let hrow = &ws.h[a * m..(a + 1) * m];
-        for (mi, (kpc, km)) in b.kpc.iter().zip(&b.k).enumerate() {
-            let hb = [hrow[3 * mi], hrow[3 * mi + 1], hrow[3 * mi + 2]];
-            for col in 0..6 {
-                // (K̂^cp)_{3mi+d, col} = (T_iᵀ k_i)_{col, d}
-                let s = hb[0] * kpc[(col, 0)] + hb[1] * kpc[(col, 1)] + hb[2] * kpc[(col, 2)];
-                lu.add(row, col, -s);
-            }
-            for d in 0..3 {
-                let s = hb[0] * km[(0, d)] + hb[1] * km[(1, d)] + hb[2] * km[(2, d)];
-                lu.add(row, 6 + 3 * mi + d, s);
-            }
-        }
-        lu.add(row, 6 + a, C64::new(1.0, 0.0));
         for (s_idx, &(k, _)) in res.iter().enumerate() {
-            lu.set(row, 6 + m + s_idx, C64::new(-phi_row(a)[k], 0.0));
+            lu.set(6 + a, 6 + m + s_idx, C64::new(-phi_row(a)[k], 0.0));
         }
     }
     // Rows of the near-resonant modes: [−φ_kᵀ K̂^cp | φ_kᵀ K̂^cc | Δ_k].
@@ -241,6 +214,51 @@ fn assemble(problem: &Problem, beta: &[f64], input: &SweepInput<'_>, j: usize, w
             }
         }
         lu.set(row, row, delta);
+    }
+}
+
+/// The first 6 + 3Nm rows and columns of the elimination system into `lu` (already reset, at
+/// least that size) for the interface receptance `h` (3Nm × 3Nm, row-major):
+/// `[K^p − ω² M^p, −K̂^pc; −H K̂^cp, I + H K̂^cc]`. The chassis receptance route of full-β
+/// designs (`crate::designs`) solves this system as it is.
+#[inline(always)]
+pub(crate) fn interface_system(
+    problem: &Problem,
+    b: &MountBlocks,
+    h: &[C64],
+    omega: f64,
+    lu: &mut SmallLu,
+) {
+    let m = problem.n_interface();
+    // Powertrain rows: [K^p − ω² M^p | −K̂^pc].
+    let pt = b.powertrain_dynamic_stiffness(problem, omega);
+    for r in 0..6 {
+        for col in 0..6 {
+            lu.set(r, col, pt[(r, col)]);
+        }
+        for (mi, kpc) in b.kpc.iter().enumerate() {
+            for d in 0..3 {
+                lu.set(r, 6 + 3 * mi + d, -kpc[(r, d)]);
+            }
+        }
+    }
+    // Interface rows: [−H K̂^cp | I + H K̂^cc].
+    for a in 0..m {
+        let row = 6 + a;
+        let hrow = &h[a * m..(a + 1) * m];
+        for (mi, (kpc, km)) in b.kpc.iter().zip(&b.k).enumerate() {
+            let hb = [hrow[3 * mi], hrow[3 * mi + 1], hrow[3 * mi + 2]];
+            for col in 0..6 {
+                // (K̂^cp)_{3mi+d, col} = (T_iᵀ k_i)_{col, d}
+                let s = hb[0] * kpc[(col, 0)] + hb[1] * kpc[(col, 1)] + hb[2] * kpc[(col, 2)];
+                lu.add(row, col, -s);
+            }
+            for d in 0..3 {
+                let s = hb[0] * km[(0, d)] + hb[1] * km[(1, d)] + hb[2] * km[(2, d)];
+                lu.add(row, 6 + 3 * mi + d, s);
+            }
+        }
+        lu.add(row, 6 + a, C64::new(1.0, 0.0));
     }
 }
 
