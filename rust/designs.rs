@@ -12,9 +12,12 @@
 //! With a full β the dense route would factor a (6 + n) system per design and frequency. But
 //! the chassis does not change with the mounts: per frequency, the chassis receptances at the
 //! mounts, outputs and loads (`Φ_a Z_c⁻¹ Φ_aᵀ`, `Φ_o Z_c⁻¹ Φ_aᵀ`, and the displacements the
-//! chassis load gives there, `Z_c = Λ − ω² I + jωβ`) are formed once from one n × n
-//! factorisation, and each design is then the (6 + 3Nm) interface system of the elimination
-//! route ([`crate::solve::scalar`]) with that receptance in place of the diagonal one. Where
+//! chassis load gives there, `Z_c = Λ − ω² I + jωβ`) are formed once for every design, and
+//! each design is then the (6 + 3Nm) interface system of the elimination route
+//! ([`crate::solve::scalar`]) with that receptance in place of the diagonal one. The
+//! receptances are the sums over the chassis's complex modes where the problem's route is
+//! theirs ([`crate::solve::complex_route`], a pole near jω sending the design to the dense route), else
+//! they come from one n × n factorisation per frequency. Where
 //! `Z_c` is ill-conditioned (near a lightly damped chassis mode; the threshold is
 //! [`CHASSIS_RECEPTANCE_CONDITION`]) that frequency goes to the dense route, design by design,
 //! and so does a design for which a mode is near resonance by the elimination route's own test
@@ -27,18 +30,20 @@
 //! frequencies of two designs.)
 
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use faer::Mat;
 use faer::linalg::solvers::Solve;
 use rayon::prelude::*;
 
 use crate::C64;
+use crate::complex_modes::{self, ComplexModes};
 use crate::coupling::{MountBlocks, modal_load};
 use crate::error::{Error, Result, invalid};
 use crate::linalg::{SmallLu, all_finite, lu_with_condition};
 use crate::mount::{MountGeometry, MountProperties};
-use crate::problem::{ModalDamping, Problem, SweepInput};
-use crate::solve::chassis::{modal_impedance, near_resonance};
+use crate::problem::{ModalDamping, Problem, Route, SweepInput};
+use crate::solve::chassis::{modal_impedance, near_pole, near_resonance};
 use crate::solve::scalar::interface_system;
 use crate::solve::{Cancel, Method, compliance};
 use crate::sweep;
@@ -298,12 +303,75 @@ fn solve_group(
 /// `g = Φ_lᵀ F^c`. None when `Z_c` is too ill-conditioned for the receptance to keep the
 /// digits the dense route would. `modal` holds each mode's own impedance `ω_k² − ω² + jωβ_kk`
 /// for the near-resonance test of each design.
+/// With the chassis's complex modes, `poles` holds them instead, for the same test on
+/// `a_r (jω − λ_r)`.
 struct Receptance {
     h: Vec<C64>,
     r: Vec<C64>,
     u0: Vec<C64>,
     o0: Vec<C64>,
     modal: Vec<C64>,
+    poles: Option<Arc<ComplexModes>>,
+}
+
+/// The receptances of [`Receptance`] from the complex modes: sums over the poles, no
+/// factorisation (the same route as the sweep's, [`complex_route`]).
+fn receptance_from_modes(
+    problem: &Problem,
+    modes: &Arc<ComplexModes>,
+    rows: &complex_modes::Rows,
+    input: &SweepInput<'_>,
+    j: usize,
+) -> Option<Receptance> {
+    let (m, k, l) = (
+        problem.n_interface(),
+        problem.n_outputs(),
+        problem.n_loads(),
+    );
+    let omega = input.omega(j);
+    let mut rec = complex_modes::Receptance::default();
+    let amplitudes = if l > 0 {
+        input.chassis_load_at(j, l)
+    } else {
+        &[]
+    };
+    complex_modes::receptance_at(modes, rows, amplitudes, omega, &mut rec);
+    let zero = C64::new(0.0, 0.0);
+    let mut r = vec![zero; k * m];
+    let mut o0 = vec![zero; k];
+    for p in 0..modes.n_poles() {
+        let pair = p < modes.pairs;
+        let (dp, dm) = (rec.plus[p], rec.minus[p]);
+        let w = &modes.attach[p * m..(p + 1) * m];
+        for o in 0..k {
+            let wo = rows.output[p * k + o];
+            let (ap, am) = (wo * dp, wo.conj() * dm);
+            for a in 0..m {
+                r[o * m + a] += ap * w[a];
+                if pair {
+                    r[o * m + a] += am * w[a].conj();
+                }
+            }
+            if l > 0 {
+                o0[o] += ap * rec.load_plus[p];
+                if pair {
+                    o0[o] += am * rec.load_minus[p];
+                }
+            }
+        }
+    }
+    let out = Receptance {
+        h: rec.h,
+        r,
+        u0: rec.u0,
+        o0,
+        modal: Vec::new(),
+        poles: Some(Arc::clone(modes)),
+    };
+    [&out.h, &out.r, &out.u0, &out.o0]
+        .iter()
+        .all(|v| all_finite(v))
+        .then_some(out)
 }
 
 fn receptance_at(
@@ -369,6 +437,7 @@ fn receptance_at(
         u0,
         o0,
         modal,
+        poles: None,
     };
     [&out.h, &out.r, &out.u0, &out.o0]
         .iter()
@@ -394,11 +463,14 @@ fn design_by_receptance(
     blocks.evaluate(problem, props, omega);
     // A mode so near resonance (the elimination route's test, against this design's mounts)
     // that Z_c⁻¹ would lose the digits the dense route keeps.
-    let resonant = rec
-        .modal
-        .iter()
-        .zip(&problem.attach_weight)
-        .any(|(&delta, &weight)| near_resonance(delta, blocks.scale, weight));
+    let resonant = match &rec.poles {
+        Some(modes) => near_pole(modes, blocks, omega),
+        None => rec
+            .modal
+            .iter()
+            .zip(&problem.attach_weight)
+            .any(|(&delta, &weight)| near_resonance(delta, blocks.scale, weight)),
+    };
     if resonant {
         return Err(Error::Singular {
             what: "the chassis receptance (a mode near resonance)",
@@ -460,6 +532,13 @@ fn solve_group_by_receptance(
     let f = input.len();
     let (m, k) = (problem.n_interface(), problem.n_outputs());
     let zero = C64::new(0.0, 0.0);
+    let complex = match problem.route() {
+        Route::ComplexModes(modes) => {
+            let rows = complex_modes::Rows::new(&problem.phi_output, &problem.phi_load, &modes);
+            Some((modes, rows))
+        }
+        _ => None,
+    };
     // Per frequency, every design: (count × 6), (count × k), (count × m).
     let per_frequency: Vec<Result<FrequencyParts>> = (0..f)
         .into_par_iter()
@@ -474,7 +553,10 @@ fn solve_group_by_receptance(
                 let mut forces = vec![zero; count * m];
                 let frequency_hz = input.frequencies_hz[j];
                 let load = input.powertrain_load_at(j);
-                let rec = receptance_at(problem, beta, input, j);
+                let rec = match &complex {
+                    Some((modes, rows)) => receptance_from_modes(problem, modes, rows, input, j),
+                    None => receptance_at(problem, beta, input, j),
+                };
                 for g in 0..count {
                     let parts = (
                         &mut pt[g * 6..(g + 1) * 6],

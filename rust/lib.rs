@@ -20,6 +20,7 @@
     clippy::too_many_arguments
 )]
 
+pub mod complex_modes;
 pub mod condition;
 pub mod coupling;
 pub mod designs;

@@ -1,9 +1,12 @@
 //! The frequency-independent inputs of a coupled powertrain–chassis problem.
 
+use std::sync::{Arc, Mutex};
+
 use faer::Mat;
 use nalgebra::Matrix6;
 
 use crate::C64;
+use crate::complex_modes::ComplexModes;
 use crate::error::{Result, invalid};
 use crate::mount::{MountGeometry, MountProperties};
 
@@ -14,6 +17,30 @@ pub enum ModalDamping {
     Diagonal(Vec<f64>),
     /// Full n × n β (e.g. discrete dampers): dense factorisation per frequency.
     Full(Mat<f64>),
+}
+
+/// Which route a caller asks for (the model's `route` argument); [`Problem::route`] decides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RouteRequest {
+    /// Diagonal β: the interface elimination; full β: the complex modes where they pass their
+    /// checks, else the dense factorisation.
+    #[default]
+    Auto,
+    /// The complex modes for a diagonal β too (where they pass their checks).
+    ComplexModes,
+    /// The dense (6 + n) factorisation per frequency, for any β (the reference).
+    Dense,
+}
+
+/// The route that solves the exact response and applies the grounded chassis impedance.
+#[derive(Debug, Clone)]
+pub enum Route {
+    /// Diagonal β: elimination through the interface with the modal impedances `Δ_k`.
+    Elimination,
+    /// Elimination through the interface with the chassis's complex modes.
+    ComplexModes(Arc<ComplexModes>),
+    /// One dense factorisation per frequency.
+    Dense,
 }
 
 /// Powertrain, mounts and the rows of the chassis basis the computation needs.
@@ -46,6 +73,29 @@ pub struct Problem {
     pub(crate) phi_output_rows: Vec<f64>,
     /// `Σ_a Φ_a[a,k]²`, the attachment weight of each mode (near-resonance detection).
     pub(crate) attach_weight: Vec<f64>,
+    /// The route asked for (default [`RouteRequest::Auto`]).
+    pub route_request: RouteRequest,
+    /// The chassis's complex modes, computed on first use and shared by the problem's copies
+    /// (they depend on Λ, β and Φ_a only), or why they were refused.
+    pub(crate) complex_modes: Arc<Mutex<Option<CachedModes>>>,
+}
+
+/// The complex modes with the inputs they were computed from: a copy whose β, frequencies or
+/// attachment rows were changed afterwards (the fields are public) computes its own.
+#[derive(Debug)]
+pub(crate) struct CachedModes {
+    omega_modes: Vec<f64>,
+    damping: ModalDamping,
+    phi_attach: Mat<f64>,
+    modes: std::result::Result<Arc<ComplexModes>, String>,
+}
+
+fn same_damping(a: &ModalDamping, b: &ModalDamping) -> bool {
+    match (a, b) {
+        (ModalDamping::Diagonal(x), ModalDamping::Diagonal(y)) => x == y,
+        (ModalDamping::Full(x), ModalDamping::Full(y)) => x == y,
+        _ => false,
+    }
 }
 
 /// Real weights per mode and column, mode-major (n × `stride`): the sums `Σ_k w[k, p] Δ_k⁻¹`
@@ -184,7 +234,92 @@ impl Problem {
             phi_attach_rows,
             phi_output_rows,
             attach_weight,
+            route_request: RouteRequest::Auto,
+            complex_modes: Arc::new(Mutex::new(None)),
         })
+    }
+
+    /// The chassis's complex modes (computed on the first call), or why they are refused.
+    pub fn complex_modes(&self) -> std::result::Result<Arc<ComplexModes>, String> {
+        let mut cache = self
+            .complex_modes
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let Some(c) = cache.as_ref()
+            && c.omega_modes == self.omega_modes
+            && same_damping(&c.damping, &self.damping)
+            && c.phi_attach == self.phi_attach
+        {
+            return c.modes.clone();
+        }
+        let n = self.n_modes();
+        let beta = match &self.damping {
+            ModalDamping::Full(beta) => beta.clone(),
+            ModalDamping::Diagonal(b) => Mat::from_fn(n, n, |i, j| if i == j { b[i] } else { 0.0 }),
+        };
+        let modes = ComplexModes::new(&self.omega_modes, beta.as_ref(), self.phi_attach.as_ref())
+            .map(Arc::new);
+        *cache = Some(CachedModes {
+            omega_modes: self.omega_modes.clone(),
+            damping: self.damping.clone(),
+            phi_attach: self.phi_attach.clone(),
+            modes: modes.clone(),
+        });
+        modes
+    }
+
+    /// The route of the exact solution and of Z^c, by β and the request: a full β is solved
+    /// through its complex modes unless they are refused (then densely).
+    pub fn route(&self) -> Route {
+        let full = matches!(self.damping, ModalDamping::Full(_));
+        match self.route_request {
+            RouteRequest::Dense => Route::Dense,
+            RouteRequest::Auto if !full => Route::Elimination,
+            request => match self.complex_modes() {
+                Ok(modes) if self.n_modes() > 0 => Route::ComplexModes(modes),
+                _ if !full && request == RouteRequest::ComplexModes => Route::Elimination,
+                _ => Route::Dense,
+            },
+        }
+    }
+
+    /// The route's name and why it was taken.
+    pub fn route_description(&self) -> (&'static str, String) {
+        let full = matches!(self.damping, ModalDamping::Full(_));
+        match self.route() {
+            Route::Elimination if self.route_request == RouteRequest::ComplexModes => (
+                "elimination",
+                format!(
+                    "diagonal damping; the complex modes were asked for but refused: {}",
+                    self.complex_modes().err().unwrap_or_default()
+                ),
+            ),
+            Route::Elimination => (
+                "elimination",
+                "diagonal damping: the modal impedances".into(),
+            ),
+            Route::ComplexModes(modes) => (
+                "complex_modes",
+                format!(
+                    "{} damping through {} complex modes (smallest normalisation {:.2}, \
+                     reconstruction error {:.1e})",
+                    if full { "full" } else { "diagonal" },
+                    2 * modes.n_modes(),
+                    modes.smallest_normalisation,
+                    modes.reconstruction_error
+                ),
+            ),
+            Route::Dense if self.route_request == RouteRequest::Dense => {
+                ("dense", "the dense route was asked for".into())
+            }
+            Route::Dense => (
+                "dense",
+                match self.complex_modes() {
+                    Err(reason) => format!("the complex modes are refused: {reason}"),
+                    Ok(_) => "the basis has no modes".into(),
+                },
+            ),
+        }
     }
 
     /// The same problem with other output and load rows (the rest is shared work already done).

@@ -4,10 +4,11 @@
 use rayon::prelude::*;
 
 use crate::C64;
+use crate::complex_modes;
 use crate::error::{Error, Result, invalid};
-use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::problem::{ModalDamping, Problem, Route, SweepInput};
 pub use crate::solve::Cancel;
-use crate::solve::{ChunkOut, Method, batched, compliance, dense, radius, series};
+use crate::solve::{ChunkOut, Method, batched, complex_route, compliance, dense, radius, series};
 use std::mem::MaybeUninit;
 
 /// Frequencies per chunk of the interface elimination: about eight chunks per thread (load
@@ -27,6 +28,7 @@ fn interface_chunk(frequencies: usize) -> usize {
 struct JobScratch {
     batched: Option<batched::Workspace>,
     dense: Option<dense::Workspace>,
+    complex: Option<complex_route::Workspace>,
 }
 
 impl Drop for JobScratch {
@@ -258,8 +260,16 @@ pub(crate) fn frequency_response_with(
         problem.n_interface() * cases,
     );
     let series_method = matches!(method, Method::Neumann { .. });
-    let interface_path = method == Method::Exact && !full_damping;
-    let dense_path = method == Method::Exact && full_damping;
+    let route = problem.route();
+    let interface_path = method == Method::Exact && matches!(route, Route::Elimination);
+    let dense_path = method == Method::Exact && matches!(route, Route::Dense);
+    let complex = match route {
+        Route::ComplexModes(modes) if method == Method::Exact => {
+            let rows = complex_modes::Rows::new(&problem.phi_output, &problem.phi_load, &modes);
+            Some((modes, rows))
+        }
+        _ => None,
+    };
     let modal_len = if input.modal { n } else { 0 };
     // The dense route also holds a (6 + n)² system per thread.
     let size = 6 + problem.n_modes();
@@ -333,6 +343,7 @@ pub(crate) fn frequency_response_with(
             |JobScratch {
                  batched: batched_ws,
                  dense: dense_ws,
+                 complex: complex_ws,
              },
              (start, len, [powertrain, modal, outputs, forces], converged, terms)| {
                 // Zeroed even when cancelled: the outputs are dropped as initialised values.
@@ -364,6 +375,11 @@ pub(crate) fn frequency_response_with(
                         try_compliance,
                         batched_ws,
                     );
+                }
+                if let Some((modes, rows)) = &complex {
+                    let ws =
+                        complex_ws.get_or_insert_with(|| complex_route::Workspace::new(problem));
+                    return complex_route::solve_chunk(problem, modes, rows, input, &mut chunk, ws);
                 }
                 if dense_path {
                     if dense_ws.is_none() {
@@ -580,6 +596,8 @@ mod tests {
                     damping: ModalDamping::Full(faer::Mat::from_fn(16, 16, |i, j| {
                         if i == j { beta[i] } else { 0.0 }
                     })),
+                    // The dense route, the reference.
+                    route_request: crate::problem::RouteRequest::Dense,
                     ..problem.clone()
                 };
                 (problem, full, props, freqs)
@@ -681,6 +699,8 @@ mod tests {
                 damping: ModalDamping::Full(faer::Mat::from_fn(n, n, |i, j| {
                     if i == j { beta[i] } else { 0.0 }
                 })),
+                // The dense route, the reference.
+                route_request: crate::problem::RouteRequest::Dense,
                 ..problem.clone()
             };
             let freqs: Vec<f64> = (0..24).map(|i| 0.5 + 2.3 * i as f64).collect();
@@ -743,6 +763,8 @@ mod tests {
                 damping: ModalDamping::Full(faer::Mat::from_fn(12, 12, |i, j| {
                     if i == j { beta[i] } else { 0.0 }
                 })),
+                // The dense route, the reference.
+                route_request: crate::problem::RouteRequest::Dense,
                 ..problem.clone()
             };
             let dense = frequency_response(&full, &input, Method::Exact).unwrap();

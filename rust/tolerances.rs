@@ -21,6 +21,11 @@
 //!   κ·ε bounds the solution's relative error, so the limit leaves about three digits. The
 //!   pivot tests below remain as early exits (a zero pivot cannot be divided by); the decision
 //!   is the condition number's.
+//! - [`COMPLEX_MODES_DEFECT`] and [`COMPLEX_MODES_RECONSTRUCTION`] decide whether a full β
+//!   is solved through the chassis's complex modes (`complex_modes`): a near-defective pole, or
+//!   an expansion that does not reproduce a dense solve of the chassis receptance, keeps the
+//!   dense route. Poles near jω are the same test as the modes: [`NEAR_RESONANCE`] on
+//!   `a_r (jω − λ_r)`, and such a frequency is solved densely.
 //! - [`RIGID_MOUNT_RATIO`] is not a test of the solve: when a system is singular, the Python
 //!   layer names a mount whose stiffness exceeds the chassis's by this ratio as the cause.
 //! - [`RELATIVE_PIVOT_TOLERANCE`] is the pivoted LUs' test of a pivot against the largest entry
@@ -74,6 +79,18 @@ pub const CONDITION_LIMIT: f64 = 1e13;
 /// (formed once per frequency for every design); beyond it, near an undamped or lightly damped
 /// chassis mode, each design takes the dense route, whose error does not grow with this number.
 pub const CHASSIS_RECEPTANCE_CONDITION: f64 = 1e6;
+
+/// The smallest normalisation `ν_r = |a_r| / (2 |λ_r| ‖u_r‖²)` of a complex mode (1 for an
+/// undamped mode, 0 for a defective double pole) at which the complex-mode route is used: the
+/// two terms of a nearly defective pair cancel, and the expansion's error grows as ε/ν², so
+/// this keeps about ten digits. Only pairs within about 1e-6 of critical damping, or undamped
+/// rigid-body modes, fall below it; the model then keeps the dense route.
+pub const COMPLEX_MODES_DEFECT: f64 = 1e-3;
+
+/// The largest relative difference, at the check's test frequencies, between the complex-mode
+/// expansion of `Z₀⁻¹ Φ_aᵀ` and a dense solve at which the complex-mode route is used (a
+/// well-conditioned eigen-solution leaves round-off, orders of magnitude below it).
+pub const COMPLEX_MODES_RECONSTRUCTION: f64 = 1e-9;
 
 /// A mount whose dynamic stiffness exceeds the chassis's static stiffness at its node by more
 /// than this is named when a system is singular (the Python layer's explanation): the coupled

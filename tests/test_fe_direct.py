@@ -195,7 +195,10 @@ def test_full_modal_basis_equals_direct(full_bases, case, load):
     assert basis.n_modes == frame.free_dofs().size
     assert basis.is_diagonal_damping == (not FRAMES[case].get("dampers", False))
     pt_load, ch_load = loads(load, FREQS.size)
-    modal = ptc.CoupledModel(powertrain(), mounts(), basis).frequency_response(
+    model = ptc.CoupledModel(powertrain(), mounts(), basis)
+    # Discrete dampers make β full: the chassis's complex modes solve it.
+    assert model.route == ("complex_modes" if FRAMES[case].get("dampers") else "elimination"), model.route_reason
+    modal = model.frequency_response(
         FREQS, powertrain_load=pt_load, chassis_load=ch_load, outputs=OUTPUTS, method="exact")
     direct = ptc.fe.direct_response(frame, powertrain(), mounts(), FREQS, powertrain_load=pt_load,
                                     chassis_load=ch_load, outputs=OUTPUTS)

@@ -30,7 +30,9 @@ class CoupledCore:
     """The frequency-independent part of a model (rows of Φ at the mounts, β, M^p, mounts)."""
 
     def __new__(cls, shapes: _F64, attach_rows: _I64, omega_modes: _F64, damping: _F64,
-                mass_matrix: _F64, offsets: _F64, axes: _F64) -> Self: ...
+                mass_matrix: _F64, offsets: _F64, axes: _F64, route: str = "auto") -> Self: ...
+    # (name, reason): "elimination", "complex_modes" or "dense"; computes the complex modes if needed.
+    def route(self) -> Tuple[str, str]: ...
     # powertrain_load: (F, 6, L) for L load cases; the results are flat, row-major
     # (F, 6, L), (F, n, L), (F, k, L), (F, 3 Nm, L); modal=False (exact only) leaves the modal array empty.
     def frequency_response(

@@ -20,6 +20,8 @@ from .mounting import CoupledModes, coupled_modes as _coupled_modes
 from .table import Table
 
 METHODS = ("exact", "neumann", "second_order", "diagonal")
+#: The ``route`` argument of :class:`CoupledModel`.
+ROUTES = ("auto", "complex_modes", "dense")
 #: Default stopping rule of the Neumann series: increment below this, relative to the sum (the
 #: core's ``tolerances`` module, where every threshold lives).
 NEUMANN_TOLERANCE: float = _native.NEUMANN_TOLERANCE
@@ -51,6 +53,13 @@ class CoupledModel:
         At least one; each with the ``node`` of the chassis it holds (that node must carry
         translations T1, T2, T3 in the basis). Two mounts may hold the same node.
     chassis : ModalBasis
+    route : {"auto", "complex_modes", "dense"}, optional
+        How the exact response (and Z^c for the approximations and ρ(D)) is solved. ``"auto"``
+        (default): a diagonal β by elimination through the mounts with the modal impedances; a
+        full β through the chassis's complex modes, computed once on first use, where they pass
+        their checks (else densely). ``"complex_modes"`` uses them for a diagonal β too;
+        ``"dense"`` factors the (6 + n) system at every frequency (the reference). Every route
+        gives the same response to round-off; :attr:`route` says which one runs and why.
 
     Examples
     --------
@@ -69,8 +78,11 @@ class CoupledModel:
     ((5, 1), (5, 3, 3))
     """
 
-    def __init__(self, powertrain: Powertrain, mounts: Sequence[Mount], chassis: ModalBasis) -> None:
+    def __init__(self, powertrain: Powertrain, mounts: Sequence[Mount], chassis: ModalBasis,
+                 route: str = "auto") -> None:
         simd_request()
+        if not isinstance(route, str) or route not in ROUTES:
+            raise InputError(f"route: expected one of {', '.join(map(repr, ROUTES))}, got {route!r}")
         if not isinstance(powertrain, Powertrain):
             raise InputError(f"powertrain: expected a ptcoupling.Powertrain, got {type(powertrain).__name__}")
         if not isinstance(chassis, ModalBasis):
@@ -86,9 +98,25 @@ class CoupledModel:
         # The model snapshots its inputs here: the per-call work is only what depends on the call.
         self._core = _native.CoupledCore(chassis.shapes, self._attach_rows, np.ascontiguousarray(chassis.omega),
                                          chassis._native_damping(), powertrain.mass_matrix, self._offsets,
-                                         self._axes)
+                                         self._axes, route)
+        self._route_request = route
         self._constant_mounts = not any(isinstance(p, Table) for m in mounts
                                         for p in (m.stiffness, m.damping, m.loss_factor))
+
+    @property
+    def route(self) -> str:
+        """The route of the exact solution: ``"elimination"`` (diagonal β, modal impedances),
+        ``"complex_modes"`` (the chassis's complex modes: full β, or diagonal on request) or
+        ``"dense"`` (one (6 + n) factorisation per frequency). Asking computes the complex modes
+        when the route needs them (once per model; see :attr:`route_reason`)."""
+        return self._core.route()[0]
+
+    @property
+    def route_reason(self) -> str:
+        """Why :attr:`route` was taken: for the complex modes their number, smallest
+        normalisation and reconstruction error; for the dense route with a full β the reason
+        the complex modes were refused (a near-defective pole, a failed check)."""
+        return self._core.route()[1]
 
     # -- helpers -----------------------------------------------------------------------------
     def _with_mounts(self, mounts: Sequence[Mount]) -> "CoupledModel":

@@ -236,15 +236,15 @@ class _SweepTask:
         state = dict(self.__dict__)
         state["space"] = space
         state["model"] = (model.powertrain, model.mounts, basis.shapes, basis.frequencies, _damping(basis),
-                          basis.dofs)
+                          basis.dofs, model._route_request)
         return state
 
     def __setstate__(self, state: Dict[str, Any]) -> None:
         global _TASKS_RECEIVED
-        powertrain, mounts, shapes, frequencies, damping, dofs = state.pop("model")
+        powertrain, mounts, shapes, frequencies, damping, dofs, route = state.pop("model")
         basis = ModalBasis(shapes, frequencies, damping_matrix=damping, dofs=dofs)
         space = state["space"]
-        space._base = CoupledModel(powertrain, mounts, basis)
+        space._base = CoupledModel(powertrain, mounts, basis, route=route)
         self.__dict__.update(state)
         _TASKS_RECEIVED += 1
 
@@ -257,7 +257,7 @@ def _reduced_model(model: CoupledModel, dofs: List[Tuple[int, int]]) -> CoupledM
     rows = sorted({basis.row(node, comp, "dof") for node, comp in wanted})
     damping = _damping(basis)
     reduced = ModalBasis(basis.shapes[rows], basis.frequencies, damping_matrix=damping, dofs=basis.dofs[rows])
-    return CoupledModel(model.powertrain, model.mounts, reduced)
+    return CoupledModel(model.powertrain, model.mounts, reduced, route=model._route_request)
 
 
 def _damping(basis: ModalBasis) -> np.ndarray:

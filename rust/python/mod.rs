@@ -16,7 +16,7 @@ use pyo3::prelude::*;
 use crate::coupling::coupling_matrices;
 use crate::designs::{Designs, Keep, design_responses};
 use crate::mount::{MountGeometry, MountProperties};
-use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::problem::{ModalDamping, Problem, RouteRequest, SweepInput};
 use crate::solve::Method;
 use crate::{Error, sweep};
 
@@ -242,7 +242,8 @@ impl CoupledCore {
 #[pymethods]
 impl CoupledCore {
     #[new]
-    #[pyo3(signature = (shapes, attach_rows, omega_modes, damping, mass_matrix, offsets, axes))]
+    #[pyo3(signature = (shapes, attach_rows, omega_modes, damping, mass_matrix, offsets, axes, route = "auto"))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         shapes: PyReadonlyArray2<'_, f64>,
         attach_rows: PyReadonlyArray1<'_, i64>,
@@ -251,7 +252,18 @@ impl CoupledCore {
         mass_matrix: PyReadonlyArray2<'_, f64>,
         offsets: PyReadonlyArray2<'_, f64>,
         axes: PyReadonlyArray3<'_, f64>,
+        route: &str,
     ) -> PyResult<Self> {
+        let route_request = match route {
+            "auto" => RouteRequest::Auto,
+            "complex_modes" => RouteRequest::ComplexModes,
+            "dense" => RouteRequest::Dense,
+            other => {
+                return Err(input_err(format!(
+                    "route: expected 'auto', 'complex_modes' or 'dense', got {other:?}"
+                )));
+            }
+        };
         let view = shapes.as_array();
         let n = view.dim().1;
         let omega = slice(&omega_modes, "frequencies")?.to_vec();
@@ -275,9 +287,22 @@ impl CoupledCore {
             damping_from(&damping, n)?,
         )
         .map_err(to_py_err)?;
+        let problem = Problem {
+            route_request,
+            ..problem
+        };
         Ok(Self {
             problem,
             with_rows: Mutex::new(None),
+        })
+    }
+
+    /// The route of the exact solution, `(name, reason)`: "elimination", "complex_modes" or
+    /// "dense". Computes the complex modes if the route needs them (once per model).
+    fn route(&self, py: Python<'_>) -> PyResult<(String, String)> {
+        run_detached(py, || {
+            let (name, reason) = self.problem.route_description();
+            Ok((name.to_string(), reason))
         })
     }
 

@@ -3,11 +3,17 @@
 
 use faer::linalg::solvers::{PartialPivLu, Solve};
 
+use std::cell::RefCell;
+use std::sync::Arc;
+
 use crate::C64;
+use crate::complex_modes::{
+    ComplexModes, Receptance, Rows, apply_receptance, apply_receptance_to_interface, receptance_at,
+};
 use crate::coupling::{MountBlocks, chassis_dynamic_stiffness, interface_displacement};
 use crate::error::{Error, Result};
 use crate::linalg::{SmallLu, checked_lu, norm1};
-use crate::problem::{ModalDamping, Problem};
+use crate::problem::{ModalDamping, Problem, Route};
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
@@ -24,6 +30,18 @@ pub fn modal_impedance(omega_k: f64, beta_kk: f64, omega: f64) -> C64 {
 pub fn near_resonance(delta: C64, mount_scale: f64, attach_weight: f64) -> bool {
     let d = norm1(delta);
     d == 0.0 || d <= NEAR_RESONANCE * mount_scale * attach_weight
+}
+
+/// Is a pole so near jω that the expansion would lose the digits the dense route keeps?
+#[inline(always)]
+pub(crate) fn near_pole(modes: &ComplexModes, blocks: &MountBlocks, omega: f64) -> bool {
+    (0..modes.n_poles()).any(|p| {
+        near_resonance(
+            modes.impedance(p, omega),
+            blocks.scale,
+            modes.attach_weight[p],
+        )
+    })
 }
 
 /// `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` (m × m, row-major, symmetric) from the pair products.
@@ -51,6 +69,16 @@ pub fn interface_receptance(problem: &Problem, inv_delta: &[C64], out: &mut [C64
 pub enum ChassisImpedance {
     /// β diagonal, no mode near resonance: `Z^c = Δ⁻¹ − Δ⁻¹ Φ_aᵀ K̂^cc (I + H K̂^cc)⁻¹ Φ_a Δ⁻¹`.
     LowRank { inv_delta: Vec<C64>, lu: SmallLu },
+    /// Any β through its complex modes, no pole near jω: the same update with
+    /// `Z₀⁻¹ = Σ_r u_r u_rᵀ / (a_r (jω − λ_r))` in place of `Δ⁻¹` (`d₊`, `d₋` per pole).
+    ComplexModal {
+        modes: Arc<ComplexModes>,
+        plus: Vec<C64>,
+        minus: Vec<C64>,
+        lu: SmallLu,
+        /// 2n-long scratch of the pole sums.
+        coefficients: RefCell<Vec<C64>>,
+    },
     /// Dense LU of the chassis block.
     Dense { lu: PartialPivLu<C64> },
     /// The diagonal approximation (eq. 40): `1 / (Δ_k + ŵ_k²)`.
@@ -58,51 +86,77 @@ pub enum ChassisImpedance {
 }
 
 impl ChassisImpedance {
-    /// The exact Z^c at ω: low-rank when β is diagonal and no mode is near resonance.
+    /// The exact Z^c at ω by `route` (the problem's, resolved once per chunk): low-rank when β
+    /// is diagonal or through the complex modes, unless a mode or pole is near resonance.
     pub fn exact(
         problem: &Problem,
         blocks: &MountBlocks,
         omega: f64,
         frequency_hz: f64,
+        route: &Route,
     ) -> Result<Self> {
         let singular = Error::Singular {
             what: "the grounded chassis impedance Z^c",
             frequency_hz,
         };
-        if let ModalDamping::Diagonal(beta) = &problem.damping {
-            let n = problem.n_modes();
-            let mut inv_delta = vec![ZERO; n];
-            let mut dense = false;
-            for k in 0..n {
-                let delta = modal_impedance(problem.omega_modes[k], beta[k], omega);
-                if near_resonance(delta, blocks.scale, problem.attach_weight[k]) {
-                    dense = true;
-                    break;
-                }
-                inv_delta[k] = delta.inv();
-            }
-            if !dense {
-                let m = problem.n_interface();
-                let mut h = vec![ZERO; m * m];
-                interface_receptance(problem, &inv_delta, &mut h);
-                let mut lu = SmallLu::default();
-                lu.reset(m);
-                // I + H K̂^cc
-                for a in 0..m {
-                    for (i, k) in blocks.k.iter().enumerate() {
-                        for c in 0..3 {
-                            let mut s = ZERO;
-                            for d in 0..3 {
-                                s += h[a * m + 3 * i + d] * k[(d, c)];
-                            }
-                            lu.set(a, 3 * i + c, s);
+        // I + H K̂^cc, factored.
+        let update = |h: &[C64]| -> Result<SmallLu> {
+            let m = problem.n_interface();
+            let mut lu = SmallLu::default();
+            lu.reset(m);
+            for a in 0..m {
+                for (i, k) in blocks.k.iter().enumerate() {
+                    for c in 0..3 {
+                        let mut s = ZERO;
+                        for d in 0..3 {
+                            s += h[a * m + 3 * i + d] * k[(d, c)];
                         }
+                        lu.set(a, 3 * i + c, s);
                     }
-                    lu.add(a, a, C64::new(1.0, 0.0));
                 }
-                lu.factor().map_err(|_| singular.clone())?;
-                return Ok(Self::LowRank { inv_delta, lu });
+                lu.add(a, a, C64::new(1.0, 0.0));
             }
+            lu.factor().map_err(|_| singular.clone())?;
+            Ok(lu)
+        };
+        match (route, &problem.damping) {
+            (Route::ComplexModes(modes), _) if !near_pole(modes, blocks, omega) => {
+                let mut rec = Receptance::default();
+                let rows = Rows {
+                    output: Vec::new(),
+                    load: Vec::new(),
+                };
+                receptance_at(modes, &rows, &[], omega, &mut rec);
+                let lu = update(&rec.h)?;
+                return Ok(Self::ComplexModal {
+                    modes: Arc::clone(modes),
+                    plus: rec.plus,
+                    minus: rec.minus,
+                    lu,
+                    coefficients: RefCell::new(vec![ZERO; modes.n_pseudo()]),
+                });
+            }
+            (Route::Elimination, ModalDamping::Diagonal(beta)) => {
+                let n = problem.n_modes();
+                let mut inv_delta = vec![ZERO; n];
+                let mut dense = false;
+                for k in 0..n {
+                    let delta = modal_impedance(problem.omega_modes[k], beta[k], omega);
+                    if near_resonance(delta, blocks.scale, problem.attach_weight[k]) {
+                        dense = true;
+                        break;
+                    }
+                    inv_delta[k] = delta.inv();
+                }
+                if !dense {
+                    let m = problem.n_interface();
+                    let mut h = vec![ZERO; m * m];
+                    interface_receptance(problem, &inv_delta, &mut h);
+                    let lu = update(&h)?;
+                    return Ok(Self::LowRank { inv_delta, lu });
+                }
+            }
+            _ => {}
         }
         let c = chassis_dynamic_stiffness(problem, blocks, omega);
         let lu = checked_lu(c.as_ref()).map_err(|_| singular)?;
@@ -160,6 +214,22 @@ impl ChassisImpedance {
             Self::Dense { lu } => {
                 let n = x.len();
                 lu.solve_in_place(faer::MatMut::from_column_major_slice_mut(x, n, 1));
+            }
+            Self::ComplexModal {
+                modes,
+                plus,
+                minus,
+                lu,
+                coefficients,
+            } => {
+                let coefficients = &mut coefficients.borrow_mut()[..];
+                apply_receptance(modes, plus, minus, x, coefficients);
+                interface_displacement(problem, x, t);
+                lu.solve(t);
+                blocks.kcc_times(t, r);
+                let mut back = vec![ZERO; x.len()];
+                apply_receptance_to_interface(modes, plus, minus, r, &mut back, coefficients);
+                x.iter_mut().zip(&back).for_each(|(v, b)| *v -= b);
             }
             Self::LowRank { inv_delta, lu } => {
                 x.iter_mut().zip(inv_delta).for_each(|(v, d)| *v *= d);

@@ -1129,6 +1129,8 @@ mod tests {
                 damping: ModalDamping::Full(faer::Mat::from_fn(40, 40, |i, j| {
                     if i == j { beta[i] } else { 0.0 }
                 })),
+                // The dense route, the reference.
+                route_request: crate::problem::RouteRequest::Dense,
                 ..problem.clone()
             };
             let fp: Vec<C64> = [10.0, -3.0, 5.0, 220.0, 3.0, 1.0]

@@ -100,6 +100,24 @@ dispatch!(
     pub fn solve_chunk(problem: &Problem, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Option<Workspace>) -> Result<()> => solve_chunk_body
 );
 
+dispatch!(
+    /// One frequency by the dense route, in the workspace `ws` (made on first use): the other
+    /// routes' fallback at a frequency they cannot solve to full precision.
+    pub(crate) fn solve_one(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Option<Workspace>, out: &mut FrequencyOut<'_>) -> Result<()> => solve_one_body
+);
+
+#[inline(always)]
+fn solve_one_body(
+    problem: &Problem,
+    input: &SweepInput<'_>,
+    j: usize,
+    ws: &mut Option<Workspace>,
+    out: &mut FrequencyOut<'_>,
+) -> Result<()> {
+    let ws = ws.get_or_insert_with(|| Workspace::new(problem, input.cases));
+    solve_frequency(problem, input, j, ws, out)
+}
+
 #[inline(always)]
 fn solve_chunk_body(
     problem: &Problem,
@@ -465,6 +483,8 @@ mod tests {
             damping: ModalDamping::Full(faer::Mat::from_fn(12, 12, |i, j| {
                 if i == j { beta[i] } else { 0.0 }
             })),
+            // The dense route, the reference.
+            route_request: crate::problem::RouteRequest::Dense,
             ..problem.clone()
         };
         // The first frequency's system is one L D Lᵀ declines, the second one it factors.

@@ -8,7 +8,10 @@
 //!   [`lane_chassis`] and [`border`] (the modes near resonance kept as unknowns);
 //! - [`scalar`]: the same elimination one frequency at a time, keeping modes near resonance
 //!   as unknowns (the batched route hands it what it cannot batch);
-//! - [`dense`]: the exact solution of eq. 25 by dense factorisation (β full), through
+//! - [`complex_route`]: the same elimination with the chassis's complex modes (β full, or
+//!   diagonal on request), frequencies near a pole handed to [`dense`];
+//! - [`dense`]: the exact solution of eq. 25 by dense factorisation (the reference, and the
+//!   route of a full β whose complex modes are refused), through
 //!   [`ldlt`]'s unpivoted `L D Lᵀ` of the complex symmetric system where it holds;
 //! - [`series`]: the coupling-matrix approximations — Neumann series (eq. 33), second order
 //!   (eqs. 36-38), diagonal (eq. 40) — and ρ(D) one frequency at a time, through the chassis
@@ -18,6 +21,7 @@
 pub mod batched;
 pub(crate) mod border;
 pub mod chassis;
+pub mod complex_route;
 pub mod compliance;
 pub mod dense;
 pub(crate) mod general;

@@ -11,7 +11,7 @@ use crate::coupling::{
     spectral_radius_of_product,
 };
 use crate::error::{Error, Result};
-use crate::problem::{Problem, SweepInput};
+use crate::problem::{Problem, Route, SweepInput};
 use crate::solve::chassis::ChassisImpedance;
 use crate::solve::{ChunkOut, FrequencyOut, Method, check_finite, recover_outputs_and_forces};
 
@@ -21,6 +21,8 @@ use crate::tolerances::SERIES_DIVERGED;
 /// Buffers reused across the frequencies of a chunk: no allocation per application of A or B.
 pub struct Workspace {
     blocks: MountBlocks,
+    /// The problem's route, resolved once for the chunk (it may compute the complex modes).
+    route: Route,
     /// 3·Nm-long scratch: interface vectors of A and B, and those of the low-rank Z^c.
     u: Vec<C64>,
     f: Vec<C64>,
@@ -38,6 +40,7 @@ impl Workspace {
         let (n, m) = (problem.n_modes(), problem.n_interface());
         Self {
             blocks: MountBlocks::new(problem.n_mounts()),
+            route: problem.route(),
             u: vec![ZERO; m],
             f: vec![ZERO; m],
             t: vec![ZERO; m],
@@ -106,6 +109,7 @@ fn operators<'a>(
 ) -> Result<(CouplingOperators<'a>, Scratch<'a>)> {
     let Workspace {
         blocks,
+        route,
         u,
         f,
         t,
@@ -119,7 +123,7 @@ fn operators<'a>(
     let zc = if diagonal {
         ChassisImpedance::diagonal(problem, blocks, omega, frequency_hz)?
     } else {
-        ChassisImpedance::exact(problem, blocks, omega, frequency_hz)?
+        ChassisImpedance::exact(problem, blocks, omega, frequency_hz, route)?
     };
     Ok((
         CouplingOperators {

@@ -1,0 +1,645 @@
+//! The chassis in its complex (state-space) modes, computed once per model: the route that
+//! gives a full modal damping β the low-rank elimination of a diagonal one.
+//!
+//! With `A = [[0, I], [−Λ, −β]]` (2n × 2n, real), `A ψ_r = λ_r ψ_r` and `ψ_r = (u_r, λ_r u_r)`,
+//! the chassis's own receptance is a sum of 2n rank-one terms:
+//!
+//! `(Λ + sβ + s² I)⁻¹ = Σ_r u_r u_rᵀ / (a_r (s − λ_r))`, `a_r = u_rᵀ (2 λ_r I + β) u_r`,
+//!
+//! with unconjugated transposes and `s = jω`. Every quantity of the coupled solution only needs
+//! this receptance on a few rows (mounts, outputs, loaded DOFs) and the modal coordinates
+//! `q = Σ_r u_r η_r`, so a frequency costs O(n·(3Nm)²) instead of a (6 + n)³ factorisation.
+//!
+//! The poles of a real A come in conjugate pairs (λ, λ̄) with conjugate vectors, plus real poles
+//! (overdamped motions). One pole of each pair is kept; its partner's terms are the conjugates.
+//! A pair's two rank-one terms are then written with real weights, `Re(w wᵀ)` and `Im(w wᵀ)`,
+//! and complex coefficients `d₊ + d₋` and `j(d₊ − d₋)`: the sums over the poles become the
+//! real-by-complex AXPYs of the diagonal route, 2n "pseudo-modes" instead of n modes.
+//!
+//! The route is refused (and the model keeps the dense route) when the eigen-solution fails,
+//! when a pole is near-defective (a critically damped pair, or an undamped rigid-body mode,
+//! where `a_r → 0` and the expansion loses its digits), or when the reconstruction of
+//! `Z₀⁻¹ Φ_aᵀ` at a few test frequencies disagrees with a dense solve.
+
+use faer::linalg::matmul::matmul;
+use faer::linalg::solvers::{Eigen, Solve};
+use faer::{Accum, Mat, MatRef, Par};
+
+use crate::C64;
+use crate::linalg::{axpy_complex, lu_with_condition};
+use crate::simd::dispatch;
+use crate::tolerances::{COMPLEX_MODES_DEFECT, COMPLEX_MODES_RECONSTRUCTION};
+
+const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
+
+/// Test frequencies of the reconstruction check.
+const TEST_FREQUENCIES: usize = 3;
+
+/// The complex modes of a chassis basis (poles, normalisation, the attachment rows of the
+/// displacement parts, and the real columns the modal coordinates are recovered from).
+#[derive(Debug, Clone)]
+pub struct ComplexModes {
+    n: usize,
+    m: usize,
+    /// `pairs` poles with Im λ > 0 (each standing for its conjugate too), then the real poles.
+    pub(crate) poles: Vec<C64>,
+    pub(crate) pairs: usize,
+    /// `1 / a_r` and `a_r`.
+    pub(crate) inv_norm: Vec<C64>,
+    pub(crate) norm: Vec<C64>,
+    /// `w_r = Φ_a u_r`, pole-major (m per pole).
+    pub(crate) attach: Vec<C64>,
+    /// `Σ_a |w_ar|²` per pole: the near-resonance test's weight (the diagonal route's Σ φ²).
+    pub(crate) attach_weight: Vec<f64>,
+    /// Real weights of the packed pairs (a ≤ b) of the interface receptance, per pseudo-mode
+    /// (`2·pairs + reals` = 2n rows, `stride` padded to whole register blocks).
+    pub(crate) pair_weights: Vec<f64>,
+    pub(crate) pair_stride: usize,
+    /// The real columns `[Re u_r, Im u_r]` of each pair, then `u_r` of each real pole (n × 2n).
+    pub(crate) shapes: Mat<f64>,
+    /// `ν_r = |a_r| / (2 |λ_r| ‖u_r‖²)`, smallest over the poles: 1 for an undamped mode, → 0
+    /// as a pair nears critical damping (a defective double pole).
+    pub smallest_normalisation: f64,
+    /// Largest relative difference of `Z₀⁻¹ Φ_aᵀ` from a dense solve at the test frequencies.
+    pub reconstruction_error: f64,
+}
+
+impl ComplexModes {
+    /// The complex modes of `Λ = diag(ω_k²)` and β (n × n), with the attachment rows Φ_a
+    /// (m × n); `Err` says why the route is refused.
+    pub fn new(
+        omega_modes: &[f64],
+        beta: MatRef<'_, f64>,
+        phi_attach: MatRef<'_, f64>,
+    ) -> Result<Self, String> {
+        let n = omega_modes.len();
+        let m = phi_attach.nrows();
+        if n == 0 {
+            return Err("the basis has no modes".into());
+        }
+        // The state (S u, u̇) with S = diag(ω_k) (1 for a mode at 0 Hz) balances A:
+        // [[0, S], [−Λ S⁻¹, −β]] has entries of one scale, where [[0, I], [−Λ, −β]] mixes 1
+        // and ω², and its eigenvectors lose digits to that.
+        let scale: Vec<f64> = omega_modes
+            .iter()
+            .map(|&w| if w > 0.0 { w } else { 1.0 })
+            .collect();
+        let a = Mat::<f64>::from_fn(2 * n, 2 * n, |r, c| {
+            if r < n {
+                if c == n + r { scale[r] } else { 0.0 }
+            } else {
+                let k = r - n;
+                if c == k {
+                    -omega_modes[k] * omega_modes[k] / scale[k]
+                } else if c >= n {
+                    -beta[(k, c - n)]
+                } else {
+                    0.0
+                }
+            }
+        });
+        let evd = Eigen::new_from_real(a.as_ref())
+            .map_err(|_| "the eigen-solution of the state-space matrix did not converge")?;
+        let (s, v) = (evd.S(), evd.U());
+        let mut upper = Vec::new();
+        let mut real = Vec::new();
+        let mut lower = 0;
+        for r in 0..2 * n {
+            let lambda = s[r];
+            if !(lambda.re.is_finite() && lambda.im.is_finite()) {
+                return Err("the eigen-solution gave a non-finite pole".into());
+            }
+            if lambda.im > 0.0 {
+                upper.push(r);
+            } else if lambda.im < 0.0 {
+                lower += 1;
+            } else {
+                real.push(r);
+            }
+        }
+        if upper.len() != lower {
+            return Err("the poles do not come in conjugate pairs".into());
+        }
+        let pairs = upper.len();
+        let order: Vec<usize> = upper.into_iter().chain(real).collect();
+        let count = order.len();
+        let mut poles = Vec::with_capacity(count);
+        let mut inv_norm = Vec::with_capacity(count);
+        let mut norms = Vec::with_capacity(count);
+        let mut u = Mat::<C64>::zeros(n, count);
+        for (p, &r) in order.iter().enumerate() {
+            // The displacement part, scaled to a unit norm (ψ's scale is arbitrary).
+            for i in 0..n {
+                u[(i, p)] = v[(i, r)] / scale[i];
+            }
+            let norm = (0..n).map(|i| u[(i, p)].norm_sqr()).sum::<f64>().sqrt();
+            if !(norm > 0.0) || !norm.is_finite() {
+                return Err(format!(
+                    "a defective pole at {:.6e} {:+.6e}j rad/s (its eigenvector has no \
+                     displacement part: a critically damped pair)",
+                    s[r].re, s[r].im
+                ));
+            }
+            for i in 0..n {
+                u[(i, p)] /= norm;
+            }
+        }
+        // a = uᵀ (2λ I + β) u = 2λ uᵀu + uᵀ(βu), βu by two real products (β is real).
+        let (u_re, u_im) = (
+            Mat::<f64>::from_fn(n, count, |i, p| u[(i, p)].re),
+            Mat::<f64>::from_fn(n, count, |i, p| u[(i, p)].im),
+        );
+        let (mut bu_re, mut bu_im) = (Mat::<f64>::zeros(n, count), Mat::<f64>::zeros(n, count));
+        for (dst, src) in [(&mut bu_re, &u_re), (&mut bu_im, &u_im)] {
+            matmul(
+                dst.as_mut(),
+                Accum::Replace,
+                beta,
+                src.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+        }
+        let mut smallest = f64::INFINITY;
+        for (p, &r) in order.iter().enumerate() {
+            let lambda = s[r];
+            let mut a_r = ZERO;
+            for i in 0..n {
+                let bu = C64::new(bu_re[(i, p)], bu_im[(i, p)]) + u[(i, p)] * (2.0 * lambda);
+                a_r += u[(i, p)] * bu;
+            }
+            let nu = a_r.norm() / (2.0 * lambda.norm());
+            smallest = smallest.min(if nu.is_nan() { 0.0 } else { nu });
+            if !(nu >= COMPLEX_MODES_DEFECT) {
+                return Err(format!(
+                    "a near-defective pole at {:.6e} {:+.6e}j rad/s (a critically damped pair, or \
+                     an undamped rigid-body mode): normalisation {nu:.1e} below {COMPLEX_MODES_DEFECT:.0e}",
+                    lambda.re, lambda.im
+                ));
+            }
+            poles.push(lambda);
+            inv_norm.push(a_r.inv());
+            norms.push(a_r);
+        }
+        // w_r = Φ_a u_r.
+        let mut attach = vec![ZERO; count * m];
+        for p in 0..count {
+            for a in 0..m {
+                attach[p * m + a] = (0..n).map(|k| u[(k, p)] * phi_attach[(a, k)]).sum();
+            }
+        }
+        let attach_weight = (0..count)
+            .map(|p| {
+                attach[p * m..(p + 1) * m]
+                    .iter()
+                    .map(|w| w.norm_sqr())
+                    .sum()
+            })
+            .collect();
+        let pair_count = m * (m + 1) / 2;
+        let pair_stride = pair_count.div_ceil(8) * 8;
+        let rows = 2 * pairs + (count - pairs);
+        let mut pair_weights = vec![0.0; rows * pair_stride];
+        let mut shapes = Mat::<f64>::zeros(n, rows);
+        for p in 0..count {
+            let w = &attach[p * m..(p + 1) * m];
+            let (first, second) = pseudo_rows(p, pairs);
+            let mut q = 0;
+            for a in 0..m {
+                for b in a..m {
+                    let ww = w[a] * w[b];
+                    pair_weights[first * pair_stride + q] = ww.re;
+                    if let Some(second) = second {
+                        pair_weights[second * pair_stride + q] = ww.im;
+                    }
+                    q += 1;
+                }
+            }
+            for i in 0..n {
+                shapes[(i, first)] = u[(i, p)].re;
+                if let Some(second) = second {
+                    shapes[(i, second)] = u[(i, p)].im;
+                }
+            }
+        }
+        let mut modes = Self {
+            n,
+            m,
+            poles,
+            pairs,
+            inv_norm,
+            norm: norms,
+            attach,
+            attach_weight,
+            pair_weights,
+            pair_stride,
+            shapes,
+            smallest_normalisation: smallest,
+            reconstruction_error: 0.0,
+        };
+        modes.reconstruction_error = modes.reconstruction(omega_modes, beta, phi_attach, &u)?;
+        if !(modes.reconstruction_error <= COMPLEX_MODES_RECONSTRUCTION) {
+            return Err(format!(
+                "the complex modes reproduce the chassis receptance to {:.1e} only (limit {:.0e})",
+                modes.reconstruction_error, COMPLEX_MODES_RECONSTRUCTION
+            ));
+        }
+        Ok(modes)
+    }
+
+    pub fn n_modes(&self) -> usize {
+        self.n
+    }
+
+    /// The number of kept poles (each pair counted once).
+    pub fn n_poles(&self) -> usize {
+        self.poles.len()
+    }
+
+    /// `2n`, the real columns of the recovery of q.
+    pub fn n_pseudo(&self) -> usize {
+        self.shapes.ncols()
+    }
+
+    /// `d₊ = 1/(a (s − λ))` and, for a pair, its partner's `d₋ = 1/(ā (s − λ̄))`, at s = jω.
+    #[inline(always)]
+    pub(crate) fn coefficients(&self, p: usize, omega: f64) -> (C64, C64) {
+        let s = C64::new(0.0, omega);
+        let (lambda, inv_a) = (self.poles[p], self.inv_norm[p]);
+        let plus = inv_a / (s - lambda);
+        if p < self.pairs {
+            (plus, inv_a.conj() / (s - lambda.conj()))
+        } else {
+            (plus, ZERO)
+        }
+    }
+
+    /// The modal impedance `a (s − λ)` of pole p (the one nearer jω of a pair): the analogue of
+    /// the diagonal route's `Δ_k` for the near-resonance test.
+    #[inline(always)]
+    pub(crate) fn impedance(&self, p: usize, omega: f64) -> C64 {
+        (C64::new(0.0, omega) - self.poles[p]) * self.norm[p]
+    }
+
+    /// The largest relative difference of `Z₀⁻¹ Φ_aᵀ = Σ_r u_r d_r w_rᵀ` from a dense solve, at
+    /// test frequencies between the natural frequencies (away from every pole).
+    fn reconstruction(
+        &self,
+        omega_modes: &[f64],
+        beta: MatRef<'_, f64>,
+        phi_attach: MatRef<'_, f64>,
+        u: &Mat<C64>,
+    ) -> Result<f64, String> {
+        let (n, m) = (self.n, self.m);
+        let mut sorted: Vec<f64> = omega_modes.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let mut worst: f64 = 0.0;
+        for t in 0..TEST_FREQUENCIES {
+            // Midway (geometrically) between two natural frequencies, or around the only one.
+            let i = ((t + 1) * n / (TEST_FREQUENCIES + 1)).min(n - 1);
+            let omega = if n > 1 && i + 1 < n && sorted[i] > 0.0 {
+                (sorted[i] * sorted[i + 1]).sqrt()
+            } else {
+                (sorted[i].max(1.0)) * (0.5 + t as f64)
+            };
+            let z = Mat::<C64>::from_fn(n, n, |r, c| {
+                let mut v = C64::new(0.0, omega * beta[(r, c)]);
+                if r == c {
+                    v.re += omega_modes[r] * omega_modes[r] - omega * omega;
+                }
+                v
+            });
+            let Ok((lu, _)) = lu_with_condition(z.as_ref()) else {
+                continue;
+            };
+            let mut dense = Mat::<C64>::from_fn(n, m.max(1), |r, c| {
+                C64::new(if c < m { phi_attach[(c, r)] } else { 0.0 }, 0.0)
+            });
+            lu.solve_in_place(dense.as_mut());
+            let mut scale: f64 = 0.0;
+            let mut diff: f64 = 0.0;
+            for k in 0..n {
+                for a in 0..m {
+                    let mut s = ZERO;
+                    for p in 0..self.n_poles() {
+                        let (plus, minus) = self.coefficients(p, omega);
+                        let term = u[(k, p)] * self.attach[p * m + a];
+                        s += term * plus;
+                        if p < self.pairs {
+                            s += term.conj() * minus;
+                        }
+                    }
+                    scale = scale.max(dense[(k, a)].norm());
+                    diff = diff.max((s - dense[(k, a)]).norm());
+                }
+            }
+            if scale > 0.0 {
+                worst = worst.max(diff / scale);
+            }
+            if !worst.is_finite() {
+                return Err("the reconstruction of the chassis receptance is not finite".into());
+            }
+        }
+        Ok(worst)
+    }
+}
+
+/// The output and loaded rows of the complex modes for one call: `Φ_o u_r` and `Φ_l u_r`,
+/// pole-major.
+pub struct Rows {
+    pub(crate) output: Vec<C64>,
+    pub(crate) load: Vec<C64>,
+}
+
+impl Rows {
+    /// The rows of `phi_output` and `phi_load` (k × n, L × n).
+    pub fn new(phi_output: &Mat<f64>, phi_load: &Mat<f64>, modes: &ComplexModes) -> Self {
+        let project = |phi: &Mat<f64>| {
+            let rows = phi.nrows();
+            let mut out = vec![ZERO; modes.n_poles() * rows];
+            for p in 0..modes.n_poles() {
+                let (first, second) = pseudo_rows(p, modes.pairs);
+                for o in 0..rows {
+                    let (mut re, mut im) = (0.0, 0.0);
+                    for k in 0..modes.n_modes() {
+                        re += phi[(o, k)] * modes.shapes[(k, first)];
+                        if let Some(second) = second {
+                            im += phi[(o, k)] * modes.shapes[(k, second)];
+                        }
+                    }
+                    out[p * rows + o] = C64::new(re, im);
+                }
+            }
+            out
+        };
+        Self {
+            output: project(phi_output),
+            load: project(phi_load),
+        }
+    }
+}
+
+/// The chassis receptances at one frequency: `d₊`, `d₋` per pole, H (m × m, row-major) and the
+/// chassis load's displacements at the mounts with its pole terms `u_rᵀ g` (`c₊`, `c₋`).
+#[derive(Default)]
+pub(crate) struct Receptance {
+    pub(crate) plus: Vec<C64>,
+    pub(crate) minus: Vec<C64>,
+    pub(crate) h: Vec<C64>,
+    pub(crate) u0: Vec<C64>,
+    pub(crate) load_plus: Vec<C64>,
+    pub(crate) load_minus: Vec<C64>,
+    acc_re: Vec<f64>,
+    acc_im: Vec<f64>,
+}
+
+dispatch!(
+    /// Fills `rec` at ω for the chassis load `amplitudes` (L values, or empty).
+    pub(crate) fn receptance_at(modes: &ComplexModes, rows: &Rows, amplitudes: &[C64], omega: f64, rec: &mut Receptance) -> () => receptance_body
+);
+
+#[inline(always)]
+fn receptance_body(
+    modes: &ComplexModes,
+    rows: &Rows,
+    amplitudes: &[C64],
+    omega: f64,
+    rec: &mut Receptance,
+) {
+    let (poles, m) = (modes.n_poles(), modes.attach.len() / modes.n_poles().max(1));
+    let stride = modes.pair_stride;
+    rec.plus.resize(poles, ZERO);
+    rec.minus.resize(poles, ZERO);
+    rec.acc_re.clear();
+    rec.acc_re.resize(stride, 0.0);
+    rec.acc_im.clear();
+    rec.acc_im.resize(stride, 0.0);
+    for p in 0..poles {
+        let (plus, minus) = modes.coefficients(p, omega);
+        rec.plus[p] = plus;
+        rec.minus[p] = minus;
+        let pair = p < modes.pairs;
+        let (first, second) = pseudo_rows(p, modes.pairs);
+        let (c1, c2) = pseudo_coefficients(plus, minus, pair);
+        let w = &modes.pair_weights[first * stride..(first + 1) * stride];
+        axpy_complex(w, c1.re, c1.im, &mut rec.acc_re, &mut rec.acc_im);
+        if let Some(second) = second {
+            let w = &modes.pair_weights[second * stride..(second + 1) * stride];
+            axpy_complex(w, c2.re, c2.im, &mut rec.acc_re, &mut rec.acc_im);
+        }
+    }
+    rec.h.resize(m * m, ZERO);
+    let mut q = 0;
+    for a in 0..m {
+        for b in a..m {
+            let v = C64::new(rec.acc_re[q], rec.acc_im[q]);
+            rec.h[a * m + b] = v;
+            rec.h[b * m + a] = v;
+            q += 1;
+        }
+    }
+    rec.u0.clear();
+    rec.u0.resize(m, ZERO);
+    rec.load_plus.clear();
+    rec.load_minus.clear();
+    let l = amplitudes.len();
+    if l == 0 {
+        return;
+    }
+    for p in 0..poles {
+        let wl = &rows.load[p * l..(p + 1) * l];
+        let (mut cp, mut cm) = (ZERO, ZERO);
+        for (w, &f) in wl.iter().zip(amplitudes) {
+            cp += w * f;
+            cm += w.conj() * f;
+        }
+        rec.load_plus.push(cp);
+        rec.load_minus.push(cm);
+        let (ep, em) = (rec.plus[p] * cp, rec.minus[p] * cm);
+        let w = &modes.attach[p * m..(p + 1) * m];
+        for (u, wa) in rec.u0.iter_mut().zip(w) {
+            *u += wa * ep;
+            if p < modes.pairs {
+                *u += wa.conj() * em;
+            }
+        }
+    }
+}
+
+/// `x ← Z₀⁻¹ x = Σ_r u_r d_r (u_rᵀ x)` for an n-vector x, with `d₊`, `d₋` of one frequency;
+/// `coefficients` is 2n-long scratch.
+pub(crate) fn apply_receptance(
+    modes: &ComplexModes,
+    plus: &[C64],
+    minus: &[C64],
+    x: &mut [C64],
+    coefficients: &mut [C64],
+) {
+    let n = modes.n_modes();
+    for p in 0..modes.n_poles() {
+        let (first, second) = pseudo_rows(p, modes.pairs);
+        let column = |c: usize| {
+            modes
+                .shapes
+                .col(c)
+                .try_as_col_major()
+                .expect("faer matrices are column-major")
+                .as_slice()
+        };
+        let dot = |c: usize| -> C64 { column(c).iter().zip(x.iter()).map(|(a, b)| b * a).sum() };
+        let re = dot(first);
+        let (ux, ubar_x) = match second {
+            Some(second) => {
+                let im = dot(second);
+                let j_im = C64::new(-im.im, im.re);
+                (re + j_im, re - j_im)
+            }
+            None => (re, ZERO),
+        };
+        let (c1, c2) = pseudo_coefficients(plus[p] * ux, minus[p] * ubar_x, second.is_some());
+        coefficients[first] = c1;
+        if let Some(second) = second {
+            coefficients[second] = c2;
+        }
+    }
+    combine(modes, coefficients, &mut x[..n]);
+}
+
+/// `x ← Z₀⁻¹ Φ_aᵀ r = Σ_r u_r d_r (w_rᵀ r)` for an interface vector r (3·Nm).
+pub(crate) fn apply_receptance_to_interface(
+    modes: &ComplexModes,
+    plus: &[C64],
+    minus: &[C64],
+    r: &[C64],
+    x: &mut [C64],
+    coefficients: &mut [C64],
+) {
+    let m = r.len();
+    for p in 0..modes.n_poles() {
+        let w = &modes.attach[p * m..(p + 1) * m];
+        let (mut wr, mut wbar_r) = (ZERO, ZERO);
+        for (wa, ra) in w.iter().zip(r) {
+            wr += wa * ra;
+            wbar_r += wa.conj() * ra;
+        }
+        let (first, second) = pseudo_rows(p, modes.pairs);
+        let (c1, c2) = pseudo_coefficients(plus[p] * wr, minus[p] * wbar_r, second.is_some());
+        coefficients[first] = c1;
+        if let Some(second) = second {
+            coefficients[second] = c2;
+        }
+    }
+    combine(modes, coefficients, x);
+}
+
+/// `x = Σ_t G[:, t] c_t` (G the modes' real columns, c complex).
+fn combine(modes: &ComplexModes, coefficients: &[C64], x: &mut [C64]) {
+    x.iter_mut().for_each(|v| *v = ZERO);
+    for (t, c) in coefficients.iter().enumerate() {
+        let column = modes
+            .shapes
+            .col(t)
+            .try_as_col_major()
+            .expect("faer matrices are column-major");
+        for (v, g) in x.iter_mut().zip(column.as_slice()) {
+            *v += c * g;
+        }
+    }
+}
+
+/// The pseudo-mode rows of pole p: a pair's `(Re, Im)` rows, or a real pole's one row.
+#[inline(always)]
+pub(crate) fn pseudo_rows(p: usize, pairs: usize) -> (usize, Option<usize>) {
+    if p < pairs {
+        (2 * p, Some(2 * p + 1))
+    } else {
+        (pairs + p, None)
+    }
+}
+
+/// A pole's value `v₊` and its partner's `v₋` as the coefficients of its pseudo-modes:
+/// `(v₊ + v₋, j (v₊ − v₋))` for a pair, `v₊` for a real pole.
+#[inline(always)]
+pub(crate) fn pseudo_coefficients(plus: C64, minus: C64, pair: bool) -> (C64, C64) {
+    if pair {
+        let d = plus - minus;
+        (plus + minus, C64::new(-d.im, d.re))
+    } else {
+        (plus, ZERO)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::test_support::Lcg;
+
+    fn random_beta(rng: &mut Lcg, n: usize, scale: f64) -> Mat<f64> {
+        let l = Mat::from_fn(n, n, |_, _| rng.range(0.0, 1.0));
+        Mat::from_fn(n, n, |i, j| {
+            scale * (0..n).map(|k| l[(i, k)] * l[(j, k)]).sum::<f64>() / n as f64
+        })
+    }
+
+    #[test]
+    fn the_expansion_reproduces_the_chassis_receptance() {
+        let mut rng = Lcg(3);
+        let n = 12;
+        let omega: Vec<f64> = (0..n).map(|k| 20.0 + 30.0 * k as f64).collect();
+        let beta = random_beta(&mut rng, n, 8.0);
+        let phi = Mat::from_fn(6, n, |_, _| rng.range(-1.0, 1.0));
+        let modes = ComplexModes::new(&omega, beta.as_ref(), phi.as_ref()).unwrap();
+        assert_eq!(modes.n_pseudo(), 2 * n);
+        assert!(
+            modes.reconstruction_error < 1e-13,
+            "{}",
+            modes.reconstruction_error
+        );
+        assert!(modes.smallest_normalisation > 0.5);
+    }
+
+    #[test]
+    fn a_critically_damped_mode_is_refused() {
+        // One mode at ζ = 1 exactly (β = 2ω), decoupled from the others: a defective double pole.
+        let n = 3;
+        let omega = vec![10.0, 40.0, 90.0];
+        let beta = Mat::from_fn(n, n, |i, j| {
+            if i == j {
+                if i == 1 { 80.0 } else { 0.5 }
+            } else {
+                0.0
+            }
+        });
+        let phi = Mat::from_fn(3, n, |a, k| 0.1 * (a + k + 1) as f64);
+        let err = ComplexModes::new(&omega, beta.as_ref(), phi.as_ref()).unwrap_err();
+        assert!(err.contains("defective"), "{err}");
+        // Within 1e-9 of critical: two distinct poles, but too close for the expansion.
+        let mut near = beta.clone();
+        near[(1, 1)] = 80.0 * (1.0 - 1e-9);
+        let err = ComplexModes::new(&omega, near.as_ref(), phi.as_ref()).unwrap_err();
+        assert!(err.contains("defective"), "{err}");
+    }
+
+    #[test]
+    fn overdamped_modes_give_real_poles() {
+        let n = 2;
+        let omega = vec![10.0, 30.0];
+        // Mode 0 at ζ = 2 (two real poles), mode 1 lightly damped.
+        let beta = Mat::from_fn(n, n, |i, j| match (i, j) {
+            (0, 0) => 40.0,
+            (1, 1) => 0.6,
+            _ => 0.0,
+        });
+        let phi = Mat::from_fn(3, n, |a, k| 0.2 * (a + 2 * k + 1) as f64);
+        let modes = ComplexModes::new(&omega, beta.as_ref(), phi.as_ref()).unwrap();
+        assert_eq!(modes.pairs, 1);
+        assert_eq!(modes.n_poles(), 3);
+        let mut real: Vec<f64> = modes.poles[1..].iter().map(|p| p.re).collect();
+        real.sort_by(f64::total_cmp);
+        // λ = −ζω ± ω√(ζ² − 1).
+        let root = 10.0 * 3f64.sqrt();
+        assert!((real[0] - (-20.0 - root)).abs() < 1e-10);
+        assert!((real[1] - (-20.0 + root)).abs() < 1e-10);
+        assert!(modes.reconstruction_error < 1e-12);
+    }
+}

@@ -1,0 +1,404 @@
+//! The exact solution through the chassis's complex modes ([`crate::complex_modes`]): the route
+//! of a full modal damping β (and of a diagonal one on request).
+//!
+//! At each frequency the chassis receptances on the rows that matter are sums over the poles,
+//! `d_r = 1 / (a_r (jω − λ_r))`: `H = Φ_a Z₀⁻¹ Φ_aᵀ = Σ_r d_r w_r w_rᵀ` (the packed pairs, as
+//! real-by-complex AXPYs over the 2n pseudo-modes), and the chassis load's displacements at the
+//! mounts. The (6 + 3Nm) interface system of the elimination route
+//! ([`crate::solve::scalar::interface_system`]) gives the CG motion and the mount forces `f`;
+//! the complex modal coordinates are `η_r = d_r (w_rᵀ f + u_rᵀ g)`, the outputs `Σ_r Φ_o u_r η_r`
+//! (O(k·2n)) and, when asked for, `q = Σ_r u_r η_r` for all the chunk's frequencies at once, one
+//! real matrix product with the 2n real columns of the modes.
+//!
+//! A frequency where a pole is near jω by the elimination route's own test
+//! ([`crate::solve::chassis::near_pole`], `near_resonance` on `a_r (jω − λ_r)`), or whose interface system is
+//! singular, is solved by the dense route ([`dense::solve_one`]), which keeps every digit there.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
+use nalgebra::Vector6;
+
+use crate::C64;
+use crate::complex_modes::{
+    ComplexModes, Receptance, Rows, pseudo_coefficients, pseudo_rows, receptance_at,
+};
+use crate::coupling::MountBlocks;
+use crate::error::{Error, Result};
+use crate::linalg::{SmallLu, all_finite};
+use crate::problem::{Problem, SweepInput};
+use crate::simd::dispatch;
+use crate::solve::chassis::near_pole;
+use crate::solve::scalar::interface_system;
+use crate::solve::{ChunkOut, dense};
+
+const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
+
+/// Buffers of the route, reused across a chunk's frequencies.
+pub struct Workspace {
+    blocks: MountBlocks,
+    lu: SmallLu,
+    rec: Receptance,
+    rhs: Vec<C64>,
+    forces: Vec<C64>,
+    /// The pseudo-mode coefficients of q for the chunk (2n × 2·columns: real parts, then
+    /// imaginary parts), and their product with the real mode columns (n × 2·columns).
+    coefficients: Mat<f64>,
+    product: Mat<f64>,
+    solved: Vec<bool>,
+    dense: Option<dense::Workspace>,
+}
+
+impl Workspace {
+    pub fn new(problem: &Problem) -> Self {
+        Self {
+            blocks: MountBlocks::new(problem.n_mounts()),
+            lu: SmallLu::default(),
+            rec: Receptance::default(),
+            rhs: Vec::new(),
+            forces: vec![ZERO; problem.n_interface()],
+            coefficients: Mat::zeros(0, 0),
+            product: Mat::zeros(0, 0),
+            solved: Vec::new(),
+            dense: None,
+        }
+    }
+}
+
+dispatch!(
+    /// Solves every frequency of `chunk` through the complex modes.
+    pub fn solve_chunk(problem: &Problem, modes: &ComplexModes, rows: &Rows, input: &SweepInput<'_>, chunk: &mut ChunkOut<'_>, ws: &mut Workspace) -> Result<()> => solve_chunk_body
+);
+
+#[inline(always)]
+fn solve_chunk_body(
+    problem: &Problem,
+    modes: &ComplexModes,
+    rows: &Rows,
+    input: &SweepInput<'_>,
+    chunk: &mut ChunkOut<'_>,
+    ws: &mut Workspace,
+) -> Result<()> {
+    let (n, m, k) = (
+        problem.n_modes(),
+        problem.n_interface(),
+        problem.n_outputs(),
+    );
+    let (cases, l) = (input.cases, problem.n_loads());
+    let poles = modes.n_poles();
+    let columns = if input.modal { chunk.len * cases } else { 0 };
+    let pseudo = modes.n_pseudo();
+    if input.modal {
+        ws.coefficients.resize_with(pseudo, 2 * columns, |_, _| 0.0);
+        ws.coefficients.fill(0.0);
+    }
+    ws.solved.clear();
+    ws.solved.resize(chunk.len, false);
+    for i in 0..chunk.len {
+        if chunk.cancel.is_set() {
+            return Err(Error::Cancelled);
+        }
+        let j = chunk.start + i;
+        let omega = input.omega(j);
+        let frequency_hz = input.frequencies_hz[j];
+        ws.blocks.evaluate(
+            problem,
+            input.mount_properties_at(j, problem.n_mounts()),
+            omega,
+        );
+        let mut out = chunk.at(i);
+        if near_pole(modes, &ws.blocks, omega) {
+            dense::solve_one(problem, input, j, &mut ws.dense, &mut out)?;
+            continue;
+        }
+        let amplitudes = if l > 0 {
+            input.chassis_load_at(j, l)
+        } else {
+            &[]
+        };
+        receptance_at(modes, rows, amplitudes, omega, &mut ws.rec);
+        ws.lu.reset(6 + m);
+        interface_system(problem, &ws.blocks, &ws.rec.h, omega, &mut ws.lu);
+        if ws.lu.factor().is_err() {
+            // Singular or ill-conditioned here: the dense route decides (and says so).
+            dense::solve_one(problem, input, j, &mut ws.dense, &mut out)?;
+            continue;
+        }
+        let load = input.powertrain_load_at(j);
+        let rec = &ws.rec;
+        for c in 0..cases {
+            ws.rhs.clear();
+            ws.rhs.extend((0..6).map(|r| load[r * cases + c]));
+            ws.rhs.extend_from_slice(&rec.u0);
+            ws.lu.solve(&mut ws.rhs);
+            let q_p = Vector6::from_column_slice(&ws.rhs[..6]);
+            ws.blocks
+                .mount_forces(&q_p, &ws.rhs[6..6 + m], &mut ws.forces);
+            for r in 0..6 {
+                out.powertrain[r * cases + c] = ws.rhs[r];
+            }
+            for a in 0..m {
+                out.forces[a * cases + c] = ws.forces[a];
+            }
+            let mut outputs = [ZERO; 16];
+            let many = k > outputs.len();
+            let mut spill = if many { vec![ZERO; k] } else { Vec::new() };
+            let acc: &mut [C64] = if many { &mut spill } else { &mut outputs[..k] };
+            let column = i * cases + c;
+            for p in 0..poles {
+                // w = x + jy: wᵀf = X + jY and w̄ᵀf = X − jY with X = xᵀf, Y = yᵀf.
+                let w = &modes.attach[p * m..(p + 1) * m];
+                let (mut x, mut y) = (ZERO, ZERO);
+                for (wa, fa) in w.iter().zip(&ws.forces) {
+                    x += fa * wa.re;
+                    y += fa * wa.im;
+                }
+                let jy = C64::new(-y.im, y.re);
+                let pair = p < modes.pairs;
+                let (lp, lm) = if l > 0 {
+                    (rec.load_plus[p], rec.load_minus[p])
+                } else {
+                    (ZERO, ZERO)
+                };
+                let eta_p = rec.plus[p] * (x + jy + lp);
+                let eta_m = if pair {
+                    rec.minus[p] * (x - jy + lm)
+                } else {
+                    ZERO
+                };
+                // Σ Φ_o u η over the pair = Re(Φ_o u) c1 + Im(Φ_o u) c2, real by complex.
+                let (c1, c2) = pseudo_coefficients(eta_p, eta_m, pair);
+                let wo = &rows.output[p * k..(p + 1) * k];
+                for (o, w) in acc.iter_mut().zip(wo) {
+                    *o += c1 * w.re + c2 * w.im;
+                }
+                if input.modal {
+                    let (first, second) = pseudo_rows(p, modes.pairs);
+                    ws.coefficients[(first, column)] = c1.re;
+                    ws.coefficients[(first, columns + column)] = c1.im;
+                    if let Some(second) = second {
+                        ws.coefficients[(second, column)] = c2.re;
+                        ws.coefficients[(second, columns + column)] = c2.im;
+                    }
+                }
+            }
+            for (o, v) in acc.iter().enumerate() {
+                out.outputs[o * cases + c] = *v;
+            }
+        }
+        if !(all_finite(out.powertrain) && all_finite(out.outputs) && all_finite(out.forces)) {
+            return Err(Error::NonFinite {
+                what: "the coupled response",
+                frequency_hz,
+            });
+        }
+        ws.solved[i] = true;
+    }
+    if !input.modal || !ws.solved.iter().any(|&s| s) {
+        return Ok(());
+    }
+    // q = Σ_r u_r η_r for every frequency and case of the chunk: one real product, n × 2n by
+    // 2n × 2·columns (faer is sequential here: the chunks are the parallelism).
+    ws.product.resize_with(n, 2 * columns, |_, _| 0.0);
+    matmul(
+        ws.product.as_mut(),
+        Accum::Replace,
+        modes.shapes.as_ref(),
+        ws.coefficients.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    for i in 0..chunk.len {
+        if !ws.solved[i] {
+            continue;
+        }
+        let out = chunk.at(i);
+        for c in 0..cases {
+            let column = i * cases + c;
+            for q in 0..n {
+                out.modal[q * cases + c] =
+                    C64::new(ws.product[(q, column)], ws.product[(q, columns + column)]);
+            }
+        }
+        if !all_finite(out.modal) {
+            return Err(Error::NonFinite {
+                what: "the coupled response",
+                frequency_hz: input.frequencies_hz[chunk.start + i],
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::{ModalDamping, Route, RouteRequest};
+    use crate::solve::Method;
+    use crate::solve::test_support::random_problem;
+    use crate::sweep::frequency_response;
+
+    fn rel_err(a: &[C64], b: &[C64]) -> f64 {
+        let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_sqr()).sum();
+        let den: f64 = b.iter().map(|y| y.norm_sqr()).sum();
+        (num / den.max(1e-300)).sqrt()
+    }
+
+    fn dense_of(problem: &Problem) -> Problem {
+        let mut p = problem.clone();
+        p.route_request = RouteRequest::Dense;
+        p
+    }
+
+    /// Every output of the complex-mode route equals the dense factorisation: full β, an
+    /// undamped mode of it hit exactly, a chassis load, several load cases, outputs only.
+    #[test]
+    fn complex_route_matches_the_dense_route() {
+        for undamped in [false, true] {
+            let (mut problem, props1) = random_problem(21, 14, 3, true, 0.0);
+            if undamped {
+                // Mode 5 without damping: a pole exactly on the axis.
+                let ModalDamping::Full(beta) = &mut problem.damping else {
+                    unreachable!()
+                };
+                for i in 0..14 {
+                    beta[(5, i)] = 0.0;
+                    beta[(i, 5)] = 0.0;
+                }
+            }
+            assert!(matches!(problem.route(), Route::ComplexModes(_)));
+            let mut freqs: Vec<f64> = (0..50).map(|i| 0.3 + 1.3 * i as f64).collect();
+            freqs.push(problem.omega_modes[5] / (2.0 * std::f64::consts::PI));
+            freqs.push(problem.omega_modes[9] / (2.0 * std::f64::consts::PI) * (1.0 + 1e-7));
+            let f = freqs.len();
+            let props: Vec<_> = (0..f).flat_map(|_| props1.iter().copied()).collect();
+            let fp: Vec<C64> = (0..f)
+                .flat_map(|_| [10.0, 0.0, 5.0, 220.0, 3.0, 1.0].map(|v| C64::new(v, 0.0)))
+                .collect();
+            let fc = vec![C64::new(100.0, 20.0); f];
+            let input = SweepInput {
+                frequencies_hz: &freqs,
+                mount_properties: &props,
+                powertrain_load: &fp,
+                chassis_load: &fc,
+                cases: 1,
+                modal: true,
+            };
+            let fast = frequency_response(&problem, &input, Method::Exact).unwrap();
+            let dense = frequency_response(&dense_of(&problem), &input, Method::Exact).unwrap();
+            let outputs_only = frequency_response(
+                &problem,
+                &SweepInput {
+                    modal: false,
+                    ..input
+                },
+                Method::Exact,
+            )
+            .unwrap();
+            for (name, a, b) in [
+                ("powertrain", &fast.powertrain, &dense.powertrain),
+                ("modal", &fast.modal, &dense.modal),
+                ("outputs", &fast.outputs, &dense.outputs),
+                ("forces", &fast.mount_forces, &dense.mount_forces),
+                ("outputs only", &outputs_only.outputs, &dense.outputs),
+            ] {
+                let e = rel_err(a, b);
+                assert!(e < 1e-11, "undamped {undamped}: {name} differs by {e:e}");
+            }
+        }
+        // Three load cases at once, no chassis load.
+        let (problem, props) = random_problem(22, 10, 2, true, 0.0);
+        let freqs: Vec<f64> = (0..30).map(|i| 1.0 + 2.0 * i as f64).collect();
+        let fp: Vec<C64> = (0..18)
+            .map(|i| C64::new(i as f64 - 4.0, 0.5 * i as f64))
+            .collect();
+        let input = SweepInput {
+            frequencies_hz: &freqs,
+            mount_properties: &props,
+            powertrain_load: &fp,
+            chassis_load: &[],
+            cases: 3,
+            modal: true,
+        };
+        let problem = problem
+            .with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 10))
+            .unwrap();
+        let fast = frequency_response(&problem, &input, Method::Exact).unwrap();
+        let dense = frequency_response(&dense_of(&problem), &input, Method::Exact).unwrap();
+        for (a, b) in [
+            (&fast.powertrain, &dense.powertrain),
+            (&fast.modal, &dense.modal),
+            (&fast.outputs, &dense.outputs),
+            (&fast.mount_forces, &dense.mount_forces),
+        ] {
+            assert!(rel_err(a, b) < 1e-11);
+        }
+    }
+
+    /// A diagonal β through its complex modes, on request, equals the modal elimination.
+    #[test]
+    fn a_diagonal_damping_on_request_equals_the_elimination() {
+        let (problem, props) = random_problem(23, 16, 3, false, 0.03);
+        let mut complex = problem.clone();
+        complex.route_request = RouteRequest::ComplexModes;
+        assert!(matches!(complex.route(), Route::ComplexModes(_)));
+        assert!(matches!(problem.route(), Route::Elimination));
+        let freqs: Vec<f64> = (0..40).map(|i| 0.5 + 1.5 * i as f64).collect();
+        let fp = [1.0, 2.0, 3.0, 40.0, 5.0, 6.0].map(|v| C64::new(v, 0.0));
+        let fc: Vec<C64> = Vec::new();
+        let problem = problem
+            .with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 16))
+            .unwrap();
+        let mut complex = problem.clone();
+        complex.route_request = RouteRequest::ComplexModes;
+        let input = SweepInput {
+            frequencies_hz: &freqs,
+            mount_properties: &props,
+            powertrain_load: &fp,
+            chassis_load: &fc,
+            cases: 1,
+            modal: true,
+        };
+        let a = frequency_response(&complex, &input, Method::Exact).unwrap();
+        let b = frequency_response(&problem, &input, Method::Exact).unwrap();
+        assert!(rel_err(&a.modal, &b.modal) < 1e-11);
+        assert!(rel_err(&a.outputs, &b.outputs) < 1e-11);
+    }
+
+    /// The approximations and ρ(D) apply Z^c through the complex modes: equal to the dense LU.
+    #[test]
+    fn series_and_radius_match_the_dense_route() {
+        let (problem, props) = random_problem(24, 12, 3, true, 0.0);
+        let problem = problem
+            .with_rows(problem.phi_output.clone(), faer::Mat::zeros(0, 12))
+            .unwrap();
+        let freqs: Vec<f64> = (0..30).map(|i| 0.5 + 2.1 * i as f64).collect();
+        let fp = [1.0, 2.0, 3.0, 40.0, 5.0, 6.0].map(|v| C64::new(v, 0.0));
+        let input = SweepInput {
+            frequencies_hz: &freqs,
+            mount_properties: &props,
+            powertrain_load: &fp,
+            chassis_load: &[],
+            cases: 1,
+            modal: true,
+        };
+        let dense = dense_of(&problem);
+        for method in [
+            Method::SecondOrder,
+            Method::Neumann {
+                order: Some(3),
+                tolerance: 0.0,
+                max_terms: 10,
+            },
+        ] {
+            let a = frequency_response(&problem, &input, method).unwrap();
+            let b = frequency_response(&dense, &input, method).unwrap();
+            assert!(rel_err(&a.modal, &b.modal) < 1e-11, "{method:?}");
+            assert!(rel_err(&a.powertrain, &b.powertrain) < 1e-11, "{method:?}");
+        }
+        let a = crate::sweep::spectral_radius(&problem, &input).unwrap();
+        let b = crate::sweep::spectral_radius(&dense, &input).unwrap();
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() <= 1e-11 * y.max(1e-300), "{x} {y}");
+        }
+    }
+}
