@@ -44,9 +44,8 @@ pub struct ComplexModes {
     /// `pairs` poles with Im λ > 0 (each standing for its conjugate too), then the real poles.
     pub(crate) poles: Vec<C64>,
     pub(crate) pairs: usize,
-    /// `1 / a_r` and `a_r`.
+    /// `1 / a_r`.
     pub(crate) inv_norm: Vec<C64>,
-    pub(crate) norm: Vec<C64>,
     /// `w_r = Φ_a u_r`, pole-major (m per pole).
     pub(crate) attach: Vec<C64>,
     /// `Σ_a |w_ar|²` per pole: the near-resonance test's weight (the diagonal route's Σ φ²).
@@ -55,8 +54,21 @@ pub struct ComplexModes {
     /// (`2·pairs + reals` = 2n rows, `stride` padded to whole register blocks).
     pub(crate) pair_weights: Vec<f64>,
     pub(crate) pair_stride: usize,
-    /// The real columns `[Re u_r, Im u_r]` of each pair, then `u_r` of each real pole (n × 2n).
+    /// The real columns `Re u_r`, `Im u_r` of each pole p (columns 2p, 2p + 1; the second is
+    /// zero for a real pole), n × 2P.
     pub(crate) shapes: Mat<f64>,
+    /// The same poles as arrays of reals for the per-frequency loops (vectorised over the
+    /// poles): λ, 1/a and a, 1 for a pair and 0 for a real pole (whose partner term is absent),
+    /// and `Re w`, `Im w` attachment-major (m × P).
+    pub(crate) lambda_re: Vec<f64>,
+    pub(crate) lambda_im: Vec<f64>,
+    pub(crate) inv_norm_re: Vec<f64>,
+    pub(crate) inv_norm_im: Vec<f64>,
+    pub(crate) norm_re: Vec<f64>,
+    pub(crate) norm_im: Vec<f64>,
+    pub(crate) pair_mask: Vec<f64>,
+    pub(crate) attach_x: Vec<f64>,
+    pub(crate) attach_y: Vec<f64>,
     /// `ν_r = |a_r| / (2 |λ_r| ‖u_r‖²)`, smallest over the poles: 1 for an undamped mode, → 0
     /// as a pair nears critical damping (a defective double pole).
     pub smallest_normalisation: f64,
@@ -198,7 +210,7 @@ impl ComplexModes {
             .collect();
         let pair_count = m * (m + 1) / 2;
         let pair_stride = pair_count.div_ceil(8) * 8;
-        let rows = 2 * pairs + (count - pairs);
+        let rows = 2 * count;
         let mut pair_weights = vec![0.0; rows * pair_stride];
         let mut shapes = Mat::<f64>::zeros(n, rows);
         for p in 0..count {
@@ -222,13 +234,30 @@ impl ComplexModes {
                 }
             }
         }
+        let attach_x = (0..m * count)
+            .map(|i| attach[(i % count) * m + i / count].re)
+            .collect();
+        let attach_y = (0..m * count)
+            .map(|i| attach[(i % count) * m + i / count].im)
+            .collect();
+        let part = |v: &[C64], f: fn(&C64) -> f64| v.iter().map(f).collect::<Vec<f64>>();
         let mut modes = Self {
             n,
             m,
+            lambda_re: part(&poles, |z| z.re),
+            lambda_im: part(&poles, |z| z.im),
+            inv_norm_re: part(&inv_norm, |z| z.re),
+            inv_norm_im: part(&inv_norm, |z| z.im),
+            norm_re: part(&norms, |z| z.re),
+            norm_im: part(&norms, |z| z.im),
+            pair_mask: (0..count)
+                .map(|p| if p < pairs { 1.0 } else { 0.0 })
+                .collect(),
+            attach_x,
+            attach_y,
             poles,
             pairs,
             inv_norm,
-            norm: norms,
             attach,
             attach_weight,
             pair_weights,
@@ -256,7 +285,7 @@ impl ComplexModes {
         self.poles.len()
     }
 
-    /// `2n`, the real columns of the recovery of q.
+    /// `2P`, the real columns of the recovery of q (2n unless some poles are real).
     pub fn n_pseudo(&self) -> usize {
         self.shapes.ncols()
     }
@@ -272,13 +301,6 @@ impl ComplexModes {
         } else {
             (plus, ZERO)
         }
-    }
-
-    /// The modal impedance `a (s − λ)` of pole p (the one nearer jω of a pair): the analogue of
-    /// the diagonal route's `Δ_k` for the near-resonance test.
-    #[inline(always)]
-    pub(crate) fn impedance(&self, p: usize, omega: f64) -> C64 {
-        (C64::new(0.0, omega) - self.poles[p]) * self.norm[p]
     }
 
     /// The largest relative difference of `Z₀⁻¹ Φ_aᵀ = Σ_r u_r d_r w_rᵀ` from a dense solve, at
@@ -346,9 +368,13 @@ impl ComplexModes {
 
 /// The output and loaded rows of the complex modes for one call: `Φ_o u_r` and `Φ_l u_r`,
 /// pole-major.
+#[derive(Default)]
 pub struct Rows {
     pub(crate) output: Vec<C64>,
     pub(crate) load: Vec<C64>,
+    /// `Re`, `Im` of the output rows, output-major (k × P).
+    pub(crate) output_re: Vec<f64>,
+    pub(crate) output_im: Vec<f64>,
 }
 
 impl Rows {
@@ -372,8 +398,16 @@ impl Rows {
             }
             out
         };
+        let output = project(phi_output);
+        let (k, poles) = (phi_output.nrows(), modes.n_poles());
         Self {
-            output: project(phi_output),
+            output_re: (0..k * poles)
+                .map(|i| output[(i % poles) * k + i / poles].re)
+                .collect(),
+            output_im: (0..k * poles)
+                .map(|i| output[(i % poles) * k + i / poles].im)
+                .collect(),
+            output,
             load: project(phi_load),
         }
     }
@@ -385,6 +419,11 @@ impl Rows {
 pub(crate) struct Receptance {
     pub(crate) plus: Vec<C64>,
     pub(crate) minus: Vec<C64>,
+    /// `d₊`, `d₋` as arrays of reals (`d₋ = 0` for a real pole).
+    pub(crate) plus_re: Vec<f64>,
+    pub(crate) plus_im: Vec<f64>,
+    pub(crate) minus_re: Vec<f64>,
+    pub(crate) minus_im: Vec<f64>,
     pub(crate) h: Vec<C64>,
     pub(crate) u0: Vec<C64>,
     pub(crate) load_plus: Vec<C64>,
@@ -408,25 +447,51 @@ fn receptance_body(
 ) {
     let (poles, m) = (modes.n_poles(), modes.attach.len() / modes.n_poles().max(1));
     let stride = modes.pair_stride;
-    rec.plus.resize(poles, ZERO);
-    rec.minus.resize(poles, ZERO);
+    for v in [
+        &mut rec.plus_re,
+        &mut rec.plus_im,
+        &mut rec.minus_re,
+        &mut rec.minus_im,
+    ] {
+        v.resize(poles, 0.0);
+    }
     rec.acc_re.clear();
     rec.acc_re.resize(stride, 0.0);
     rec.acc_im.clear();
     rec.acc_im.resize(stride, 0.0);
-    for p in 0..poles {
-        let (plus, minus) = modes.coefficients(p, omega);
-        rec.plus[p] = plus;
-        rec.minus[p] = minus;
-        let pair = p < modes.pairs;
-        let (first, second) = pseudo_rows(p, modes.pairs);
-        let (c1, c2) = pseudo_coefficients(plus, minus, pair);
-        let w = &modes.pair_weights[first * stride..(first + 1) * stride];
-        axpy_complex(w, c1.re, c1.im, &mut rec.acc_re, &mut rec.acc_im);
-        if let Some(second) = second {
-            let w = &modes.pair_weights[second * stride..(second + 1) * stride];
-            axpy_complex(w, c2.re, c2.im, &mut rec.acc_re, &mut rec.acc_im);
+    // d₊ = (1/a) / (jω − λ), d₋ = conj(1/a) / (jω − λ̄), over the poles at once.
+    {
+        let (lr, li) = (&modes.lambda_re[..poles], &modes.lambda_im[..poles]);
+        let (ar, ai) = (&modes.inv_norm_re[..poles], &modes.inv_norm_im[..poles]);
+        let mask = &modes.pair_mask[..poles];
+        let (pr, pi) = (&mut rec.plus_re[..poles], &mut rec.plus_im[..poles]);
+        let (mr, mi) = (&mut rec.minus_re[..poles], &mut rec.minus_im[..poles]);
+        for p in 0..poles {
+            let cr = -lr[p];
+            let ci = omega - li[p];
+            let inv = 1.0 / (cr * cr + ci * ci);
+            let (qr, qi) = (cr * inv, -ci * inv);
+            pr[p] = ar[p] * qr - ai[p] * qi;
+            pi[p] = ar[p] * qi + ai[p] * qr;
+            let ci2 = omega + li[p];
+            let inv2 = mask[p] / (cr * cr + ci2 * ci2);
+            let (q2r, q2i) = (cr * inv2, -ci2 * inv2);
+            mr[p] = ar[p] * q2r + ai[p] * q2i;
+            mi[p] = ar[p] * q2i - ai[p] * q2r;
         }
+    }
+    rec.plus.clear();
+    rec.minus.clear();
+    for p in 0..poles {
+        let plus = C64::new(rec.plus_re[p], rec.plus_im[p]);
+        let minus = C64::new(rec.minus_re[p], rec.minus_im[p]);
+        rec.plus.push(plus);
+        rec.minus.push(minus);
+        let (c1, c2) = pseudo_coefficients(plus, minus, true);
+        let w = &modes.pair_weights[2 * p * stride..(2 * p + 1) * stride];
+        axpy_complex(w, c1.re, c1.im, &mut rec.acc_re, &mut rec.acc_im);
+        let w = &modes.pair_weights[(2 * p + 1) * stride..(2 * p + 2) * stride];
+        axpy_complex(w, c2.re, c2.im, &mut rec.acc_re, &mut rec.acc_im);
     }
     rec.h.resize(m * m, ZERO);
     let mut q = 0;
@@ -547,14 +612,10 @@ fn combine(modes: &ComplexModes, coefficients: &[C64], x: &mut [C64]) {
     }
 }
 
-/// The pseudo-mode rows of pole p: a pair's `(Re, Im)` rows, or a real pole's one row.
+/// The pseudo-mode rows of pole p: its `(Re, Im)` rows (the second holds zeros for a real pole).
 #[inline(always)]
-pub(crate) fn pseudo_rows(p: usize, pairs: usize) -> (usize, Option<usize>) {
-    if p < pairs {
-        (2 * p, Some(2 * p + 1))
-    } else {
-        (pairs + p, None)
-    }
+pub(crate) fn pseudo_rows(p: usize, _pairs: usize) -> (usize, Option<usize>) {
+    (2 * p, Some(2 * p + 1))
 }
 
 /// A pole's value `v₊` and its partner's `v₋` as the coefficients of its pseudo-modes:

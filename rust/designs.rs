@@ -532,7 +532,7 @@ fn solve_group_by_receptance(
     let f = input.len();
     let (m, k) = (problem.n_interface(), problem.n_outputs());
     let zero = C64::new(0.0, 0.0);
-    let complex = match problem.route() {
+    let complex = match problem.route_for(count * f) {
         Route::ComplexModes(modes) => {
             let rows = complex_modes::Rows::new(&problem.phi_output, &problem.phi_load, &modes);
             Some((modes, rows))

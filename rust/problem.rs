@@ -19,6 +19,15 @@ pub enum ModalDamping {
     Full(Mat<f64>),
 }
 
+/// Up to this many modes the complex modes are computed on the first sweep whatever its
+/// length (their eigen-solution takes a fraction of a second).
+pub const COMPLEX_MODES_ALWAYS: usize = 400;
+
+/// With more modes, a sweep of fewer frequencies (times designs or load cases) than this does
+/// not compute them: the eigen-solution of the 2n × 2n state-space matrix costs about as much
+/// as this many dense frequencies.
+pub const COMPLEX_MODES_MIN_SWEEP: usize = 256;
+
 /// Which route a caller asks for (the model's `route` argument); [`Problem::route`] decides.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RouteRequest {
@@ -246,9 +255,7 @@ impl Problem {
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner());
         if let Some(c) = cache.as_ref()
-            && c.omega_modes == self.omega_modes
-            && same_damping(&c.damping, &self.damping)
-            && c.phi_attach == self.phi_attach
+            && self.computed_by(c)
         {
             return c.modes.clone();
         }
@@ -266,6 +273,48 @@ impl Problem {
             modes: modes.clone(),
         });
         modes
+    }
+
+    /// The route of a sweep of `frequencies` frequencies (times designs or load cases): as
+    /// [`Problem::route`], except that a short sweep with a large basis does not compute the
+    /// complex modes (their eigen-solution costs as much as a few hundred dense frequencies)
+    /// and takes the dense route; once computed (by a longer sweep, or by asking the model's
+    /// route), they serve every sweep.
+    pub fn route_for(&self, frequencies: usize) -> Route {
+        let full = matches!(self.damping, ModalDamping::Full(_));
+        let needs_modes = match self.route_request {
+            RouteRequest::Dense => false,
+            RouteRequest::Auto => full,
+            RouteRequest::ComplexModes => true,
+        };
+        if needs_modes
+            && self.n_modes() > COMPLEX_MODES_ALWAYS
+            && frequencies < COMPLEX_MODES_MIN_SWEEP
+            && !self.has_complex_modes()
+        {
+            return if full {
+                Route::Dense
+            } else {
+                Route::Elimination
+            };
+        }
+        self.route()
+    }
+
+    /// Whether the complex modes of this β, Λ and Φ_a are already computed (or refused).
+    fn has_complex_modes(&self) -> bool {
+        let cache = self
+            .complex_modes
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        cache.as_ref().is_some_and(|c| self.computed_by(c))
+    }
+
+    /// Were these cached modes computed from this problem's β, Λ and Φ_a?
+    fn computed_by(&self, c: &CachedModes) -> bool {
+        c.omega_modes == self.omega_modes
+            && same_damping(&c.damping, &self.damping)
+            && c.phi_attach == self.phi_attach
     }
 
     /// The route of the exact solution and of Z^c, by β and the request: a full β is solved

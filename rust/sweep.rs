@@ -260,7 +260,7 @@ pub(crate) fn frequency_response_with(
         problem.n_interface() * cases,
     );
     let series_method = matches!(method, Method::Neumann { .. });
-    let route = problem.route();
+    let route = problem.route_for(f * cases);
     let interface_path = method == Method::Exact && matches!(route, Route::Elimination);
     let dense_path = method == Method::Exact && matches!(route, Route::Dense);
     let complex = match route {

@@ -196,3 +196,38 @@ def test_designs_use_the_route():
 def test_bad_route_is_refused():
     with pytest.raises(InputError, match="route"):
         ptc.CoupledModel(powertrain(), mounts(), basis_with("random"), route="fast")
+
+
+def test_overdamped_modes_give_real_poles_on_the_route():
+    """A mode at ζ = 3, coupled to the others by the damping: two real poles, solved exactly."""
+    basis = basis_with("random", seed=11)
+    beta = basis.modal_damping_matrix().copy()
+    w = 2 * np.pi * basis.frequencies
+    beta[2, 2] = 6 * w[2]
+    fast_model, dense_model = models(ptc.ModalBasis(basis.shapes, basis.frequencies, damping_matrix=beta,
+                                                    dofs=basis.dofs))
+    assert fast_model.route == "complex_modes", fast_model.route_reason
+    fast = fast_model.frequency_response(FREQS, powertrain_load=LOAD, chassis_load=CHASSIS, outputs=OUTPUTS)
+    dense = dense_model.frequency_response(FREQS, powertrain_load=LOAD, chassis_load=CHASSIS, outputs=OUTPUTS)
+    compare(fast, dense)
+
+
+def test_a_short_sweep_of_a_large_basis_does_not_wait_for_the_eigen_solution():
+    """Beyond a few hundred modes a sweep of a few frequencies takes the dense route until the
+    complex modes exist; asking for the route computes them, and later sweeps take it."""
+    rng = np.random.default_rng(12)
+    n = 420
+    shapes = 0.05 * rng.standard_normal((24, n))
+    hz = np.sort(rng.uniform(2.0, 200.0, n))
+    s = np.sqrt(0.04 * 2 * np.pi * hz)
+    g = rng.standard_normal((n, 8))
+    beta = np.outer(s, s) * (np.eye(n) + 0.1 * (g @ g.T) / 8)
+    basis = ptc.ModalBasis(shapes, hz, damping_matrix=0.5 * (beta + beta.T), nodes=NODES)
+    fast_model, dense_model = models(basis)
+    f = np.linspace(1.0, 50.0, 5)
+    short = fast_model.frequency_response(f, powertrain_load=LOAD, outputs=[(4, 3)])
+    assert fast_model.route == "complex_modes"
+    after = fast_model.frequency_response(f, powertrain_load=LOAD, outputs=[(4, 3)])
+    reference = dense_model.frequency_response(f, powertrain_load=LOAD, outputs=[(4, 3)])
+    compare(short, reference)
+    compare(after, reference)

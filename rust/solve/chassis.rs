@@ -32,16 +32,21 @@ pub fn near_resonance(delta: C64, mount_scale: f64, attach_weight: f64) -> bool 
     d == 0.0 || d <= NEAR_RESONANCE * mount_scale * attach_weight
 }
 
-/// Is a pole so near jω that the expansion would lose the digits the dense route keeps?
+/// Is a pole so near jω that the expansion would lose the digits the dense route keeps? The
+/// near-resonance test of the modes on each pole's impedance `a_r (jω − λ_r)`.
 #[inline(always)]
 pub(crate) fn near_pole(modes: &ComplexModes, blocks: &MountBlocks, omega: f64) -> bool {
-    (0..modes.n_poles()).any(|p| {
-        near_resonance(
-            modes.impedance(p, omega),
-            blocks.scale,
-            modes.attach_weight[p],
-        )
-    })
+    let poles = modes.n_poles();
+    let (lr, li) = (&modes.lambda_re[..poles], &modes.lambda_im[..poles]);
+    let (ar, ai) = (&modes.norm_re[..poles], &modes.norm_im[..poles]);
+    let weight = &modes.attach_weight[..poles];
+    let mut near = false;
+    for p in 0..poles {
+        let (cr, ci) = (-lr[p], omega - li[p]);
+        let z = C64::new(cr * ar[p] - ci * ai[p], cr * ai[p] + ci * ar[p]);
+        near |= near_resonance(z, blocks.scale, weight[p]);
+    }
+    near
 }
 
 /// `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` (m × m, row-major, symmetric) from the pair products.
@@ -122,10 +127,7 @@ impl ChassisImpedance {
         match (route, &problem.damping) {
             (Route::ComplexModes(modes), _) if !near_pole(modes, blocks, omega) => {
                 let mut rec = Receptance::default();
-                let rows = Rows {
-                    output: Vec::new(),
-                    load: Vec::new(),
-                };
+                let rows = Rows::default();
                 receptance_at(modes, &rows, &[], omega, &mut rec);
                 let lu = update(&rec.h)?;
                 return Ok(Self::ComplexModal {

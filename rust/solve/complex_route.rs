@@ -19,9 +19,7 @@ use faer::{Accum, Mat, Par};
 use nalgebra::Vector6;
 
 use crate::C64;
-use crate::complex_modes::{
-    ComplexModes, Receptance, Rows, pseudo_coefficients, pseudo_rows, receptance_at,
-};
+use crate::complex_modes::{ComplexModes, Receptance, Rows, receptance_at};
 use crate::coupling::MountBlocks;
 use crate::error::{Error, Result};
 use crate::linalg::{SmallLu, all_finite};
@@ -34,7 +32,17 @@ use crate::solve::{ChunkOut, dense};
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
 /// Buffers of the route, reused across a chunk's frequencies.
+/// Per-pole scratch of one solve, arrays of reals: X and Y, then the coefficients c1, c2.
+#[derive(Default)]
+struct PoleScratch {
+    x_re: Vec<f64>,
+    x_im: Vec<f64>,
+    y_re: Vec<f64>,
+    y_im: Vec<f64>,
+}
+
 pub struct Workspace {
+    poles: PoleScratch,
     blocks: MountBlocks,
     lu: SmallLu,
     rec: Receptance,
@@ -51,6 +59,7 @@ pub struct Workspace {
 impl Workspace {
     pub fn new(problem: &Problem) -> Self {
         Self {
+            poles: PoleScratch::default(),
             blocks: MountBlocks::new(problem.n_mounts()),
             lu: SmallLu::default(),
             rec: Receptance::default(),
@@ -144,41 +153,77 @@ fn solve_chunk_body(
             let mut spill = if many { vec![ZERO; k] } else { Vec::new() };
             let acc: &mut [C64] = if many { &mut spill } else { &mut outputs[..k] };
             let column = i * cases + c;
-            for p in 0..poles {
-                // w = x + jy: wᵀf = X + jY and w̄ᵀf = X − jY with X = xᵀf, Y = yᵀf.
-                let w = &modes.attach[p * m..(p + 1) * m];
-                let (mut x, mut y) = (ZERO, ZERO);
-                for (wa, fa) in w.iter().zip(&ws.forces) {
-                    x += fa * wa.re;
-                    y += fa * wa.im;
+            // w = x + jy: wᵀf = X + jY and w̄ᵀf = X − jY with X = xᵀf, Y = yᵀf, over the
+            // poles at once (attachment-major arrays).
+            let sc = &mut ws.poles;
+            for v in [&mut sc.x_re, &mut sc.x_im, &mut sc.y_re, &mut sc.y_im] {
+                v.clear();
+                v.resize(poles, 0.0);
+            }
+            for (a, fa) in ws.forces.iter().enumerate() {
+                let (xa, ya) = (
+                    &modes.attach_x[a * poles..(a + 1) * poles],
+                    &modes.attach_y[a * poles..(a + 1) * poles],
+                );
+                let (xr, xi) = (&mut sc.x_re[..poles], &mut sc.x_im[..poles]);
+                let (yr, yi) = (&mut sc.y_re[..poles], &mut sc.y_im[..poles]);
+                for p in 0..poles {
+                    xr[p] += xa[p] * fa.re;
+                    xi[p] += xa[p] * fa.im;
+                    yr[p] += ya[p] * fa.re;
+                    yi[p] += ya[p] * fa.im;
                 }
-                let jy = C64::new(-y.im, y.re);
-                let pair = p < modes.pairs;
-                let (lp, lm) = if l > 0 {
-                    (rec.load_plus[p], rec.load_minus[p])
-                } else {
-                    (ZERO, ZERO)
-                };
-                let eta_p = rec.plus[p] * (x + jy + lp);
-                let eta_m = if pair {
-                    rec.minus[p] * (x - jy + lm)
-                } else {
-                    ZERO
-                };
-                // Σ Φ_o u η over the pair = Re(Φ_o u) c1 + Im(Φ_o u) c2, real by complex.
-                let (c1, c2) = pseudo_coefficients(eta_p, eta_m, pair);
-                let wo = &rows.output[p * k..(p + 1) * k];
-                for (o, w) in acc.iter_mut().zip(wo) {
-                    *o += c1 * w.re + c2 * w.im;
+            }
+            if l > 0 {
+                for p in 0..poles {
+                    // The chassis load's terms u_rᵀ g enter X ± jY as their mean and half-difference.
+                    let (lp, lm) = (rec.load_plus[p], rec.load_minus[p]);
+                    let (mean, half) = ((lp + lm) * 0.5, (lp - lm) * 0.5);
+                    sc.x_re[p] += mean.re;
+                    sc.x_im[p] += mean.im;
+                    // half = jY' → Y' = −j·half.
+                    sc.y_re[p] += half.im;
+                    sc.y_im[p] -= half.re;
                 }
-                if input.modal {
-                    let (first, second) = pseudo_rows(p, modes.pairs);
-                    ws.coefficients[(first, column)] = c1.re;
-                    ws.coefficients[(first, columns + column)] = c1.im;
-                    if let Some(second) = second {
-                        ws.coefficients[(second, column)] = c2.re;
-                        ws.coefficients[(second, columns + column)] = c2.im;
-                    }
+            }
+            // η₊ = d₊ (X + jY), η₋ = d₋ (X − jY); c1 = η₊ + η₋, c2 = j (η₊ − η₋) (in x, y).
+            {
+                let (pr, pi) = (&rec.plus_re[..poles], &rec.plus_im[..poles]);
+                let (mr, mi) = (&rec.minus_re[..poles], &rec.minus_im[..poles]);
+                let (xr, xi) = (&mut sc.x_re[..poles], &mut sc.x_im[..poles]);
+                let (yr, yi) = (&mut sc.y_re[..poles], &mut sc.y_im[..poles]);
+                for p in 0..poles {
+                    let (tr, ti) = (xr[p] - yi[p], xi[p] + yr[p]);
+                    let (br, bi) = (xr[p] + yi[p], xi[p] - yr[p]);
+                    let (er, ei) = (pr[p] * tr - pi[p] * ti, pr[p] * ti + pi[p] * tr);
+                    let (gr, gi) = (mr[p] * br - mi[p] * bi, mr[p] * bi + mi[p] * br);
+                    xr[p] = er + gr;
+                    xi[p] = ei + gi;
+                    yr[p] = -(ei - gi);
+                    yi[p] = er - gr;
+                }
+            }
+            // Σ Φ_o u η over a pair = Re(Φ_o u) c1 + Im(Φ_o u) c2, real by complex.
+            for (o, v) in acc.iter_mut().enumerate() {
+                let (wr, wi) = (
+                    &rows.output_re[o * poles..(o + 1) * poles],
+                    &rows.output_im[o * poles..(o + 1) * poles],
+                );
+                let (mut sr, mut si) = (0.0, 0.0);
+                for p in 0..poles {
+                    sr += sc.x_re[p] * wr[p] + sc.y_re[p] * wi[p];
+                    si += sc.x_im[p] * wr[p] + sc.y_im[p] * wi[p];
+                }
+                *v = C64::new(sr, si);
+            }
+            if input.modal {
+                let (re, im) = ws.coefficients.as_mut().split_at_col_mut(columns);
+                let (mut re, mut im) = (re.col_mut(column), im.col_mut(column));
+                for p in 0..poles {
+                    re[2 * p] = sc.x_re[p];
+                    re[2 * p + 1] = sc.y_re[p];
+                    im[2 * p] = sc.x_im[p];
+                    im[2 * p + 1] = sc.y_im[p];
                 }
             }
             for (o, v) in acc.iter().enumerate() {

@@ -36,11 +36,13 @@ pub struct Workspace {
 }
 
 impl Workspace {
-    pub fn new(problem: &Problem) -> Self {
+    /// Buffers for a sweep of `frequencies` frequencies (which decides the route, see
+    /// [`Problem::route_for`]).
+    pub fn new(problem: &Problem, frequencies: usize) -> Self {
         let (n, m) = (problem.n_modes(), problem.n_interface());
         Self {
             blocks: MountBlocks::new(problem.n_mounts()),
-            route: problem.route(),
+            route: problem.route_for(frequencies),
             u: vec![ZERO; m],
             f: vec![ZERO; m],
             t: vec![ZERO; m],
@@ -160,7 +162,7 @@ pub fn solve_chunk(
     method: Method,
     chunk: &mut ChunkOut<'_>,
 ) -> Result<()> {
-    let mut ws = Workspace::new(problem);
+    let mut ws = Workspace::new(problem, input.len());
     for i in 0..chunk.len {
         if chunk.cancel.is_set() {
             return Err(Error::Cancelled);
@@ -276,7 +278,7 @@ pub fn spectral_radius_chunk(
     out: &mut [f64],
     cancel: &crate::solve::Cancel,
 ) -> Result<()> {
-    let mut ws = Workspace::new(problem);
+    let mut ws = Workspace::new(problem, input.len());
     for (i, rho) in out.iter_mut().enumerate() {
         if cancel.is_set() {
             return Err(Error::Cancelled);
