@@ -52,7 +52,7 @@ def main(argv=None):
     for n in args.n:
         inp = sweep.build_inputs(n, args.freqs)
         beta = dense.full_beta(inp)
-        model = dense.setup_ptc_full(inp, beta)
+        model = dense.setup_ptc_full(inp, beta, route="auto")
         t0 = time.perf_counter()
         route = model.route
         eigen = time.perf_counter() - t0

@@ -12,7 +12,8 @@ damping), so ptcoupling takes its dense path. F frequencies 0.5-60 Hz, evenly sp
 both variants solve the same evenly spaced subset (--freqs, default 2000 / 400 / 24 for n = 105 /
 270 / 1000) and report frequencies per second.
 
-Variants: ptcoupling CoupledModel.frequency_response(method="exact"); numpy: the (6+n) systems
+Variants: ptcoupling CoupledModel(..., route="dense").frequency_response(method="exact") (a full β
+otherwise takes the complex modes: benches/complex_modes.py); numpy: the (6+n) systems
 built in chunks and solved by batched np.linalg.solve (benches/sweep.py's dense variant, with the
 full β), 2 Python threads, BLAS limited to 1 thread. Rounds of both in turn, best kept.
 Agreement: max over frequencies of ||q_numpy − q_ptc|| / ||q_ptc|| (round-off: <= 1e-10).
@@ -41,12 +42,14 @@ def full_beta(inp, seed=7):
     return 0.5 * (beta + beta.T)
 
 
-def setup_ptc_full(inp, beta):
+def setup_ptc_full(inp, beta, route="dense"):
+    """The model with the full β; ``route="dense"`` (this bench's subject) unless asked otherwise."""
     import ptcoupling as ptc
     basis = ptc.ModalBasis(inp["phi"], inp["modal_hz"], damping_matrix=beta, nodes=sweep.NODE_IDS)
     mounts = [ptc.Mount(p, (sweep.MOUNT_K,) * 3, damping=(sweep.MOUNT_C,) * 3, node=nd)
               for p, nd in zip(sweep.MOUNT_POSITIONS, inp["mount_nodes"])]
-    return ptc.CoupledModel(ptc.Powertrain(sweep.PT_MASS, sweep.PT_CG, sweep.PT_INERTIA), mounts, basis)
+    return ptc.CoupledModel(ptc.Powertrain(sweep.PT_MASS, sweep.PT_CG, sweep.PT_INERTIA), mounts, basis,
+                            route=route)
 
 
 def memory_results(n, nf):

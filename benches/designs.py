@@ -51,7 +51,8 @@ all 500 frequencies.
 
 4. Full β (the damping matrix of benches/dense.py, a dense positive semi-definite β of the same
    modal damping): ``space.evaluate`` of D designs (default 2 000) through the chassis
-   receptance formed once per frequency, against one sweep of one design by the dense route
+   receptance formed once per frequency from the chassis's complex modes, against one sweep of
+   one design by the dense route
    (``frequency_response``, outputs only), in design-frequencies per second.
 
 Agreement checks (printed; exit status 1 beyond 1e-10): evaluate's outputs against the single
@@ -386,7 +387,8 @@ def part_full_beta(args, checks):
     import ptcoupling as ptc
     import dense as dense_bench
     inp = bench.build_inputs(105, 2)
-    model = dense_bench.setup_ptc_full(inp, dense_bench.full_beta(inp))
+    model = dense_bench.setup_ptc_full(inp, dense_bench.full_beta(inp), route="auto")
+    reference = ptc.CoupledModel(model.powertrain, model.mounts, model.chassis, route="dense")
     space = ptc.DesignSpace(model)
     for i in range(3):
         for axis in "uvw":
@@ -396,18 +398,20 @@ def part_full_beta(args, checks):
     f = np.linspace(BAND[0], BAND[1], N_FREQ)
     out = inp["output"]
     rows = []
-    t_single, ref = best_of(lambda: model.frequency_response(f, powertrain_load=bench.LOAD, outputs=[out],
-                                                             modal=False), 3)
+    t_single, ref = best_of(lambda: reference.frequency_response(f, powertrain_load=bench.LOAD, outputs=[out],
+                                                                 modal=False), 3)
     single = N_FREQ / t_single
     rows.append(["one sweep, dense route (F = %d, outputs only; the reference)" % N_FREQ, "1", "%.4f" % t_single,
                  fmt(single), "1.00x"])
     t_eval, r = best_of(lambda: space.evaluate(x, f, powertrain_load=bench.LOAD, outputs=[out], keep=("outputs",)),
                         max(1, args.rounds - 1))
     rate = x.shape[0] * N_FREQ / t_eval
-    rows.append(["space.evaluate through the chassis receptance, keep=(\"outputs\",)", "{:,}".format(x.shape[0]),
+    rows.append(["space.evaluate through the complex modes' receptance, keep=(\"outputs\",)",
+                 "{:,}".format(x.shape[0]),
                  "%.2f" % t_eval, fmt(rate), "%.1fx" % (rate / single)])
     for d in (0, x.shape[0] - 1):
-        one = space.model(x[d]).frequency_response(f, powertrain_load=bench.LOAD, outputs=[out], modal=False)
+        one = ptc.CoupledModel(model.powertrain, space.mounts(x[d]), model.chassis, route="dense").frequency_response(
+            f, powertrain_load=bench.LOAD, outputs=[out], modal=False)
         checks.append(("full beta, evaluate vs the dense sweep of design %d" % d, rel(r.outputs[d], one.outputs)))
     return rows
 

@@ -433,8 +433,9 @@ pub(crate) struct Receptance {
 }
 
 dispatch!(
-    /// Fills `rec` at ω for the chassis load `amplitudes` (L values, or empty).
-    pub(crate) fn receptance_at(modes: &ComplexModes, rows: &Rows, amplitudes: &[C64], omega: f64, rec: &mut Receptance) -> () => receptance_body
+    /// Fills `rec` at ω for the chassis load `amplitudes` (L values, or empty), leaving out the
+    /// `d₊` terms of the poles in `near` (kept as unknowns by the caller).
+    pub(crate) fn receptance_at(modes: &ComplexModes, rows: &Rows, amplitudes: &[C64], omega: f64, near: &[usize], rec: &mut Receptance) -> () => receptance_body
 );
 
 #[inline(always)]
@@ -443,6 +444,7 @@ fn receptance_body(
     rows: &Rows,
     amplitudes: &[C64],
     omega: f64,
+    near: &[usize],
     rec: &mut Receptance,
 ) {
     let (poles, m) = (modes.n_poles(), modes.attach.len() / modes.n_poles().max(1));
@@ -479,6 +481,10 @@ fn receptance_body(
             mr[p] = ar[p] * q2r + ai[p] * q2i;
             mi[p] = ar[p] * q2i - ai[p] * q2r;
         }
+    }
+    for &p in near {
+        rec.plus_re[p] = 0.0;
+        rec.plus_im[p] = 0.0;
     }
     rec.plus.clear();
     rec.minus.clear();

@@ -335,7 +335,7 @@ fn receptance_from_modes(
     } else {
         &[]
     };
-    complex_modes::receptance_at(modes, rows, amplitudes, omega, &mut rec);
+    complex_modes::receptance_at(modes, rows, amplitudes, omega, &[], &mut rec);
     let zero = C64::new(0.0, 0.0);
     let mut r = vec![zero; k * m];
     let mut o0 = vec![zero; k];

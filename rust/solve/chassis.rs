@@ -32,21 +32,48 @@ pub fn near_resonance(delta: C64, mount_scale: f64, attach_weight: f64) -> bool 
     d == 0.0 || d <= NEAR_RESONANCE * mount_scale * attach_weight
 }
 
+/// The impedance `a_r (jω − λ_r)` of pole p: the analogue of a mode's `Δ_k` for the
+/// near-resonance test.
+#[inline(always)]
+pub(crate) fn pole_impedance(modes: &ComplexModes, p: usize, omega: f64) -> C64 {
+    let (cr, ci) = (-modes.lambda_re[p], omega - modes.lambda_im[p]);
+    let (ar, ai) = (modes.norm_re[p], modes.norm_im[p]);
+    C64::new(cr * ar - ci * ai, cr * ai + ci * ar)
+}
+
 /// Is a pole so near jω that the expansion would lose the digits the dense route keeps? The
-/// near-resonance test of the modes on each pole's impedance `a_r (jω − λ_r)`.
+/// near-resonance test of the modes on each pole's impedance.
 #[inline(always)]
 pub(crate) fn near_pole(modes: &ComplexModes, blocks: &MountBlocks, omega: f64) -> bool {
-    let poles = modes.n_poles();
-    let (lr, li) = (&modes.lambda_re[..poles], &modes.lambda_im[..poles]);
-    let (ar, ai) = (&modes.norm_re[..poles], &modes.norm_im[..poles]);
-    let weight = &modes.attach_weight[..poles];
     let mut near = false;
-    for p in 0..poles {
-        let (cr, ci) = (-lr[p], omega - li[p]);
-        let z = C64::new(cr * ar[p] - ci * ai[p], cr * ai[p] + ci * ar[p]);
-        near |= near_resonance(z, blocks.scale, weight[p]);
+    for p in 0..modes.n_poles() {
+        near |= near_resonance(
+            pole_impedance(modes, p, omega),
+            blocks.scale,
+            modes.attach_weight[p],
+        );
     }
     near
+}
+
+/// The poles [`near_pole`] finds, into `out`.
+#[inline(always)]
+pub(crate) fn near_poles(
+    modes: &ComplexModes,
+    blocks: &MountBlocks,
+    omega: f64,
+    out: &mut Vec<usize>,
+) {
+    out.clear();
+    if near_pole(modes, blocks, omega) {
+        out.extend((0..modes.n_poles()).filter(|&p| {
+            near_resonance(
+                pole_impedance(modes, p, omega),
+                blocks.scale,
+                modes.attach_weight[p],
+            )
+        }));
+    }
 }
 
 /// `H_aa = Φ_a Δ⁻¹ Φ_aᵀ` (m × m, row-major, symmetric) from the pair products.
@@ -128,7 +155,7 @@ impl ChassisImpedance {
             (Route::ComplexModes(modes), _) if !near_pole(modes, blocks, omega) => {
                 let mut rec = Receptance::default();
                 let rows = Rows::default();
-                receptance_at(modes, &rows, &[], omega, &mut rec);
+                receptance_at(modes, &rows, &[], omega, &[], &mut rec);
                 let lu = update(&rec.h)?;
                 return Ok(Self::ComplexModal {
                     modes: Arc::clone(modes),

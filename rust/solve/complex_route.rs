@@ -25,13 +25,47 @@ use crate::error::{Error, Result};
 use crate::linalg::{SmallLu, all_finite};
 use crate::problem::{Problem, SweepInput};
 use crate::simd::dispatch;
-use crate::solve::chassis::near_pole;
+use crate::solve::border::BORDER_MAX;
+use crate::solve::chassis::{near_poles, pole_impedance};
 use crate::solve::scalar::interface_system;
 use crate::solve::{ChunkOut, dense};
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
 /// Buffers of the route, reused across a chunk's frequencies.
+/// The rows and columns of the poles kept as unknowns (after the interface system of
+/// `interface_system`, of size 6 + m): column `6 + m + j` holds `−w_r` in the interface rows
+/// (`u = H f + u0 + Σ w_r η_r`), row `6 + m + j` is `a_r (jω − λ_r) η_r − w_rᵀ f = u_rᵀ g` with
+/// the mount forces `f = K̂^cp Q − K̂^cc u`.
+fn border_poles(
+    modes: &ComplexModes,
+    blocks: &MountBlocks,
+    near: &[usize],
+    omega: f64,
+    lu: &mut SmallLu,
+) {
+    let m = 3 * blocks.k.len();
+    for (j, &p) in near.iter().enumerate() {
+        let (row, w) = (6 + m + j, &modes.attach[p * m..(p + 1) * m]);
+        for a in 0..m {
+            lu.set(6 + a, row, -w[a]);
+        }
+        for (i, (kpc, k)) in blocks.kpc.iter().zip(&blocks.k).enumerate() {
+            let wi = [w[3 * i], w[3 * i + 1], w[3 * i + 2]];
+            for col in 0..6 {
+                // (K̂^cp)_{3i+d, col} = (T_iᵀ k_i)_{col, d}.
+                let v = wi[0] * kpc[(col, 0)] + wi[1] * kpc[(col, 1)] + wi[2] * kpc[(col, 2)];
+                lu.add(row, col, -v);
+            }
+            for e in 0..3 {
+                let v = wi[0] * k[(0, e)] + wi[1] * k[(1, e)] + wi[2] * k[(2, e)];
+                lu.add(row, 6 + 3 * i + e, v);
+            }
+        }
+        lu.set(row, row, pole_impedance(modes, p, omega));
+    }
+}
+
 /// Per-pole scratch of one solve, arrays of reals: X and Y, then the coefficients c1, c2.
 #[derive(Default)]
 struct PoleScratch {
@@ -43,6 +77,8 @@ struct PoleScratch {
 
 pub struct Workspace {
     poles: PoleScratch,
+    /// The poles near jω at the current frequency.
+    near: Vec<usize>,
     blocks: MountBlocks,
     lu: SmallLu,
     rec: Receptance,
@@ -60,6 +96,7 @@ impl Workspace {
     pub fn new(problem: &Problem) -> Self {
         Self {
             poles: PoleScratch::default(),
+            near: Vec::new(),
             blocks: MountBlocks::new(problem.n_mounts()),
             lu: SmallLu::default(),
             rec: Receptance::default(),
@@ -115,7 +152,10 @@ fn solve_chunk_body(
             omega,
         );
         let mut out = chunk.at(i);
-        if near_pole(modes, &ws.blocks, omega) {
+        // Poles near jω stay unknowns of the system (their a_r (jω − λ_r) η_r rows), as the
+        // diagonal route keeps its modes near resonance; more than a few: the dense route.
+        near_poles(modes, &ws.blocks, omega, &mut ws.near);
+        if ws.near.len() > BORDER_MAX {
             dense::solve_one(problem, input, j, &mut ws.dense, &mut out)?;
             continue;
         }
@@ -124,9 +164,11 @@ fn solve_chunk_body(
         } else {
             &[]
         };
-        receptance_at(modes, rows, amplitudes, omega, &mut ws.rec);
-        ws.lu.reset(6 + m);
+        receptance_at(modes, rows, amplitudes, omega, &ws.near, &mut ws.rec);
+        let size = 6 + m + ws.near.len();
+        ws.lu.reset(size);
         interface_system(problem, &ws.blocks, &ws.rec.h, omega, &mut ws.lu);
+        border_poles(modes, &ws.blocks, &ws.near, omega, &mut ws.lu);
         if ws.lu.factor().is_err() {
             // Singular or ill-conditioned here: the dense route decides (and says so).
             dense::solve_one(problem, input, j, &mut ws.dense, &mut out)?;
@@ -138,6 +180,12 @@ fn solve_chunk_body(
             ws.rhs.clear();
             ws.rhs.extend((0..6).map(|r| load[r * cases + c]));
             ws.rhs.extend_from_slice(&rec.u0);
+            // The near poles' rows: their share of the chassis load, u_rᵀ g.
+            ws.rhs.extend(
+                ws.near
+                    .iter()
+                    .map(|&p| if l > 0 { rec.load_plus[p] } else { ZERO }),
+            );
             ws.lu.solve(&mut ws.rhs);
             let q_p = Vector6::from_column_slice(&ws.rhs[..6]);
             ws.blocks
@@ -202,6 +250,14 @@ fn solve_chunk_body(
                     yr[p] = -(ei - gi);
                     yi[p] = er - gr;
                 }
+            }
+            // The near poles' η₊ from the system (their d₊ was left out: η₊ = 0 so far).
+            for (j, &p) in ws.near.iter().enumerate() {
+                let eta = ws.rhs[6 + m + j];
+                sc.x_re[p] += eta.re;
+                sc.x_im[p] += eta.im;
+                sc.y_re[p] -= eta.im;
+                sc.y_im[p] += eta.re;
             }
             // Σ Φ_o u η over a pair = Re(Φ_o u) c1 + Im(Φ_o u) c2, real by complex.
             for (o, v) in acc.iter_mut().enumerate() {
@@ -328,7 +384,18 @@ mod tests {
                 cases: 1,
                 modal: true,
             };
-            let fast = frequency_response(&problem, &input, Method::Exact).unwrap();
+            // On one thread, to count the dense workspaces: the poles near jω are unknowns of
+            // the small system, not a dense solve.
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .unwrap();
+            let made = || pool.install(|| dense::MADE.with(|m| m.get()));
+            let before = made();
+            let fast = pool
+                .install(|| frequency_response(&problem, &input, Method::Exact))
+                .unwrap();
+            assert_eq!(made(), before, "undamped {undamped}: a dense fallback ran");
             let dense = frequency_response(&dense_of(&problem), &input, Method::Exact).unwrap();
             let outputs_only = frequency_response(
                 &problem,
