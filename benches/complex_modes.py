@@ -20,6 +20,11 @@ Variants, each on the same model and frequencies:
 - "complex GEMM": numpy's complex matrix product of the shapes of the recovery of q, (n × 2n) by
   (2n × F), for the throughput of that step (one BLAS thread per core, as the route's threads).
 Agreement: max over the dense subset of ||q_complex − q_dense|| / ||q_dense||.
+
+``--bus``: the bus example of ``ptcoupling demo`` (its full β: the suspension's dampers), the
+exact sweeps of the demo's study on the full basis and on the 50-mode condensed one (the modes
+of highest participation at the mounts and the driver's seat) over its frequency grid, and the
+run-up's 181 × 24 order points, each by the dense route and through the complex modes.
 """
 
 import argparse
@@ -41,8 +46,11 @@ def main(argv=None):
     ap.add_argument("--dense-freqs", type=int, default=None)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--bus", action="store_true", help="the bus demo's sweeps instead")
     args = ap.parse_args(argv)
     import ptcoupling as ptc
+    if args.bus:
+        return bus(args)
     blas = sweep.limit_blas_threads()
     for line in sweep.machine_header():
         print(line)
@@ -110,6 +118,43 @@ def main(argv=None):
     if hasattr(os, "getloadavg"):
         print("- load average at end: %s" % " ".join("%.2f" % x for x in os.getloadavg()))
     return 0 if ok else 1
+
+
+def bus(args):
+    import ptcoupling as ptc
+    for line in sweep.machine_header():
+        print(line)
+    ex = ptc.examples.city_bus()
+    full = ex.basis
+    dofs = [(m.node, c) for m in ex.mounts for c in (1, 2, 3)] + list(ex.outputs)
+    condensed = full.select(dofs=dofs, count=50)
+    rpm = np.linspace(600.0, 2400.0, 181)
+    orders = np.arange(0.5, 12.01, 0.5)
+    run_up_f = (rpm[:, None] / 60.0 * orders[None, :]).ravel()
+    print("Bus demo sweeps (n = %d full, %d condensed, full β), best of %d repeats x %d rounds"
+          % (full.n_modes, condensed.n_modes, args.repeat, args.rounds))
+    rows = []
+    for name, basis, f in [("study, full basis", full, ex.frequencies), ("study, condensed", condensed, ex.frequencies),
+                           ("run-up order points, full basis", full, run_up_f)]:
+        fast = ptc.CoupledModel(ex.powertrain, ex.mounts, basis)
+        t0 = time.perf_counter()
+        route = fast.route
+        eigen = time.perf_counter() - t0
+        slow = ptc.CoupledModel(ex.powertrain, ex.mounts, basis, route="dense")
+
+        def run(m):
+            return lambda: m.frequency_response(f, powertrain_load=ex.powertrain_load, outputs=ex.outputs)
+        best, result = sweep.best_of_rounds({"dense": run(slow), "complex": run(fast)}, args.rounds, args.repeat)
+        diff = sweep.rel_diff(result["complex"].outputs, result["dense"].outputs)
+        rows.append([name, str(f.size), route, "%.3f" % eigen, "%.3f" % best["dense"], "%.3f" % best["complex"],
+                     "%.1fx" % (best["dense"] / best["complex"]), "%.1e" % diff])
+    print()
+    print("| sweep | frequencies | route | eigen-solution (s) | dense (s) | complex modes (s) | dense / complex "
+          "| max rel diff (outputs) |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    return 0
 
 
 if __name__ == "__main__":
