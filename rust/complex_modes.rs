@@ -14,12 +14,14 @@
 //! (overdamped motions). One pole of each pair is kept; its partner's terms are the conjugates.
 //! A pair's two rank-one terms are then written with real weights, `Re(w wᵀ)` and `Im(w wᵀ)`,
 //! and complex coefficients `d₊ + d₋` and `j(d₊ − d₋)`: the sums over the poles become the
-//! real-by-complex AXPYs of the diagonal route, 2n "pseudo-modes" instead of n modes.
+//! real-by-complex AXPYs of the diagonal route, two "pseudo-modes" per kept pole (2n when every
+//! pole is in a pair; a real pole's second one is zero) instead of n modes.
 //!
 //! The route is refused (and the model keeps the dense route) when the eigen-solution fails,
-//! when a pole is near-defective (a critically damped pair, or an undamped rigid-body mode,
-//! where `a_r → 0` and the expansion loses its digits), or when the reconstruction of
-//! `Z₀⁻¹ Φ_aᵀ` at a few test frequencies disagrees with a dense solve.
+//! when a mode at 0 Hz has no damping (a defective double pole), when a pole is
+//! near-defective (a critically damped pair, where `a_r → 0` and the expansion loses its
+//! digits), or when the reconstruction of `Z₀⁻¹ Φ_aᵀ` at a few test frequencies disagrees with
+//! a dense solve.
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::{Eigen, Solve};
@@ -51,7 +53,7 @@ pub struct ComplexModes {
     /// `Σ_a |w_ar|²` per pole: the near-resonance test's weight (the diagonal route's Σ φ²).
     pub(crate) attach_weight: Vec<f64>,
     /// Real weights of the packed pairs (a ≤ b) of the interface receptance, per pseudo-mode
-    /// (`2·pairs + reals` = 2n rows, `stride` padded to whole register blocks).
+    /// (2P rows for P kept poles, `stride` padded to whole register blocks).
     pub(crate) pair_weights: Vec<f64>,
     pub(crate) pair_stride: usize,
     /// The real columns `Re u_r`, `Im u_r` of each pole p (columns 2p, 2p + 1; the second is
@@ -89,6 +91,20 @@ impl ComplexModes {
         if n == 0 {
             return Err("the basis has no modes".into());
         }
+        // A mode at 0 Hz without damping is a double pole at 0 with one eigenvector (a Jordan
+        // block): the expansion does not exist. The eigen-solver may split it into ±δ, which
+        // the normalisation test would pass, so it is refused here by its definition.
+        if let Some(k) =
+            (0..n).find(|&k| omega_modes[k] == 0.0 && (0..n).all(|j| beta[(k, j)] == 0.0))
+        {
+            return Err(format!(
+                "mode {k} is an undamped rigid-body mode (a defective double pole at 0)"
+            ));
+        }
+        // The state-space matrix, its eigenvectors and the displacement parts: about
+        // (2n)² reals and complex numbers, and n × 2n complex numbers twice.
+        crate::memory::check_output_size(&[&[2 * n, 2 * n, 2], &[n, 2 * n, 2]])
+            .map_err(|e| format!("the eigen-solution of the state-space matrix: {e}"))?;
         // The state (S u, u̇) with S = diag(ω_k) (1 for a mode at 0 Hz) balances A:
         // [[0, S], [−Λ S⁻¹, −β]] has entries of one scale, where [[0, I], [−Λ, −β]] mixes 1
         // and ω², and its eigenvectors lose digits to that.
@@ -313,17 +329,30 @@ impl ComplexModes {
         u: &Mat<C64>,
     ) -> Result<f64, String> {
         let (n, m) = (self.n, self.m);
-        let mut sorted: Vec<f64> = omega_modes.to_vec();
-        sorted.sort_by(f64::total_cmp);
+        // Test frequencies midway (geometrically) between distinct natural frequencies, away
+        // from every resonance (repeated frequencies give no midpoint), with half the lowest
+        // and twice the highest: a few of them, spread over the band; at least one must be
+        // solvable densely.
+        let mut distinct: Vec<f64> = omega_modes.iter().copied().filter(|&w| w > 0.0).collect();
+        distinct.sort_by(f64::total_cmp);
+        distinct.dedup_by(|a, b| (*a - *b).abs() <= 1e-6 * b.abs());
+        let mut candidates: Vec<f64> = distinct.windows(2).map(|w| (w[0] * w[1]).sqrt()).collect();
+        let (lowest, highest) = (
+            distinct.first().copied().unwrap_or(1.0),
+            distinct.last().copied().unwrap_or(1.0),
+        );
+        candidates.insert(0, 0.5 * lowest);
+        candidates.push(2.0 * highest);
+        let picks: Vec<f64> = (0..TEST_FREQUENCIES)
+            .map(|t| candidates[(t + 1) * candidates.len() / (TEST_FREQUENCIES + 1)])
+            .chain(candidates.iter().copied())
+            .collect();
         let mut worst: f64 = 0.0;
-        for t in 0..TEST_FREQUENCIES {
-            // Midway (geometrically) between two natural frequencies, or around the only one.
-            let i = ((t + 1) * n / (TEST_FREQUENCIES + 1)).min(n - 1);
-            let omega = if n > 1 && i + 1 < n && sorted[i] > 0.0 {
-                (sorted[i] * sorted[i + 1]).sqrt()
-            } else {
-                (sorted[i].max(1.0)) * (0.5 + t as f64)
-            };
+        let mut tested = 0;
+        for omega in picks {
+            if tested == TEST_FREQUENCIES {
+                break;
+            }
             let z = Mat::<C64>::from_fn(n, n, |r, c| {
                 let mut v = C64::new(0.0, omega * beta[(r, c)]);
                 if r == c {
@@ -334,6 +363,7 @@ impl ComplexModes {
             let Ok((lu, _)) = lu_with_condition(z.as_ref()) else {
                 continue;
             };
+            tested += 1;
             let mut dense = Mat::<C64>::from_fn(n, m.max(1), |r, c| {
                 C64::new(if c < m { phi_attach[(c, r)] } else { 0.0 }, 0.0)
             });
@@ -361,6 +391,11 @@ impl ComplexModes {
             if !worst.is_finite() {
                 return Err("the reconstruction of the chassis receptance is not finite".into());
             }
+        }
+        if tested == 0 {
+            return Err(
+                "the chassis receptance could not be solved densely at any test frequency".into(),
+            );
         }
         Ok(worst)
     }
@@ -476,7 +511,8 @@ fn receptance_body(
             pr[p] = ar[p] * qr - ai[p] * qi;
             pi[p] = ar[p] * qi + ai[p] * qr;
             let ci2 = omega + li[p];
-            let inv2 = mask[p] / (cr * cr + ci2 * ci2);
+            // 0 for a real pole, also one at λ = 0 hit at ω = 0 (the max keeps 0/0 away).
+            let inv2 = mask[p] / (cr * cr + ci2 * ci2).max(f64::MIN_POSITIVE);
             let (q2r, q2i) = (cr * inv2, -ci2 * inv2);
             mr[p] = ar[p] * q2r + ai[p] * q2i;
             mi[p] = ar[p] * q2i - ai[p] * q2r;

@@ -16,7 +16,8 @@
 //! each design is then the (6 + 3Nm) interface system of the elimination route
 //! ([`crate::solve::scalar`]) with that receptance in place of the diagonal one. The
 //! receptances are the sums over the chassis's complex modes where the problem's route is
-//! theirs ([`crate::solve::complex_route`], a pole near jω sending the design to the dense route), else
+//! theirs ([`crate::solve::complex_route`]; a pole near jω sends the design to the problem's own
+//! route, which keeps that pole as an unknown), else
 //! they come from one n × n factorisation per frequency. Where
 //! `Z_c` is ill-conditioned (near a lightly damped chassis mode; the threshold is
 //! [`CHASSIS_RECEPTANCE_CONDITION`]) that frequency goes to the dense route, design by design,
@@ -608,7 +609,8 @@ fn solve_group_by_receptance(
     Ok(result)
 }
 
-/// One design at one frequency by the problem's own route (the dense one for a full β).
+/// One design at one frequency by the problem's own route (for a full β the complex modes,
+/// with the poles near jω as unknowns, or the dense route).
 fn single_frequency(
     problem: &Problem,
     designs: &Designs<'_>,

@@ -26,6 +26,7 @@ pub mod coupling;
 pub mod designs;
 pub mod error;
 pub mod linalg;
+pub(crate) mod memory;
 pub mod mount;
 pub mod powertrain;
 pub mod problem;

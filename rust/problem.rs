@@ -19,8 +19,8 @@ pub enum ModalDamping {
     Full(Mat<f64>),
 }
 
-/// Up to this many modes the complex modes are computed on the first sweep whatever its
-/// length (their eigen-solution takes a fraction of a second).
+/// Up to this many modes a sweep of any length takes the complex modes (their eigen-solution
+/// costs less than a short dense sweep).
 pub const COMPLEX_MODES_ALWAYS: usize = 400;
 
 /// With more modes, a sweep of fewer frequencies (times designs or load cases) than this does
@@ -276,10 +276,11 @@ impl Problem {
     }
 
     /// The route of a sweep of `frequencies` frequencies (times designs or load cases): as
-    /// [`Problem::route`], except that a short sweep with a large basis does not compute the
-    /// complex modes (their eigen-solution costs as much as a few hundred dense frequencies)
-    /// and takes the dense route; once computed (by a longer sweep, or by asking the model's
-    /// route), they serve every sweep.
+    /// [`Problem::route`], except that a short sweep with a large basis takes the dense route
+    /// rather than wait for the complex modes, whose eigen-solution would cost more than the
+    /// whole sweep by the dense route. The choice depends on the sweep's size only, not on
+    /// whether the modes happen to be computed already, so that the same sweep gives the same
+    /// bits whatever ran before it (in this process or on another).
     pub fn route_for(&self, frequencies: usize) -> Route {
         let full = matches!(self.damping, ModalDamping::Full(_));
         let needs_modes = match self.route_request {
@@ -290,7 +291,6 @@ impl Problem {
         if needs_modes
             && self.n_modes() > COMPLEX_MODES_ALWAYS
             && frequencies < COMPLEX_MODES_MIN_SWEEP
-            && !self.has_complex_modes()
         {
             return if full {
                 Route::Dense
@@ -299,15 +299,6 @@ impl Problem {
             };
         }
         self.route()
-    }
-
-    /// Whether the complex modes of this β, Λ and Φ_a are already computed (or refused).
-    fn has_complex_modes(&self) -> bool {
-        let cache = self
-            .complex_modes
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
-        cache.as_ref().is_some_and(|c| self.computed_by(c))
     }
 
     /// Were these cached modes computed from this problem's β, Λ and Φ_a?

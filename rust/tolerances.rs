@@ -25,7 +25,7 @@
 //!   is solved through the chassis's complex modes (`complex_modes`): a near-defective pole, or
 //!   an expansion that does not reproduce a dense solve of the chassis receptance, keeps the
 //!   dense route. Poles near jω are the same test as the modes: [`NEAR_RESONANCE`] on
-//!   `a_r (jω − λ_r)`, and such a frequency is solved densely.
+//!   `a_r (jω − λ_r)`; such a pole stays an unknown of the interface system.
 //! - [`RIGID_MOUNT_RATIO`] is not a test of the solve: when a system is singular, the Python
 //!   layer names a mount whose stiffness exceeds the chassis's by this ratio as the cause.
 //! - [`RELATIVE_PIVOT_TOLERANCE`] is the pivoted LUs' test of a pivot against the largest entry

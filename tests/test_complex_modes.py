@@ -213,8 +213,8 @@ def test_overdamped_modes_give_real_poles_on_the_route():
 
 
 def test_a_short_sweep_of_a_large_basis_does_not_wait_for_the_eigen_solution():
-    """Beyond a few hundred modes a sweep of a few frequencies takes the dense route until the
-    complex modes exist; asking for the route computes them, and later sweeps take it."""
+    """Beyond a few hundred modes a sweep of a few frequencies takes the dense route (its size
+    decides, not whether the complex modes exist yet); both sweeps equal the dense reference."""
     rng = np.random.default_rng(12)
     n = 420
     shapes = 0.05 * rng.standard_normal((24, n))
@@ -226,8 +226,48 @@ def test_a_short_sweep_of_a_large_basis_does_not_wait_for_the_eigen_solution():
     fast_model, dense_model = models(basis)
     f = np.linspace(1.0, 50.0, 5)
     short = fast_model.frequency_response(f, powertrain_load=LOAD, outputs=[(4, 3)])
-    assert fast_model.route == "complex_modes"
+    assert fast_model.route == "complex_modes"     # what a long sweep takes (computes the modes)
     after = fast_model.frequency_response(f, powertrain_load=LOAD, outputs=[(4, 3)])
+    f_long, outputs = np.linspace(1.0, 50.0, 300), [(4, 3), (4, 1), (3, 2)]
+    long = fast_model.frequency_response(f_long, powertrain_load=LOAD, outputs=outputs)
+    long_reference = dense_model.frequency_response(f_long, powertrain_load=LOAD, outputs=outputs)
+    compare(long, long_reference)
     reference = dense_model.frequency_response(f, powertrain_load=LOAD, outputs=[(4, 3)])
     compare(short, reference)
     compare(after, reference)
+
+
+def test_rigid_body_modes():
+    """An undamped mode at 0 Hz is a defective double pole: refused, the dense route solves.
+    With damping on it (a free chassis held by dampers) its poles are 0 and −β_kk: accepted."""
+    basis = basis_with("random", seed=13)
+    hz = basis.frequencies.copy()
+    hz[0] = 0.0
+    beta = basis.modal_damping_matrix().copy()
+    beta[0, :] = beta[:, 0] = 0.0
+    free = ptc.ModalBasis(basis.shapes, hz, damping_matrix=beta, dofs=basis.dofs)
+    model = ptc.CoupledModel(powertrain(), mounts(), free)
+    assert model.route == "dense"
+    assert "rigid-body" in model.route_reason
+    beta[0, 0] = 3.0
+    beta[0, 4] = beta[4, 0] = 0.5
+    damped = ptc.ModalBasis(basis.shapes, hz, damping_matrix=beta, dofs=basis.dofs)
+    fast_model, dense_model = models(damped)
+    assert fast_model.route == "complex_modes", fast_model.route_reason
+    fast = fast_model.frequency_response(FREQS, powertrain_load=LOAD, chassis_load=CHASSIS, outputs=OUTPUTS)
+    dense = dense_model.frequency_response(FREQS, powertrain_load=LOAD, chassis_load=CHASSIS, outputs=OUTPUTS)
+    compare(fast, dense)
+
+
+def test_repeated_natural_frequencies():
+    """Pairs of equal natural frequencies (a symmetric structure): the check's test frequencies
+    avoid them, the route is taken and agrees with the dense one."""
+    basis = basis_with("damper", seed=14)
+    hz = basis.frequencies.copy()
+    hz[1::2] = hz[0::2]
+    repeated = ptc.ModalBasis(basis.shapes, hz, damping_matrix=basis.modal_damping_matrix(), dofs=basis.dofs)
+    fast_model, dense_model = models(repeated)
+    assert fast_model.route == "complex_modes", fast_model.route_reason
+    fast = fast_model.frequency_response(FREQS, powertrain_load=LOAD, outputs=OUTPUTS)
+    dense = dense_model.frequency_response(FREQS, powertrain_load=LOAD, outputs=OUTPUTS)
+    compare(fast, dense)

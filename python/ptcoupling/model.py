@@ -57,9 +57,12 @@ class CoupledModel:
         How the exact response (and Z^c for the approximations and ρ(D)) is solved. ``"auto"``
         (default): a diagonal β by elimination through the mounts with the modal impedances; a
         full β through the chassis's complex modes, computed once on first use, where they pass
-        their checks (else densely). ``"complex_modes"`` uses them for a diagonal β too;
-        ``"dense"`` factors the (6 + n) system at every frequency (the reference). Every route
-        gives the same response to round-off; :attr:`route` says which one runs and why.
+        their checks (else densely; with several hundred modes, a sweep of few frequencies is
+        solved densely rather than wait for them). ``"complex_modes"`` uses them for a diagonal
+        β too; ``"dense"`` factors the (6 + n) system at every frequency (the reference; batched
+        designs with a full β then factor the chassis block once per frequency). Every route
+        gives the same response to round-off; :attr:`route` says which one long sweeps take and
+        why.
 
     Examples
     --------

@@ -1,5 +1,5 @@
 //! The chassis with its mounts grounded, `Z^c = (Λ + jωβ + Φ_aᵀ K̂^cc Φ_a − ω² I)⁻¹` (eq. 27),
-//! applied without forming it when β is diagonal.
+//! applied without forming it when β is diagonal or through the chassis's complex modes.
 
 use faer::linalg::solvers::{PartialPivLu, Solve};
 

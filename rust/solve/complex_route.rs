@@ -8,11 +8,13 @@
 //! ([`crate::solve::scalar::interface_system`]) gives the CG motion and the mount forces `f`;
 //! the complex modal coordinates are `η_r = d_r (w_rᵀ f + u_rᵀ g)`, the outputs `Σ_r Φ_o u_r η_r`
 //! (O(k·2n)) and, when asked for, `q = Σ_r u_r η_r` for all the chunk's frequencies at once, one
-//! real matrix product with the 2n real columns of the modes.
+//! real matrix product with the real columns of the modes.
 //!
-//! A frequency where a pole is near jω by the elimination route's own test
-//! ([`crate::solve::chassis::near_pole`], `near_resonance` on `a_r (jω − λ_r)`), or whose interface system is
-//! singular, is solved by the dense route ([`dense::solve_one`]), which keeps every digit there.
+//! A pole near jω by the elimination route's own test ([`crate::solve::chassis::near_poles`],
+//! `near_resonance` on `a_r (jω − λ_r)`) is left out of the sums and kept as an unknown of the
+//! system, with its row `a_r (jω − λ_r) η_r − w_rᵀ f = u_rᵀ g` (as the diagonal route keeps its
+//! modes near resonance). A frequency with more such poles than the border holds, or whose
+//! system is singular, is solved by the dense route ([`dense::solve_one`]).
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
@@ -32,7 +34,6 @@ use crate::solve::{ChunkOut, dense};
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 
-/// Buffers of the route, reused across a chunk's frequencies.
 /// The rows and columns of the poles kept as unknowns (after the interface system of
 /// `interface_system`, of size 6 + m): column `6 + m + j` holds `−w_r` in the interface rows
 /// (`u = H f + u0 + Σ w_r η_r`), row `6 + m + j` is `a_r (jω − λ_r) η_r − w_rᵀ f = u_rᵀ g` with
@@ -75,6 +76,7 @@ struct PoleScratch {
     y_im: Vec<f64>,
 }
 
+/// Buffers of the route, reused across a chunk's frequencies.
 pub struct Workspace {
     poles: PoleScratch,
     /// The poles near jω at the current frequency.

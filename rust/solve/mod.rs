@@ -9,7 +9,7 @@
 //! - [`scalar`]: the same elimination one frequency at a time, keeping modes near resonance
 //!   as unknowns (the batched route hands it what it cannot batch);
 //! - [`complex_route`]: the same elimination with the chassis's complex modes (β full, or
-//!   diagonal on request), frequencies near a pole handed to [`dense`];
+//!   diagonal on request), poles near resonance kept as unknowns;
 //! - [`dense`]: the exact solution of eq. 25 by dense factorisation (the reference, and the
 //!   route of a full β whose complex modes are refused), through
 //!   [`ldlt`]'s unpivoted `L D Lᵀ` of the complex symmetric system where it holds;

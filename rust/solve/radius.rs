@@ -10,8 +10,9 @@
 //! - β diagonal, a lane with more modes near resonance than the bordered form holds, or a batch
 //!   with a negligible pivot: the scalar route, one frequency at a time through the same
 //!   interface system with those modes as unknowns (`scalar::spectral_radius_at`);
-//! - β full: the series route, one frequency at a time with Z^c applied by a dense
-//!   factorisation (`series::spectral_radius_chunk`);
+//! - β full: the series route, one frequency at a time with Z^c applied through the chassis's
+//!   complex modes, or by a dense factorisation where they are refused or a pole is near jω
+//!   (`series::spectral_radius_chunk`);
 //! - for inspection at one frequency, `coupling::coupling_matrices` forms Z^p, Z^c, A and B
 //!   densely (the reference of the tests).
 //!
