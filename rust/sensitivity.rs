@@ -21,8 +21,9 @@
 //! load (the batched sweep computes it); [`gradient`] contracts it with each variable's load.
 //!
 //! Both run on the routes of the sweep: the interface elimination of [`crate::solve::scalar`]
-//! (β diagonal, the modes near resonance kept as unknowns) or a dense factorisation of eq. 25
-//! (β full), with the same singularity test.
+//! (β diagonal, the modes near resonance kept as unknowns), the same elimination through the
+//! chassis's complex modes ([`crate::solve::complex_route`], β full; the dense route at a
+//! frequency it declines), or a dense factorisation of eq. 25, with the same singularity test.
 
 use faer::Mat;
 use faer::linalg::solvers::{PartialPivLu, SolveCore};
@@ -36,9 +37,9 @@ use crate::coupling::{
 use crate::error::{Error, Result, invalid};
 use crate::linalg::{all_finite, checked_lu};
 use crate::mount::{MountProperties, local_stiffness_derivative};
-use crate::problem::{ModalDamping, Problem, SweepInput};
+use crate::problem::{ModalDamping, Problem, Route as ProblemRoute, SweepInput};
 use crate::simd::dispatch;
-use crate::solve::{Cancel, scalar};
+use crate::solve::{Cancel, complex_route, scalar};
 
 const ZERO: C64 = C64 { re: 0.0, im: 0.0 };
 /// Frequencies per parallel job.
@@ -233,24 +234,38 @@ struct Workspace {
 enum Route {
     Elimination(Vec<f64>, Box<scalar::Workspace>),
     Dense(Box<Dense>),
+    /// The complex modes, with the dense route for the frequencies they decline (`dense` set).
+    ComplexModes {
+        poles: Box<complex_route::PoleSolver>,
+        fallback: Box<Dense>,
+        dense: bool,
+    },
 }
 
 impl Workspace {
-    fn new(problem: &Problem, variables: usize) -> Self {
+    fn new(problem: &Problem, variables: usize, frequencies: usize) -> Self {
         let (n, m, k) = (
             problem.n_modes(),
             problem.n_interface(),
             problem.n_outputs(),
         );
-        let route = match &problem.damping {
-            ModalDamping::Diagonal(beta) => {
-                Route::Elimination(beta.clone(), Box::new(scalar::Workspace::new(problem)))
-            }
-            ModalDamping::Full(_) => Route::Dense(Box::new(Dense {
+        let dense = || {
+            Box::new(Dense {
                 blocks: MountBlocks::new(problem.n_mounts()),
                 lu: None,
                 rhs: Mat::zeros(6 + n, 1),
-            })),
+            })
+        };
+        let route = match (problem.route_for(frequencies), &problem.damping) {
+            (ProblemRoute::ComplexModes(modes), _) => Route::ComplexModes {
+                poles: Box::new(complex_route::PoleSolver::new(problem, modes)),
+                fallback: dense(),
+                dense: false,
+            },
+            (ProblemRoute::Elimination, ModalDamping::Diagonal(beta)) => {
+                Route::Elimination(beta.clone(), Box::new(scalar::Workspace::new(problem)))
+            }
+            _ => Route::Dense(dense()),
         };
         Self {
             route,
@@ -272,6 +287,18 @@ fn factor(problem: &Problem, input: &SweepInput<'_>, j: usize, ws: &mut Workspac
     match &mut ws.route {
         Route::Elimination(beta, s) => scalar::factor_at(problem, beta, input, j, s),
         Route::Dense(d) => d.factor(problem, input, j),
+        Route::ComplexModes {
+            poles,
+            fallback,
+            dense,
+        } => {
+            *dense = poles.factor(problem, input, j).is_err();
+            if *dense {
+                fallback.factor(problem, input, j)
+            } else {
+                Ok(())
+            }
+        }
     }
 }
 
@@ -288,6 +315,17 @@ fn solve(
     match route {
         Route::Elimination(_, s) => scalar::solve_load(problem, s, pt, g, q_p, u, y),
         Route::Dense(d) => d.solve(problem, pt, g, q_p, u, y),
+        Route::ComplexModes {
+            poles,
+            fallback,
+            dense,
+        } => {
+            if *dense {
+                fallback.solve(problem, pt, g, q_p, u, y)
+            } else {
+                poles.solve(pt, g, q_p, u, y)
+            }
+        }
     }
 }
 
@@ -462,7 +500,7 @@ fn derivatives_chunk_body(
     let (m, k, pv) = (problem.n_interface(), problem.n_outputs(), design.variables);
     let len = pt_out.len() / (6 * pv).max(1);
     let rows = 6 + m + k;
-    let mut ws = Workspace::new(problem, pv);
+    let mut ws = Workspace::new(problem, pv, input.len());
     let mut dx = vec![ZERO; rows];
     for i in 0..len {
         let j = start + i;

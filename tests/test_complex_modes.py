@@ -271,3 +271,33 @@ def test_repeated_natural_frequencies():
     fast = fast_model.frequency_response(FREQS, powertrain_load=LOAD, outputs=OUTPUTS)
     dense = dense_model.frequency_response(FREQS, powertrain_load=LOAD, outputs=OUTPUTS)
     compare(fast, dense)
+
+
+def test_sensitivities_take_the_route():
+    """Exact derivatives with respect to mount rates, positions and loss factors through the
+    complex modes (a pole hit exactly among the frequencies) equal the dense route's, and
+    central differences of the response."""
+    k = 5
+    basis = basis_with("damper", seed=15, undamped=k)
+    fast_model, dense_model = models(basis)
+    freqs = np.sort(np.concatenate([FREQS[::3], [basis.frequencies[k]]]))
+    spaces = []
+    for model in (fast_model, dense_model):
+        space = ptc.DesignSpace(model)
+        space.add("stiffness", 0, axis="w", bounds=(1e5, 2e6), scale="log")
+        space.add("position", 1, axis="x", bounds=(-0.05, 0.05))
+        space.add("loss_factor", 2, bounds=(0.05, 0.3))
+        spaces.append(space)
+    x = spaces[0].x0
+    fast, dense = (s.sensitivity(x, freqs, powertrain_load=LOAD, chassis_load=CHASSIS, outputs=OUTPUTS)
+                   for s in spaces)
+    for name in ("powertrain", "outputs", "mount_forces"):
+        a, b = getattr(fast, name), getattr(dense, name)
+        for p in range(len(x)):
+            assert worst(a[..., p], b[..., p]) < 1e-9, (name, p)
+    # Central differences of the stiffness variable, on the complex-mode route.
+    h = 1e-4 * x[0]
+    up, down = (spaces[0].model(x + s * np.array([h, 0, 0])).frequency_response(
+        freqs, powertrain_load=LOAD, chassis_load=CHASSIS, outputs=OUTPUTS) for s in (1, -1))
+    fd = (up.outputs - down.outputs) / (2 * h)
+    assert worst(fast.outputs[..., 0], fd) < 1e-5

@@ -16,6 +16,8 @@
 //! modes near resonance). A frequency with more such poles than the border holds, or whose
 //! system is singular, is solved by the dense route ([`dense::solve_one`]).
 
+use std::sync::Arc;
+
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
 use nalgebra::Vector6;
@@ -330,6 +332,157 @@ fn solve_chunk_body(
         }
     }
     Ok(())
+}
+
+/// One frequency factored through the complex modes, then solved for any number of loads at
+/// the CG and modal loads (the sensitivities' reduced receptance): the interface system with
+/// the poles near jω as unknowns, as in the sweep.
+pub(crate) struct PoleSolver {
+    modes: Arc<ComplexModes>,
+    rows: Rows,
+    blocks: MountBlocks,
+    lu: SmallLu,
+    rec: Receptance,
+    near: Vec<usize>,
+    rhs: Vec<C64>,
+    forces: Vec<C64>,
+    load_plus: Vec<C64>,
+    load_minus: Vec<C64>,
+}
+
+impl PoleSolver {
+    pub(crate) fn new(problem: &Problem, modes: Arc<ComplexModes>) -> Self {
+        let rows = Rows::new(
+            &problem.phi_output,
+            &Mat::zeros(0, problem.n_modes()),
+            &modes,
+        );
+        Self {
+            modes,
+            rows,
+            blocks: MountBlocks::new(problem.n_mounts()),
+            lu: SmallLu::default(),
+            rec: Receptance::default(),
+            near: Vec::new(),
+            rhs: Vec::new(),
+            forces: vec![ZERO; problem.n_interface()],
+            load_plus: Vec::new(),
+            load_minus: Vec::new(),
+        }
+    }
+
+    /// Factors frequency j; `Err` when more poles are near jω than the border holds or the
+    /// system is singular (the caller then takes the dense route).
+    pub(crate) fn factor(
+        &mut self,
+        problem: &Problem,
+        input: &SweepInput<'_>,
+        j: usize,
+    ) -> Result<()> {
+        let omega = input.omega(j);
+        let singular = Error::Singular {
+            what: "the coupled system (eq. 25)",
+            frequency_hz: input.frequencies_hz[j],
+        };
+        self.blocks.evaluate(
+            problem,
+            input.mount_properties_at(j, problem.n_mounts()),
+            omega,
+        );
+        near_poles(&self.modes, &self.blocks, omega, &mut self.near);
+        if self.near.len() > BORDER_MAX {
+            return Err(singular);
+        }
+        receptance_at(
+            &self.modes,
+            &self.rows,
+            &[],
+            omega,
+            &self.near,
+            &mut self.rec,
+        );
+        let m = problem.n_interface();
+        self.lu.reset(6 + m + self.near.len());
+        interface_system(problem, &self.blocks, &self.rec.h, omega, &mut self.lu);
+        border_poles(&self.modes, &self.blocks, &self.near, omega, &mut self.lu);
+        self.lu.factor().map_err(|_| singular)
+    }
+
+    /// After [`PoleSolver::factor`]: the response to a load `pt` at the CG (6) and a modal load
+    /// `g` (n, or empty): the CG motion into `q_p`, the interface displacements into `u`, the
+    /// outputs into `y`.
+    pub(crate) fn solve(
+        &mut self,
+        pt: &[C64],
+        g: &[C64],
+        q_p: &mut [C64],
+        u: &mut [C64],
+        y: &mut [C64],
+    ) {
+        let modes = &self.modes;
+        let (poles, m, k) = (modes.n_poles(), u.len(), y.len());
+        // u_rᵀ g and ū_rᵀ g from the real columns Re u_r, Im u_r.
+        self.load_plus.clear();
+        self.load_minus.clear();
+        for p in 0..poles {
+            let (x, yy) = if g.is_empty() {
+                (ZERO, ZERO)
+            } else {
+                let column = |c: usize| {
+                    modes
+                        .shapes
+                        .col(c)
+                        .try_as_col_major()
+                        .expect("faer matrices are column-major")
+                        .as_slice()
+                };
+                let dot = |c: usize| -> C64 { column(c).iter().zip(g).map(|(a, b)| b * a).sum() };
+                (dot(2 * p), dot(2 * p + 1))
+            };
+            let jy = C64::new(-yy.im, yy.re);
+            self.load_plus.push(x + jy);
+            self.load_minus.push(x - jy);
+        }
+        let rec = &self.rec;
+        self.rhs.clear();
+        self.rhs.extend_from_slice(&pt[..6]);
+        self.rhs.resize(6 + m, ZERO);
+        for p in 0..poles {
+            let (ep, em) = (
+                rec.plus[p] * self.load_plus[p],
+                rec.minus[p] * self.load_minus[p],
+            );
+            let w = &modes.attach[p * m..(p + 1) * m];
+            for (r, wa) in self.rhs[6..6 + m].iter_mut().zip(w) {
+                *r += wa * ep + wa.conj() * em;
+            }
+        }
+        self.rhs
+            .extend(self.near.iter().map(|&p| self.load_plus[p]));
+        self.lu.solve(&mut self.rhs);
+        q_p.copy_from_slice(&self.rhs[..6]);
+        u.copy_from_slice(&self.rhs[6..6 + m]);
+        let q = Vector6::from_column_slice(&self.rhs[..6]);
+        self.blocks.mount_forces(&q, u, &mut self.forces);
+        y.iter_mut().for_each(|v| *v = ZERO);
+        for p in 0..poles {
+            let w = &modes.attach[p * m..(p + 1) * m];
+            let (mut fp, mut fm) = (ZERO, ZERO);
+            for (wa, fa) in w.iter().zip(&self.forces) {
+                fp += wa * fa;
+                fm += wa.conj() * fa;
+            }
+            let eta_p = match self.near.iter().position(|&r| r == p) {
+                Some(j) => self.rhs[6 + m + j],
+                None => rec.plus[p] * (fp + self.load_plus[p]),
+            };
+            let eta_m = rec.minus[p] * (fm + self.load_minus[p]);
+            let wo = &self.rows.output[p * k..(p + 1) * k];
+            for (o, w) in y.iter_mut().zip(wo) {
+                *o += w * eta_p + w.conj() * eta_m;
+            }
+        }
+    }
 }
 
 #[cfg(test)]
