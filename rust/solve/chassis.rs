@@ -107,6 +107,8 @@ pub enum ChassisImpedance {
         modes: Arc<ComplexModes>,
         plus: Vec<C64>,
         minus: Vec<C64>,
+        /// `H = Φ_a Z₀⁻¹ Φ_aᵀ` (m × m, row-major) and the LU of `I + H K̂^cc`.
+        h: Vec<C64>,
         lu: SmallLu,
         /// 2n-long scratch of the pole sums.
         coefficients: RefCell<Vec<C64>>,
@@ -161,6 +163,7 @@ impl ChassisImpedance {
                     modes: Arc::clone(modes),
                     plus: rec.plus,
                     minus: rec.minus,
+                    h: rec.h,
                     lu,
                     coefficients: RefCell::new(vec![ZERO; modes.n_pseudo()]),
                 });
@@ -228,6 +231,25 @@ impl ChassisImpedance {
         Ok(Self::Diagonal { inv })
     }
 
+    /// `out ← Φ_a Z^c Φ_aᵀ v` (3·Nm) without going through the modes, where Z^c is held as the
+    /// complex modes' low-rank update: `(I + H K̂^cc)⁻¹ H v` (push-through of the update).
+    /// `false` for the other forms.
+    pub fn interface_apply(&self, v: &[C64], out: &mut [C64]) -> bool {
+        let Self::ComplexModal { h, lu, .. } = self else {
+            return false;
+        };
+        let m = v.len();
+        for (a, o) in out.iter_mut().enumerate() {
+            *o = h[a * m..(a + 1) * m]
+                .iter()
+                .zip(v)
+                .map(|(x, y)| x * y)
+                .sum();
+        }
+        lu.solve(out);
+        true
+    }
+
     /// `x ← Z^c x` (n); `blocks` are the mount blocks Z^c was built with; `t` and `r` are
     /// 3·Nm-long scratch.
     pub fn apply(
@@ -250,6 +272,7 @@ impl ChassisImpedance {
                 minus,
                 lu,
                 coefficients,
+                ..
             } => {
                 let coefficients = &mut coefficients.borrow_mut()[..];
                 apply_receptance(modes, plus, minus, x, coefficients);

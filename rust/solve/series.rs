@@ -302,12 +302,19 @@ fn spectral_radius(
         omega,
     );
     let (mut ops, sc) = operators(problem, ws, omega, frequency_hz, false)?;
-    // Columns of AB: A (B e_c) for the six unit vectors.
+    // Columns of AB: A (B e_c) for the six unit vectors; through the complex modes
+    // `Z^p K̂^pc (Φ_a Z^c Φ_aᵀ) K̂^cp e_c`, the middle factor on the 3·Nm interface only.
     let mut ab = Matrix6::<C64>::zeros();
     let b_col = sc.b_q0;
     for c in 0..6 {
         let mut e = Vector6::<C64>::zeros();
         e[c] = C64::new(1.0, 0.0);
+        ops.blocks.kcp_times(&e, ops.f);
+        if ops.zc.interface_apply(ops.f, ops.u) {
+            let column = ops.zp * ops.blocks.kpc_times(ops.u);
+            ab.set_column(c, &column);
+            continue;
+        }
         ops.b_times(&e, b_col);
         ab.set_column(c, &ops.a_times(b_col));
     }
