@@ -24,7 +24,9 @@ Agreement: max over the dense subset of ||q_complex − q_dense|| / ||q_dense||.
 ``--bus``: the bus example of ``ptcoupling demo`` (its full β: the suspension's dampers), the
 exact sweeps of the demo's study on the full basis and on the 50-mode condensed one (the modes
 of highest participation at the mounts and the driver's seat) over its frequency grid, and the
-run-up's 181 × 24 order points, each by the dense route and through the complex modes.
+run-up's 181 × 24 order points, ρ(D) over the grid and the derivative arrays of the nine mount
+rates (``space.sensitivity``, 500 frequencies), each by the dense route and through the complex
+modes (for the last two rows the difference is the largest entry's, relative to the largest).
 """
 
 import argparse
@@ -147,6 +149,32 @@ def bus(args):
         best, result = sweep.best_of_rounds({"dense": run(slow), "complex": run(fast)}, args.rounds, args.repeat)
         diff = sweep.rel_diff(result["complex"].outputs, result["dense"].outputs)
         rows.append([name, str(f.size), route, "%.3f" % eigen, "%.3f" % best["dense"], "%.3f" % best["complex"],
+                     "%.1fx" % (best["dense"] / best["complex"]), "%.1e" % diff])
+    # ρ(D) over the study's grid, and the derivative arrays of the nine mount rates (5-40 Hz).
+    fast = ptc.CoupledModel(ex.powertrain, ex.mounts, full)
+    slow = ptc.CoupledModel(ex.powertrain, ex.mounts, full, route="dense")
+    assert fast.route == "complex_modes", fast.route_reason
+    spaces = []
+    for m in (slow, fast):
+        space = ptc.DesignSpace(m)
+        for i in range(len(ex.mounts)):
+            for axis in "uvw":
+                space.add("stiffness", i, axis=axis, bounds=(3e5, 3e6), scale="log")
+        spaces.append(space)
+    f_design = np.linspace(5.0, 40.0, 500)
+    for name, fns, n_f in [
+            ("spectral_radius, full basis", {"dense": lambda: slow.spectral_radius(ex.frequencies),
+                                             "complex": lambda: fast.spectral_radius(ex.frequencies)},
+             ex.frequencies.size),
+            ("space.sensitivity, 9 rates, full basis",
+             {"dense": lambda: spaces[0].sensitivity(spaces[0].x0, f_design, powertrain_load=ex.powertrain_load,
+                                                     outputs=ex.outputs).outputs,
+              "complex": lambda: spaces[1].sensitivity(spaces[1].x0, f_design, powertrain_load=ex.powertrain_load,
+                                                       outputs=ex.outputs).outputs}, f_design.size)]:
+        best, result = sweep.best_of_rounds(fns, args.rounds, args.repeat)
+        a, b = np.asarray(result["complex"]), np.asarray(result["dense"])
+        diff = float(np.abs(a - b).max() / np.abs(b).max())
+        rows.append([name, str(n_f), "complex_modes", "-", "%.3f" % best["dense"], "%.3f" % best["complex"],
                      "%.1fx" % (best["dense"] / best["complex"]), "%.1e" % diff])
     print()
     print("| sweep | frequencies | route | eigen-solution (s) | dense (s) | complex modes (s) | dense / complex "
