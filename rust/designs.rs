@@ -316,7 +316,7 @@ struct Receptance {
 }
 
 /// The receptances of [`Receptance`] from the complex modes: sums over the poles, no
-/// factorisation (the same route as the sweep's, [`complex_route`]).
+/// factorisation (the same route as the sweep's, [`crate::solve::complex_route`]).
 fn receptance_from_modes(
     problem: &Problem,
     modes: &Arc<ComplexModes>,
