@@ -46,8 +46,6 @@ pub struct ComplexModes {
     /// `pairs` poles with Im λ > 0 (each standing for its conjugate too), then the real poles.
     pub(crate) poles: Vec<C64>,
     pub(crate) pairs: usize,
-    /// `1 / a_r`.
-    pub(crate) inv_norm: Vec<C64>,
     /// `w_r = Φ_a u_r`, pole-major (m per pole).
     pub(crate) attach: Vec<C64>,
     /// `Σ_a |w_ar|²` per pole: the near-resonance test's weight (the diagonal route's Σ φ²).
@@ -273,7 +271,6 @@ impl ComplexModes {
             attach_y,
             poles,
             pairs,
-            inv_norm,
             attach,
             attach_weight,
             pair_weights,
@@ -306,17 +303,20 @@ impl ComplexModes {
         self.shapes.ncols()
     }
 
-    /// `d₊ = 1/(a (s − λ))` and, for a pair, its partner's `d₋ = 1/(ā (s − λ̄))`, at s = jω.
+    /// `(u_pᵀ x, ū_pᵀ x)` for a complex n-vector x, from pole p's real columns Re u, Im u.
     #[inline(always)]
-    pub(crate) fn coefficients(&self, p: usize, omega: f64) -> (C64, C64) {
-        let s = C64::new(0.0, omega);
-        let (lambda, inv_a) = (self.poles[p], self.inv_norm[p]);
-        let plus = inv_a / (s - lambda);
-        if p < self.pairs {
-            (plus, inv_a.conj() / (s - lambda.conj()))
-        } else {
-            (plus, ZERO)
-        }
+    pub(crate) fn project(&self, p: usize, x: &[C64]) -> (C64, C64) {
+        let dot = |c: usize| -> C64 {
+            let column = self
+                .shapes
+                .col(c)
+                .try_as_col_major()
+                .expect("faer matrices are column-major");
+            column.as_slice().iter().zip(x).map(|(a, b)| b * a).sum()
+        };
+        let (re, im) = (dot(2 * p), dot(2 * p + 1));
+        let j_im = C64::new(-im.im, im.re);
+        (re + j_im, re - j_im)
     }
 
     /// The largest relative difference of `Z₀⁻¹ Φ_aᵀ = Σ_r u_r d_r w_rᵀ` from a dense solve, at
@@ -368,18 +368,18 @@ impl ComplexModes {
                 C64::new(if c < m { phi_attach[(c, r)] } else { 0.0 }, 0.0)
             });
             lu.solve_in_place(dense.as_mut());
+            // The coefficients d₊, d₋ of the routes themselves (receptance_at), so that the
+            // check tests what the sweeps use.
+            let mut rec = Receptance::default();
+            receptance_at(self, &Rows::default(), &[], omega, &[], &mut rec);
             let mut scale: f64 = 0.0;
             let mut diff: f64 = 0.0;
             for k in 0..n {
                 for a in 0..m {
                     let mut s = ZERO;
                     for p in 0..self.n_poles() {
-                        let (plus, minus) = self.coefficients(p, omega);
                         let term = u[(k, p)] * self.attach[p * m + a];
-                        s += term * plus;
-                        if p < self.pairs {
-                            s += term.conj() * minus;
-                        }
+                        s += term * rec.plus[p] + term.conj() * rec.minus[p];
                     }
                     scale = scale.max(dense[(k, a)].norm());
                     diff = diff.max((s - dense[(k, a)]).norm());
@@ -584,30 +584,10 @@ pub(crate) fn apply_receptance(
 ) {
     let n = modes.n_modes();
     for p in 0..modes.n_poles() {
-        let (first, second) = pseudo_rows(p, modes.pairs);
-        let column = |c: usize| {
-            modes
-                .shapes
-                .col(c)
-                .try_as_col_major()
-                .expect("faer matrices are column-major")
-                .as_slice()
-        };
-        let dot = |c: usize| -> C64 { column(c).iter().zip(x.iter()).map(|(a, b)| b * a).sum() };
-        let re = dot(first);
-        let (ux, ubar_x) = match second {
-            Some(second) => {
-                let im = dot(second);
-                let j_im = C64::new(-im.im, im.re);
-                (re + j_im, re - j_im)
-            }
-            None => (re, ZERO),
-        };
-        let (c1, c2) = pseudo_coefficients(plus[p] * ux, minus[p] * ubar_x, second.is_some());
-        coefficients[first] = c1;
-        if let Some(second) = second {
-            coefficients[second] = c2;
-        }
+        let (ux, ubar_x) = modes.project(p, x);
+        let (c1, c2) = pseudo_coefficients(plus[p] * ux, minus[p] * ubar_x, true);
+        coefficients[2 * p] = c1;
+        coefficients[2 * p + 1] = c2;
     }
     combine(modes, coefficients, &mut x[..n]);
 }

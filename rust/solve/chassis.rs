@@ -110,8 +110,9 @@ pub enum ChassisImpedance {
         /// `H = Φ_a Z₀⁻¹ Φ_aᵀ` (m × m, row-major) and the LU of `I + H K̂^cc`.
         h: Vec<C64>,
         lu: SmallLu,
-        /// 2n-long scratch of the pole sums.
+        /// 2P-long scratch of the pole sums, and an n-long one for the update's term.
         coefficients: RefCell<Vec<C64>>,
+        back: RefCell<Vec<C64>>,
     },
     /// Dense LU of the chassis block.
     Dense { lu: PartialPivLu<C64> },
@@ -166,6 +167,7 @@ impl ChassisImpedance {
                     h: rec.h,
                     lu,
                     coefficients: RefCell::new(vec![ZERO; modes.n_pseudo()]),
+                    back: RefCell::new(vec![ZERO; modes.n_modes()]),
                 });
             }
             (Route::Elimination, ModalDamping::Diagonal(beta)) => {
@@ -272,6 +274,7 @@ impl ChassisImpedance {
                 minus,
                 lu,
                 coefficients,
+                back,
                 ..
             } => {
                 let coefficients = &mut coefficients.borrow_mut()[..];
@@ -279,9 +282,9 @@ impl ChassisImpedance {
                 interface_displacement(problem, x, t);
                 lu.solve(t);
                 blocks.kcc_times(t, r);
-                let mut back = vec![ZERO; x.len()];
-                apply_receptance_to_interface(modes, plus, minus, r, &mut back, coefficients);
-                x.iter_mut().zip(&back).for_each(|(v, b)| *v -= b);
+                let back = &mut back.borrow_mut()[..];
+                apply_receptance_to_interface(modes, plus, minus, r, back, coefficients);
+                x.iter_mut().zip(back.iter()).for_each(|(v, b)| *v -= b);
             }
             Self::LowRank { inv_delta, lu } => {
                 x.iter_mut().zip(inv_delta).for_each(|(v, d)| *v *= d);

@@ -425,23 +425,13 @@ impl PoleSolver {
         self.load_plus.clear();
         self.load_minus.clear();
         for p in 0..poles {
-            let (x, yy) = if g.is_empty() {
+            let (plus, minus) = if g.is_empty() {
                 (ZERO, ZERO)
             } else {
-                let column = |c: usize| {
-                    modes
-                        .shapes
-                        .col(c)
-                        .try_as_col_major()
-                        .expect("faer matrices are column-major")
-                        .as_slice()
-                };
-                let dot = |c: usize| -> C64 { column(c).iter().zip(g).map(|(a, b)| b * a).sum() };
-                (dot(2 * p), dot(2 * p + 1))
+                modes.project(p, g)
             };
-            let jy = C64::new(-yy.im, yy.re);
-            self.load_plus.push(x + jy);
-            self.load_minus.push(x - jy);
+            self.load_plus.push(plus);
+            self.load_minus.push(minus);
         }
         let rec = &self.rec;
         self.rhs.clear();
