@@ -189,9 +189,14 @@ def test_bus_modes_are_mass_normalised_eigenvectors(bus):
     assert np.abs(phi.T @ (m @ phi) - np.eye(phi.shape[1])).max() < 1e-8
     lam = case.basis.omega ** 2
     residual = np.linalg.norm(k @ phi - (m @ phi) * lam, axis=0) / np.linalg.norm(k @ phi, axis=0).clip(1e-300)
-    assert residual[case.basis.frequencies > 0.5].max() < 1e-5
-    assert case.basis.frequencies[-1] <= 60.0
-    assert case.details["n_modes"] == case.basis.n_modes > 50
+    modes = ~case.basis.residual
+    assert residual[modes & (case.basis.frequencies > 0.5)].max() < 1e-5
+    assert case.basis.frequencies[modes].max() <= 90.0
+    # The residual vectors are stiffness-orthogonal too, with their pseudo-frequencies.
+    kr = phi.T @ (k @ phi)
+    assert np.abs(kr - np.diag(lam)).max() < 1e-8 * lam.max()
+    assert case.basis.n_residual == len(case.basis.residual_dofs) == 14
+    assert case.details["n_modes"] == case.basis.n_modes - case.basis.n_residual > 100
 
 
 @pytest.mark.slow
@@ -201,7 +206,7 @@ def test_bus_cache_round_trip_is_bitwise(bus):
     files = list(folder.glob("city_bus-*.npz"))
     assert [str(p) for p in files] == [built.details["cache_file"]]
     assert not list(folder.glob("*.tmp"))
-    for name in ("shapes", "frequencies", "node_ids", "coordinates", "residuals"):
+    for name in ("shapes", "frequencies", "node_ids", "coordinates", "residuals", "residual", "residual_dofs"):
         a, b = getattr(built.basis, name), getattr(loaded.basis, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
     assert np.array_equal(built.basis.modal_damping_matrix(), loaded.basis.modal_damping_matrix())
@@ -226,17 +231,17 @@ def test_bus_corrupted_cache_is_rebuilt(bus, tmp_path, monkeypatch, damage):
                  residuals=np.zeros(1))
     calls = []
 
-    def rebuild(frame, max_frequency, show):     # stands in for the minute-long extraction
+    def rebuild(frame, max_frequency, residual_dofs, show):     # stands in for the minute-long extraction
         calls.append(max_frequency)
         return built.basis
 
     monkeypatch.setattr(bus_module, "_modal_basis", rebuild)
     again = ptc.examples.city_bus(progress=False)
-    assert calls == [60.0] and not again.details["cached"]
+    assert calls == [90.0] and not again.details["cached"]
     assert path.read_bytes() == good                 # rewritten whole
     assert not list(tmp_path.glob("*.tmp"))
     reloaded = ptc.examples.city_bus(progress=False)
-    assert reloaded.details["cached"] and calls == [60.0]
+    assert reloaded.details["cached"] and calls == [90.0]
     assert np.array_equal(reloaded.basis.shapes, built.basis.shapes)
 
 
@@ -248,12 +253,14 @@ def pathname(case):
 def test_bus_changed_model_gets_another_cache_file(bus, tmp_path, monkeypatch):
     built = bus[0]
     frame = built.frame
-    other = bus_module._model_hash(frame, 50.0)
-    assert other != bus_module._model_hash(frame, 60.0)
-    assert bus_module._model_hash(frame, 60.0) in built.details["cache_file"]
+    dofs = bus_module._residual_dofs(built.details)
+    other = bus_module._model_hash(frame, 50.0, dofs)
+    assert other != bus_module._model_hash(frame, 90.0, dofs)
+    assert bus_module._model_hash(frame, 90.0, dofs) in built.details["cache_file"]
+    assert bus_module._model_hash(frame, 90.0) != bus_module._model_hash(frame, 90.0, dofs)
     frame2, _ = bus_module._build_frame()
     frame2.add_mass(1, 1.0)
-    assert bus_module._model_hash(frame2, 60.0) != bus_module._model_hash(frame, 60.0)
+    assert bus_module._model_hash(frame2, 90.0, dofs) != bus_module._model_hash(frame, 90.0, dofs)
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ from .mount import Mount
 from .powertrain import Powertrain
 from .response import CouplingMatrix, Response
 from .table import Table
-from . import mounting, objectives
+from . import accuracy, mounting, objectives
 from .optimization import DesignResult, optimize
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
     "Sensitivity",
     "SingularSystemError",
     "Table",
+    "accuracy",
     "field_response",
     "mounting",
     "objectives",

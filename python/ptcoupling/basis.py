@@ -42,6 +42,33 @@ def _modal_damping(damping_matrix: Any, n: int) -> Tuple[Optional[np.ndarray], O
     return _read_only(beta), None
 
 
+#: Static shapes of residual vectors are ``(K − σM)⁻¹ f`` with ``σ = -(2π·RESIDUAL_SHIFT_HZ)²``:
+#: positive definite for a free structure (no inertia relief needed), and the shift of the
+#: Lanczos factorisation of :mod:`ptcoupling.fe`, which the vectors reuse.
+RESIDUAL_SHIFT_HZ = 1.0
+#: A residual direction whose share left after removing what the other columns span is below
+#: this (relative, in the M-norm) is already in the basis, and is dropped.
+RESIDUAL_SPANNED = 1e-8
+
+
+def residual_ritz(gram: np.ndarray, stiffness: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Rayleigh-Ritz on the span of candidate residual vectors, dropping dependent directions.
+
+    ``gram`` (r, r) = ``Xᵀ M X`` and ``stiffness`` (r, r) = ``Xᵀ K X`` of candidates X
+    already M-orthogonal to the modes. Returns ``(λ, T)``: pseudo-eigenvalues (rad²/s²,
+    ascending, >= 0) and T (r, r') with ``(XT)ᵀ M (XT) = I``, ``(XT)ᵀ K (XT) = diag(λ)``;
+    the directions of ``gram`` below ``RESIDUAL_SPANNED`` of its largest are left out.
+    """
+    w, q = np.linalg.eigh((gram + gram.T) / 2)
+    keep = w > RESIDUAL_SPANNED * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
+    if not keep.any():
+        return np.zeros(0), np.zeros((gram.shape[0], 0))
+    s = q[:, keep] / np.sqrt(w[keep])
+    kr = s.T @ stiffness @ s
+    lam, rot = np.linalg.eigh((kr + kr.T) / 2)
+    return np.maximum(lam, 0.0), s @ rot
+
+
 def _read_only(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
@@ -73,6 +100,11 @@ class ModalBasis:
         Give ``nodes`` or ``dofs``, not both; with neither, ``nodes = 1 .. N/6``.
     coordinates : array_like, shape (N_nodes, 3), optional
         Node coordinates (m), in the order of ``node_ids``.
+    residual : array_like of bool, shape (n,), optional
+        True for the columns that are residual vectors (static shapes added to the modes to
+        stand in for the truncated ones, made mass- and stiffness-orthogonal, each with a
+        pseudo-frequency; see :func:`ptcoupling.fe.modes`) rather than eigenvectors. Default:
+        none. They enter the coupled solution like modes; :meth:`select` keeps them.
 
     Attributes
     ----------
@@ -86,10 +118,20 @@ class ModalBasis:
         ``(node id, component 1..6)`` of each row of ``shapes``.
     coordinates : ndarray (N_nodes, 3) or None
         Node coordinates (m), in the order of ``node_ids``.
+    residual : ndarray (n,) of bool, read-only
+        True for the columns that are residual vectors (see the parameter); ``n_residual``
+        counts them.
+    residual_dofs : ndarray (r, 2) of int or None
+        ``(node, component)`` of the unit loads the residual vectors were made for, when known
+        (:func:`ptcoupling.fe.modes` records them); :meth:`select` re-forms the vectors from
+        them.
     residuals : ndarray (n,) or None
-        Backward error of each mode when the basis was computed here (:mod:`ptcoupling.fe`).
+        Backward error of each column when the basis was computed here (:mod:`ptcoupling.fe`),
+        ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)``: round-off for a mode, large for a residual
+        vector (not an eigenvector).
     kept_modes : ndarray (n,) of int or None
-        After :meth:`select`: the indices of the kept modes in the basis it was selected from.
+        After :meth:`select`: the index of each column in the basis it was selected from
+        (-1 for a residual vector re-formed there).
     selection : str or None
         After :meth:`select`: what was kept and why.
     metadata : dict
@@ -105,7 +147,7 @@ class ModalBasis:
     """
 
     def __init__(self, shapes: Any, frequencies: Any, damping: Any = 0.0, damping_matrix: Any = None,
-                 nodes: Any = None, dofs: Any = None, coordinates: Any = None) -> None:
+                 nodes: Any = None, dofs: Any = None, coordinates: Any = None, residual: Any = None) -> None:
         phi = real_array(shapes, "shapes", (None, None))
         n_dof, n = phi.shape
         if n == 0 or n_dof == 0:
@@ -125,6 +167,15 @@ class ModalBasis:
             self._beta_full = None
             self._beta_diag = 2.0 * zeta * self.omega
         self._labels(nodes, dofs, n_dof)
+        if residual is None:
+            mask = np.zeros(n, dtype=bool)
+        else:
+            mask = np.asarray(residual)
+            if mask.dtype != bool or mask.shape != (n,):
+                raise InputError(f"residual: expected a boolean mask of shape ({n},), got {mask.dtype} {mask.shape}")
+            mask = mask.copy()
+        self.residual = _read_only(mask)
+        self.residual_dofs: Optional[np.ndarray] = None
         self.residuals: Optional[np.ndarray] = None
         self.kept_modes: Optional[np.ndarray] = None
         self.selection: Optional[str] = None
@@ -166,6 +217,11 @@ class ModalBasis:
     def n_modes(self) -> int:
         """Number of modes n (columns of ``shapes``)."""
         return self.shapes.shape[1]
+
+    @property
+    def n_residual(self) -> int:
+        """Number of residual vectors among the columns (see :attr:`residual`)."""
+        return int(self.residual.sum())
 
     @property
     def n_dofs(self) -> int:
@@ -267,6 +323,7 @@ class ModalBasis:
                 new = np.where(np.outer(undamped, undamped), new, old)
         out = self._derived(self.shapes, self.frequencies, new)
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
+        out.residual_dofs = self.residual_dofs
         return out
 
     def with_diagonal_damping(self) -> "ModalBasis":
@@ -278,6 +335,43 @@ class ModalBasis:
         """
         out = self._derived(self.shapes, self.frequencies, np.diag(self.modal_damping_matrix().diagonal()))
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
+        out.residual_dofs = self.residual_dofs
+        return out
+
+    def with_residual(self, residual: Any, residual_dofs: Any = None) -> "ModalBasis":
+        """The same columns with ``residual`` (bool mask (n,), or column indices) marking the
+        residual vectors; e.g. for a basis read from a file that does not say which they are
+        (Nastran's OP2 does not, see :func:`ptcoupling.io.op2.read_op2`). ``residual_dofs``
+        ((r, 2) node, component), if known, lets :meth:`select` re-form them.
+
+        Examples
+        --------
+        >>> import numpy as np, ptcoupling as ptc
+        >>> b = ptc.ModalBasis(np.eye(12)[:, :3], [5.0, 8.0, 140.0], damping=0.02).with_residual([2])
+        >>> b.residual.tolist(), b.n_residual
+        ([False, False, True], 1)
+        """
+        n = self.n_modes
+        mask = np.asarray(residual)
+        if mask.dtype != bool:
+            idx = integer_array(residual, "residual").reshape(-1)
+            if ((idx < 0) | (idx >= n)).any():
+                raise InputError(f"residual: expected column indices in 0..{n - 1} or a boolean mask of shape ({n},)")
+            mask = np.zeros(n, dtype=bool)
+            mask[idx] = True
+        elif mask.shape != (n,):
+            raise InputError(f"residual: expected a boolean mask of shape ({n},), got {mask.shape}")
+        out = self._derived(self.shapes, self.frequencies, self.modal_damping_matrix() if not self.is_diagonal_damping
+                            else self.modal_damping_diagonal(), mask)
+        out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
+        if residual_dofs is not None:
+            labels = integer_array(residual_dofs, "residual_dofs")
+            if labels.ndim != 2 or labels.shape[1] != 2:
+                raise InputError(f"residual_dofs: expected shape (r, 2) (node, component), got {labels.shape}")
+            self.rows([tuple(r) for r in labels], "residual_dofs")
+            out.residual_dofs = labels.astype(np.int64)
+        else:
+            out.residual_dofs = self.residual_dofs
         return out
 
     # Readers and writers live in ptcoupling.io (optional dependencies load on first use).
@@ -321,16 +415,18 @@ class ModalBasis:
         from .io.native import load_basis
         return load_basis(path)
 
-    def _derived(self, shapes: np.ndarray, frequencies: np.ndarray, damping_matrix: np.ndarray) -> "ModalBasis":
-        """A basis with this one's row labels and coordinates."""
+    def _derived(self, shapes: np.ndarray, frequencies: np.ndarray, damping_matrix: np.ndarray,
+                 residual: Optional[np.ndarray] = None) -> "ModalBasis":
+        """A basis with this one's row labels and coordinates (and residual mask, same columns)."""
         labels = dict(nodes=self.node_ids) if self._node_index is not None else dict(dofs=self.dofs)
-        out = ModalBasis(shapes, frequencies, damping_matrix=damping_matrix, coordinates=self.coordinates, **labels)
+        out = ModalBasis(shapes, frequencies, damping_matrix=damping_matrix, coordinates=self.coordinates,
+                         residual=self.residual if residual is None else residual, **labels)
         out.metadata = dict(self.metadata)
         return out
 
     def participation(self, dofs: Iterable[Any], weighting: str = "flexibility",
                       reference_frequency: float = 1.0) -> np.ndarray:
-        """Share of each mode at the given DOFs, shape (n,), the largest equal to 1.
+        """Share of each mode at the given DOFs, shape (n,), the largest eigenvector's equal to 1.
 
         Parameters
         ----------
@@ -361,12 +457,15 @@ class ModalBasis:
             energy = energy / np.maximum(self.omega, w_ref) ** 2
         elif weighting != "amplitude":
             raise InputError(f"weighting: expected 'flexibility' or 'amplitude', got {weighting!r}")
-        top = energy.max()
+        # Scaled by the largest eigenvector's share: a residual vector (a static shape at
+        # these very DOFs) would otherwise set the scale of a threshold.
+        eigen = energy[~self.residual] if (~self.residual).any() else energy
+        top = eigen.max()
         return energy / top if top > 0 else energy
 
     def select(self, band: Any = None, *, dofs: Optional[Iterable[Any]] = None, threshold: Optional[float] = None,
                count: Optional[int] = None, indices: Any = None, weighting: str = "flexibility",
-               reference_frequency: float = 1.0) -> "ModalBasis":
+               reference_frequency: float = 1.0, residual: bool = True) -> "ModalBasis":
         """A basis with a subset of the modes (condensation), saying which it kept.
 
         The criteria combine (a mode is kept when it passes all of those given):
@@ -387,6 +486,20 @@ class ModalBasis:
             ``threshold``), e.g. the paper's 105 "global" modes of 270.
         indices : array_like of int, optional
             Keep these modes (0-based, into this basis).
+        residual : bool, default True
+            Keep residual vectors whatever the criteria: they stand in for the modes the
+            basis leaves out, and more so once modes are dropped. The criteria (``band``,
+            ``threshold``, ``count``, ``indices``) choose among the eigenvectors only. When
+            the basis knows the vectors' load DOFs (:attr:`residual_dofs`) and modes above
+            the highest kept one are dropped, the vectors are re-formed so that they hold
+            the static share of those modes as well: from those columns ``ψ_k`` and the old
+            vectors, ``x_j = Σ_k ψ_k ψ_kᵀ f_j / (ω_k² − σ)`` for each load ``f_j`` (σ the
+            residual shift), then made mass- and stiffness-orthogonal by Rayleigh-Ritz on
+            their span, with β restricted to it (exact within the span of this basis; no FE
+            model is needed). Dropped modes below the highest kept one are left out, not
+            folded in: above its resonance a mode moves against its static shape, so in the
+            band its static share would be worse than none. Without ``residual_dofs`` the
+            vectors are kept as they are. ``False`` drops them.
 
         Returns
         -------
@@ -404,7 +517,9 @@ class ModalBasis:
         ([1, 2], 'band 2-30 Hz: 2 of 4 modes kept')
         """
         n = self.n_modes
-        keep = np.ones(n, dtype=bool)
+        if not isinstance(residual, (bool, np.bool_)):
+            raise InputError(f"residual: expected True or False, got {residual!r}")
+        keep = ~self.residual
         notes = []
         if indices is not None:
             idx = integer_array(indices, "indices").reshape(-1)
@@ -439,18 +554,74 @@ class ModalBasis:
                 keep[:] = False
                 keep[best] = True
             notes.append(f"{c} of highest {weighting} participation")
-        kept = np.flatnonzero(keep)
-        if kept.size == 0:
+        if not keep.any():
             raise InputError(f"select: no mode passes {', '.join(notes) or 'the criteria'}")
+        n_eigen = int(keep.sum())
+        if residual:
+            keep |= self.residual
+        n_res = self.n_residual
+        eigen = keep & ~self.residual
+        above = ~keep & ~self.residual & (self.frequencies > self.frequencies[eigen].max())
+        if residual and self.residual_dofs is not None and above.any():
+            out = self._reformed(eigen, above | self.residual)
+            out.selection = (f"{', '.join(notes) or 'all'}: {n_eigen} of {n - n_res} modes kept + "
+                             f"{out.n_residual} residual vectors re-formed with the {int(above.sum())} "
+                             f"dropped modes above them")
+            return out
+        kept = np.flatnonzero(keep)
         if self._beta_full is not None:
             damping_matrix = self._beta_full[np.ix_(kept, kept)]
         else:
             damping_matrix = np.diag(self._beta_diag[kept])
-        out = self._derived(self.shapes[:, kept], self.frequencies[kept], damping_matrix)
+        out = self._derived(self.shapes[:, kept], self.frequencies[kept], damping_matrix, self.residual[kept])
         if self.residuals is not None:
             out.residuals = self.residuals[kept]
         out.kept_modes = kept
-        out.selection = f"{', '.join(notes) or 'all'}: {kept.size} of {n} modes kept"
+        out.residual_dofs = self.residual_dofs if residual else None
+        out.selection = f"{', '.join(notes) or 'all'}: {n_eigen} of {n - n_res} modes kept"
+        if n_res:
+            out.selection += (f" + {n_res} residual vectors" if residual else f"; {n_res} residual vectors dropped")
+        return out
+
+    def _reformed(self, eigen: np.ndarray, folded: np.ndarray) -> "ModalBasis":
+        """The modes ``eigen`` (mask) with residual vectors re-formed from the columns ``folded``.
+
+        Those columns ψ_k (dropped modes and the old residual vectors) are M-orthonormal
+        and K-orthogonal with ``ψ_kᵀKψ_k = ω_k²``, so within their span the static shapes
+        ``(K − σM)⁻¹ f_j`` minus the kept modes' part are ``Ψ_d C``,
+        ``C = diag(1/(ω_k² − σ)) Ψ_dᵀ F``, and Rayleigh-Ritz needs only ``CᵀC`` and ``CᵀΛC``.
+        """
+        kept = np.flatnonzero(eigen)
+        other = np.flatnonzero(folded)
+        sigma = -(2 * np.pi * RESIDUAL_SHIFT_HZ) ** 2
+        lam_d = self.omega[other] ** 2
+        rows = self.rows([tuple(r) for r in self.residual_dofs], "residual_dofs")
+        c = self.shapes[rows][:, other].T / (lam_d - sigma)[:, None]
+        lam_r, t = residual_ritz(c.T @ c, c.T @ (lam_d[:, None] * c))
+        transform = c @ t                                   # (n_other, r')
+        shapes = np.hstack([self.shapes[:, kept], self.shapes[:, other] @ transform])
+        freqs = np.concatenate([self.frequencies[kept], np.sqrt(lam_r) / (2 * np.pi)])
+        n_k, n_r = kept.size, lam_r.size
+        beta = np.zeros((n_k + n_r, n_k + n_r))
+        full = self.modal_damping_matrix()
+        beta[:n_k, :n_k] = full[np.ix_(kept, kept)]
+        beta[:n_k, n_k:] = full[np.ix_(kept, other)] @ transform
+        beta[n_k:, :n_k] = beta[:n_k, n_k:].T
+        beta[n_k:, n_k:] = transform.T @ full[np.ix_(other, other)] @ transform
+        if self.is_diagonal_damping:
+            # Diagonal β = diag(α + b ω²) (Rayleigh) stays diagonal on K- and M-orthogonal
+            # combinations; any other diagonal β gives a full one, kept as it comes.
+            off = beta - np.diag(np.diag(beta))
+            if np.abs(off).max(initial=0.0) <= 1e-12 * max(np.abs(beta).max(initial=0.0), 1e-300):
+                beta = np.diag(np.diag(beta))
+        mask = np.arange(n_k + n_r) >= n_k
+        out = self._derived(shapes, freqs, 0.5 * (beta + beta.T), mask)
+        # A re-formed vector is no column of this basis: -1.
+        out.kept_modes = np.concatenate([kept, np.full(n_r, -1, dtype=np.int64)])
+        out.residual_dofs = self.residual_dofs
+        if self.residuals is not None:
+            out.residuals = None
+        return out
         return out
 
     def _native_damping(self) -> np.ndarray:
@@ -460,6 +631,8 @@ class ModalBasis:
         return np.ascontiguousarray(self._beta_full)
 
     def __repr__(self) -> str:
-        f = self.frequencies
-        return (f"ModalBasis({self.n_dofs} DOF, {self.n_modes} modes, {f.min():.4g}-{f.max():.4g} Hz, "
+        f = self.frequencies[~self.residual]
+        modes = f"{f.size} modes, {f.min():.4g}-{f.max():.4g} Hz" if f.size else "no modes"
+        extra = f" + {self.n_residual} residual vectors" if self.n_residual else ""
+        return (f"ModalBasis({self.n_dofs} DOF, {modes}{extra}, "
                 f"{'diagonal' if self.is_diagonal_damping else 'full'} damping)")

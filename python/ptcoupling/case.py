@@ -211,6 +211,8 @@ class Case:
     subcase: Optional[int] = None
     scale: Any = None
     damping: Optional[float] = None
+    max_frequency: Optional[float] = None      # example sources: modes up to this (Hz)
+    residual_vectors: bool = False             # example sources: add residual vectors
     selection: Optional[Selection] = None
     powertrain: Optional[Powertrain] = None
     mounts: Optional[List[Mount]] = None
@@ -562,6 +564,14 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
     if (case.subcase is not None or case.scale is not None) and not src.lower().endswith(".op2"):
         raise CaseError(f"chassis.{'subcase' if case.subcase is not None else 'scale'}: only for OP2 sources")
     case.damping = chassis.number("damping", "", minimum=0)
+    case.max_frequency = chassis.number("max_frequency", "Hz", minimum=0)
+    if case.max_frequency is not None and case.max_frequency <= 0:
+        raise CaseError(f"chassis.max_frequency: expected a frequency > 0 Hz, got {case.max_frequency:g}")
+    case.residual_vectors = chassis.boolean("residual_vectors", default=False)
+    if (case.max_frequency is not None or case.residual_vectors) and not src.startswith("example:"):
+        raise CaseError(f"chassis.{'max_frequency' if case.max_frequency is not None else 'residual_vectors'}: "
+                        f"only for example sources (a basis file holds the modes it was made with; make residual "
+                        f"vectors with ptcoupling.fe.modes(residual_dofs=...) or Nastran's RESVEC)")
     sel = chassis.table("select")
     if sel is not None:
         band = sel.vector("band", 2, "Hz", minimum=0)

@@ -110,6 +110,14 @@ def _summary(result) -> List[str]:
         lines.append(f"{line}; weak coupling (rho < 1, {which} basis) at {spans} Hz")
     for row in result.agreement:
         lines.append(f"  {row[0]} vs {row[1]}, {row[2]}: median error {row[3]} (rho < 1), {row[5]} (rho >= 1)")
+    budget = getattr(result, "accuracy", None)
+    if budget:
+        d = result.direct.frequencies
+        lines.append(f"  accuracy budget against the direct FE solution ({d.size} frequencies {d[0]:g}-{d[-1]:g} Hz; "
+                     f"median / p95 / max error, max 1/3-octave band error, max rho):")
+        for row in budget:
+            lines.append(f"    {row.label}, {row.output}: {100 * row.median:.3g} % / {100 * row.p95:.3g} % / "
+                         f"{100 * row.max:.3g} %, {row.band_db:.2f} dB, rho {row.rho_max:.3g}")
     system = getattr(result, "mount_system", None)
     if system is not None:
         g, match = system.grounded, system.coupled.grounded_match
@@ -220,12 +228,21 @@ def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
     else:
         raise InputError(f"file: expected .op2, .uff/.unv, .npz or .h5, got {path.name!r}")
     f = basis.frequencies
-    rigid = int(np.count_nonzero(f < 1e-3 * max(f.max(), 1e-300))) if f.size else 0
+    rigid = int(np.count_nonzero(f[~basis.residual] < 1e-3 * max(f.max(), 1e-300))) if f.size else 0
     comps = np.bincount(basis.dofs[:, 1], minlength=7)[1:]
     print(f"{path}")
     print(f"  nodes: {basis.node_ids.size} (ids {basis.node_ids.min()}-{basis.node_ids.max()}), "
           f"DOF rows: {basis.n_dofs} (T1-T3 {comps[:3].sum()}, R1-R3 {comps[3:].sum()})")
-    print(f"  modes: {basis.n_modes}, {f.min():.6g}-{f.max():.6g} Hz, {rigid} rigid-body (0 Hz)")
+    eigen = f[~basis.residual]
+    if eigen.size:
+        print(f"  modes: {eigen.size}, {eigen.min():.6g}-{eigen.max():.6g} Hz, {rigid} rigid-body (0 Hz)")
+    else:
+        print("  modes: none (residual vectors only)")
+    if basis.n_residual:
+        pseudo = f[basis.residual]
+        print(f"  residual vectors: {basis.n_residual}, pseudo-frequencies {pseudo.min():.6g}-{pseudo.max():.6g} Hz")
+    else:
+        print("  residual vectors: none")
     print(f"  damping: {'diagonal' if basis.is_diagonal_damping else 'full'} β, "
           f"max ζ {np.max(np.diag(basis.modal_damping_matrix()) / np.maximum(2 * basis.omega, 1e-300)):.3g}")
     print(f"  coordinates: {'yes' if basis.coordinates is not None else 'none in file'}")

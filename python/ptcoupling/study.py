@@ -44,6 +44,7 @@ import numpy as np
 
 from . import _progress
 from ._files import replaced_atomically, write_bytes_atomically, write_text_atomically
+from .accuracy import RHO_COMPARED_ABOVE, accuracy_budget
 from .errors import DivergenceError, InputError, SingularSystemError
 from .basis import ModalBasis
 from . import mounting
@@ -205,6 +206,7 @@ class StudyResult:
     files: Dict[str, Path] = field(default_factory=dict)
     timings: Dict[str, float] = field(default_factory=dict)
     direct: Optional[Response] = None
+    accuracy: List[Any] = field(default_factory=list)   # ptcoupling.accuracy.BudgetRow, with direct_check
     warnings: List[Tuple[str, str]] = field(default_factory=list)   # (category, message) of each, once
     mount_system: Optional[MountSystem] = None
     powertrain: Any = None                  # the Powertrain the study used
@@ -241,7 +243,15 @@ def _load_chassis(case: Case, progress: bool, needed_nodes: List[int]) -> Tuple[
     name = case.example
     if name is not None:
         from . import examples
-        example = examples.city_bus(progress=progress) if name == "city_bus" else examples.beam_validation()
+        if name == "city_bus":
+            options: Dict[str, Any] = dict(residual_vectors=case.residual_vectors)
+            if case.max_frequency is not None:
+                options["max_frequency"] = case.max_frequency
+            example = examples.city_bus(progress=progress, **options)
+        else:
+            example = examples.beam_validation(**({} if case.max_frequency is None
+                                                  else dict(max_frequency=case.max_frequency)),
+                                               residual_vectors=case.residual_vectors)
         return example.basis, example
     suffix = Path(case.source).suffix.lower()
     try:
@@ -287,6 +297,70 @@ def _span_text(values: np.ndarray) -> Tuple[str, str]:
     if np.isnan(values).any():
         return "n/a (zero reference)", "n/a (zero reference)"
     return _error_text(float(np.median(values))), _error_text(float(values.max()))
+
+
+def accuracy_tables(result: StudyResult) -> List[Tuple[str, List[str], List[List[Any]]]]:
+    """The report's accuracy-budget table: (caption, header, rows)."""
+    case = result.case
+    direct = result.direct
+    header = ["basis", "output", "median error", "95th percentile", "max error", "1/3-octave bands, max |ΔL|",
+              "max ρ(D)", f"ρ(D) vs full basis (where ρ > {RHO_COMPARED_ABOVE:g})"]
+    rows = [[r.label, r.output, _error_text(r.median), _error_text(r.p95), _error_text(r.max),
+             f"{r.band_db:.2f} dB", f"{r.rho_max:.3g}",
+             "—" if not np.isfinite(r.rho_deviation) else f"{100 * r.rho_deviation:.2g} %"] for r in result.accuracy]
+    caption = (f"Accuracy budget: each basis's {case.quantity} against the direct FE solution at "
+               f"{direct.frequencies.size} frequencies from {direct.frequencies[0]:g} to {direct.frequencies[-1]:g} Hz "
+               f"(relative errors; band levels 10 log10 Σ|a|² of the 1/3-octave bands over those frequencies), and ρ(D) "
+               f"over the sweep against the full basis's.")
+    return [(caption, header, rows)]
+
+
+def _budget_bases(case: Case, basis: ModalBasis, condensed: Optional[ModalBasis], top: float,
+                  dofs: List[Tuple[int, int]]) -> List[Tuple[str, ModalBasis]]:
+    """The bases of the accuracy budget: the full basis first, then the variants it implies."""
+    def label(b: ModalBasis, what: str) -> str:
+        eigen = b.frequencies[~b.residual]
+        text = f"{what}: {eigen.size} modes to {eigen.max():.4g} Hz"
+        return text + (f" + {b.n_residual} residual vectors" if b.n_residual else "")
+
+    out = [(label(basis, "full basis"), basis)]
+    if basis.n_residual:
+        plain = basis.select(residual=False)
+        out.append((label(plain, "full basis without residual vectors"), plain))
+    eigen_top = float(basis.frequencies[~basis.residual].max())
+    if eigen_top > 1.05 * top and ((basis.frequencies <= top) & ~basis.residual).any():
+        band = basis.select(band=(0.0, top))
+        out.append((label(band, f"modes to the sweep's top ({top:g} Hz)"), band))
+        if band.n_residual:
+            plain = basis.select(band=(0.0, top), residual=False)
+            out.append((label(plain, f"modes to the sweep's top ({top:g} Hz), no residual vectors"), plain))
+    if condensed is not None:
+        out.append((label(condensed, "condensed"), condensed))
+        if condensed.n_residual and case.selection is not None:
+            s = case.selection
+            plain = basis.select(band=s.band, dofs=dofs, threshold=s.threshold, count=s.count,
+                                 weighting=s.weighting, residual=False)
+            out.append((label(plain, "condensed without residual vectors"), plain))
+    return out
+
+
+def _accuracy_budget(case: Case, basis: ModalBasis, condensed: Optional[ModalBasis], model: Any, f: np.ndarray,
+                     load: Any, outputs: List[Tuple[int, int]], names: List[str], direct: Response) -> List[Any]:
+    """Each basis's output against the direct FE solution at the check frequencies (quantity of
+    the case), and its ρ(D) over the sweep against the full basis's."""
+    dofs = [(m.node, c) for m in model(basis).mounts for c in (1, 2, 3)] + list(outputs)
+    bases = _budget_bases(case, basis, condensed, float(f[-1]), dofs)
+
+    def response(b: ModalBasis, freqs: np.ndarray) -> np.ndarray:
+        r = model(b).frequency_response(freqs, powertrain_load=load, chassis_load=case.chassis_load or None,
+                                        outputs=outputs)
+        return _quantity(r, case.quantity)
+
+    def radius(b: ModalBasis) -> np.ndarray:
+        return model(b).spectral_radius(f)
+
+    return accuracy_budget(bases, response, radius if case.spectral_radius else None, direct.frequencies,
+                           _quantity(direct, case.quantity), names)
 
 
 def _distinct(caught: List[warnings.WarningMessage]) -> List[warnings.WarningMessage]:
@@ -533,6 +607,12 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
             agreement.append((f"exact (full basis), {direct.frequencies.size} frequencies", "direct FE solution",
                               name, *_span_text(err[weak_check, j]), *_span_text(err[~weak_check, j])))
 
+    accuracy: List[Any] = []
+    if direct is not None:
+        t = time.perf_counter()
+        accuracy = _accuracy_budget(case, basis, condensed, model, f, load, outputs, names, direct)
+        timings["accuracy budget"] = time.perf_counter() - t
+
     bands: List[Tuple[float, float, str]] = []
     if rho is not None:
         from .plots import method_bands
@@ -552,9 +632,10 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
         run, diagram = _run_up(case, example, model(basis), outputs)
         timings["run-up"] = time.perf_counter() - t
         top_order = float(run.frequencies.max())
-        if top_order > float(basis.frequencies.max()):
+        top_mode = float(basis.frequencies[~basis.residual].max())
+        if top_order > top_mode:
             notes.append(f"Run-up: order frequencies reach {top_order:.4g} Hz, beyond the basis's highest mode "
-                         f"({basis.frequencies.max():.4g} Hz); there the truncated basis leaves out the modes that "
+                         f"({top_mode:.4g} Hz); there the truncated basis leaves out the modes that "
                          f"would respond.")
     design = None
     if prepared is not None:
@@ -575,7 +656,7 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
     result = StudyResult(case=case, basis=basis, condensed=condensed, frequencies=f, responses=responses,
                          reference=reference, rho_full=rho_full, rho_condensed=rho_cond, agreement=agreement,
                          bands=bands, notes=notes, mounts=list(mounts), output_names=names, timings=timings,
-                         direct=direct, mount_system=system, powertrain=powertrain,
+                         direct=direct, accuracy=accuracy, mount_system=system, powertrain=powertrain,
                          run_up=run, campbell=diagram, design=design, tolerance=tolerance)
     _note_warnings(result, caught)
     t = time.perf_counter()
@@ -597,7 +678,7 @@ MARKER = "RUN-INCOMPLETE.txt"
 #: The names a run writes (relative to its folder): only files so named are ever removed as an
 #: earlier run's outputs, whatever a manifest lists.
 _OUTPUT_NAME = re.compile(r"(results\.npz|outputs\.csv|spectral_radius\.csv|mount_forces\.csv|response\.uff"
-                          r"|rigid_body_modes\.csv|run_up\.npz|order_cuts\.csv|report\.html|optimized_case\.toml|design_history\.csv|design\.txt|tolerance_designs\.csv|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
+                          r"|rigid_body_modes\.csv|run_up\.npz|order_cuts\.csv|report\.html|optimized_case\.toml|design_history\.csv|design\.txt|tolerance_designs\.csv|accuracy_budget\.csv|[A-Za-z0-9_]+\.png|responses/[A-Za-z0-9_]+\.npz)")
 
 
 class _RunFolder:
@@ -731,6 +812,17 @@ def _write_tables(result: StudyResult, out: Path, names: List[str], folder: "_Ru
             w.writerow([f"{f[i]:.9g}"] + [f"{c[i]:.9g}" for c in cols])
     folder.record(result, "outputs", out / "outputs.csv")
 
+    if result.accuracy:
+        with _csv_file(out / "accuracy_budget.csv") as w:
+            w.writerow(["basis", "modes", "residual_vectors", "output", f"median_rel_error_{case.quantity}",
+                        "p95_rel_error", "max_rel_error", "max_third_octave_error_db", "max_rho",
+                        f"max_rho_deviation_where_full_rho_gt_{RHO_COMPARED_ABOVE:g}"])
+            for row in result.accuracy:
+                w.writerow([_csv_text(row.label), row.n_modes, row.n_residual, _csv_text(row.output),
+                            f"{row.median:.6g}", f"{row.p95:.6g}", f"{row.max:.6g}", f"{row.band_db:.6g}",
+                            f"{row.rho_max:.6g}", f"{row.rho_deviation:.6g}"])
+        folder.record(result, "accuracy budget", out / "accuracy_budget.csv")
+
     if result.rho_full is not None:
         with _csv_file(out / "spectral_radius.csv") as w:
             w.writerow(["frequency_hz", "rho_full"] + (["rho_condensed"] if result.rho_condensed is not None else []))
@@ -863,6 +955,8 @@ def _write_figures(result: StudyResult, out: Path, names: List[str], folder: "_R
             f"the optimum, and the grounded modes' decoupling at both.", dr.plot(), "design_result.png")
         sections.append(("Mount optimisation", design_tables(result.design), figures[before:]))
         del figures[before:]
+    if result.accuracy:
+        sections.append(("Accuracy budget", accuracy_tables(result), []))
     if result.tolerance is not None:
         from .tolerance_case import tolerance_tables
         tol = result.tolerance

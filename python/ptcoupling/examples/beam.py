@@ -68,7 +68,8 @@ def _frame() -> Frame:
     return frame
 
 
-def beam_validation(max_frequency: Optional[float] = DEFAULT_MAX_FREQUENCY, count: Optional[int] = None) -> Example:
+def beam_validation(max_frequency: Optional[float] = DEFAULT_MAX_FREQUENCY, count: Optional[int] = None,
+                    residual_vectors: bool = False) -> Example:
     """A 150 kg rigid body on four mounts on a 3 m × 0.8 m steel ladder frame on corner springs.
 
     The frame: two rails (rectangular steel tubes 50 × 100 × 4 mm, 12 elements of 250 mm each)
@@ -97,6 +98,9 @@ def beam_validation(max_frequency: Optional[float] = DEFAULT_MAX_FREQUENCY, coun
         (19 modes). ``None`` (with ``count=None``) keeps the full basis, all 228 modes.
     count : int, optional
         Keep at most this many modes (lowest first), alone or with ``max_frequency``.
+    residual_vectors : bool, default False
+        Add residual vectors (:func:`ptcoupling.fe.modes`) for loads at the four mount nodes'
+        translations and the output.
 
     Returns
     -------
@@ -122,17 +126,22 @@ def beam_validation(max_frequency: Optional[float] = DEFAULT_MAX_FREQUENCY, coun
         count = integer(count, "count")
         if count < 1:
             raise InputError(f"count: expected at least 1 mode, got {count}")
+    if not isinstance(residual_vectors, (bool, np.bool_)):
+        raise InputError(f"residual_vectors: expected True or False, got {residual_vectors!r}")
     start = time.perf_counter()
     frame = _frame()
     built = time.perf_counter()
     if max_frequency is None and count is None:
         count = frame.n_dofs
-    basis = frame.modes(count=count, max_frequency=max_frequency, dense=True, progress=False)
-    done = time.perf_counter()
-    powertrain = Powertrain(150.0, [1.5, 0.05, 0.25], [[6.0, 0.3, 0.0], [0.3, 8.0, 0.2], [0.0, 0.2, 9.0]])
     station_1, station_2 = CROSS_STATIONS[1], CROSS_STATIONS[2]
     attach = [(LEFT_RAIL_FIRST + station_1, -1), (RIGHT_RAIL_FIRST + station_1, 1),
               (LEFT_RAIL_FIRST + station_2, -1), (RIGHT_RAIL_FIRST + station_2, 1)]
+    output = (CROSS_FIRST + 10 * 3 + (CROSS_ELEMENTS - 1) // 2, 3)
+    residual_dofs = [(n, c) for n, _ in attach for c in (1, 2, 3)] + [output] if residual_vectors else None
+    basis = frame.modes(count=count, max_frequency=max_frequency, dense=True, progress=False,
+                        residual_dofs=residual_dofs)
+    done = time.perf_counter()
+    powertrain = Powertrain(150.0, [1.5, 0.05, 0.25], [[6.0, 0.3, 0.0], [0.3, 8.0, 0.2], [0.0, 0.2, 9.0]])
     step = LENGTH / RAIL_ELEMENTS
     mounts = []
     for i, (node, side) in enumerate(attach):
@@ -142,9 +151,11 @@ def beam_validation(max_frequency: Optional[float] = DEFAULT_MAX_FREQUENCY, coun
     return Example(
         frame=frame, basis=basis, powertrain=powertrain, mounts=mounts,
         powertrain_load=np.array([0, 0, 100.0, 20.0, 0, 0], dtype=complex),
-        outputs=[(CROSS_FIRST + 10 * 3 + (CROSS_ELEMENTS - 1) // 2, 3)],
+        outputs=[output],
         frequencies=np.linspace(*SWEEP[:2], SWEEP[2]),
         description=("Validation case: a 150 kg rigid body on 4 mounts on a 3 m x 0.8 m steel ladder frame "
-                     f"(228 DOF) on corner springs; {basis.n_modes} modes up to {basis.frequencies[-1]:.4g} Hz; "
+                     f"(228 DOF) on corner springs; {basis.n_modes - basis.n_residual} modes up to "
+                     f"{basis.frequencies[~basis.residual].max():.4g} Hz"
+                     f"{f' + {basis.n_residual} residual vectors' if basis.n_residual else ''}; "
                      "load 100 N vertical + 20 N m roll at the CG; output node 232 vertical."),
         details={"build_time": built - start, "modal_time": done - built, "n_modes": basis.n_modes})

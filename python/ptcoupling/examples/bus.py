@@ -26,7 +26,7 @@ from ..powertrain import Powertrain
 from ._example import Example
 
 #: Bumped whenever the cache file layout or the meaning of its arrays changes.
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 # -- geometry (m): x rearward (front at x = -6), y to the right, z up; origin at the chassis CG --
 X_FRONT, X_REAR = -6.0, 6.0
@@ -371,9 +371,16 @@ def _powertrain() -> Powertrain:
     return Powertrain(POWERTRAIN_MASS, POWERTRAIN_CG, inertia)
 
 
-def _modal_basis(frame: Frame, max_frequency: float, show: bool) -> ModalBasis:
+def _residual_dofs(info: Dict[str, Any]) -> List[Tuple[int, int]]:
+    """The residual vectors' loads: the mount nodes' translations and the driver's seat
+    (the suspension dampers' DOFs are added by frame.modes)."""
+    return [(n, c) for n in info["mount_nodes"] for c in (1, 2, 3)] + [(info["driver_node"], 3)]
+
+
+def _modal_basis(frame: Frame, max_frequency: float, residual_dofs: Optional[List[Tuple[int, int]]],
+                 show: bool) -> ModalBasis:
     """Modes up to ``max_frequency`` (one Lanczos run: frame.modes counts them first)."""
-    return frame.modes(max_frequency=max_frequency, progress=show)
+    return frame.modes(max_frequency=max_frequency, progress=show, residual_dofs=residual_dofs)
 
 
 def cache_folder() -> Path:
@@ -396,10 +403,12 @@ def cache_folder() -> Path:
     return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "ptcoupling"
 
 
-def _model_hash(frame: Frame, max_frequency: float) -> str:
-    """SHA-256 of everything the basis depends on: the assembled K, M, C, the supports, the cutoff."""
+def _model_hash(frame: Frame, max_frequency: float, residual_dofs: Optional[List[Tuple[int, int]]] = None) -> str:
+    """SHA-256 of everything the basis depends on: the assembled K, M, C, the supports, the
+    cutoff, the residual vectors' load DOFs."""
     digest = hashlib.sha256()
-    digest.update(json.dumps({"format": CACHE_FORMAT, "max_frequency": max_frequency}, sort_keys=True).encode())
+    digest.update(json.dumps({"format": CACHE_FORMAT, "max_frequency": max_frequency,
+                              "residual_dofs": residual_dofs}, sort_keys=True).encode())
     for mat in frame.matrices():
         mat = mat.tocsr()
         mat.sort_indices()
@@ -411,7 +420,8 @@ def _model_hash(frame: Frame, max_frequency: float) -> str:
     return digest.hexdigest()[:20]
 
 
-_CACHE_KEYS = ("format", "shapes", "frequencies", "damping_matrix", "node_ids", "coordinates", "residuals")
+_CACHE_KEYS = ("format", "shapes", "frequencies", "damping_matrix", "node_ids", "coordinates", "residuals",
+               "residual", "residual_dofs")
 
 
 def _save(path: Path, basis: ModalBasis) -> None:
@@ -420,7 +430,8 @@ def _save(path: Path, basis: ModalBasis) -> None:
     with replaced_atomically(path) as tmp, open(tmp, "wb") as handle:
         np.savez(handle, format=np.int64(CACHE_FORMAT), shapes=basis.shapes, frequencies=basis.frequencies,
                  damping_matrix=basis.modal_damping_matrix(), node_ids=basis.node_ids,
-                 coordinates=basis.coordinates, residuals=basis.residuals)
+                 coordinates=basis.coordinates, residuals=basis.residuals, residual=basis.residual,
+                 residual_dofs=np.zeros((0, 2), dtype=np.int64) if basis.residual_dofs is None else basis.residual_dofs)
 
 
 def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
@@ -436,14 +447,17 @@ def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
     n = arrays["frequencies"].shape[0] if arrays["frequencies"].ndim == 1 else -1
     if (arrays["shapes"].shape != (frame.n_dofs, n) or arrays["damping_matrix"].shape != (n, n)
             or arrays["residuals"].shape != (n,) or not np.array_equal(arrays["node_ids"], frame.node_ids)
+            or arrays["residual"].shape != (n,) or arrays["residual"].dtype != bool
+            or arrays["residual_dofs"].ndim != 2 or arrays["residual_dofs"].shape[1:] != (2,)
             or not np.array_equal(arrays["coordinates"], frame.coordinates)):
         return None
     try:
         basis = ModalBasis(arrays["shapes"], arrays["frequencies"], damping_matrix=arrays["damping_matrix"],
-                           nodes=arrays["node_ids"], coordinates=arrays["coordinates"])
+                           nodes=arrays["node_ids"], coordinates=arrays["coordinates"], residual=arrays["residual"])
     except InputError:
         return None
     basis.residuals = arrays["residuals"]
+    basis.residual_dofs = arrays["residual_dofs"].astype(np.int64) if arrays["residual_dofs"].size else None
     return basis
 
 
@@ -465,7 +479,7 @@ def _identify(basis: ModalBasis, frame: Frame, m: Any) -> Dict[str, Tuple[int, f
     out = {}
     for name, rigid in (("bounce", vertical), ("pitch", pitch)):
         mr = m @ rigid
-        share = (basis.shapes.T @ mr) ** 2 / (rigid @ mr)
+        share = np.where(basis.residual, -1.0, (basis.shapes.T @ mr) ** 2 / (rigid @ mr))
         k = int(np.argmax(share))
         out[name] = (k, float(basis.frequencies[k]))
     return out
@@ -478,7 +492,8 @@ def _translation(n_dofs: int, axis: int) -> np.ndarray:
     return r
 
 
-def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency: float = 60.0) -> Example:
+def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency: float = 90.0,
+             residual_vectors: bool = True) -> Example:
     """A 12 m city bus: a beam chassis (64 146 DOF) with the paper's powertrain, mounts and torque.
 
     The chassis (x rearward from the front at x = -6 m to the rear at +6 m, y to the right,
@@ -524,7 +539,7 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     The modes come from shift-invert Lanczos on the 64 146 DOF, the number below
     ``max_frequency`` counted first from the inertia of K - ω²M; the first call takes a while,
     later ones load the cached basis. The model has fewer modes below 60 Hz than the paper's
-    (its model has plates). The suspension modes (roll, pitch and bounce, the last two coupled
+    (89 against 270: its model has plates), 141 below the default 90 Hz. The suspension modes (roll, pitch and bounce, the last two coupled
     because the front and rear stiffness moments differ) lie below 3 Hz, below the first
     elastic mode. ρ(D) of the default case exceeds 1 in bands at the low end of the sweep and
     stays below 1 over its upper part: the Neumann series converges there, as in the paper.
@@ -541,14 +556,23 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         renamed).
     progress : bool, optional
         Report the stages on stderr (default: when stderr is a terminal).
-    max_frequency : float, default 60
-        Keep the chassis modes up to this frequency (Hz).
+    max_frequency : float, default 90
+        Keep the chassis modes up to this frequency (Hz): 1.5 times the top of the default
+        sweep, the usual rule for an accurate response up to f being modes to 1.5-2 f with
+        residual vectors.
+    residual_vectors : bool, default True
+        Add residual vectors (:func:`ptcoupling.fe.modes`) for loads at the three mount nodes'
+        translations, the driver's seat and the four suspension dampers. They take the
+        truncated modes' static share there: with them the full basis to 90 Hz follows the
+        direct FE solution closely over 1-60 Hz, without them it misses the dampers' and the
+        brackets' static flexibility (see ``ptcoupling demo``'s accuracy budget).
 
     Returns
     -------
     Example
         ``details``: ``build_time``, ``modal_time`` (0 when loaded), ``load_time`` (s),
-        ``cached`` (bool), ``cache_file`` (str or None), ``n_modes``, ``bounce`` and
+        ``cached`` (bool), ``cache_file`` (str or None), ``n_modes`` (eigenvectors),
+        ``n_residual`` (residual vectors), ``bounce`` and
         ``pitch`` (mode index, Hz), ``driver_node``, ``mount_nodes``, ``suspension_nodes``,
         ``trims`` (the non-structural masses, kg/m, by member kind).
 
@@ -558,8 +582,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
 
     >>> import ptcoupling as ptc
     >>> bus = ptc.examples.city_bus()                           # doctest: +SKIP
-    >>> bus.frame.n_dofs, bus.basis.n_modes                     # doctest: +SKIP
-    (64146, 89)
+    >>> bus.frame.n_dofs, bus.basis.n_modes, bus.basis.n_residual  # doctest: +SKIP
+    (64146, 155, 14)
     >>> response = bus.frequency_response(method="second_order")  # doctest: +SKIP
     >>> response.acceleration.shape                             # doctest: +SKIP
     (591, 1)
@@ -567,13 +591,17 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     max_frequency = real_scalar(max_frequency, "max_frequency", positive=True, unit="Hz")
     if not isinstance(cache, (bool, np.bool_)):
         raise InputError(f"cache: expected True or False, got {cache!r}")
+    if not isinstance(residual_vectors, (bool, np.bool_)):
+        raise InputError(f"residual_vectors: expected True or False, got {residual_vectors!r}")
     show = enabled(progress)
     with Progress("city bus", enabled=show) as bar:
         start = time.perf_counter()
         frame, info = _build_frame()
         build_time = time.perf_counter() - start
         bar.stage(f"frame built: {frame!r} in {build_time:.2f} s")
-        path = cache_folder() / f"city_bus-{_model_hash(frame, max_frequency)}.npz" if cache else None
+        residual_dofs = _residual_dofs(info) if residual_vectors else None
+        path = (cache_folder() / f"city_bus-{_model_hash(frame, max_frequency, residual_dofs)}.npz"
+                if cache else None)
         basis, modal_time, load_time = None, 0.0, 0.0
         if path is not None and path.exists():
             t0 = time.perf_counter()
@@ -584,9 +612,11 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         cached = basis is not None
         if basis is None:
             t0 = time.perf_counter()
-            basis = _modal_basis(frame, max_frequency, show)
+            basis = _modal_basis(frame, max_frequency, residual_dofs, show)
             modal_time = time.perf_counter() - t0
-            bar.stage(f"{basis.n_modes} modes up to {max_frequency:g} Hz in {modal_time:.1f} s")
+            bar.stage(f"{basis.n_modes - basis.n_residual} modes up to {max_frequency:g} Hz"
+                      + (f" + {basis.n_residual} residual vectors" if basis.n_residual else "")
+                      + f" in {modal_time:.1f} s")
             if path is not None:
                 try:
                     _save(path, basis)
@@ -598,7 +628,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     mounts = [Mount(p, stiffness=MOUNT_STIFFNESS, damping=MOUNT_DAMPING, node=n, name=f"mount {i + 1}")
               for i, (p, n) in enumerate(zip(MOUNT_POSITIONS, mount_nodes))]
     details: Dict[str, Any] = dict(build_time=build_time, modal_time=modal_time, load_time=load_time, cached=cached,
-                                   cache_file=None if path is None else str(path), n_modes=basis.n_modes,
+                                   cache_file=None if path is None else str(path),
+                                   n_modes=basis.n_modes - basis.n_residual, n_residual=basis.n_residual,
                                    bounce=modes["bounce"], pitch=modes["pitch"], driver_node=info["driver_node"],
                                    mount_nodes=mount_nodes, suspension_nodes=info["suspension_nodes"],
                                    trims=info["trims"])
@@ -608,7 +639,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         powertrain_load=np.array([0, 0, 0, TORQUE, 0, 0], dtype=complex),
         outputs=[(info["driver_node"], 3)], frequencies=np.linspace(1.0, 60.0, 591),
         description=(f"City bus (paper section 5): beam chassis {frame.n_nodes} nodes / {frame.n_dofs} DOF / "
-                     f"{frame.n_elements} elements, 8008 kg; {basis.n_modes} modes up to {max_frequency:g} Hz "
+                     f"{frame.n_elements} elements, 8008 kg; {basis.n_modes - basis.n_residual} modes up to "
+                     f"{max_frequency:g} Hz{f' + {basis.n_residual} residual vectors' if basis.n_residual else ''} "
                      f"(bounce {modes['bounce'][1]:.2f} Hz, pitch {modes['pitch'][1]:.2f} Hz); powertrain 1147 kg "
                      f"on 3 mounts; 220 N m torque about x; output: floor under the driver's seat, vertical."),
         details=details)

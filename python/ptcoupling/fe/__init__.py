@@ -1,7 +1,9 @@
 """A small 3D frame finite-element module: build a chassis, take its modes, solve the full model.
 
 - :class:`Frame` with :class:`BeamSection` and :class:`Material`: Euler-Bernoulli beams
-  (consistent mass), lumped masses, springs and dampers, supports, Rayleigh damping;
+  (consistent mass), flat four-node shells (``Frame.add_shells``: MITC4 bending and transverse
+  shear, bilinear membrane, drilling stiffness, consistent mass; triangles too; see
+  :mod:`ptcoupling.fe.shells`), lumped masses, springs and dampers, supports, Rayleigh damping;
   ``matrices()`` gives scipy.sparse K, M, C.
 - :func:`modes` (also ``Frame.modes``): mass-normalised modes by shift-invert Lanczos, as a
   :class:`ptcoupling.ModalBasis`.

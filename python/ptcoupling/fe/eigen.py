@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional, TYPE_CHECKING
+from typing import Any, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as la
@@ -11,8 +11,8 @@ import scipy.sparse.linalg as spla
 
 from ..errors import InputError
 from .._progress import Progress, enabled
-from .._validate import integer, real_scalar
-from ..basis import ModalBasis
+from .._validate import dof_label, integer, real_scalar
+from ..basis import RESIDUAL_SHIFT_HZ, RESIDUAL_SPANNED, ModalBasis, residual_ritz
 
 if TYPE_CHECKING:  # pragma: no cover
     from .frame import Frame
@@ -22,12 +22,14 @@ DENSE_LIMIT = 2000
 #: Above this many free DOFs a dense eigensolution is refused (memory).
 DENSE_MAX = 20000
 #: Shift of the shift-invert Lanczos, in Hz below zero: ``σ = -(2π·SHIFT_HZ)²`` keeps
-#: ``K − σM`` positive definite for a free structure (rigid-body modes).
-SHIFT_HZ = 1.0
+#: ``K − σM`` positive definite for a free structure (rigid-body modes). The residual vectors'
+#: static shapes use the same factorisation.
+SHIFT_HZ = RESIDUAL_SHIFT_HZ
 
 
 def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[float] = None, *,
-          dense: Optional[bool] = None, progress: Optional[bool] = None) -> ModalBasis:
+          dense: Optional[bool] = None, progress: Optional[bool] = None,
+          residual_dofs: Optional[Sequence[Any]] = None, damper_residuals: bool = True) -> ModalBasis:
     """Mass-normalised modes of ``frame`` (``Φᵀ M Φ = I``), lowest first.
 
     Parameters
@@ -44,6 +46,24 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         is passed.
     progress : bool, optional
         Print the stages on stderr (default: when stderr is a terminal).
+    residual_dofs : sequence of (node, component), optional
+        Add residual vectors for unit loads at these DOFs (typically the mount attachments'
+        translations, the outputs and the chassis-load points): the static deflection under
+        each load, ``(K − σM)⁻¹ f`` with the shift of the Lanczos run (so a free structure
+        needs no inertia relief), M-orthogonalised against the modes and then made mass- and
+        stiffness-orthogonal among themselves by a Rayleigh-Ritz eigen-solution on their span
+        (as Nastran's RESVEC). They stand in for the modes above the cut-off: their static
+        share at those DOFs, which a truncated basis misses, is the main error of a modal
+        solution towards the top of its band. Directions the modes already span (to 1e-8 of
+        the vector's M-norm) or that repeat another vector are dropped. The vectors come after
+        the modes, with their pseudo-frequencies ``sqrt(φᵀKφ)/2π``; ``basis.residual`` marks
+        them and ``basis.residual_dofs`` lists the load DOFs.
+    damper_residuals : bool, default True
+        With ``residual_dofs``, add the DOFs of the frame's viscous dampers
+        (:meth:`Frame.damper_dofs`) to them, as Nastran's RESVEC does by default: a damper's
+        force is a load on the chassis at every frequency, and without its static shape the
+        truncated modes misrepresent it (on the city-bus example, the suspension dampers'
+        vectors were the larger part of the residual correction).
 
     Returns
     -------
@@ -52,13 +72,15 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         coordinates of the frame, frequencies in Hz (rigid-body modes at exactly 0), and the
         modal damping ``β = Φᵀ C Φ``: ``diag(α + β ω_k²)`` for Rayleigh damping alone, full when
         the frame has dampers. ``basis.residuals`` holds the backward error of each mode,
-        ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)``.
+        ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)`` (large for a residual vector, which is not an
+        eigenvector), ``basis.residual`` which columns are residual vectors.
 
     Raises
     ------
     InputError
         Neither ``count`` nor ``max_frequency``; a DOF with neither stiffness nor mass; a
-        stiffness matrix with a negative eigenvalue.
+        stiffness matrix with a negative eigenvalue; a residual DOF that does not exist or is
+        fixed.
     """
     if count is None and max_frequency is None:
         raise InputError("count: give count, max_frequency or both")
@@ -74,6 +96,11 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         free = frame.free_dofs()
         if free.size == 0:
             raise InputError("frame: every DOF is fixed")
+        if not isinstance(damper_residuals, (bool, np.bool_)):
+            raise InputError(f"damper_residuals: expected True or False, got {damper_residuals!r}")
+        if residual_dofs is not None and damper_residuals:
+            residual_dofs = list(_labels(residual_dofs)) + frame.damper_dofs()
+        residual_rows = _residual_rows(frame, free, residual_dofs)
         kf = k_full[free][:, free].tocsc()
         mf = m_full[free][:, free].tocsc()
         dk, dm = kf.diagonal(), mf.diagonal()
@@ -131,21 +158,104 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
             raise InputError(f"max_frequency: no mode at or below {max_frequency:g} Hz "
                              f"(the lowest is {freq.min():.4g} Hz)")
         lam, freq, vec = lam[idx], freq[idx], vec[:, idx]
+        n_eigen = idx.size
+        if residual_rows.size:
+            lam_r, vec_r = residual_vectors(kf, mf, vec, residual_rows)
+            bar.stage(f"{lam_r.size} residual vectors of {residual_rows.size} DOFs"
+                      + (f", {np.sqrt(lam_r.min()) / (2 * np.pi):.4g}-{np.sqrt(lam_r.max()) / (2 * np.pi):.4g} Hz"
+                         if lam_r.size else " (the modes span them all)"))
+            lam = np.concatenate([lam, lam_r])
+            freq = np.concatenate([freq, np.sqrt(lam_r) / (2 * np.pi)])
+            vec = np.hstack([vec, vec_r])
         residual = (np.linalg.norm(kf @ vec - (mf @ vec) * lam, axis=0)
                     / ((k_norm + lam * m_norm) * np.linalg.norm(vec, axis=0)))
-        shapes = np.zeros((frame.n_dofs, idx.size))
+        shapes = np.zeros((frame.n_dofs, vec.shape[1]))
         shapes[free] = vec
+        mask = np.arange(vec.shape[1]) >= n_eigen
         if frame.has_dampers:
             beta = vec.T @ (c_full[free][:, free] @ vec)
-            basis = ModalBasis(shapes, freq, damping_matrix=(beta + beta.T) / 2, nodes=frame.node_ids,
-                               coordinates=frame.coordinates)
+            damping = (beta + beta.T) / 2
         else:
-            beta_diag = frame.alpha + frame.beta * lam
-            basis = ModalBasis(shapes, freq, damping_matrix=np.diag(beta_diag), nodes=frame.node_ids,
-                               coordinates=frame.coordinates)
+            # Exact for the residual vectors too: they are K- and M-orthogonal to every column.
+            damping = np.diag(frame.alpha + frame.beta * lam)
+        basis = ModalBasis(shapes, freq, damping_matrix=damping, nodes=frame.node_ids,
+                           coordinates=frame.coordinates, residual=mask)
         basis.residuals = residual
-        bar.stage(f"{idx.size} modes, {freq[0]:.4g}-{freq[-1]:.4g} Hz, max backward error {residual.max():.1e}")
+        if residual_rows.size:
+            rows = free[residual_rows]
+            basis.residual_dofs = np.column_stack([frame.node_ids[rows // 6], rows % 6 + 1]).astype(np.int64)
+        bar.stage(f"{n_eigen} modes, {freq[0]:.4g}-{freq[n_eigen - 1]:.4g} Hz, max backward error "
+                  f"{residual[:n_eigen].max():.1e}")
     return basis
+
+
+def _labels(residual_dofs: Any) -> Any:
+    if isinstance(residual_dofs, (str, bytes)) or not hasattr(residual_dofs, "__iter__"):
+        raise InputError(f"residual_dofs: expected a sequence of (node, component) pairs, got {residual_dofs!r}")
+    return residual_dofs
+
+
+def _residual_rows(frame: "Frame", free: np.ndarray, residual_dofs: Optional[Sequence[Any]]) -> np.ndarray:
+    """Positions in ``free`` of the residual DOFs (sorted, unique); InputError for a bad one."""
+    if residual_dofs is None:
+        return np.zeros(0, dtype=np.int64)
+    residual_dofs = _labels(residual_dofs)
+    position = np.full(frame.n_dofs, -1, dtype=np.int64)
+    position[free] = np.arange(free.size)
+    out = []
+    for i, label in enumerate(residual_dofs):
+        node, comp = dof_label(label, f"residual_dofs[{i}]")
+        row = 6 * int(frame.index(node, f"residual_dofs[{i}]")) + comp - 1
+        if position[row] < 0:
+            raise InputError(f"residual_dofs[{i}]: node {node} component {comp} is fixed (no load can act there)")
+        out.append(int(position[row]))
+    return np.unique(np.asarray(out, dtype=np.int64))
+
+
+def _shifted_factor(kf: sp.csc_matrix, mf: sp.csc_matrix) -> Any:
+    """Sparse LU of ``K − σM`` (σ = -(2π·SHIFT_HZ)²), symmetric ordering, no pivoting.
+
+    K − σM is symmetric positive definite for a positive semi-definite K, so the diagonal
+    pivots are safe (a 64k-DOF frame factorises in about a second this way, against minutes
+    with SuperLU's default pivoting).
+    """
+    sigma = -(2 * np.pi * SHIFT_HZ) ** 2
+    try:
+        return spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                         options=dict(SymmetricMode=True))
+    except RuntimeError:
+        raise InputError("frame: K - σM is singular (a mechanism without mass?)") from None
+
+
+def residual_vectors(kf: sp.spmatrix, mf: sp.spmatrix, vec: np.ndarray, rows: np.ndarray,
+                     factor: Any = None) -> "tuple[np.ndarray, np.ndarray]":
+    """Residual vectors for unit loads at ``rows`` of the free DOFs, orthogonal to the modes ``vec``.
+
+    Returns ``(λ, X)``: pseudo-eigenvalues (rad²/s², ascending) and the vectors (nf, r'),
+    ``Xᵀ M X = I``, ``Xᵀ K X = diag(λ)``, ``Xᵀ M vec = 0``, ``Xᵀ K vec = 0`` for
+    M-orthonormal eigenvectors ``vec``; r' <= len(rows) after dropping the directions the
+    modes or the other vectors already span (:data:`ptcoupling.basis.RESIDUAL_SPANNED`).
+    ``factor``: a factorisation of ``K − σM`` with a ``solve`` method, if one is at hand.
+    """
+    nf = kf.shape[0]
+    loads = np.zeros((nf, rows.size))
+    loads[rows, np.arange(rows.size)] = 1.0
+    lu = _shifted_factor(kf, mf) if factor is None else factor
+    x = lu.solve(loads)
+    norm0 = np.sqrt(np.einsum("ij,ij->j", x, mf @ x))
+    # Twice: one Gram-Schmidt pass against M-orthonormal modes leaves round-off of the size of
+    # the removed part, the second takes it to round-off of what remains.
+    for _ in range(2):
+        x -= vec @ (vec.T @ (mf @ x))
+    norm = np.sqrt(np.maximum(np.einsum("ij,ij->j", x, mf @ x), 0.0))
+    fresh = norm > RESIDUAL_SPANNED * norm0
+    if not fresh.any():
+        return np.zeros(0), np.zeros((nf, 0))
+    x = x[:, fresh] / norm[fresh]
+    lam, t = residual_ritz(x.T @ (mf @ x), x.T @ (kf @ x))
+    x = x @ t
+    x -= vec @ (vec.T @ (mf @ x))
+    return lam, x
 
 
 def _dense_modes(kf: sp.csc_matrix, mf: sp.csc_matrix, dm: np.ndarray) -> "tuple[np.ndarray, np.ndarray]":
@@ -213,13 +323,7 @@ def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_fre
     requested until max_frequency is passed.
     """
     sigma = -(2 * np.pi * SHIFT_HZ) ** 2
-    # K − σM is symmetric positive definite: no pivoting, symmetric ordering (a 64k-DOF frame
-    # factorises in about a second this way, against minutes with SuperLU's default pivoting).
-    try:
-        lu = spla.splu((kf - sigma * mf).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options=dict(SymmetricMode=True))
-    except RuntimeError:
-        raise InputError("frame: K - σM is singular (a mechanism without mass?)") from None
+    lu = _shifted_factor(kf, mf)
     # K is positive semi-definite, so K − σM (σ < 0) is positive definite: a negative pivot
     # reveals a negative stiffness even where no computed eigenvalue would show it.
     if np.array_equal(lu.perm_r, lu.perm_c) and (lu.U.diagonal() < 0).any():

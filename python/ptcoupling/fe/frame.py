@@ -1,4 +1,4 @@
-"""A small 3D frame FE model: nodes, beams, lumped masses, springs, dampers, supports."""
+"""A small 3D frame FE model: nodes, beams, shells, lumped masses, springs, dampers, supports."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from .._validate import integer, integer_array, real_array, real_scalar
-from . import elements
+from . import elements, shells
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..basis import ModalBasis
@@ -100,7 +100,8 @@ class BeamSection:
 
 
 class Frame:
-    """A 3D frame of Euler-Bernoulli beams with lumped masses, springs and dampers (SI units).
+    """A 3D frame of Euler-Bernoulli beams and flat shells with lumped masses, springs and
+    dampers (SI units).
 
     Rows of the matrices are node-major, 6 per node in the order the nodes were added:
     ``T1 T2 T3 R1 R2 R3`` (m, rad), global axes.
@@ -126,6 +127,7 @@ class Frame:
         self._coords: List[np.ndarray] = []
         self._index: Dict[int, int] = {}
         self._beams: List[Tuple[np.ndarray, BeamSection, Material, np.ndarray]] = []
+        self._shells: List[Tuple[np.ndarray, np.ndarray, Material, np.ndarray]] = []
         self._masses: List[Tuple[int, float, np.ndarray]] = []
         self._springs: List[Tuple[int, Optional[int], np.ndarray, np.ndarray]] = []
         self._fixed: Dict[int, set] = {}
@@ -159,9 +161,14 @@ class Frame:
         return sum(b[0].shape[0] for b in self._beams)
 
     @property
+    def n_shells(self) -> int:
+        """Number of shell elements (quads and triangles)."""
+        return sum(s[0].shape[0] for s in self._shells)
+
+    @property
     def n_elements(self) -> int:
-        """Beams plus lumped masses plus springs."""
-        return self.n_beams + len(self._masses) + len(self._springs)
+        """Beams plus shells plus lumped masses plus springs."""
+        return self.n_beams + self.n_shells + len(self._masses) + len(self._springs)
 
     def add_nodes(self, ids: Any, coordinates: Any) -> None:
         """Add nodes: ``ids`` (k,) unique integers, ``coordinates`` (k, 3) in m."""
@@ -243,6 +250,78 @@ class Frame:
                              "give a vector off the beam axis (local z)") from None
         self._beams.append((p.copy(), section, material, np.array(v, dtype=np.float64)))
 
+    def add_shells(self, quads: Any, thickness: Any, material: Material, nonstructural_mass: Any = 0.0) -> None:
+        """Add flat four-node shells (MITC4 bending, bilinear membrane), or triangles.
+
+        Each element is a membrane (plane stress, bilinear) plus a Mindlin plate whose
+        transverse shear is the MITC4 assumed strain of Dvorkin and Bathe, which does not lock
+        for thin plates, plus a small drilling stiffness tying the rotation about the normal to
+        the in-plane rotation; the consistent mass includes the rotary inertia. All six DOFs
+        of each node are used. See :mod:`ptcoupling.fe.shells` for the formulation.
+
+        Parameters
+        ----------
+        quads : array_like of int, shape (e, 4) or (e, 3)
+            Node ids of each element, in order round it (either sense). A triangle is a row
+            of 3 ids, or of 4 whose 4th repeats the 3rd. No other repeated node.
+        thickness : float or array_like, shape (e,)
+            Shell thickness t (m), > 0.
+        material : Material
+        nonstructural_mass : float or array_like, shape (e,), default 0
+            Extra mass per area (kg/m²), >= 0, e.g. trim; adds to ρ t (and, as if spread
+            through the thickness, to the rotary inertia).
+
+        Notes
+        -----
+        An element is flat: a quad whose nodes are not coplanar is modelled by its projection
+        on the mean plane (normal along the cross product of the diagonals), tied to its nodes
+        by rigid links, which keeps rigid-body motions stress-free but otherwise ignores the
+        warping. A collapsed element (zero area), a concave one or one with an interior angle
+        within about 1° of 0° or 180°, and one warped by more than a tenth of its diagonal, are
+        refused.
+        """
+        q = integer_array(quads, "quads")
+        if q.ndim == 1 and q.size in (3, 4):
+            q = q.reshape(1, -1)
+        if q.ndim != 2 or q.shape[1] not in (3, 4) or q.shape[0] == 0:
+            raise InputError(f"quads: expected shape (e, 4) or (e, 3) node ids, got {q.shape}")
+        if q.shape[1] == 3:
+            q = np.column_stack([q, q[:, 2]])
+        e = q.shape[0]
+        if not isinstance(material, Material):
+            raise InputError(f"material: expected a ptcoupling.fe.Material, got {type(material).__name__}")
+
+        def per_element(value: Any, name: str, unit: str, positive: bool) -> np.ndarray:
+            arr = real_array(value, name, unit=unit)
+            if arr.ndim == 0:
+                arr = np.full(e, float(arr))
+            if arr.shape != (e,):
+                raise InputError(f"{name}: expected a scalar or shape ({e},), got {arr.shape}")
+            worst = float(arr.min())
+            if positive and not worst > 0:
+                raise InputError(f"{name}: expected values > 0 ({unit}), got a minimum of {worst:g}")
+            if not positive and worst < 0:
+                raise InputError(f"{name}: expected values >= 0 ({unit}), got a minimum of {worst:g}")
+            return np.array(arr, dtype=np.float64)
+
+        t = per_element(thickness, "thickness", "m", True)
+        nsm = per_element(nonstructural_mass, "nonstructural_mass", "kg/m^2", False)
+        idx = self.index(q, "quads")
+        triangle = idx[:, 3] == idx[:, 2]
+        pairs = [(a, b) for a in range(4) for b in range(a + 1, 4)]
+        for k in range(e):
+            repeated = [(a, b) for a, b in pairs if idx[k, a] == idx[k, b]]
+            if repeated and not (triangle[k] and repeated == [(2, 3)]):
+                raise InputError(f"quads: element {k} ({'-'.join(str(int(v)) for v in q[k])}) repeats node "
+                                 f"{int(q[k, repeated[0][0]])}; a triangle is given as 3 ids or with its 4th "
+                                 "id equal to its 3rd")
+        try:
+            shells.geometry(self.coordinates[idx], triangle)
+        except ValueError as exc:
+            k, reason = exc.args
+            raise InputError(f"quads: element {k} ({'-'.join(str(int(v)) for v in q[k])}) {reason}") from None
+        self._shells.append((q.copy(), t, material, nsm))
+
     def add_mass(self, node: int, mass: float, inertia: Any = None) -> None:
         """A lumped mass (kg) at ``node``, with an optional 3×3 rotary inertia (kg m², global axes)."""
         self.index(integer(node, "node"))
@@ -319,6 +398,17 @@ class Frame:
         """True when a spring carries a viscous damper (non-proportional damping)."""
         return any(c.any() for *_, c in self._springs)
 
+    def damper_dofs(self) -> List[Tuple[int, int]]:
+        """The ``(node, component)`` DOFs where a viscous damper acts (both ends of a two-node
+        one), in the order the dampers were added, without repeats."""
+        out: Dict[Tuple[int, int], None] = {}
+        for node, other, _, c in self._springs:
+            for comp in np.flatnonzero(c) + 1:
+                out[(node, int(comp))] = None
+                if other is not None:
+                    out[(other, int(comp))] = None
+        return list(out)
+
     def fixed_dofs(self) -> np.ndarray:
         """Rows (int64, sorted) clamped by :meth:`fix`."""
         rows = [COMPONENTS * self._index[n] + c - 1 for n, comps in self._fixed.items() for c in comps]
@@ -355,6 +445,18 @@ class Frame:
             cols = np.tile(dofs, (1, 12)).reshape(-1)
             k_parts.append((rows, cols, elements.to_global(kl, rot).reshape(-1)))
             m_parts.append((rows, cols, elements.to_global(ml, rot).reshape(-1)))
+        for quads, thickness, mat, nsm in self._shells:
+            idx = self.index(quads, "quads")
+            triangle = idx[:, 3] == idx[:, 2]
+            rot, xy, offset, _ = shells.geometry(xyz[idx], triangle)
+            transform = shells.transformation(rot, offset)
+            kl = shells.local_stiffness(xy, thickness, mat.young, mat.poisson, triangle, shells.DRILLING)
+            ml = shells.local_consistent_mass(xy, mat.density * thickness + nsm, thickness)
+            dofs = (COMPONENTS * idx[:, :, None] + np.arange(COMPONENTS)).reshape(-1, 24)
+            rows = np.repeat(dofs, 24, axis=1).reshape(-1)
+            cols = np.tile(dofs, (1, 24)).reshape(-1)
+            k_parts.append((rows, cols, shells.to_global(kl, transform).reshape(-1)))
+            m_parts.append((rows, cols, shells.to_global(ml, transform).reshape(-1)))
         for node, mass, inertia in self._masses:
             base = COMPONENTS * self._index[node]
             r = base + np.arange(3)
@@ -395,7 +497,9 @@ class Frame:
             rigid = np.zeros(self.n_dofs)
             rigid[a::COMPONENTS] = 1.0
             # Nodal share of the mass moving with a rigid translation along a (consistent beam
-            # mass puts half of each beam at each end, so first moments are exact).
+            # mass puts half of each beam at each end, and the bilinear shells' shares ∫ N_i dA
+            # reproduce linear functions of the position, so first moments are exact; a warped
+            # shell's mass lies on its mean plane).
             weights.append((m @ rigid)[a::COMPONENTS])
         total = float(weights[0].sum())
         moment = np.array([float(xyz[:, a] @ weights[a]) for a in range(3)])
@@ -403,14 +507,17 @@ class Frame:
 
     # -- analysis ------------------------------------------------------------------------------
     def modes(self, count: Optional[int] = None, max_frequency: Optional[float] = None, *,
-              dense: Optional[bool] = None, progress: Optional[bool] = None) -> "ModalBasis":
-        """Mass-normalised modes of the frame (with its springs and supports, without mounts).
+              dense: Optional[bool] = None, progress: Optional[bool] = None,
+              residual_dofs: Optional[Sequence[Any]] = None, damper_residuals: bool = True) -> "ModalBasis":
+        """Mass-normalised modes of the frame (with its springs and supports, without mounts),
+        with residual vectors at ``residual_dofs`` if given.
 
         See :func:`ptcoupling.fe.modes` for the parameters.
         """
         from .eigen import modes
-        return modes(self, count=count, max_frequency=max_frequency, dense=dense, progress=progress)
+        return modes(self, count=count, max_frequency=max_frequency, dense=dense, progress=progress,
+                     residual_dofs=residual_dofs, damper_residuals=damper_residuals)
 
     def __repr__(self) -> str:
-        return (f"Frame({self.n_nodes} nodes, {self.n_dofs} DOF, {self.n_beams} beams, "
+        return (f"Frame({self.n_nodes} nodes, {self.n_dofs} DOF, {self.n_beams} beams, {self.n_shells} shells, "
                 f"{len(self._masses)} masses, {len(self._springs)} springs)")

@@ -12,7 +12,8 @@ Layout (both formats):
   ``allow_pickle=False``), in HDF5 the root attributes ``format``, ``version`` and ``meta``;
 - one array (``.npz`` member, or HDF5 dataset at the root, chunked when not empty) per
   numeric attribute: ``shapes``, ``frequencies``, ``beta_diag`` or ``beta_full``, ``node_ids``
-  or ``dofs``, ``coordinates``, ``residuals``, ``kept_modes`` for a basis; ``frequencies``,
+  or ``dofs``, ``coordinates``, ``residuals``, ``residual`` (the residual-vector mask), ``residual_dofs``,
+  ``kept_modes`` for a basis; ``frequencies``,
   ``powertrain``, ``modal``, ``outputs``, ``output_labels`` (k, 2), ``mount_forces``,
   ``mount_axes``, ``converged``, ``terms``, ``field``, ``spectral_radius`` for a response
   (absent when None).
@@ -260,7 +261,8 @@ def save_basis(basis: Any, path: Any) -> None:
     """Save a :class:`~ptcoupling.ModalBasis` to ``.npz`` (numpy, no pickle) or ``.h5``/``.hdf5``.
 
     Keeps the shapes, frequencies, the damping as given (diagonal β or full β, bit for bit),
-    the row labels (``nodes`` or ``dofs`` layout), coordinates, residuals, ``kept_modes``,
+    the row labels (``nodes`` or ``dofs`` layout), coordinates, residuals, the residual-vector
+    mask ``residual`` (when any column is one), ``residual_dofs``, ``kept_modes``,
     ``selection`` and ``metadata`` (plain str/number/bool values; nested lists and dicts of
     them are kept too).
 
@@ -283,10 +285,12 @@ def save_basis(basis: Any, path: Any) -> None:
     else:
         arrays["beta_full"] = basis.modal_damping_matrix()
     arrays["node_ids" if layout == "nodes" else "dofs"] = basis.node_ids if layout == "nodes" else basis.dofs
-    for name in ("coordinates", "residuals", "kept_modes"):
+    for name in ("coordinates", "residuals", "kept_modes", "residual_dofs"):
         value = getattr(basis, name)
         if value is not None:
             arrays[name] = np.asarray(value)
+    if basis.residual.any():
+        arrays["residual"] = np.asarray(basis.residual)
     meta = {"layout": layout, "selection": basis.selection, "metadata": basis.metadata}
     _dump(basis.metadata, "basis.metadata")
     _write(text, kind, BASIS_FORMAT, meta, arrays)
@@ -319,6 +323,8 @@ def load_basis(path: Any) -> Any:
     coordinates = _get(arrays, "coordinates", text, "f", 2, required=False)
     residuals = _get(arrays, "residuals", text, "f", 1, required=False)
     kept = _get(arrays, "kept_modes", text, "i", 1, required=False)
+    residual = _get(arrays, "residual", text, "b", 1, required=False)
+    residual_dofs = _get(arrays, "residual_dofs", text, "i", 2, required=False)
     selection = meta.get("selection")
     metadata = meta.get("metadata", {})
     if (selection is not None and not isinstance(selection, str)) or not isinstance(metadata, dict):
@@ -329,15 +335,20 @@ def load_basis(path: Any) -> Any:
             raise InputError(f"beta_diag: expected shape ({n},), got {diag.shape}")
         # β exactly as saved: the full matrix, or the diagonal in rad/s (not recomputed from ζ).
         basis = ModalBasis(shapes, freqs, damping_matrix=full if full is not None else diag,
-                           coordinates=coordinates, **labels)
+                           coordinates=coordinates, residual=residual, **labels)
     except InputError as exc:
         raise InputError(f"path: {text!r} holds an invalid basis ({exc})") from None
     if residuals is not None and (residuals.shape != (n,) or not np.isfinite(residuals).all()):
         raise InputError(f"path: {text!r} has residuals of shape {residuals.shape} (expected ({n},), finite)")
-    if kept is not None and (kept.shape != (n,) or (kept < 0).any()):
-        raise InputError(f"path: {text!r} has kept_modes of shape {kept.shape} (expected ({n},), indices >= 0)")
+    if kept is not None and (kept.shape != (n,) or (kept < -1).any()):
+        raise InputError(f"path: {text!r} has kept_modes of shape {kept.shape} (expected ({n},), indices >= -1)")
+    if residual_dofs is not None and (residual_dofs.ndim != 2 or residual_dofs.shape[1] != 2
+                                      or ((residual_dofs[:, 1] < 1) | (residual_dofs[:, 1] > 6)).any()):
+        raise InputError(f"path: {text!r} has residual_dofs of shape {residual_dofs.shape} "
+                         f"(expected (r, 2) node, component 1..6)")
     basis.residuals = residuals
     basis.kept_modes = None if kept is None else kept.astype(np.int64, copy=False)
+    basis.residual_dofs = None if residual_dofs is None else residual_dofs.astype(np.int64, copy=False)
     basis.selection = selection
     basis.metadata = metadata
     return basis

@@ -116,6 +116,14 @@ def read_op2(path: Any, subcase: Optional[int] = None, nodes: Any = None,
         ``metadata`` records the source, program, subcase, titles, normalisation, generalised
         mass range, unit factors, CD frames by type and the node subset.
 
+        Residual vectors: Nastran (RESVEC, or the U6 set with AMSES/AMLS) writes its residual
+        vectors into the eigenvector table after the modes, each with a pseudo-eigenvalue, and
+        neither the eigenvector records nor the LAMA table mark them (no flag, an extraction
+        order like a mode's). They are therefore read as modes: ``basis.residual`` is all
+        False. Where they are known (e.g. the columns above the EIGRL range), mark them with
+        :meth:`ptcoupling.ModalBasis.with_residual` so that :meth:`~ptcoupling.ModalBasis.select`
+        keeps them.
+
     Raises
     ------
     InputError

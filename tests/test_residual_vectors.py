@@ -1,0 +1,216 @@
+"""Residual vectors (``frame.modes(residual_dofs=...)``) and how bases carry them.
+
+Checked against independent computations: the frame's own K, M and C (orthogonality, the
+modal damping), a sparse direct solve of the static problem the vectors must reproduce, and
+the coupled solution of the whole FE model (``direct_response``).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+import ptcoupling as ptc
+from ptcoupling import InputError
+from ptcoupling.basis import RESIDUAL_SHIFT_HZ
+from ptcoupling.fe import direct_response
+
+SIGMA = -(2 * np.pi * RESIDUAL_SHIFT_HZ) ** 2
+
+
+@pytest.fixture(scope="module")
+def example():
+    ex = ptc.examples.beam_validation()
+    # A damper makes β full and gives damper_residuals something to add.
+    ex.frame.add_spring(int(ex.mounts[0].node), [0.0, 0.0, 0.0], damping=[0.0, 0.0, 400.0])
+    return ex
+
+
+def load_dofs(ex):
+    return [(m.node, c) for m in ex.mounts for c in (1, 2, 3)] + list(ex.outputs)
+
+
+def free_matrices(frame):
+    k, m, c = frame.matrices()
+    free = frame.free_dofs()
+    return free, k[free][:, free].tocsc(), m[free][:, free].tocsc(), c[free][:, free].tocsc()
+
+
+def test_augmented_basis_is_mass_and_stiffness_orthogonal_with_the_frames_damping(example):
+    basis = example.frame.modes(count=6, residual_dofs=load_dofs(example))
+    free, k, m, c = free_matrices(example.frame)
+    psi = basis.shapes[free]
+    lam = basis.omega ** 2
+    assert basis.n_residual > 0 and basis.residual[-basis.n_residual:].all() and not basis.residual[:6].any()
+    np.testing.assert_allclose(psi.T @ (m @ psi), np.eye(basis.n_modes), atol=1e-10)
+    kr = psi.T @ (k @ psi)
+    np.testing.assert_allclose(kr, np.diag(lam), atol=1e-9 * lam.max())
+    np.testing.assert_allclose(basis.modal_damping_matrix(), psi.T @ (c @ psi), atol=1e-10 * np.abs(c).max())
+    assert (basis.frequencies[basis.residual] > 0).all()
+
+
+def test_damper_dofs_are_added_unless_asked_not_to(example):
+    node = int(example.mounts[0].node)
+    assert (node, 3) in example.frame.damper_dofs()
+    with_dampers = example.frame.modes(count=6, residual_dofs=[example.outputs[0]])
+    without = example.frame.modes(count=6, residual_dofs=[example.outputs[0]], damper_residuals=False)
+    assert [tuple(r) for r in without.residual_dofs] == [tuple(example.outputs[0])]
+    assert (node, 3) in [tuple(r) for r in with_dampers.residual_dofs]
+    assert with_dampers.n_residual == without.n_residual + 1
+
+
+def test_the_basis_reproduces_the_static_deflection_at_every_residual_dof(example):
+    # The exact solution of (K − σM) u = f lies in the span of the modes and the vectors, so the
+    # Galerkin solution on the basis is exact: Ψ diag(1/(ω² − σ)) Ψᵀ f = (K − σM)⁻¹ f.
+    dofs = load_dofs(example)
+    basis = example.frame.modes(count=4, residual_dofs=dofs)
+    free, k, m, _ = free_matrices(example.frame)
+    psi = basis.shapes[free]
+    truncated = example.frame.modes(count=4).shapes[free]
+    for node, comp in dofs:
+        f = np.zeros(basis.n_dofs)
+        f[basis.row(node, comp)] = 1.0
+        exact = spla.spsolve((k - SIGMA * m).tocsc(), f[free])
+        modal = psi @ ((psi.T @ f[free]) / (basis.omega ** 2 - SIGMA))
+        np.testing.assert_allclose(modal, exact, rtol=0, atol=1e-9 * np.abs(exact).max())
+        # Without the vectors the same static deflection is far off.
+        modes_only = truncated @ ((truncated.T @ f[free]) / (basis.omega[:4] ** 2 - SIGMA))
+        assert np.abs(modes_only - exact).max() > 1e-3 * np.abs(exact).max()
+
+
+def test_residual_vectors_bring_the_coupled_response_to_the_direct_fe_solution(example):
+    # Modes to 1.5 times the top of the band, the usual rule; the vectors then take the
+    # truncated modes' static share, which is most of what the basis misses.
+    f = np.linspace(5.0, 100.0, 40)
+    ref = direct_response(example.frame, example.powertrain, example.mounts, f,
+                          powertrain_load=example.powertrain_load, outputs=example.outputs)
+
+    def error(basis):
+        r = ptc.CoupledModel(example.powertrain, example.mounts, basis).frequency_response(
+            f, powertrain_load=example.powertrain_load, outputs=example.outputs)
+        e = np.abs(r.outputs - ref.outputs) / np.abs(ref.outputs)
+        return np.median(e), e.max()
+
+    plain = error(example.frame.modes(max_frequency=150.0))
+    augmented = error(example.frame.modes(max_frequency=150.0, residual_dofs=load_dofs(example)))
+    assert augmented[0] < 0.01 * plain[0] and augmented[1] < 0.05 * plain[1]
+    assert augmented[0] < 1e-4 and augmented[1] < 1e-2
+
+
+def test_a_complete_basis_leaves_no_residual_vector(example):
+    full = example.frame.modes(count=10 ** 6, dense=True, residual_dofs=load_dofs(example))
+    assert full.n_residual == 0
+    # The load DOFs stay recorded: a selection from the complete basis forms the vectors from
+    # the modes it drops.
+    assert len(full.residual_dofs) == len(set(load_dofs(example)) | set(example.frame.damper_dofs()))
+    sub = full.select(band=(0.0, 150.0))
+    assert sub.n_residual == len(full.residual_dofs)
+
+
+def test_select_keeps_reforms_or_drops_the_vectors(example):
+    dofs = load_dofs(example)
+    basis = example.frame.modes(count=12, residual_dofs=dofs)
+    free, k, m, c = free_matrices(example.frame)
+
+    # Re-formed from the dropped modes: still M- and K-orthogonal, β still ΦᵀCΦ, and the static
+    # deflection at each load DOF that the whole basis gave is kept exactly.
+    sub = basis.select(dofs=dofs, count=5)
+    assert "re-formed" in sub.selection and (~sub.residual).sum() == 5
+    assert (sub.kept_modes[sub.residual] == -1).all()
+    np.testing.assert_array_equal(sub.kept_modes[~sub.residual], np.sort(sub.kept_modes[~sub.residual]))
+    psi = sub.shapes[free]
+    np.testing.assert_allclose(psi.T @ (m @ psi), np.eye(sub.n_modes), atol=1e-10)
+    np.testing.assert_allclose(psi.T @ (k @ psi), np.diag(sub.omega ** 2), atol=1e-9 * sub.omega.max() ** 2)
+    np.testing.assert_allclose(sub.modal_damping_matrix(), psi.T @ (c @ psi), atol=1e-10 * np.abs(c).max())
+    whole = basis.shapes[free]
+    for node, comp in dofs:
+        f = np.zeros(basis.n_dofs)
+        f[basis.row(node, comp)] = 1.0
+        before = whole @ ((whole.T @ f[free]) / (basis.omega ** 2 - SIGMA))
+        after = psi @ ((psi.T @ f[free]) / (sub.omega ** 2 - SIGMA))
+        np.testing.assert_allclose(after, before, atol=1e-9 * np.abs(before).max())
+
+    # Without the load DOFs the vectors are kept as they are; residual=False drops them.
+    basis.residual_dofs = None
+    kept = basis.select(dofs=dofs, count=5)
+    np.testing.assert_array_equal(kept.shapes[:, kept.residual], basis.shapes[:, basis.residual])
+    assert kept.n_residual == basis.n_residual and "residual vectors" in kept.selection
+    bare = basis.select(dofs=dofs, count=5, residual=False)
+    assert bare.n_residual == 0 and bare.n_modes == 5 and "dropped" in bare.selection
+    # Nothing dropped: the same columns.
+    same = basis.select(band=(0.0, 1e6))
+    np.testing.assert_array_equal(same.shapes, basis.shapes)
+    with pytest.raises(InputError, match="residual"):
+        basis.select(band=(0.0, 1e6), residual="yes")
+
+
+def test_participation_is_scaled_by_the_eigenvectors(example):
+    dofs = load_dofs(example)
+    basis = example.frame.modes(count=6, residual_dofs=dofs)
+    share = basis.participation(dofs, weighting="amplitude")
+    rows = basis.rows(dofs, "dofs")
+    energy = np.einsum("rk,rk->k", basis.shapes[rows], basis.shapes[rows])
+    np.testing.assert_allclose(share, energy / energy[:6].max())
+    assert share[~basis.residual].max() == 1.0
+
+
+def test_save_load_and_info_keep_the_vectors(example, tmp_path):
+    dofs = load_dofs(example)
+    sub = example.frame.modes(count=8, residual_dofs=dofs).select(dofs=dofs, count=4)
+    for suffix in (".npz",):
+        path = tmp_path / f"basis{suffix}"
+        sub.save(path)
+        back = ptc.ModalBasis.load(path)
+        np.testing.assert_array_equal(back.residual, sub.residual)
+        np.testing.assert_array_equal(back.residual_dofs, sub.residual_dofs)
+        np.testing.assert_array_equal(back.kept_modes, sub.kept_modes)
+        np.testing.assert_array_equal(back.shapes, sub.shapes)
+    done = subprocess.run([sys.executable, "-m", "ptcoupling", "info", str(tmp_path / "basis.npz")],
+                          capture_output=True, text=True, check=True)
+    assert f"residual vectors: {sub.n_residual}" in done.stdout and "modes: 4," in done.stdout
+
+
+def test_bad_residual_input_is_refused(example):
+    frame = example.frame
+    with pytest.raises(InputError, match="residual_dofs"):
+        frame.modes(count=4, residual_dofs="mounts")
+    with pytest.raises(InputError, match=r"residual_dofs\[0\]"):
+        frame.modes(count=4, residual_dofs=[(99999, 1)])
+    with pytest.raises(InputError, match=r"residual_dofs\[0\]"):
+        frame.modes(count=4, residual_dofs=[(int(example.mounts[0].node), 7)])
+    with pytest.raises(InputError, match="damper_residuals"):
+        frame.modes(count=4, residual_dofs=[example.outputs[0]], damper_residuals=1)
+    fixed = ptc.fe.Frame()
+    fixed.add_nodes([1, 2], [[0, 0, 0], [1, 0, 0]])
+    fixed.add_beams([[1, 2]], ptc.fe.BeamSection(1e-4, 1e-9, 1e-9, 2e-9), ptc.fe.Material(210e9, 0.3, 7850.0))
+    fixed.fix(1)
+    with pytest.raises(InputError, match=r"residual_dofs\[0\].*fixed"):
+        fixed.modes(count=2, residual_dofs=[(1, 3)])
+    with pytest.raises(InputError, match="residual"):
+        ptc.ModalBasis(np.eye(12)[:, :2], [1.0, 2.0], residual=[1, 0])
+    with pytest.raises(InputError, match="residual"):
+        ptc.ModalBasis(np.eye(12)[:, :2], [1.0, 2.0], residual=np.zeros(3, dtype=bool))
+
+
+def test_with_residual_marks_columns_read_from_elsewhere(example):
+    dofs = load_dofs(example)
+    made = example.frame.modes(count=6, residual_dofs=dofs)
+    # As a reader would give it: the same columns, none marked.
+    read = ptc.ModalBasis(made.shapes, made.frequencies, damping_matrix=made.modal_damping_matrix(),
+                          nodes=made.node_ids)
+    assert read.n_residual == 0
+    marked = read.with_residual(np.flatnonzero(made.residual), residual_dofs=made.residual_dofs)
+    np.testing.assert_array_equal(marked.residual, made.residual)
+    # Selections from it agree with those from the basis made here.
+    a = made.select(dofs=dofs, count=3)
+    b = marked.select(dofs=dofs, count=3)
+    np.testing.assert_allclose(b.shapes, a.shapes, atol=1e-12 * np.abs(a.shapes).max())
+    np.testing.assert_array_equal(b.residual, a.residual)
+    with pytest.raises(InputError, match="residual"):
+        read.with_residual([read.n_modes])
+    with pytest.raises(InputError, match="residual_dofs"):
+        read.with_residual([5], residual_dofs=[(99999, 1)])
