@@ -214,3 +214,79 @@ def test_with_residual_marks_columns_read_from_elsewhere(example):
         read.with_residual([read.n_modes])
     with pytest.raises(InputError, match="residual_dofs"):
         read.with_residual([5], residual_dofs=[(99999, 1)])
+
+
+def test_a_case_on_the_validation_frame_reports_the_accuracy_budget(tmp_path):
+    """run_case with residual vectors and direct_check: every budget row is recomputed here
+    from the bases and the direct FE solution."""
+    import csv
+    import textwrap
+
+    from ptcoupling.accuracy import third_octave_levels
+    from ptcoupling.case import read_case
+    from ptcoupling.study import run_case
+    (tmp_path / "case.toml").write_text(textwrap.dedent("""
+        [chassis]
+        source = "example:beam_validation"
+        max_frequency = 150.0
+        residual_vectors = true
+        [chassis.select]
+        count = 6
+        [frequencies]
+        start = 5.0
+        stop = 100.0
+        count = 96
+        [analysis]
+        methods = ["exact"]
+        quantity = "displacement"
+        direct_check = 20
+        """))
+    result = run_case(read_case(tmp_path / "case.toml"), tmp_path / "out", progress=False, plots=False)
+    ex = ptc.examples.beam_validation(max_frequency=150.0, residual_vectors=True)
+    f = np.linspace(5.0, 100.0, 20)
+    ref = direct_response(ex.frame, ex.powertrain, ex.mounts, f, powertrain_load=ex.powertrain_load,
+                          outputs=ex.outputs).outputs
+    labels = [r.label for r in result.accuracy]
+    assert labels[0].startswith("full basis: ") and "residual vectors" in labels[0]
+    assert any(label.startswith("full basis without residual vectors") for label in labels)
+    assert any(label.startswith("modes to the sweep's top") for label in labels)
+    assert any(label.startswith("condensed without residual vectors") for label in labels)
+    bases = {"full basis": ex.basis, "full basis without residual vectors": ex.basis.select(residual=False)}
+    for row in result.accuracy:
+        key = row.label.split(":")[0]
+        if key not in bases:
+            continue
+        z = ptc.CoupledModel(ex.powertrain, ex.mounts, bases[key]).frequency_response(
+            f, powertrain_load=ex.powertrain_load, outputs=ex.outputs).outputs
+        e = np.abs(z - ref)[:, 0] / np.abs(ref)[:, 0]
+        assert row.median == pytest.approx(np.median(e), rel=1e-6)
+        assert row.p95 == pytest.approx(np.percentile(e, 95), rel=1e-6)
+        assert row.max == pytest.approx(e.max(), rel=1e-6)
+        _, lz, _ = third_octave_levels(f, z[:, 0])
+        _, lr, _ = third_octave_levels(f, ref[:, 0])
+        assert row.band_db == pytest.approx(np.abs(lz - lr).max(), rel=1e-6, abs=1e-12)
+    full = result.accuracy[0]
+    plain = next(r for r in result.accuracy if r.label.startswith("full basis without"))
+    assert full.median < 0.01 * plain.median and full.rho_deviation == 0.0
+    with open(tmp_path / "out" / "accuracy_budget.csv", newline="", encoding="utf-8") as handle:
+        rows = list(csv.reader(handle))
+    assert len(rows) == len(result.accuracy) + 1 and rows[1][0] == full.label
+
+
+def test_third_octave_levels_sum_the_energy_per_band():
+    from ptcoupling.accuracy import third_octave_levels
+    f = np.array([1.0, 1.1, 1.12, 50.0, 63.0])
+    a = np.array([1.0, 2.0, 1j, 3.0, 4.0])
+    centres, levels, counts = third_octave_levels(f, a)
+    # Bands of the base-10 series: edges at f_c·10^(±1/20) with f_c = 10^(k/10).
+    edges = lambda c: (c * 10 ** -0.05, c * 10 ** 0.05)   # noqa: E731
+    for c, level, n in zip(centres, levels, counts):
+        lo, hi = edges(c)
+        inside = (f >= lo) & (f < hi)
+        assert inside.sum() == n
+        assert level == pytest.approx(10 * np.log10(np.sum(np.abs(a[inside]) ** 2)))
+    assert counts.sum() == f.size
+    with pytest.raises(InputError, match="frequencies"):
+        third_octave_levels([0.0, 1.0], [1.0, 1.0])
+    with pytest.raises(InputError, match="amplitude"):
+        third_octave_levels([1.0, 2.0], [1.0])

@@ -212,7 +212,7 @@ class Case:
     scale: Any = None
     damping: Optional[float] = None
     max_frequency: Optional[float] = None      # example sources: modes up to this (Hz)
-    residual_vectors: bool = False             # example sources: add residual vectors
+    residual_vectors: Optional[bool] = None    # example sources: add residual vectors (None: the example's default)
     selection: Optional[Selection] = None
     powertrain: Optional[Powertrain] = None
     mounts: Optional[List[Mount]] = None
@@ -305,7 +305,7 @@ class _Fields:
             raise CaseError(f"{self.name(key)}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
         return value
 
-    def boolean(self, key: str, default: bool) -> bool:
+    def boolean(self, key: str, default: Optional[bool]) -> Optional[bool]:
         value = self.raw(key)
         if value is None:
             return default
@@ -567,8 +567,8 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
     case.max_frequency = chassis.number("max_frequency", "Hz", minimum=0)
     if case.max_frequency is not None and case.max_frequency <= 0:
         raise CaseError(f"chassis.max_frequency: expected a frequency > 0 Hz, got {case.max_frequency:g}")
-    case.residual_vectors = chassis.boolean("residual_vectors", default=False)
-    if (case.max_frequency is not None or case.residual_vectors) and not src.startswith("example:"):
+    case.residual_vectors = chassis.boolean("residual_vectors", default=None)
+    if (case.max_frequency is not None or case.residual_vectors is not None) and not src.startswith("example:"):
         raise CaseError(f"chassis.{'max_frequency' if case.max_frequency is not None else 'residual_vectors'}: "
                         f"only for example sources (a basis file holds the modes it was made with; make residual "
                         f"vectors with ptcoupling.fe.modes(residual_dofs=...) or Nastran's RESVEC)")

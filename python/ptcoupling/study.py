@@ -243,15 +243,16 @@ def _load_chassis(case: Case, progress: bool, needed_nodes: List[int]) -> Tuple[
     name = case.example
     if name is not None:
         from . import examples
+        # The example's own defaults for what the case leaves out.
+        options: Dict[str, Any] = {}
+        if case.max_frequency is not None:
+            options["max_frequency"] = case.max_frequency
+        if case.residual_vectors is not None:
+            options["residual_vectors"] = case.residual_vectors
         if name == "city_bus":
-            options: Dict[str, Any] = dict(residual_vectors=case.residual_vectors)
-            if case.max_frequency is not None:
-                options["max_frequency"] = case.max_frequency
             example = examples.city_bus(progress=progress, **options)
         else:
-            example = examples.beam_validation(**({} if case.max_frequency is None
-                                                  else dict(max_frequency=case.max_frequency)),
-                                               residual_vectors=case.residual_vectors)
+            example = examples.beam_validation(**options)
         return example.basis, example
     suffix = Path(case.source).suffix.lower()
     try:
