@@ -454,3 +454,61 @@ def test_triangle_forms_agree_and_per_element_thickness():
     for x, y in zip(a.matrices()[:2], b.matrices()[:2]):
         assert abs(x - y).max() == 0.0
     assert a.n_shells == 2
+
+
+def stiffened_panel():
+    """A 2 m × 1 m grid of steel tubes (0.5 m bays) carrying 1 mm panels meshed at 0.1 m, on
+    corner springs: the grid's own modes and, above them, local modes of the panels."""
+    nx, ny = 20, 10
+    x, y = np.meshgrid(np.linspace(0, 2, nx + 1), np.linspace(0, 1, ny + 1), indexing="ij")
+    ids = np.arange(1, x.size + 1).reshape(nx + 1, ny + 1)
+    xyz = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    tube = ptc.fe.BeamSection.rectangular_tube(0.04, 0.06, 0.003)
+    pairs = [(ids[i, j], ids[i, j + 1]) for i in range(0, nx + 1, 5) for j in range(ny)]
+    pairs += [(ids[i, j], ids[i + 1, j]) for j in range(0, ny + 1, 5) for i in range(nx)]
+    quads = np.column_stack([ids[:-1, :-1].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel(), ids[:-1, 1:].ravel()])
+    frames = []
+    for with_panels in (True, False):
+        frame = ptc.fe.Frame()
+        frame.add_nodes(ids.ravel(), xyz)
+        frame.add_beams(pairs, tube, STEEL)
+        if with_panels:
+            frame.add_shells(quads, 0.001, STEEL)
+        for c in (ids[0, 0], ids[0, -1], ids[-1, 0], ids[-1, -1]):
+            frame.add_spring(int(c), [1e5, 1e5, 1e5])
+        frames.append(frame)
+    return frames[0], frames[1], np.unique(np.array(pairs))
+
+
+def test_frame_energy_separates_the_body_modes_from_the_panel_modes():
+    frame, bare, beam_nodes = stiffened_panel()
+    basis = frame.modes(max_frequency=120.0)
+    # The share of kinetic energy in the frame, from a model assembled without the panels.
+    free = frame.free_dofs()
+    m_beams = bare.matrices()[1][free][:, free]
+    phi = basis.shapes[free]
+    np.testing.assert_allclose(basis.frame_energy, np.einsum("ik,ik->k", phi, m_beams @ phi), atol=1e-12)
+    np.testing.assert_array_equal(frame.matrices(include_shells=False)[1].toarray(), bare.matrices()[1].toarray())
+    body = basis.frame_energy > 0.5
+    assert 5 <= body.sum() < basis.n_modes - 10
+    assert basis.frame_energy[body].min() > 0.7 and basis.frame_energy[~body].max() < 0.2
+    kept = basis.select(criterion="global", count=int(body.sum()))
+    np.testing.assert_array_equal(kept.kept_modes, np.flatnonzero(body))
+    np.testing.assert_array_equal(kept.frame_energy, basis.frame_energy[body])
+    # What it dropped are panel modes: their vertical motion on the frame's nodes is small.
+    on_frame = np.isin(basis.node_ids, beam_nodes)
+    w = basis.shapes[2::6]
+    ratio = np.abs(w[on_frame]).max(axis=0) / np.abs(w).max(axis=0)
+    assert ratio[~body].max() < 0.15
+    threshold = basis.select(criterion="global", threshold=0.5)
+    np.testing.assert_array_equal(threshold.kept_modes, kept.kept_modes)
+    # A frame without shells: every mode is the frame's.
+    beam = ptc.fe.Frame()
+    beam.add_nodes([1, 2, 3], [[0, 0, 0], [0.5, 0, 0], [1, 0, 0]])
+    beam.add_beams([[1, 2], [2, 3]], ptc.fe.BeamSection(1e-4, 1e-9, 1e-9, 2e-9), STEEL)
+    beam.fix(1)
+    np.testing.assert_array_equal(beam.modes(count=4).frame_energy, 1.0)
+    with pytest.raises(ptc.InputError, match="criterion"):
+        basis.select(criterion="local", count=3)
+    with pytest.raises(ptc.InputError, match="criterion: 'global'"):
+        ptc.ModalBasis(np.eye(12)[:, :2], [1.0, 2.0]).select(criterion="global", count=1)

@@ -168,6 +168,8 @@ def test_save_load_and_info_keep_the_vectors(example, tmp_path):
         np.testing.assert_array_equal(back.residual, sub.residual)
         np.testing.assert_array_equal(back.residual_dofs, sub.residual_dofs)
         np.testing.assert_array_equal(back.kept_modes, sub.kept_modes)
+        np.testing.assert_array_equal(back.frame_energy, sub.frame_energy)   # NaN for re-formed vectors
+        assert np.isnan(back.frame_energy[back.residual]).all()
         np.testing.assert_array_equal(back.shapes, sub.shapes)
     done = subprocess.run([sys.executable, "-m", "ptcoupling", "info", str(tmp_path / "basis.npz")],
                           capture_output=True, text=True, check=True)

@@ -125,6 +125,12 @@ class ModalBasis:
         ``(node, component)`` of the unit loads the residual vectors were made for, when known
         (:func:`ptcoupling.fe.modes` records them); :meth:`select` re-forms the vectors from
         them.
+    frame_energy : ndarray (n,) or None
+        The share of each column's kinetic energy in the chassis's frame (beams and lumped
+        masses, not the panels), of 1, when the basis was computed here from a frame with
+        shells (:func:`ptcoupling.fe.modes`): high for a mode of the body structure, near 0
+        for a local panel mode; :meth:`select` ranks by it with ``criterion="global"``. NaN
+        for a residual vector re-formed by :meth:`select`.
     residuals : ndarray (n,) or None
         Backward error of each column when the basis was computed here (:mod:`ptcoupling.fe`),
         ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)``: round-off for a mode, large for a residual
@@ -176,6 +182,7 @@ class ModalBasis:
             mask = mask.copy()
         self.residual = _read_only(mask)
         self.residual_dofs: Optional[np.ndarray] = None
+        self.frame_energy: Optional[np.ndarray] = None
         self.residuals: Optional[np.ndarray] = None
         self.kept_modes: Optional[np.ndarray] = None
         self.selection: Optional[str] = None
@@ -323,7 +330,7 @@ class ModalBasis:
                 new = np.where(np.outer(undamped, undamped), new, old)
         out = self._derived(self.shapes, self.frequencies, new)
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
-        out.residual_dofs = self.residual_dofs
+        out.residual_dofs, out.frame_energy = self.residual_dofs, self.frame_energy
         return out
 
     def with_diagonal_damping(self) -> "ModalBasis":
@@ -335,7 +342,7 @@ class ModalBasis:
         """
         out = self._derived(self.shapes, self.frequencies, np.diag(self.modal_damping_matrix().diagonal()))
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
-        out.residual_dofs = self.residual_dofs
+        out.residual_dofs, out.frame_energy = self.residual_dofs, self.frame_energy
         return out
 
     def with_residual(self, residual: Any, residual_dofs: Any = None) -> "ModalBasis":
@@ -364,6 +371,7 @@ class ModalBasis:
         out = self._derived(self.shapes, self.frequencies, self.modal_damping_matrix() if not self.is_diagonal_damping
                             else self.modal_damping_diagonal(), mask)
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
+        out.frame_energy = self.frame_energy
         if residual_dofs is not None:
             labels = integer_array(residual_dofs, "residual_dofs")
             if labels.ndim != 2 or labels.shape[1] != 2:
@@ -465,7 +473,8 @@ class ModalBasis:
 
     def select(self, band: Any = None, *, dofs: Optional[Iterable[Any]] = None, threshold: Optional[float] = None,
                count: Optional[int] = None, indices: Any = None, weighting: str = "flexibility",
-               reference_frequency: float = 1.0, residual: bool = True) -> "ModalBasis":
+               reference_frequency: float = 1.0, residual: bool = True,
+               criterion: str = "participation") -> "ModalBasis":
         """A basis with a subset of the modes (condensation), saying which it kept.
 
         The criteria combine (a mode is kept when it passes all of those given):
@@ -479,11 +488,18 @@ class ModalBasis:
             and the outputs), see :meth:`participation`. Needed by ``threshold`` and ``count``.
         weighting, reference_frequency
             How participation is measured, see :meth:`participation`.
+        criterion : {"participation", "global"}, default "participation"
+            What ``threshold`` and ``count`` rank by. ``"participation"``: the participation at
+            ``dofs`` (see :meth:`participation`). ``"global"``: the share of the mode's kinetic
+            energy in the chassis's frame (:attr:`frame_energy`: beams and lumped masses, not
+            the panels), which keeps the modes of the body structure and drops the local modes
+            of the panels, the paper's "global" modes; ``dofs`` is not needed.
         threshold : float, optional
-            Keep the modes whose participation at ``dofs`` is at least this (0..1).
+            Keep the modes whose participation at ``dofs`` (normalised to a largest of 1), or
+            whose frame energy share (``criterion="global"``), is at least this (0..1).
         count : int, optional
-            Keep the ``count`` modes of highest participation at ``dofs`` (after ``band`` and
-            ``threshold``), e.g. the paper's 105 "global" modes of 270.
+            Keep the ``count`` modes that rank highest (after ``band`` and ``threshold``), e.g.
+            the paper's 105 global modes of 270.
         indices : array_like of int, optional
             Keep these modes (0-based, into this basis).
         residual : bool, default True
@@ -535,15 +551,26 @@ class ModalBasis:
                 raise InputError(f"band: expected (f_min, f_max) with f_min <= f_max, got {lims.tolist()}")
             keep &= (self.frequencies >= lims[0]) & (self.frequencies <= lims[1])
             notes.append(f"band {lims[0]:g}-{lims[1]:g} Hz")
-        if (threshold is not None or count is not None) and dofs is None:
-            raise InputError("dofs: threshold and count rank modes by their participation at dofs; give dofs")
-        part = self.participation(dofs, weighting, reference_frequency) if dofs is not None else None
+        if criterion not in ("participation", "global"):
+            raise InputError(f"criterion: expected 'participation' or 'global', got {criterion!r}")
+        if criterion == "global":
+            if self.frame_energy is None:
+                raise InputError("criterion: 'global' ranks modes by their kinetic energy in the chassis's frame, "
+                                 "which only a basis computed by ptcoupling.fe from a frame with shells records "
+                                 "(basis.frame_energy); rank by participation at dofs instead")
+            part = np.where(np.isnan(self.frame_energy), -np.inf, self.frame_energy)
+            measure = "frame energy share"
+        else:
+            if (threshold is not None or count is not None) and dofs is None:
+                raise InputError("dofs: threshold and count rank modes by their participation at dofs; give dofs")
+            part = self.participation(dofs, weighting, reference_frequency) if dofs is not None else None
+            measure = f"{weighting} participation"
         if threshold is not None:
             t = real_scalar(threshold, "threshold", nonnegative=True)
             if t > 1:
-                raise InputError(f"threshold: expected a participation in 0..1, got {t:g}")
+                raise InputError(f"threshold: expected a share in 0..1, got {t:g}")
             keep &= part >= t
-            notes.append(f"{weighting} participation >= {t:g}")
+            notes.append(f"{measure} >= {t:g}")
         if count is not None:
             c = integer(count, "count")
             if c < 1:
@@ -553,7 +580,7 @@ class ModalBasis:
                 best = candidates[np.argsort(-part[candidates], kind="stable")[:c]]
                 keep[:] = False
                 keep[best] = True
-            notes.append(f"{c} of highest {weighting} participation")
+            notes.append(f"{c} of highest {measure}")
         if not keep.any():
             raise InputError(f"select: no mode passes {', '.join(notes) or 'the criteria'}")
         n_eigen = int(keep.sum())
@@ -578,6 +605,7 @@ class ModalBasis:
             out.residuals = self.residuals[kept]
         out.kept_modes = kept
         out.residual_dofs = self.residual_dofs if residual else None
+        out.frame_energy = None if self.frame_energy is None else self.frame_energy[kept]
         out.selection = f"{', '.join(notes) or 'all'}: {n_eigen} of {n - n_res} modes kept"
         if n_res:
             out.selection += (f" + {n_res} residual vectors" if residual else f"; {n_res} residual vectors dropped")
@@ -619,6 +647,8 @@ class ModalBasis:
         # A re-formed vector is no column of this basis: -1.
         out.kept_modes = np.concatenate([kept, np.full(n_r, -1, dtype=np.int64)])
         out.residual_dofs = self.residual_dofs
+        if self.frame_energy is not None:
+            out.frame_energy = np.concatenate([self.frame_energy[kept], np.full(n_r, np.nan)])
         if self.residuals is not None:
             out.residuals = None
         return out

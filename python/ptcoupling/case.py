@@ -129,6 +129,7 @@ class Selection:
     count: Optional[int] = None
     threshold: Optional[float] = None
     weighting: str = "flexibility"
+    criterion: str = "participation"
 
 
 @dataclass
@@ -581,7 +582,8 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
             band=None if band is None else (float(band[0]), float(band[1])),
             count=sel.integer("count", minimum=1),
             threshold=sel.number("threshold", "", minimum=0),
-            weighting=sel.string("weighting", default="flexibility", choices=("flexibility", "amplitude")))
+            weighting=sel.string("weighting", default="flexibility", choices=("flexibility", "amplitude")),
+            criterion=sel.string("criterion", default="participation", choices=("participation", "global")))
         if case.selection.threshold is not None and case.selection.threshold > 1:
             raise CaseError(f"chassis.select.threshold: expected a participation in 0..1, got {case.selection.threshold:g}")
         sel.finish()

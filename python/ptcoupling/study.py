@@ -340,7 +340,7 @@ def _budget_bases(case: Case, basis: ModalBasis, condensed: Optional[ModalBasis]
         if condensed.n_residual and case.selection is not None:
             s = case.selection
             plain = basis.select(band=s.band, dofs=dofs, threshold=s.threshold, count=s.count,
-                                 weighting=s.weighting, residual=False)
+                                 weighting=s.weighting, criterion=s.criterion, residual=False)
             out.append((label(plain, "condensed without residual vectors"), plain))
     return out
 
@@ -518,7 +518,7 @@ def _run_case(case: Case, out_dir: Any, progress: Optional[bool], plots: bool,
         dofs = [(m.node, c) for m in mounts for c in (1, 2, 3)] + list(outputs)
         try:
             condensed = basis.select(band=s.band, dofs=dofs, threshold=s.threshold, count=s.count,
-                                     weighting=s.weighting)
+                                     weighting=s.weighting, criterion=s.criterion)
         except InputError as err:
             raise CaseError(f"chassis.select: {err}") from None
         notes.append(f"Condensed basis: {condensed.selection}.")

@@ -73,7 +73,9 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         modal damping ``β = Φᵀ C Φ``: ``diag(α + β ω_k²)`` for Rayleigh damping alone, full when
         the frame has dampers. ``basis.residuals`` holds the backward error of each mode,
         ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)`` (large for a residual vector, which is not an
-        eigenvector), ``basis.residual`` which columns are residual vectors.
+        eigenvector), ``basis.residual`` which columns are residual vectors, and
+        ``basis.frame_energy`` the share of each column's kinetic energy in the frame's own mass
+        (beams and lumped masses, not the shells; 1 for a frame without shells).
 
     Raises
     ------
@@ -181,6 +183,14 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         basis = ModalBasis(shapes, freq, damping_matrix=damping, nodes=frame.node_ids,
                            coordinates=frame.coordinates, residual=mask)
         basis.residuals = residual
+        # Each column's kinetic energy in the frame's own mass (beams, lumped masses), of a total
+        # of 1 (Φᵀ M Φ = I): near the frame's share of the mass for a mode of the body structure,
+        # near 0 for a local mode of a panel. ModalBasis.select(criterion="global") ranks by it.
+        if frame.n_shells:
+            m_frame = frame.matrices(include_shells=False)[1][free][:, free]
+            basis.frame_energy = np.einsum("ik,ik->k", vec, m_frame @ vec)
+        else:
+            basis.frame_energy = np.ones(vec.shape[1])
         if residual_rows.size:
             rows = free[residual_rows]
             basis.residual_dofs = np.column_stack([frame.node_ids[rows // 6], rows % 6 + 1]).astype(np.int64)

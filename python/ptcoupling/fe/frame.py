@@ -420,11 +420,15 @@ class Frame:
         mask[self.fixed_dofs()] = False
         return np.flatnonzero(mask)
 
-    def matrices(self) -> Tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+    def matrices(self, include_shells: bool = True) -> Tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
         """Stiffness K, mass M and damping C (scipy.sparse CSR, N × N, N = 6 per node).
 
         Supports are not applied (see :meth:`free_dofs`). ``C = α M + β K + dampers``.
+        ``include_shells=False`` leaves the shells out (their stiffness and mass): the matrices
+        of the frame alone, e.g. for the share of a mode's energy in it.
         """
+        if not isinstance(include_shells, (bool, np.bool_)):
+            raise InputError(f"include_shells: expected True or False, got {include_shells!r}")
         if self.n_nodes == 0:
             raise InputError("frame: has no nodes")
         n = self.n_dofs
@@ -445,7 +449,7 @@ class Frame:
             cols = np.tile(dofs, (1, 12)).reshape(-1)
             k_parts.append((rows, cols, elements.to_global(kl, rot).reshape(-1)))
             m_parts.append((rows, cols, elements.to_global(ml, rot).reshape(-1)))
-        for quads, thickness, mat, nsm in self._shells:
+        for quads, thickness, mat, nsm in (self._shells if include_shells else []):
             idx = self.index(quads, "quads")
             triangle = idx[:, 3] == idx[:, 2]
             rot, xy, offset, _ = shells.geometry(xyz[idx], triangle)

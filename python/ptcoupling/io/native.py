@@ -13,7 +13,7 @@ Layout (both formats):
 - one array (``.npz`` member, or HDF5 dataset at the root, chunked when not empty) per
   numeric attribute: ``shapes``, ``frequencies``, ``beta_diag`` or ``beta_full``, ``node_ids``
   or ``dofs``, ``coordinates``, ``residuals``, ``residual`` (the residual-vector mask), ``residual_dofs``,
-  ``kept_modes`` for a basis; ``frequencies``,
+  ``frame_energy``, ``kept_modes`` for a basis; ``frequencies``,
   ``powertrain``, ``modal``, ``outputs``, ``output_labels`` (k, 2), ``mount_forces``,
   ``mount_axes``, ``converged``, ``terms``, ``field``, ``spectral_radius`` for a response
   (absent when None).
@@ -262,7 +262,7 @@ def save_basis(basis: Any, path: Any) -> None:
 
     Keeps the shapes, frequencies, the damping as given (diagonal β or full β, bit for bit),
     the row labels (``nodes`` or ``dofs`` layout), coordinates, residuals, the residual-vector
-    mask ``residual`` (when any column is one), ``residual_dofs``, ``kept_modes``,
+    mask ``residual`` (when any column is one), ``residual_dofs``, ``frame_energy``, ``kept_modes``,
     ``selection`` and ``metadata`` (plain str/number/bool values; nested lists and dicts of
     them are kept too).
 
@@ -285,7 +285,7 @@ def save_basis(basis: Any, path: Any) -> None:
     else:
         arrays["beta_full"] = basis.modal_damping_matrix()
     arrays["node_ids" if layout == "nodes" else "dofs"] = basis.node_ids if layout == "nodes" else basis.dofs
-    for name in ("coordinates", "residuals", "kept_modes", "residual_dofs"):
+    for name in ("coordinates", "residuals", "kept_modes", "residual_dofs", "frame_energy"):
         value = getattr(basis, name)
         if value is not None:
             arrays[name] = np.asarray(value)
@@ -325,6 +325,7 @@ def load_basis(path: Any) -> Any:
     kept = _get(arrays, "kept_modes", text, "i", 1, required=False)
     residual = _get(arrays, "residual", text, "b", 1, required=False)
     residual_dofs = _get(arrays, "residual_dofs", text, "i", 2, required=False)
+    frame_energy = _get(arrays, "frame_energy", text, "f", 1, required=False)
     selection = meta.get("selection")
     metadata = meta.get("metadata", {})
     if (selection is not None and not isinstance(selection, str)) or not isinstance(metadata, dict):
@@ -349,6 +350,9 @@ def load_basis(path: Any) -> Any:
     basis.residuals = residuals
     basis.kept_modes = None if kept is None else kept.astype(np.int64, copy=False)
     basis.residual_dofs = None if residual_dofs is None else residual_dofs.astype(np.int64, copy=False)
+    if frame_energy is not None and frame_energy.shape != (n,):
+        raise InputError(f"path: {text!r} has frame_energy of shape {frame_energy.shape} (expected ({n},))")
+    basis.frame_energy = frame_energy
     basis.selection = selection
     basis.metadata = metadata
     return basis
