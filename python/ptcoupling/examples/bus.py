@@ -237,21 +237,18 @@ def _suspension_damping() -> np.ndarray:
     return BOUNCE_DAMPING_RATIO * critical * kz / kz.sum()
 
 
-def _build_frame() -> Tuple[Frame, Dict[str, Any]]:
-    """The bus chassis with its brackets, masses, suspension and damping; and node bookkeeping."""
-    coords, beams, info = _chassis_mesh()
+def _brackets(coords: np.ndarray, attach: np.ndarray, candidates: Optional[np.ndarray] = None
+              ) -> Tuple[str, np.ndarray, np.ndarray]:
+    """The bracket beams joining each attachment node (numbered after the ``coords`` nodes) to
+    three frame nodes (a stiff tripod): the nearest one, then the nearest at least BRACKET_SPREAD
+    from those already taken, so the legs are not collinear. ``candidates`` (bool per node):
+    the nodes a foot may take (default: all)."""
     n_struct = coords.shape[0]
-    attach = np.array([p for p in MOUNT_POSITIONS] + [p for p, _ in SUSPENSION], dtype=float)
-    ids = np.arange(1, n_struct + attach.shape[0] + 1)
-    frame = Frame()
-    frame.add_nodes(ids, np.vstack([coords, attach]))
-    steel = Material(**STEEL)
-    sections = {k: BeamSection.rectangular_tube(*v) for k, v in SECTIONS.items()}
-    # Brackets: each attachment node to three frame nodes (a stiff tripod): the nearest one, then
-    # the nearest at least BRACKET_SPREAD from those already taken, so the legs are not collinear.
     distance = np.linalg.norm(coords[None, :, :] - attach[:, None, :], axis=2)
     if distance.min() < 1e-6:
         raise AssertionError("city bus: an attachment point coincides with a frame node")  # pragma: no cover
+    if candidates is not None:
+        distance[:, ~candidates] = np.inf
     feet = []
     for row in distance:
         chosen: List[int] = []
@@ -263,7 +260,20 @@ def _build_frame() -> Tuple[Frame, Dict[str, Any]]:
         feet.append(chosen)
     bracket = np.column_stack([np.repeat(np.arange(attach.shape[0]) + n_struct, 3), np.array(feet).reshape(-1)])
     axis = coords[bracket[:, 1]] - attach[bracket[:, 0] - n_struct]
-    beams = beams + [("bracket", bracket, _orientation_off_axis(axis))]
+    return "bracket", bracket, _orientation_off_axis(axis)
+
+
+def _build_frame() -> Tuple[Frame, Dict[str, Any]]:
+    """The bus chassis with its brackets, masses, suspension and damping; and node bookkeeping."""
+    coords, beams, info = _chassis_mesh()
+    n_struct = coords.shape[0]
+    attach = np.array([p for p in MOUNT_POSITIONS] + [p for p, _ in SUSPENSION], dtype=float)
+    ids = np.arange(1, n_struct + attach.shape[0] + 1)
+    frame = Frame()
+    frame.add_nodes(ids, np.vstack([coords, attach]))
+    steel = Material(**STEEL)
+    sections = {k: BeamSection.rectangular_tube(*v) for k, v in SECTIONS.items()}
+    beams = beams + [_brackets(coords, attach)]
     # Trims as non-structural mass on the members (kg/m), floor and roof solved for (see _masses).
     trims, lumped = _masses(np.vstack([coords, attach]), n_struct, beams, sections, steel)
     kinds = {}
@@ -343,6 +353,340 @@ def _masses(coords: np.ndarray, n_struct: int, beams: List[Tuple[str, np.ndarray
     trims = {"floor": float(mu_floor), "roof": float(mu_roof), "roof_bow": float(mu_roof), "window_rail": GLAZING_TRIM}
     return trims, (equipment, m_equipment)
 
+
+# -- the shell-panel variant, city_bus(panels=True): a skin of shells on a lighter beam frame --
+PANEL_X_SEGMENTS = 120                # 100 mm along x (121 stations)
+PANEL_STEP = 0.1                      # element size aimed at around the section (m)
+PANEL_RING_EVERY = 5                  # window pillars every 0.5 m (25 rings, the beam bus's stations)
+#: Rings (0..24, ring k at x = -6 + 0.5 k) with a full hoop: a floor cross-member, skirt and
+#: upper pillars and a roof bow. Every second one: the element count leaves no more beams.
+PANEL_HOOP_RINGS = tuple(range(0, 25, 2))
+PANEL_FLOOR_Y = (-1.25, -0.75, -0.5, 0.5, 0.75, 1.25)   # floor grid breakpoints (posts at ±0.5)
+PANEL_LADDER_CROSS_EVERY = 15         # ladder cross-members every 1.5 m
+PANEL_POST_SEGMENTS = 2
+#: Steel skin thickness (m) by panel group.
+PANEL_THICKNESS = {"floor": 0.004, "side": 0.002, "roof": 0.002}
+#: Nominal masses the solve starts from and stays near: trims (kg/m² of panel) and lumped
+#: equipment (kg per group).
+PANEL_NOMINAL = {"floor": 5.0, "roof": 2.0, "side_left": 2.0, "side_right": 2.0,
+                 "front": 500.0, "rear": 700.0, "middle": 300.0, "roof_front": 250.0, "roof_rear": 350.0,
+                 "wall_left": 500.0, "wall_right": 500.0, "seats_left": 700.0, "seats_right": 700.0}
+#: Share of the lumped masses left after the seats (the element count's free part) each
+#: equipment group takes.
+#: Smallest share of its nominal mass an equipment group may be given.
+PANEL_MIN_SHARE = 0.05
+PANEL_LUMP_SHARE = {"front": 0.2, "rear": 0.2, "middle": 0.1, "roof_front": 0.1, "roof_rear": 0.1,
+                    "wall_left": 0.15, "wall_right": 0.15}
+#: Seat pedestals (40 × 40 × 3 mm tubes) from the floor at y = ±PANEL_SEAT_Y up to the seats'
+#: lumped masses at z = PANEL_SEAT_Z, at every ring but the end ones.
+PANEL_SEAT_Y, PANEL_SEAT_Z, PANEL_SEAT_SEGMENTS = 0.75, -0.3, 4
+PANEL_SECTIONS = dict(SECTIONS, seat_post=(0.04, 0.04, 0.003))
+#: Second moments of the mass about the CG from Table 2's inertias: Σm x², Σm y², Σm z² (kg m²).
+TABLE2_INERTIA = (12253.0, 119154.0, 117990.0)
+
+
+def _second_moments_target() -> np.ndarray:
+    ixx, iyy, izz = TABLE2_INERTIA
+    return 0.5 * np.array([iyy + izz - ixx, ixx + izz - iyy, ixx + iyy - izz])
+
+
+class _PanelMesh(_Mesh):
+    """_Mesh with quads (by panel group), merged by the same coordinates."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.quads: List[Tuple[str, np.ndarray]] = []
+
+    def add_quads(self, group: str, xyz: np.ndarray, quads: np.ndarray) -> None:
+        self.points.append(xyz)
+        self.quads.append((group, quads + self.count))
+        self.count += len(xyz)
+
+    def merge_all(self) -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]], List[Tuple[str, np.ndarray]]]:
+        """Coordinates, beams and quads with coincident points merged and unused points dropped."""
+        xyz = np.vstack(self.points)
+        keys = np.round(xyz * 1e6).astype(np.int64)
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        beams = []
+        seen: set = set()
+        n = first.size
+        for kind, pairs, orient in self.pairs:
+            p = inverse[pairs]
+            ordered = np.sort(p, axis=1)
+            code = ordered[:, 0] * n + ordered[:, 1]
+            fresh = np.array([c not in seen for c in code.tolist()], dtype=bool)
+            seen.update(code[fresh].tolist())
+            beams.append((kind, p[fresh], orient[fresh]))
+        quads = [(g, inverse[q]) for g, q in self.quads]
+        used = np.zeros(n, dtype=bool)
+        for _, p, _ in beams:
+            used[p.reshape(-1)] = True
+        for _, q in quads:
+            used[q.reshape(-1)] = True
+        renumber = np.cumsum(used) - 1
+        coords = xyz[first][used]
+        return (coords, [(k, renumber[p], o) for k, p, o in beams], [(g, renumber[q]) for g, q in quads])
+
+
+def _subdivided(breaks: Any) -> np.ndarray:
+    """Points of a polyline in the (y, z) plane: legs cut into elements of about PANEL_STEP."""
+    b = np.asarray(breaks, dtype=float)
+    out = [b[:1]]
+    for a, c in zip(b[:-1], b[1:]):
+        n = max(1, int(round(np.linalg.norm(c - a) / PANEL_STEP)))
+        out.append(a + (c - a) * (np.arange(1, n + 1)[:, None] / n))
+    return np.vstack(out)
+
+
+def _panel_section() -> List[Tuple[np.ndarray, np.ndarray]]:
+    """The two skin pieces of the cross-section (points (n, 2) and each leg's panel group):
+    the lower one from the left waist rail down, across the floor and up to the right waist
+    rail; the upper one from the left window rail up, over the cambered roof and down to the
+    right window rail (the window band between is open)."""
+    h = HALF_WIDTH
+    lower = np.vstack([_subdivided([(-h, WAIST_Z), (-h, FLOOR_Z)]),
+                       _subdivided([(y, FLOOR_Z) for y in PANEL_FLOOR_Y])[1:],
+                       _subdivided([(h, FLOOR_Z), (h, WAIST_Z)])[1:]])
+    roof_y = np.linspace(-h, h, int(round(2 * h / PANEL_STEP)) + 1)
+    upper = np.vstack([_subdivided([(-h, WINDOW_Z), (-h, CANTRAIL_Z)]),
+                       np.column_stack([roof_y, _camber(roof_y)])[1:],
+                       _subdivided([(h, CANTRAIL_Z), (h, WINDOW_Z)])[1:]])
+    pieces = []
+    for pts in (lower, upper):
+        a, b = pts[:-1], pts[1:]
+        side = np.isclose(np.abs(a[:, 0]), h) & np.isclose(a[:, 0], b[:, 0])
+        group = np.where(side, np.where(a[:, 0] < 0, "side_left", "side_right"),
+                         np.where(np.isclose(a[:, 1], FLOOR_Z) & np.isclose(b[:, 1], FLOOR_Z), "floor", "roof"))
+        pieces.append((pts, group))
+    return pieces
+
+
+def _panel_mesh() -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]], List[Tuple[str, np.ndarray]],
+                           Dict[str, Any]]:
+    """Node coordinates, beams (without brackets) and quads of the panel bus."""
+    mesh = _PanelMesh()
+    x = np.linspace(X_FRONT, X_REAR, PANEL_X_SEGMENTS + 1)
+    ring_x = x[::PANEL_RING_EVERY]
+    nx = x.size
+    for pts, group in _panel_section():
+        n = pts.shape[0]
+        xyz = np.zeros((nx, n, 3))
+        xyz[:, :, 0] = x[:, None]
+        xyz[:, :, 1:] = pts[None]
+        i, j = np.meshgrid(np.arange(nx - 1), np.arange(n - 1), indexing="ij")
+        i, j = i.reshape(-1), j.reshape(-1)
+        quads = np.column_stack([i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1])
+        g = group[j]
+        door = (g == "side_right") & np.isin(i // PANEL_RING_EVERY, DOOR_BAYS)
+        for name in ("floor", "side_left", "side_right", "roof"):
+            keep = (g == name) & ~door
+            if keep.any():
+                mesh.add_quads(name, xyz.reshape(-1, 3), quads[keep])
+        # Hoops: floor cross-members, skirt and upper pillars, roof bows at the hoop rings.
+        kinds = np.where(g[:n - 1] == "floor", "floor", np.where(g[:n - 1] == "roof", "roof_bow", "pillar"))[: n - 1]
+        legs = np.stack([pts[:-1], pts[1:]], axis=1)
+        for kind, orient in (("floor", (0, 0, 1)), ("pillar", (1, 0, 0)), ("roof_bow", (1, 0, 0))):
+            sel = kinds == kind
+            if not sel.any():
+                continue
+            for k in PANEL_HOOP_RINGS:
+                use = sel.copy()
+                if kind == "pillar" and k - 1 in DOOR_BAYS and k in DOOR_BAYS:
+                    use &= group[: n - 1] != "side_right"       # no pillar through the middle of a door
+                if use.any():
+                    mesh.transverse(kind, ring_x[k:k + 1], legs[use], np.ones(int(use.sum()), dtype=np.int64), orient)
+    # Longitudinal members on the skin: waist and window rails (the window openings' edges).
+    lines = _PanelLines(mesh, x)
+    lines.add("window_rail", [-HALF_WIDTH] * 2 + [HALF_WIDTH] * 2, [WAIST_Z, WINDOW_Z] * 2)
+    # Ladder frame: rails, cross-members, posts up to the floor at every ring.
+    lines.add("rail", [-RAIL_Y, RAIL_Y], RAIL_Z)
+    ladder_segments = int(round(2 * RAIL_Y / PANEL_STEP))
+    mesh.transverse("ladder_cross", x[::PANEL_LADDER_CROSS_EVERY], np.array([[[-RAIL_Y, RAIL_Z], [RAIL_Y, RAIL_Z]]]),
+                    np.array([ladder_segments]), (0, 0, 1))
+    posts = np.array([[[-RAIL_Y, RAIL_Z], [-RAIL_Y, FLOOR_Z]], [[RAIL_Y, RAIL_Z], [RAIL_Y, FLOOR_Z]]])
+    mesh.transverse("post", ring_x, posts, np.array([PANEL_POST_SEGMENTS] * 2), (1, 0, 0))
+    seat_x = ring_x[1:-1:2]
+    seats = np.array([[[-PANEL_SEAT_Y, FLOOR_Z], [-PANEL_SEAT_Y, PANEL_SEAT_Z]],
+                      [[PANEL_SEAT_Y, FLOOR_Z], [PANEL_SEAT_Y, PANEL_SEAT_Z]]])
+    mesh.transverse("seat_post", seat_x, seats, np.array([PANEL_SEAT_SEGMENTS] * 2), (1, 0, 0))
+    # Window pillars (waist to window rail) at every ring: their subdivision makes up the node
+    # count of the paper's mesh.
+    windows = np.array([[[-HALF_WIDTH, WAIST_Z], [-HALF_WIDTH, WINDOW_Z]], [[HALF_WIDTH, WAIST_Z], [HALF_WIDTH, WINDOW_Z]]])
+    trial, _, _ = mesh.merge_all()
+    n_pillars = 2 * ring_x.size
+    spare = TARGET_NODES - trial.shape[0] - len(MOUNT_POSITIONS) - len(SUSPENSION)
+    if spare < 0:
+        raise AssertionError(f"city bus panels: {trial.shape[0]} nodes before the window pillars")  # pragma: no cover
+    inner, extra = divmod(spare, n_pillars)
+    segments = np.full(n_pillars, inner + 1)
+    segments[np.linspace(0, n_pillars - 1, extra).round().astype(int) if extra else []] += 1
+    ends = np.zeros((n_pillars, 2, 3))
+    ends[:, :, 0] = np.repeat(ring_x, 2)[:, None]
+    ends[:, :, 1:] = np.tile(windows, (ring_x.size, 1, 1))
+    xyz, pairs = _polyline(ends, segments)
+    mesh.add("pillar", xyz, pairs, (1, 0, 0))
+    coords, beams, quads = mesh.merge_all()
+    return coords, beams, quads, {"ring_x": ring_x, "window_segments": segments}
+
+
+class _PanelLines:
+    """Full-length lines along x through the panel bus's stations."""
+
+    def __init__(self, mesh: _Mesh, x: np.ndarray) -> None:
+        self.mesh, self.x = mesh, x
+
+    def add(self, kind: str, y: Any, z: Any) -> None:
+        y, z = np.broadcast_arrays(np.asarray(y, float), np.asarray(z, float))
+        for yy, zz in zip(y, z):
+            xyz = np.column_stack([self.x, np.full(self.x.size, yy), np.full(self.x.size, zz)])
+            starts = np.arange(self.x.size - 1)
+            self.mesh.add(kind, xyz, np.column_stack([starts, starts + 1]), (0, 0, 1))
+
+
+def _quad_moments(xyz: np.ndarray) -> np.ndarray:
+    """∫ (1, x, y, z, x², y², z²) dA over bilinear quads with corners ``xyz`` (e, 4, 3), per quad (e, 7)."""
+    from ..fe.shells import GAUSS, shape_functions
+    n, dn = shape_functions(GAUSS)
+    pts = np.einsum("pi,eia->epa", n, xyz)
+    dxi = np.einsum("pi,eia->epa", dn[:, :, 0], xyz)
+    deta = np.einsum("pi,eia->epa", dn[:, :, 1], xyz)
+    da = np.linalg.norm(np.cross(dxi, deta), axis=2)          # unit Gauss weights
+    f = np.concatenate([np.ones(pts.shape[:2] + (1,)), pts, pts ** 2], axis=2)
+    return np.einsum("ep,epk->ek", da, f)
+
+
+def _beam_moments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """∫ (1, x, y, z, x², y², z²) ds along straight members a → b (e, 3), per member (e, 7)."""
+    length = np.linalg.norm(b - a, axis=1)[:, None]
+    return length * np.hstack([np.ones_like(length), (a + b) / 2, (a * a + a * b + b * b) / 3])
+
+
+def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndarray]],
+                  quads: List[Tuple[str, np.ndarray]], steel: Material, n_masses: int
+                  ) -> Tuple[Dict[str, float], Dict[str, Tuple[np.ndarray, float]], np.ndarray]:
+    """Trims (kg/m² by panel group) and equipment (nodes, kg per node, by group) giving 8008 kg,
+    the CG at the origin and Table 2's second moments.
+
+    Fixed: the steel of beams and skin, the glazing on the window rails (GLAZING_TRIM). Solved
+    for, non-negative and as near the nominal PANEL_NOMINAL as the seven conditions allow: the
+    trims on the floor, roof and left and right side panels, and seven equipment groups of
+    lumped masses (equal masses in a group): at the front and rear ends of the floor and ladder
+    frame, on the ladder frame between them, on the roof at the front and rear (heating and
+    air conditioning) and along both side walls at seat height. Conditions: the total mass,
+    the three first moments and Σm x², Σm y², Σm z² (whence Ixx, Iyy, Izz).
+    Returns the trims, the groups and the achieved (mass, first moments, second moments).
+    """
+    from scipy.optimize import lsq_linear
+    fixed = np.zeros(7)
+    for kind, pairs, _ in beams:
+        mu = steel.density * BeamSection.rectangular_tube(*PANEL_SECTIONS[kind]).area
+        mu += GLAZING_TRIM if kind == "window_rail" else 0.0
+        fixed += mu * _beam_moments(coords[pairs[:, 0]], coords[pairs[:, 1]]).sum(axis=0)
+    unit: Dict[str, np.ndarray] = {}
+    for group, q in quads:
+        moments = _quad_moments(coords[q]).sum(axis=0)
+        thick = PANEL_THICKNESS["side" if group.startswith("side") else group]
+        fixed += steel.density * thick * moments
+        unit[group] = unit.get(group, 0.0) + moments
+    # Equipment candidates.
+    x, y, z = coords.T
+    floor = np.isclose(z, FLOOR_Z)
+    ladder = np.isclose(z, RAIL_Z) & (np.abs(y) <= RAIL_Y + 1e-9)
+    roof = (z > CANTRAIL_Z + 0.05) & (np.abs(y) <= 0.75)
+    seat = np.isclose(np.abs(y), PANEL_SEAT_Y) & np.isclose(z, PANEL_SEAT_Z)
+    hoop = np.isin(np.round(x, 6), np.round(X_FRONT + 0.5 * np.array(PANEL_HOOP_RINGS), 6))
+    wall = np.isclose(np.abs(y), HALF_WIDTH) & (z > FLOOR_Z + 0.2) & (z < WAIST_Z - 0.2) & hoop
+    central = (floor | ladder) & (np.abs(y) <= RAIL_Y + 1e-9)
+    candidates = {"front": central & (x <= -4.5), "rear": central & (x >= 4.5),
+                  "middle": ladder & (np.abs(x) < 4.5), "roof_front": roof & (x > -5.0) & (x < -3.0),
+                  "roof_rear": roof & (x > 2.0) & (x < 5.0),
+                  "wall_left": wall & (y < 0), "wall_right": wall & (y > 0), "seats_left": seat & (y < 0),
+                  "seats_right": seat & (y > 0)}
+    names = list(PANEL_LUMP_SHARE)
+    n_seats = int(seat.sum())
+    sizes = np.floor(np.array([PANEL_LUMP_SHARE[k] for k in names]) * (n_masses - n_seats)).astype(int)
+    sizes[0] += n_masses - n_seats - sizes.sum()
+    names += ["seats_left", "seats_right"]
+    sizes = np.concatenate([sizes, [int((seat & (y < 0)).sum()), int((seat & (y > 0)).sum())]])
+    nodes = {}
+    for name, size in zip(names, sizes):
+        pool = np.flatnonzero(candidates[name])
+        pool = pool[np.lexsort((coords[pool, 1], coords[pool, 0]))]
+        if not 0 < size <= pool.size:
+            raise AssertionError(f"city bus panels: {size} masses for {pool.size} {name} nodes")  # pragma: no cover
+        nodes[name] = pool[np.linspace(0, pool.size - 1, size).round().astype(int)]
+        p = coords[nodes[name]]
+        unit[name] = np.concatenate([[1.0], p.mean(axis=0), (p ** 2).mean(axis=0)])
+    groups = list(PANEL_NOMINAL)
+    a = np.column_stack([unit[g] for g in groups])
+    target = np.concatenate([[CHASSIS_MASS], np.zeros(3), _second_moments_target()])
+    b = target - fixed
+    p0 = np.array([PANEL_NOMINAL[g] for g in groups])
+    scale = np.array([CHASSIS_MASS] * 4 + list(_second_moments_target()))
+    reg = 1e-5
+    system = np.vstack([a * p0 / scale[:, None], reg * np.eye(len(groups))])
+    rhs = np.concatenate([b / scale, reg * np.ones(len(groups))])
+    # Every equipment group keeps at least PANEL_MIN_SHARE of its nominal mass.
+    lower = np.array([0.0 if g in unit and g not in nodes else PANEL_MIN_SHARE for g in groups])
+    q = lsq_linear(system, rhs, bounds=(lower, np.inf), method="bvls").x
+    p = q * p0
+    # Exact in the conditions on the groups off their bounds (a minimum-norm correction).
+    active = q > lower + 1e-9
+    delta = np.linalg.lstsq(a[:, active] / scale[:, None], (b - a @ p) / scale, rcond=None)[0]
+    p[active] += delta
+    if (p < 0).any():
+        raise AssertionError(f"city bus panels: negative group mass {dict(zip(groups, p))}")  # pragma: no cover
+    trims = {g: float(v) for g, v in zip(groups, p) if g in unit and g in ("floor", "roof", "side_left", "side_right")}
+    lumps = {g: (nodes[g], float(v) / nodes[g].size) for g, v in zip(groups, p) if g in nodes}
+    return trims, lumps, fixed + a @ p
+
+
+def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
+    """The panel bus: skin shells, beams, brackets, masses, suspension and damping."""
+    coords, beams, quads, info = _panel_mesh()
+    n_struct = coords.shape[0]
+    attach = np.array([p for p in MOUNT_POSITIONS] + [p for p, _ in SUSPENSION], dtype=float)
+    ids = np.arange(1, n_struct + attach.shape[0] + 1)
+    frame = Frame()
+    frame.add_nodes(ids, np.vstack([coords, attach]))
+    steel = Material(**STEEL)
+    on_beam = np.zeros(n_struct, dtype=bool)
+    for _, pairs, _ in beams:
+        on_beam[pairs.reshape(-1)] = True
+    beams = beams + [_brackets(coords, attach, on_beam)]
+    n_beams = sum(len(p) for _, p, _ in beams)
+    n_shells = sum(len(q) for _, q in quads)
+    n_masses = TARGET_ELEMENTS - n_beams - n_shells - len(SUSPENSION)
+    trims, lumps, achieved = _panel_masses(np.vstack([coords, attach]), beams, quads, steel, n_masses)
+    kinds: Dict[str, List[Tuple[np.ndarray, np.ndarray]]] = {}
+    for kind, pairs, orient in beams:
+        kinds.setdefault(kind, []).append((pairs, orient))
+    for kind, parts in kinds.items():
+        section = BeamSection.rectangular_tube(*PANEL_SECTIONS[kind],
+                                               nonstructural_mass=GLAZING_TRIM if kind == "window_rail" else 0.0)
+        frame.add_beams(ids[np.vstack([p for p, _ in parts])], section, steel,
+                        orientation=np.vstack([o for _, o in parts]))
+    for group, q in quads:
+        thick = PANEL_THICKNESS["side" if group.startswith("side") else group]
+        frame.add_shells(ids[q], thick, steel, nonstructural_mass=trims[group])
+    for _group, (nodes, mass) in lumps.items():
+        for node in nodes:
+            frame.add_mass(int(ids[node]), mass)
+    for (_position, stiffness), node, c in zip(SUSPENSION, range(len(MOUNT_POSITIONS), attach.shape[0]),
+                                             _suspension_damping()):
+        frame.add_spring(int(ids[n_struct + node]), stiffness, damping=[0.0, 0.0, c])
+    frame.rayleigh_damping(*_rayleigh())
+    floor = np.isclose(coords[:, 2], FLOOR_Z)
+    driver = np.flatnonzero(floor)[np.argmin(np.linalg.norm(coords[floor] - np.array(DRIVER_SEAT), axis=1))]
+    info.update(n_struct=n_struct, mount_nodes=[int(ids[n_struct + i]) for i in range(len(MOUNT_POSITIONS))],
+                suspension_nodes=[int(ids[n_struct + len(MOUNT_POSITIONS) + i]) for i in range(len(SUSPENSION))],
+                trims=dict(trims, window_rail=GLAZING_TRIM), driver_node=int(ids[driver]),
+                equipment={g: (int(n.size), m * n.size) for g, (n, m) in lumps.items()}, achieved=achieved)
+    return frame, info
+
+
+
 def bus_engine(powertrain: Powertrain) -> Any:
     """The bus's engine for run-ups: a six-cylinder in-line four-stroke diesel, longitudinal
     (crankshaft along global x), cylinders vertical, firing order 1-5-3-6-2-4.
@@ -403,12 +747,16 @@ def cache_folder() -> Path:
     return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "ptcoupling"
 
 
-def _model_hash(frame: Frame, max_frequency: float, residual_dofs: Optional[List[Tuple[int, int]]] = None) -> str:
+def _model_hash(frame: Frame, max_frequency: float, residual_dofs: Optional[List[Tuple[int, int]]] = None,
+                panels: bool = False) -> str:
     """SHA-256 of everything the basis depends on: the assembled K, M, C, the supports, the
-    cutoff, the residual vectors' load DOFs."""
+    cutoff, the residual vectors' load DOFs (and, for the panel bus only, ``panels``, so the
+    beam bus keeps its hash)."""
     digest = hashlib.sha256()
-    digest.update(json.dumps({"format": CACHE_FORMAT, "max_frequency": max_frequency,
-                              "residual_dofs": residual_dofs}, sort_keys=True).encode())
+    head = {"format": CACHE_FORMAT, "max_frequency": max_frequency, "residual_dofs": residual_dofs}
+    if panels:
+        head["panels"] = True
+    digest.update(json.dumps(head, sort_keys=True).encode())
     for mat in frame.matrices():
         mat = mat.tocsr()
         mat.sort_indices()
@@ -493,7 +841,7 @@ def _translation(n_dofs: int, axis: int) -> np.ndarray:
 
 
 def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency: float = 90.0,
-             residual_vectors: bool = True) -> Example:
+             residual_vectors: bool = True, panels: bool = False) -> Example:
     """A 12 m city bus: a beam chassis (64 146 DOF) with the paper's powertrain, mounts and torque.
 
     The chassis (x rearward from the front at x = -6 m to the rear at +6 m, y to the right,
@@ -546,6 +894,46 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     ``details`` of the returned example records the times of this build and the bounce and
     pitch modes.
 
+    With ``panels=True`` the chassis is a shell-panel body instead (the paper's model has beams,
+    plates and concentrated masses), with the same node, DOF and element counts (10 691 nodes,
+    64 146 DOF, 11 885 elements), the same powertrain, mounts, suspension, damping, load and
+    output, and a cache file of its own (``city_bus_panels-<hash>.npz``):
+
+    - a skin of 8 400 flat four-node shells on a 100 mm grid (121 stations along x; about
+      100 mm round the section): the floor at z = -0.75 m (4 mm steel, standing for a
+      plywood-on-steel floor's bending stiffness), the side skirts from the floor to the waist
+      rail at z = 0.1 m and the upper side strips from the window rail (z = 1.15 m) to the cant
+      at z = 1.5 m (2 mm), the roof cambered to z = 1.7 m (2 mm). The window band between the
+      waist and window rails is open, and so are the skirts of the six right-side door bays
+      (front door x -5.5..-4.5 m, middle 0..1 m, rear 3.5..4.5 m);
+    - beams on the shell grid lines (shared nodes): waist and window rails along both sides
+      (40 × 60 × 3 mm, glazing 10 kg/m), and at every second ring (every 1 m) a hoop of a floor
+      cross-member (40 × 60 × 3 mm), skirt and upper pillars (50 × 80 × 3 mm, none through the
+      middle of a door) and a roof bow (40 × 50 × 2 mm);
+      the skin carries the rest, the element count leaving no room for more beams;
+    - window pillars (50 × 80 × 3 mm) at every ring (every 0.5 m) across the open window band,
+      whose subdivision (29-30 elements each) makes the node count exactly 10 691;
+    - the ladder frame as the beam bus's (rails 80 × 200 × 6 mm at y = ±0.5 m, z = -0.95 m,
+      nine cross-members every 1.5 m, posts up to the floor at every ring), 24 seat pedestals
+      (40 × 40 × 3 mm) from the floor at y = ±0.75 m to the seats at z = -0.3 m every 1 m, and
+      the brackets to the mount and suspension points as above, their feet taken on beam nodes;
+    - 3 412 beams + 8 400 shells + 69 lumped masses + 4 springs = 11 885 elements: the number of
+      lumped masses is what the beams and shells leave of the paper's count.
+
+    Masses of the panel bus: 2.06 t of beam steel and 1.82 t of skin steel, glazing 10 kg/m on
+    the waist and window rails; solved for (non-negative, near nominal values, exact in the
+    total mass, the three first moments and the three second moments Σm x², Σm y², Σm z² of
+    Table 2's inertias): trims of about 1.1-1.4 kg/m² on the roof and side panels (none on the
+    floor), and nine groups of equal lumped masses: the seats on the pedestals (0.71 t left,
+    1.24 t right), the front (58 kg) and rear (0.55 t) ends of the floor and ladder frame, the
+    ladder frame between them (15 kg), the roof at the front (0.73 t, heating and air
+    conditioning) and rear (18 kg), and the side walls at the hoops at seat height (0.24 t left,
+    25 kg right). Inertia tensor at the CG: Ixx 12 253, Iyy 119 154, Izz 117 990 kg m² as
+    Table 2 to round-off in the rotary inertia of the sections (0.03 %); off-diagonal entries
+    -230 (xy), 6 850 (xz), 27 (yz) (not matched; Table 2: -1781, 2, -66). The panels' local modes make about 278 modes
+    below 60 Hz (the paper: 270) and 476 below 90 Hz; the extraction takes correspondingly
+    longer than the beam bus's.
+
     Parameters
     ----------
     cache : bool, default True
@@ -566,6 +954,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         truncated modes' static share there: with them the full basis to 90 Hz follows the
         direct FE solution closely over 1-60 Hz, without them it misses the dampers' and the
         brackets' static flexibility (see ``ptcoupling demo``'s accuracy budget).
+    panels : bool, default False
+        The shell-panel chassis described above instead of the beam chassis.
 
     Returns
     -------
@@ -593,14 +983,18 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         raise InputError(f"cache: expected True or False, got {cache!r}")
     if not isinstance(residual_vectors, (bool, np.bool_)):
         raise InputError(f"residual_vectors: expected True or False, got {residual_vectors!r}")
+    if not isinstance(panels, (bool, np.bool_)):
+        raise InputError(f"panels: expected True or False, got {panels!r}")
+    panels = bool(panels)
     show = enabled(progress)
     with Progress("city bus", enabled=show) as bar:
         start = time.perf_counter()
-        frame, info = _build_frame()
+        frame, info = _build_panel_frame() if panels else _build_frame()
         build_time = time.perf_counter() - start
         bar.stage(f"frame built: {frame!r} in {build_time:.2f} s")
         residual_dofs = _residual_dofs(info) if residual_vectors else None
-        path = (cache_folder() / f"city_bus-{_model_hash(frame, max_frequency, residual_dofs)}.npz"
+        stem = "city_bus_panels" if panels else "city_bus"
+        path = (cache_folder() / f"{stem}-{_model_hash(frame, max_frequency, residual_dofs, panels)}.npz"
                 if cache else None)
         basis, modal_time, load_time = None, 0.0, 0.0
         if path is not None and path.exists():
@@ -638,7 +1032,7 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         frame=frame, basis=basis, powertrain=powertrain, mounts=mounts, engine=bus_engine(powertrain),
         powertrain_load=np.array([0, 0, 0, TORQUE, 0, 0], dtype=complex),
         outputs=[(info["driver_node"], 3)], frequencies=np.linspace(1.0, 60.0, 591),
-        description=(f"City bus (paper section 5): beam chassis {frame.n_nodes} nodes / {frame.n_dofs} DOF / "
+        description=(f"City bus (paper section 5): {'panel' if panels else 'beam'} chassis {frame.n_nodes} nodes / {frame.n_dofs} DOF / "
                      f"{frame.n_elements} elements, 8008 kg; {basis.n_modes - basis.n_residual} modes up to "
                      f"{max_frequency:g} Hz{f' + {basis.n_residual} residual vectors' if basis.n_residual else ''} "
                      f"(bounce {modes['bounce'][1]:.2f} Hz, pitch {modes['pitch'][1]:.2f} Hz); powertrain 1147 kg "
