@@ -250,6 +250,8 @@ def _load_chassis(case: Case, progress: bool, needed_nodes: List[int]) -> Tuple[
         if case.residual_vectors is not None:
             options["residual_vectors"] = case.residual_vectors
         if name == "city_bus":
+            if case.panels is not None:
+                options["panels"] = case.panels
             example = examples.city_bus(progress=progress, **options)
         else:
             example = examples.beam_validation(**options)

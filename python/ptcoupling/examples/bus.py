@@ -26,7 +26,7 @@ from ..powertrain import Powertrain
 from ._example import Example
 
 #: Bumped whenever the cache file layout or the meaning of its arrays changes.
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 
 # -- geometry (m): x rearward (front at x = -6), y to the right, z up; origin at the chassis CG --
 X_FRONT, X_REAR = -6.0, 6.0
@@ -769,7 +769,7 @@ def _model_hash(frame: Frame, max_frequency: float, residual_dofs: Optional[List
 
 
 _CACHE_KEYS = ("format", "shapes", "frequencies", "damping_matrix", "node_ids", "coordinates", "residuals",
-               "residual", "residual_dofs")
+               "residual", "residual_dofs", "frame_energy")
 
 
 def _save(path: Path, basis: ModalBasis) -> None:
@@ -779,7 +779,8 @@ def _save(path: Path, basis: ModalBasis) -> None:
         np.savez(handle, format=np.int64(CACHE_FORMAT), shapes=basis.shapes, frequencies=basis.frequencies,
                  damping_matrix=basis.modal_damping_matrix(), node_ids=basis.node_ids,
                  coordinates=basis.coordinates, residuals=basis.residuals, residual=basis.residual,
-                 residual_dofs=np.zeros((0, 2), dtype=np.int64) if basis.residual_dofs is None else basis.residual_dofs)
+                 residual_dofs=np.zeros((0, 2), dtype=np.int64) if basis.residual_dofs is None else basis.residual_dofs,
+                 frame_energy=basis.frame_energy)
 
 
 def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
@@ -797,6 +798,7 @@ def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
             or arrays["residuals"].shape != (n,) or not np.array_equal(arrays["node_ids"], frame.node_ids)
             or arrays["residual"].shape != (n,) or arrays["residual"].dtype != bool
             or arrays["residual_dofs"].ndim != 2 or arrays["residual_dofs"].shape[1:] != (2,)
+            or arrays["frame_energy"].shape != (n,)
             or not np.array_equal(arrays["coordinates"], frame.coordinates)):
         return None
     try:
@@ -806,6 +808,7 @@ def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
         return None
     basis.residuals = arrays["residuals"]
     basis.residual_dofs = arrays["residual_dofs"].astype(np.int64) if arrays["residual_dofs"].size else None
+    basis.frame_energy = arrays["frame_energy"]
     return basis
 
 

@@ -207,11 +207,14 @@ def direct_response(frame: Frame, powertrain: Powertrain, mounts: Sequence[Mount
 
 
 def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
-    """Sparse LU keeping the symmetric structure (threshold pivoting on the diagonal first),
-    one step of iterative refinement, and SuperLU's full partial pivoting if the residual is
-    still large (or not finite). RuntimeError when neither gives an acceptable solution, or when
-    the matrix is singular by its condition number (see `_condition`): a small residual alone
-    does not show that the solution means anything."""
+    """Sparse LU keeping the symmetric structure, one step of iterative refinement, and an
+    acceptance test on the residual; tried in the order of their cost: diagonal pivots in the
+    symmetric ordering without any pivoting (the complex-symmetric system of a damped structure
+    factorises like a real one: off-diagonal pivots, even rare ones, multiply the fill-in of a
+    shell model several times), threshold pivoting on the diagonal, then SuperLU's full partial
+    pivoting. RuntimeError when none gives an acceptable solution, or when the matrix is
+    singular by its condition number (see `_condition`): a small residual alone does not show
+    that the solution means anything."""
     def refined(lu: Any) -> Tuple[np.ndarray, float]:
         x = lu.solve(rhs)
         x = x + lu.solve(rhs - a @ x)
@@ -224,12 +227,15 @@ def _solve(a: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray:
     abs_max = np.abs(a.data).max() if a.nnz else 0.0
     tolerance = 1e-12
     lu = None
-    try:
-        lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
-        x, residual = refined(lu)
-        if not (np.isfinite(residual) and residual <= tolerance):
-            lu = None
-    except RuntimeError:
+    for threshold in (0.0, 0.01):
+        try:
+            lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=threshold,
+                           options=dict(SymmetricMode=True))
+            x, residual = refined(lu)
+            if np.isfinite(residual) and residual <= tolerance:
+                break
+        except RuntimeError:
+            pass
         lu = None
     if lu is None:
         lu = spla.splu(a, permc_spec="MMD_AT_PLUS_A")
