@@ -652,7 +652,6 @@ class ModalBasis:
         if self.residuals is not None:
             out.residuals = None
         return out
-        return out
 
     def _native_damping(self) -> np.ndarray:
         """β for the core: (1, n) diagonal or (n, n) full."""
