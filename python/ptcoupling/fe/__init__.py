@@ -6,7 +6,7 @@
   :mod:`ptcoupling.fe.shells`), lumped masses, springs and dampers, supports, Rayleigh damping;
   ``matrices()`` gives scipy.sparse K, M, C.
 - :func:`modes` (also ``Frame.modes``): mass-normalised modes by shift-invert Lanczos, as a
-  :class:`ptcoupling.ModalBasis`.
+  :class:`ptcoupling.ModalBasis`, with residual vectors at the DOFs given (``residual_dofs``).
 - :func:`direct_response`: the coupled powertrain-chassis response in physical coordinates,
   the reference the condensed modal solution is checked against.
 """
