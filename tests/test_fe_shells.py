@@ -502,12 +502,14 @@ def test_frame_energy_separates_the_body_modes_from_the_panel_modes():
     assert ratio[~body].max() < 0.15
     threshold = basis.select(criterion="global", threshold=0.5)
     np.testing.assert_array_equal(threshold.kept_modes, kept.kept_modes)
-    # A frame without shells: every mode is the frame's.
+    # A frame without shells: every mode is the frame's, nothing is recorded.
     beam = ptc.fe.Frame()
     beam.add_nodes([1, 2, 3], [[0, 0, 0], [0.5, 0, 0], [1, 0, 0]])
     beam.add_beams([[1, 2], [2, 3]], ptc.fe.BeamSection(1e-4, 1e-9, 1e-9, 2e-9), STEEL)
     beam.fix(1)
-    np.testing.assert_array_equal(beam.modes(count=4).frame_energy, 1.0)
+    assert beam.modes(count=4).frame_energy is None
+    with pytest.raises(ptc.InputError, match="criterion: 'global'"):
+        beam.modes(count=4).select(criterion="global", count=2)
     with pytest.raises(ptc.InputError, match="criterion"):
         basis.select(criterion="local", count=3)
     with pytest.raises(ptc.InputError, match="criterion: 'global'"):

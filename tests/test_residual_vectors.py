@@ -168,8 +168,7 @@ def test_save_load_and_info_keep_the_vectors(example, tmp_path):
         np.testing.assert_array_equal(back.residual, sub.residual)
         np.testing.assert_array_equal(back.residual_dofs, sub.residual_dofs)
         np.testing.assert_array_equal(back.kept_modes, sub.kept_modes)
-        np.testing.assert_array_equal(back.frame_energy, sub.frame_energy)   # NaN for re-formed vectors
-        assert np.isnan(back.frame_energy[back.residual]).all()
+        assert back.frame_energy is None and sub.frame_energy is None      # a frame without shells
         np.testing.assert_array_equal(back.shapes, sub.shapes)
     done = subprocess.run([sys.executable, "-m", "ptcoupling", "info", str(tmp_path / "basis.npz")],
                           capture_output=True, text=True, check=True)
@@ -292,3 +291,33 @@ def test_third_octave_levels_sum_the_energy_per_band():
         third_octave_levels([0.0, 1.0], [1.0, 1.0])
     with pytest.raises(InputError, match="amplitude"):
         third_octave_levels([1.0, 2.0], [1.0])
+
+
+def test_a_damper_to_a_fixed_node_and_loads_of_very_different_flexibility():
+    """A damper whose other end is a fixed node adds only its free end; select re-forms a vector
+    for every independent load however small its static flexibility is next to another's."""
+    frame = ptc.fe.Frame()
+    x = np.linspace(0.0, 2.0, 21)
+    frame.add_nodes(np.arange(1, 22), np.column_stack([x, np.zeros(21), np.zeros(21)]))
+    frame.add_nodes([99], [[1.0, 0.0, -0.5]])
+    steel = ptc.fe.Material(210e9, 0.3, 7850.0)
+    frame.add_beams(np.column_stack([np.arange(1, 21), np.arange(2, 22)]),
+                    ptc.fe.BeamSection(1e-4, 1e-8, 1e-8, 2e-8), steel)
+    frame.add_mass(99, 1.0)
+    frame.fix(99)
+    frame.add_spring(11, [0.0, 0.0, 1e5], damping=[0.0, 0.0, 50.0], to=99)
+    for end in (1, 21):
+        frame.add_spring(end, [1e5, 1e5, 1e5])
+    basis = frame.modes(count=8, residual_dofs=[(2, 3), (16, 2)])
+    assert sorted(tuple(r) for r in basis.residual_dofs) == [(2, 3), (11, 3), (16, 2)]
+    # A load right next to a support (tiny flexibility) and one mid-span: both re-formed.
+    free, k, m, _ = free_matrices(frame)
+    sub = basis.select(indices=[0, 1, 2])
+    assert sub.n_residual == len(basis.residual_dofs)
+    psi, whole = sub.shapes[free], basis.shapes[free]
+    for node, comp in basis.residual_dofs:
+        f = np.zeros(basis.n_dofs)
+        f[basis.row(int(node), int(comp))] = 1.0
+        before = whole @ ((whole.T @ f[free]) / (basis.omega ** 2 - SIGMA))
+        after = psi @ ((psi.T @ f[free]) / (sub.omega ** 2 - SIGMA))
+        np.testing.assert_allclose(after, before, atol=1e-9 * np.abs(before).max())

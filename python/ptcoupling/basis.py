@@ -44,7 +44,7 @@ def _modal_damping(damping_matrix: Any, n: int) -> Tuple[Optional[np.ndarray], O
 
 #: Static shapes of residual vectors are ``(K − σM)⁻¹ f`` with ``σ = -(2π·RESIDUAL_SHIFT_HZ)²``:
 #: positive definite for a free structure (no inertia relief needed), and the shift of the
-#: Lanczos factorisation of :mod:`ptcoupling.fe`, which the vectors reuse.
+#: Lanczos factorisation of :mod:`ptcoupling.fe`, whose factors the vectors reuse.
 RESIDUAL_SHIFT_HZ = 1.0
 #: A residual direction whose share left after removing what the other columns span is below
 #: this (relative, in the M-norm) is already in the basis, and is dropped.
@@ -60,7 +60,8 @@ def residual_ritz(gram: np.ndarray, stiffness: np.ndarray) -> Tuple[np.ndarray, 
     the directions of ``gram`` below ``RESIDUAL_SPANNED`` of its largest are left out.
     """
     w, q = np.linalg.eigh((gram + gram.T) / 2)
-    keep = w > RESIDUAL_SPANNED * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
+    # Eigenvalues of the Gram matrix are squared M-norms.
+    keep = w > RESIDUAL_SPANNED ** 2 * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
     if not keep.any():
         return np.zeros(0), np.zeros((gram.shape[0], 0))
     s = q[:, keep] / np.sqrt(w[keep])
@@ -557,7 +558,8 @@ class ModalBasis:
             if self.frame_energy is None:
                 raise InputError("criterion: 'global' ranks modes by their kinetic energy in the chassis's frame, "
                                  "which only a basis computed by ptcoupling.fe from a frame with shells records "
-                                 "(basis.frame_energy); rank by participation at dofs instead")
+                                 "(basis.frame_energy; a frame without panels has no local panel modes to drop); "
+                                 "rank by participation at dofs instead")
             part = np.where(np.isnan(self.frame_energy), -np.inf, self.frame_energy)
             measure = "frame energy share"
         else:
@@ -625,6 +627,9 @@ class ModalBasis:
         lam_d = self.omega[other] ** 2
         rows = self.rows([tuple(r) for r in self.residual_dofs], "residual_dofs")
         c = self.shapes[rows][:, other].T / (lam_d - sigma)[:, None]
+        # Unit M-norm columns, as fe.residual_vectors has them: the dependence test is relative.
+        norm = np.linalg.norm(c, axis=0)
+        c = c[:, norm > 0] / norm[norm > 0]
         lam_r, t = residual_ritz(c.T @ c, c.T @ (lam_d[:, None] * c))
         transform = c @ t                                   # (n_other, r')
         shapes = np.hstack([self.shapes[:, kept], self.shapes[:, other] @ transform])
@@ -649,8 +654,6 @@ class ModalBasis:
         out.residual_dofs = self.residual_dofs
         if self.frame_energy is not None:
             out.frame_energy = np.concatenate([self.frame_energy[kept], np.full(n_r, np.nan)])
-        if self.residuals is not None:
-            out.residuals = None
         return out
 
     def _native_damping(self) -> np.ndarray:

@@ -228,7 +228,8 @@ def _info(path: Path, subcase: Optional[int], scale: Optional[str]) -> int:
     else:
         raise InputError(f"file: expected .op2, .uff/.unv, .npz or .h5, got {path.name!r}")
     f = basis.frequencies
-    rigid = int(np.count_nonzero(f[~basis.residual] < 1e-3 * max(f.max(), 1e-300))) if f.size else 0
+    modal = f[~basis.residual]
+    rigid = int(np.count_nonzero(modal < 1e-3 * max(modal.max(), 1e-300))) if modal.size else 0
     comps = np.bincount(basis.dofs[:, 1], minlength=7)[1:]
     print(f"{path}")
     print(f"  nodes: {basis.node_ids.size} (ids {basis.node_ids.min()}-{basis.node_ids.max()}), "

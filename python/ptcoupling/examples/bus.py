@@ -371,10 +371,10 @@ PANEL_THICKNESS = {"floor": 0.004, "side": 0.002, "roof": 0.002}
 PANEL_NOMINAL = {"floor": 5.0, "roof": 2.0, "side_left": 2.0, "side_right": 2.0,
                  "front": 500.0, "rear": 700.0, "middle": 300.0, "roof_front": 250.0, "roof_rear": 350.0,
                  "wall_left": 500.0, "wall_right": 500.0, "seats_left": 700.0, "seats_right": 700.0}
-#: Share of the lumped masses left after the seats (the element count's free part) each
-#: equipment group takes.
 #: Smallest share of its nominal mass an equipment group may be given.
 PANEL_MIN_SHARE = 0.05
+#: Share of the lumped masses left after the seats (the element count's free part) each
+#: equipment group takes.
 PANEL_LUMP_SHARE = {"front": 0.2, "rear": 0.2, "middle": 0.1, "roof_front": 0.1, "roof_rear": 0.1,
                     "wall_left": 0.15, "wall_right": 0.15}
 #: Seat pedestals (40 × 40 × 3 mm tubes) from the floor at y = ±PANEL_SEAT_Y up to the seats'
@@ -750,8 +750,8 @@ def cache_folder() -> Path:
 def _model_hash(frame: Frame, max_frequency: float, residual_dofs: Optional[List[Tuple[int, int]]] = None,
                 panels: bool = False) -> str:
     """SHA-256 of everything the basis depends on: the assembled K, M, C, the supports, the
-    cutoff, the residual vectors' load DOFs (and, for the panel bus only, ``panels``, so the
-    beam bus keeps its hash)."""
+    cutoff, the residual vectors' load DOFs (and, for the panel bus only, ``panels``, so that
+    adding the variant left the beam bus's key as it was)."""
     digest = hashlib.sha256()
     head = {"format": CACHE_FORMAT, "max_frequency": max_frequency, "residual_dofs": residual_dofs}
     if panels:
@@ -780,7 +780,7 @@ def _save(path: Path, basis: ModalBasis) -> None:
                  damping_matrix=basis.modal_damping_matrix(), node_ids=basis.node_ids,
                  coordinates=basis.coordinates, residuals=basis.residuals, residual=basis.residual,
                  residual_dofs=np.zeros((0, 2), dtype=np.int64) if basis.residual_dofs is None else basis.residual_dofs,
-                 frame_energy=basis.frame_energy)
+                 frame_energy=np.zeros(0) if basis.frame_energy is None else basis.frame_energy)
 
 
 def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
@@ -798,7 +798,7 @@ def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
             or arrays["residuals"].shape != (n,) or not np.array_equal(arrays["node_ids"], frame.node_ids)
             or arrays["residual"].shape != (n,) or arrays["residual"].dtype != bool
             or arrays["residual_dofs"].ndim != 2 or arrays["residual_dofs"].shape[1:] != (2,)
-            or arrays["frame_energy"].shape != (n,)
+            or arrays["frame_energy"].shape not in ((n,), (0,))
             or not np.array_equal(arrays["coordinates"], frame.coordinates)):
         return None
     try:
@@ -808,7 +808,7 @@ def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
         return None
     basis.residuals = arrays["residuals"]
     basis.residual_dofs = arrays["residual_dofs"].astype(np.int64) if arrays["residual_dofs"].size else None
-    basis.frame_energy = arrays["frame_energy"]
+    basis.frame_energy = arrays["frame_energy"] if arrays["frame_energy"].size else None
     return basis
 
 
@@ -889,8 +889,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
 
     The modes come from shift-invert Lanczos on the 64 146 DOF, the number below
     ``max_frequency`` counted first from the inertia of K - ω²M; the first call takes a while,
-    later ones load the cached basis. The model has fewer modes below 60 Hz than the paper's
-    (89 against 270: its model has plates), 141 below the default 90 Hz. The suspension modes (roll, pitch and bounce, the last two coupled
+    later ones load the cached basis. The beam model has far fewer modes below 60 Hz than the
+    paper's 270 (its model has plates: see ``panels=True``). The suspension modes (roll, pitch and bounce, the last two coupled
     because the front and rear stiffness moments differ) lie below 3 Hz, below the first
     elastic mode. ρ(D) of the default case exceeds 1 in bands at the low end of the sweep and
     stays below 1 over its upper part: the Neumann series converges there, as in the paper.
@@ -932,10 +932,10 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     ladder frame between them (15 kg), the roof at the front (0.73 t, heating and air
     conditioning) and rear (18 kg), and the side walls at the hoops at seat height (0.24 t left,
     25 kg right). Inertia tensor at the CG: Ixx 12 253, Iyy 119 154, Izz 117 990 kg m² as
-    Table 2 to round-off in the rotary inertia of the sections (0.03 %); off-diagonal entries
-    -230 (xy), 6 850 (xz), 27 (yz) (not matched; Table 2: -1781, 2, -66). The panels' local modes make about 278 modes
-    below 60 Hz (the paper: 270) and 476 below 90 Hz; the extraction takes correspondingly
-    longer than the beam bus's.
+    Table 2 but for the rotary inertia of the sections, which the solve leaves out; the
+    off-diagonal entries are not matched (Table 2: -1781 (xy), 2 (xz), -66 (yz)). The panels'
+    local modes bring the count below 60 Hz to about the paper's 270; the extraction takes
+    correspondingly longer than the beam bus's.
 
     Parameters
     ----------
@@ -975,8 +975,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
 
     >>> import ptcoupling as ptc
     >>> bus = ptc.examples.city_bus()                           # doctest: +SKIP
-    >>> bus.frame.n_dofs, bus.basis.n_modes, bus.basis.n_residual  # doctest: +SKIP
-    (64146, 155, 14)
+    >>> bus.frame.n_dofs, bus.basis.n_residual                  # doctest: +SKIP
+    (64146, 14)
     >>> response = bus.frequency_response(method="second_order")  # doctest: +SKIP
     >>> response.acceleration.shape                             # doctest: +SKIP
     (591, 1)

@@ -54,16 +54,17 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         stiffness-orthogonal among themselves by a Rayleigh-Ritz eigen-solution on their span
         (as Nastran's RESVEC). They stand in for the modes above the cut-off: their static
         share at those DOFs, which a truncated basis misses, is the main error of a modal
-        solution towards the top of its band. Directions the modes already span (to 1e-8 of
-        the vector's M-norm) or that repeat another vector are dropped. The vectors come after
+        solution towards the top of its band. Directions the modes already span (to
+        ``RESIDUAL_SPANNED`` of the vector's M-norm) or that repeat another vector are dropped;
+        so is the part of a static shape that lies on DOFs without mass (a node held only by
+        springs): a basis of M-orthonormal columns cannot hold it. The vectors come after
         the modes, with their pseudo-frequencies ``sqrt(φᵀKφ)/2π``; ``basis.residual`` marks
         them and ``basis.residual_dofs`` lists the load DOFs.
     damper_residuals : bool, default True
         With ``residual_dofs``, add the DOFs of the frame's viscous dampers
-        (:meth:`Frame.damper_dofs`) to them, as Nastran's RESVEC does by default: a damper's
-        force is a load on the chassis at every frequency, and without its static shape the
-        truncated modes misrepresent it (on the city-bus example, the suspension dampers'
-        vectors were the larger part of the residual correction).
+        (:meth:`Frame.damper_dofs`; their ends on fixed DOFs left out) to them, as Nastran's
+        RESVEC does by default: a damper's force is a load on the chassis at every frequency,
+        and without its static shape the truncated modes misrepresent it.
 
     Returns
     -------
@@ -75,7 +76,7 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         ``‖Kφ − ω²Mφ‖ / ((‖K‖₁ + ω²‖M‖₁) ‖φ‖)`` (large for a residual vector, which is not an
         eigenvector), ``basis.residual`` which columns are residual vectors, and
         ``basis.frame_energy`` the share of each column's kinetic energy in the frame's own mass
-        (beams and lumped masses, not the shells; 1 for a frame without shells).
+        (beams and lumped masses, not the shells; None for a frame without shells).
 
     Raises
     ------
@@ -100,9 +101,12 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
             raise InputError("frame: every DOF is fixed")
         if not isinstance(damper_residuals, (bool, np.bool_)):
             raise InputError(f"damper_residuals: expected True or False, got {damper_residuals!r}")
-        if residual_dofs is not None and damper_residuals:
-            residual_dofs = list(_labels(residual_dofs)) + frame.damper_dofs()
         residual_rows = _residual_rows(frame, free, residual_dofs)
+        if residual_dofs is not None and damper_residuals:
+            # A damper's end on a fixed DOF takes no load: only its free ends count.
+            fixed = set(frame.fixed_dofs().tolist())
+            dampers = [(n, c) for n, c in frame.damper_dofs() if 6 * int(frame.index(n)) + c - 1 not in fixed]
+            residual_rows = np.union1d(residual_rows, _residual_rows(frame, free, dampers))
         kf = k_full[free][:, free].tocsc()
         mf = m_full[free][:, free].tocsc()
         dk, dm = kf.diagonal(), mf.diagonal()
@@ -126,12 +130,13 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
             raise InputError(f"dense: {nf} free DOFs is too many for a dense eigensolution "
                              f"({8 * nf * nf / 2**30:.1f} GiB per matrix); ask for fewer modes (count < {nf - 1})")
         bar.stage(f"{frame.n_dofs} DOF ({nf} free), {'dense' if dense else 'shift-invert Lanczos'}")
+        factor = None
         if dense:
             # Scaling by diag(M)^-1/2 first balances translations and rotations (kg vs kg m²),
             # which makes the coupled solution's errors much smaller than the unscaled problem's.
             lam, vec = _dense_modes(kf, mf, dm)
         else:
-            lam, vec = _lanczos(kf, mf, count, max_frequency, bar)
+            lam, vec, factor = _lanczos(kf, mf, count, max_frequency, bar)
             # Rayleigh-Ritz on the subspace found: M-orthonormal and sorted to round-off.
             kr = vec.T @ (kf @ vec)
             mr = vec.T @ (mf @ vec)
@@ -162,7 +167,7 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         lam, freq, vec = lam[idx], freq[idx], vec[:, idx]
         n_eigen = idx.size
         if residual_rows.size:
-            lam_r, vec_r = residual_vectors(kf, mf, vec, residual_rows)
+            lam_r, vec_r = residual_vectors(kf, mf, vec, residual_rows, factor)
             bar.stage(f"{lam_r.size} residual vectors of {residual_rows.size} DOFs"
                       + (f", {np.sqrt(lam_r.min()) / (2 * np.pi):.4g}-{np.sqrt(lam_r.max()) / (2 * np.pi):.4g} Hz"
                          if lam_r.size else " (the modes span them all)"))
@@ -185,12 +190,11 @@ def modes(frame: "Frame", count: Optional[int] = None, max_frequency: Optional[f
         basis.residuals = residual
         # Each column's kinetic energy in the frame's own mass (beams, lumped masses), of a total
         # of 1 (Φᵀ M Φ = I): near the frame's share of the mass for a mode of the body structure,
-        # near 0 for a local mode of a panel. ModalBasis.select(criterion="global") ranks by it.
+        # near 0 for a local mode of a panel. ModalBasis.select(criterion="global") ranks by it;
+        # without shells every mode is the frame's and there is nothing to record.
         if frame.n_shells:
             m_frame = frame.matrices(include_shells=False)[1][free][:, free]
             basis.frame_energy = np.einsum("ik,ik->k", vec, m_frame @ vec)
-        else:
-            basis.frame_energy = np.ones(vec.shape[1])
         if residual_rows.size:
             rows = free[residual_rows]
             basis.residual_dofs = np.column_stack([frame.node_ids[rows // 6], rows % 6 + 1]).astype(np.int64)
@@ -325,7 +329,7 @@ def _modes_below(kf: sp.csc_matrix, mf: sp.csc_matrix, max_frequency: float) -> 
 
 
 def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_frequency: Optional[float],
-             bar: Progress) -> "tuple[np.ndarray, np.ndarray]":
+             bar: Progress) -> "tuple[np.ndarray, np.ndarray, Any]":
     """Eigenpairs nearest above σ by shift-invert.
 
     With ``max_frequency`` the number of modes below it is counted first (one more sparse
@@ -365,6 +369,6 @@ def _lanczos(kf: sp.csc_matrix, mf: sp.csc_matrix, count: Optional[int], max_fre
         # Done when past the cut-off, or when the modes asked for are all there; a low
         # inertia count (it should not happen) falls through to growing the request.
         if max_frequency is None or top > max_frequency or (count is not None and k >= count) or k >= limit:
-            return lam, vec
+            return lam, vec, lu
         # Not past max_frequency yet: grow the request by the observed mode density.
         k = int(min(2.0, 1.15 * max_frequency / max(top, 1e-12)) * k) + 10
