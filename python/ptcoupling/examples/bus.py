@@ -26,7 +26,7 @@ from ..powertrain import Powertrain
 from ._example import Example
 
 #: Bumped whenever the cache file layout or the meaning of its arrays changes.
-CACHE_FORMAT = 3
+CACHE_FORMAT = 4
 
 # -- geometry (m): x rearward (front at x = -6), y to the right, z up; origin at the chassis CG --
 X_FRONT, X_REAR = -6.0, 6.0
