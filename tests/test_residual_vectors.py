@@ -321,3 +321,21 @@ def test_a_damper_to_a_fixed_node_and_loads_of_very_different_flexibility():
         before = whole @ ((whole.T @ f[free]) / (basis.omega ** 2 - SIGMA))
         after = psi @ ((psi.T @ f[free]) / (sub.omega ** 2 - SIGMA))
         np.testing.assert_allclose(after, before, atol=1e-9 * np.abs(before).max())
+
+
+def test_the_load_dofs_and_frame_energy_are_the_basis_own_read_only_copies(example):
+    labels = np.array(load_dofs(example))
+    basis = example.frame.modes(count=6, residual_dofs=labels)
+    given = basis.residual_dofs.copy()
+    copy = basis.with_damping(0.01)
+    with pytest.raises(ValueError):
+        copy.residual_dofs[0, 0] = 1
+    np.testing.assert_array_equal(basis.residual_dofs, given)
+    energy = np.linspace(0.0, 1.0, basis.n_modes)
+    basis.frame_energy = energy
+    energy[:] = 5.0                                  # the caller reuses its buffer
+    assert basis.frame_energy.max() == 1.0
+    with pytest.raises(InputError, match="residual_dofs"):
+        basis.residual_dofs = [(99999, 1)]
+    with pytest.raises(InputError, match="frame_energy"):
+        basis.frame_energy = np.ones(3)

@@ -182,8 +182,8 @@ class ModalBasis:
                 raise InputError(f"residual: expected a boolean mask of shape ({n},), got {mask.dtype} {mask.shape}")
             mask = mask.copy()
         self.residual = _read_only(mask)
-        self.residual_dofs: Optional[np.ndarray] = None
-        self.frame_energy: Optional[np.ndarray] = None
+        self._residual_dofs: Optional[np.ndarray] = None
+        self._frame_energy: Optional[np.ndarray] = None
         self.residuals: Optional[np.ndarray] = None
         self.kept_modes: Optional[np.ndarray] = None
         self.selection: Optional[str] = None
@@ -225,6 +225,37 @@ class ModalBasis:
     def n_modes(self) -> int:
         """Number of modes n (columns of ``shapes``)."""
         return self.shapes.shape[1]
+
+    @property
+    def residual_dofs(self) -> Optional[np.ndarray]:
+        """``(node, component)`` (r, 2) of the residual vectors' unit loads, read-only, or None."""
+        return self._residual_dofs
+
+    @residual_dofs.setter
+    def residual_dofs(self, value: Any) -> None:
+        if value is None:
+            self._residual_dofs = None
+            return
+        labels = integer_array(value, "residual_dofs")
+        if labels.ndim != 2 or labels.shape[1] != 2:
+            raise InputError(f"residual_dofs: expected shape (r, 2) (node, component), got {labels.shape}")
+        self.rows([tuple(r) for r in labels], "residual_dofs")     # every load on a row of the basis
+        self._residual_dofs = _read_only(labels.astype(np.int64, copy=True))
+
+    @property
+    def frame_energy(self) -> Optional[np.ndarray]:
+        """Each column's share of kinetic energy in the chassis's frame (n,), read-only, or None."""
+        return self._frame_energy
+
+    @frame_energy.setter
+    def frame_energy(self, value: Any) -> None:
+        if value is None:
+            self._frame_energy = None
+            return
+        share = np.array(value, dtype=np.float64)
+        if share.shape != (self.n_modes,):
+            raise InputError(f"frame_energy: expected shape ({self.n_modes},), got {share.shape}")
+        self._frame_energy = _read_only(share)
 
     @property
     def n_residual(self) -> int:
@@ -373,14 +404,7 @@ class ModalBasis:
                             else self.modal_damping_diagonal(), mask)
         out.residuals, out.kept_modes, out.selection = self.residuals, self.kept_modes, self.selection
         out.frame_energy = self.frame_energy
-        if residual_dofs is not None:
-            labels = integer_array(residual_dofs, "residual_dofs")
-            if labels.ndim != 2 or labels.shape[1] != 2:
-                raise InputError(f"residual_dofs: expected shape (r, 2) (node, component), got {labels.shape}")
-            self.rows([tuple(r) for r in labels], "residual_dofs")
-            out.residual_dofs = labels.astype(np.int64)
-        else:
-            out.residual_dofs = self.residual_dofs
+        out.residual_dofs = self.residual_dofs if residual_dofs is None else residual_dofs
         return out
 
     # Readers and writers live in ptcoupling.io (optional dependencies load on first use).

@@ -804,11 +804,11 @@ def _load(path: Path, frame: Frame) -> Optional[ModalBasis]:
     try:
         basis = ModalBasis(arrays["shapes"], arrays["frequencies"], damping_matrix=arrays["damping_matrix"],
                            nodes=arrays["node_ids"], coordinates=arrays["coordinates"], residual=arrays["residual"])
+        basis.residual_dofs = arrays["residual_dofs"] if arrays["residual_dofs"].size else None
+        basis.frame_energy = arrays["frame_energy"] if arrays["frame_energy"].size else None
     except InputError:
         return None
     basis.residuals = arrays["residuals"]
-    basis.residual_dofs = arrays["residual_dofs"].astype(np.int64) if arrays["residual_dofs"].size else None
-    basis.frame_energy = arrays["frame_energy"] if arrays["frame_energy"].size else None
     return basis
 
 

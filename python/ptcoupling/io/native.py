@@ -349,10 +349,11 @@ def load_basis(path: Any) -> Any:
                          f"(expected (r, 2) node, component 1..6)")
     basis.residuals = residuals
     basis.kept_modes = None if kept is None else kept.astype(np.int64, copy=False)
-    basis.residual_dofs = None if residual_dofs is None else residual_dofs.astype(np.int64, copy=False)
-    if frame_energy is not None and frame_energy.shape != (n,):
-        raise InputError(f"path: {text!r} has frame_energy of shape {frame_energy.shape} (expected ({n},))")
-    basis.frame_energy = frame_energy
+    try:
+        basis.residual_dofs = residual_dofs
+        basis.frame_energy = frame_energy
+    except InputError as exc:
+        raise InputError(f"path: {text!r} holds an invalid basis ({exc})") from None
     basis.selection = selection
     basis.metadata = metadata
     return basis
