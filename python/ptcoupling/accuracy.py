@@ -115,9 +115,10 @@ def accuracy_budget(bases: Sequence[Tuple[str, Any]], response: Callable[[Any, n
     if ref.ndim != 2 or ref.shape[0] != f.size or ref.shape[1] != len(output_names):
         raise InputError(f"direct_outputs: expected shape ({f.size}, {len(output_names)}), got {ref.shape}")
     _, ref_levels, _ = third_octave_levels(f, ref)
-    rho_ref = radius(bases[0][1]) if radius is not None else None
+    radii = [radius(basis) if radius is not None else None for _, basis in bases]
+    rho_ref = radii[0]
     rows: List[BudgetRow] = []
-    for label, basis in bases:
+    for (label, basis), rho in zip(bases, radii):
         z = response(basis, f)
         scale = np.abs(ref)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -125,7 +126,6 @@ def accuracy_budget(bases: Sequence[Tuple[str, Any]], response: Callable[[Any, n
         _, levels, _ = third_octave_levels(f, z)
         with np.errstate(invalid="ignore"):
             band = np.abs(levels - ref_levels)
-        rho = radius(basis) if radius is not None else None
         rho_max = float(rho.max()) if rho is not None else float("nan")
         deviation = float("nan")
         if rho is not None and rho_ref is not None:

@@ -263,14 +263,34 @@ def _brackets(coords: np.ndarray, attach: np.ndarray, candidates: Optional[np.nd
     return "bracket", bracket, _orientation_off_axis(axis)
 
 
+def _frame_with_attachments(coords: np.ndarray) -> Tuple[Frame, np.ndarray, np.ndarray]:
+    """A frame of the structure's nodes followed by one node at each mount and suspension point
+    (Tables 3 and 4): (frame, node ids in row order, the attachment points)."""
+    attach = np.array([p for p in MOUNT_POSITIONS] + [p for p, _ in SUSPENSION], dtype=float)
+    ids = np.arange(1, coords.shape[0] + attach.shape[0] + 1)
+    frame = Frame()
+    frame.add_nodes(ids, np.vstack([coords, attach]))
+    return frame, ids, attach
+
+
+def _attachment_nodes(ids: np.ndarray, n_struct: int) -> Dict[str, List[int]]:
+    """The node ids of the mount and suspension points (after the ``n_struct`` structure nodes)."""
+    return dict(mount_nodes=[int(ids[n_struct + i]) for i in range(len(MOUNT_POSITIONS))],
+                suspension_nodes=[int(ids[n_struct + len(MOUNT_POSITIONS) + i]) for i in range(len(SUSPENSION))])
+
+
+def _suspend(frame: Frame, ids: np.ndarray, n_struct: int) -> None:
+    """The suspension springs and vertical dampers (Table 4) to ground, and the structural damping."""
+    for (_position, stiffness), i, c in zip(SUSPENSION, range(len(SUSPENSION)), _suspension_damping()):
+        frame.add_spring(int(ids[n_struct + len(MOUNT_POSITIONS) + i]), stiffness, damping=[0.0, 0.0, c])
+    frame.rayleigh_damping(*_rayleigh())
+
+
 def _build_frame() -> Tuple[Frame, Dict[str, Any]]:
     """The bus chassis with its brackets, masses, suspension and damping; and node bookkeeping."""
     coords, beams, info = _chassis_mesh()
+    frame, ids, attach = _frame_with_attachments(coords)
     n_struct = coords.shape[0]
-    attach = np.array([p for p in MOUNT_POSITIONS] + [p for p, _ in SUSPENSION], dtype=float)
-    ids = np.arange(1, n_struct + attach.shape[0] + 1)
-    frame = Frame()
-    frame.add_nodes(ids, np.vstack([coords, attach]))
     steel = Material(**STEEL)
     sections = {k: BeamSection.rectangular_tube(*v) for k, v in SECTIONS.items()}
     beams = beams + [_brackets(coords, attach)]
@@ -288,12 +308,8 @@ def _build_frame() -> Tuple[Frame, Dict[str, Any]]:
         frame.add_beams(ids[pairs], section, steel, orientation=orient)
     for node, mass in zip(lumped[0], lumped[1]):
         frame.add_mass(int(ids[node]), float(mass))
-    for (_position, stiffness), node, c in zip(SUSPENSION, range(len(MOUNT_POSITIONS), attach.shape[0]),
-                                             _suspension_damping()):
-        frame.add_spring(int(ids[n_struct + node]), stiffness, damping=[0.0, 0.0, c])
-    frame.rayleigh_damping(*_rayleigh())
-    info.update(n_struct=n_struct, mount_nodes=[int(ids[n_struct + i]) for i in range(len(MOUNT_POSITIONS))],
-                suspension_nodes=[int(ids[n_struct + len(MOUNT_POSITIONS) + i]) for i in range(len(SUSPENSION))],
+    _suspend(frame, ids, n_struct)
+    info.update(n_struct=n_struct, **_attachment_nodes(ids, n_struct),
                 trims=trims)
     driver = int(np.argmin(np.linalg.norm(coords - np.array(DRIVER_SEAT), axis=1)))
     info["driver_node"] = int(ids[driver])
@@ -645,11 +661,8 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
 def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
     """The panel bus: skin shells, beams, brackets, masses, suspension and damping."""
     coords, beams, quads, info = _panel_mesh()
+    frame, ids, attach = _frame_with_attachments(coords)
     n_struct = coords.shape[0]
-    attach = np.array([p for p in MOUNT_POSITIONS] + [p for p, _ in SUSPENSION], dtype=float)
-    ids = np.arange(1, n_struct + attach.shape[0] + 1)
-    frame = Frame()
-    frame.add_nodes(ids, np.vstack([coords, attach]))
     steel = Material(**STEEL)
     on_beam = np.zeros(n_struct, dtype=bool)
     for _, pairs, _ in beams:
@@ -673,14 +686,10 @@ def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
     for _group, (nodes, mass) in lumps.items():
         for node in nodes:
             frame.add_mass(int(ids[node]), mass)
-    for (_position, stiffness), node, c in zip(SUSPENSION, range(len(MOUNT_POSITIONS), attach.shape[0]),
-                                             _suspension_damping()):
-        frame.add_spring(int(ids[n_struct + node]), stiffness, damping=[0.0, 0.0, c])
-    frame.rayleigh_damping(*_rayleigh())
+    _suspend(frame, ids, n_struct)
     floor = np.isclose(coords[:, 2], FLOOR_Z)
     driver = np.flatnonzero(floor)[np.argmin(np.linalg.norm(coords[floor] - np.array(DRIVER_SEAT), axis=1))]
-    info.update(n_struct=n_struct, mount_nodes=[int(ids[n_struct + i]) for i in range(len(MOUNT_POSITIONS))],
-                suspension_nodes=[int(ids[n_struct + len(MOUNT_POSITIONS) + i]) for i in range(len(SUSPENSION))],
+    info.update(n_struct=n_struct, **_attachment_nodes(ids, n_struct),
                 trims=dict(trims, window_rail=GLAZING_TRIM), driver_node=int(ids[driver]),
                 equipment={g: (int(n.size), m * n.size) for g, (n, m) in lumps.items()}, achieved=achieved)
     return frame, info
