@@ -34,9 +34,9 @@ def main(progress: bool) -> None:
           f"({'loaded from cache' if bus.details['cached'] else 'extracted'} in {time.perf_counter() - t0:.1f} s)")
     print(f"suspension modes: pitch {bus.details['pitch'][1]:.2f} Hz, bounce {bus.details['bounce'][1]:.2f} Hz")
 
-    # Condensation: the modes that matter most at the mounts and the driver's seat.
-    dofs = [(m.node, c) for m in bus.mounts for c in (1, 2, 3)] + list(bus.outputs)
-    condensed = basis.select(dofs=dofs, count=int(round(0.56 * basis.n_modes)))
+    # Condensation as the paper's: of the modes below 60 Hz, the 105 "global" ones (those with
+    # most of their kinetic energy in the body's frame rather than its panels).
+    condensed = basis.select(band=(0.0, 60.0), count=105, criterion="global")
     print(f"condensed basis: {condensed.selection}")
 
     f = bus.frequencies

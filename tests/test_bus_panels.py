@@ -12,6 +12,8 @@ import ptcoupling as ptc
 from ptcoupling.examples import bus as bus_module
 
 TABLE2 = {"mass": 8008.0, "ixx": 12253.0, "iyy": 119154.0, "izz": 117990.0}
+#: Table 2's products of inertia ∫xy dm, ∫xz dm, ∫yz dm (the tensor's entries are their negatives).
+TABLE2_PRODUCTS = {"xy": -1781.0, "xz": 2.0, "yz": -66.0}
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +62,14 @@ def test_panel_bus_mass_centre_and_inertia_from_the_mass_matrix(built):
     inertia = rigid[3:, 3:]
     for a, key in enumerate(("ixx", "iyy", "izz")):
         assert inertia[a, a] == pytest.approx(TABLE2[key], rel=0.03), key
+    # Products: xz and yz as Table 2 (the solve leaves out only the sections' rotary inertia,
+    # which has no products in these axes); xy is not matched, the tensor as a whole is.
+    for (a, b), key in (((0, 2), "xz"), ((1, 2), "yz")):
+        assert -inertia[a, b] == pytest.approx(TABLE2_PRODUCTS[key], abs=1.0), key
+    table = np.diag([TABLE2["ixx"], TABLE2["iyy"], TABLE2["izz"]])
+    for (a, b), key in (((0, 1), "xy"), ((0, 2), "xz"), ((1, 2), "yz")):
+        table[a, b] = table[b, a] = -TABLE2_PRODUCTS[key]
+    assert np.linalg.norm(inertia - table) <= 0.03 * np.linalg.norm(table)
 
 
 def test_panel_bus_mounts_suspension_and_output(built):
@@ -87,8 +97,8 @@ def test_panel_bus_keeps_the_beam_bus_apart(built):
 
 
 @pytest.mark.slow
-def test_panel_bus_has_about_the_papers_270_modes_below_60_hz(built):
-    frame, _ = built
-    basis = frame.modes(max_frequency=60.0, progress=False)
-    n = basis.n_modes - basis.n_residual
+def test_panel_bus_has_about_the_papers_270_modes_below_60_hz(city_bus_cache):
+    basis = city_bus_cache[0].basis                      # the default bus: this one
+    assert city_bus_cache[0].frame.n_shells > 0
+    n = int(((basis.frequencies <= 60.0) & ~basis.residual).sum())
     assert 243 <= n <= 297

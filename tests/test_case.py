@@ -229,7 +229,8 @@ def test_cli_check_and_print_case(folder):
     done = run_cli("demo", "--print-case")
     assert done.returncode == 0
     case = read_case("demo.toml", text=done.stdout)
-    assert case.example == "city_bus" and case.selection.count == 50 and case.direct_check == 60
+    assert case.example == "city_bus" and case.selection.count == 105 and case.direct_check == 24
+    assert case.selection.criterion == "global" and case.panels is None
     assert case.max_frequency == 90.0 and case.residual_vectors and case.selection.band == (0.0, 60.0)
 
 

@@ -203,7 +203,7 @@ def test_bus_modes_are_mass_normalised_eigenvectors(bus):
 def test_bus_cache_round_trip_is_bitwise(bus):
     built, loaded, folder = bus
     assert not built.details["cached"] and loaded.details["cached"]
-    files = list(folder.glob("city_bus-*.npz"))
+    files = list(folder.glob("city_bus_panels-*.npz"))
     assert [str(p) for p in files] == [built.details["cache_file"]]
     assert not list(folder.glob("*.tmp"))
     for name in ("shapes", "frequencies", "node_ids", "coordinates", "residuals", "residual", "residual_dofs"):
@@ -254,13 +254,14 @@ def test_bus_changed_model_gets_another_cache_file(bus, tmp_path, monkeypatch):
     built = bus[0]
     frame = built.frame
     dofs = bus_module._residual_dofs(built.details)
-    other = bus_module._model_hash(frame, 50.0, dofs)
-    assert other != bus_module._model_hash(frame, 90.0, dofs)
-    assert bus_module._model_hash(frame, 90.0, dofs) in built.details["cache_file"]
-    assert bus_module._model_hash(frame, 90.0) != bus_module._model_hash(frame, 90.0, dofs)
-    frame2, _ = bus_module._build_frame()
+    key = bus_module._model_hash(frame, 90.0, dofs, panels=True)
+    assert bus_module._model_hash(frame, 50.0, dofs, panels=True) != key
+    assert key in built.details["cache_file"]
+    assert bus_module._model_hash(frame, 90.0, panels=True) != key
+    frame2, _ = bus_module._build_panel_frame()
+    assert bus_module._model_hash(frame2, 90.0, dofs, panels=True) == key
     frame2.add_mass(1, 1.0)
-    assert bus_module._model_hash(frame2, 90.0, dofs) != bus_module._model_hash(frame, 90.0, dofs)
+    assert bus_module._model_hash(frame2, 90.0, dofs, panels=True) != key
 
 
 @pytest.mark.slow

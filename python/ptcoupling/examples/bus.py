@@ -381,7 +381,9 @@ PANEL_FLOOR_Y = (-1.25, -0.75, -0.5, 0.5, 0.75, 1.25)   # floor grid breakpoints
 PANEL_LADDER_CROSS_EVERY = 15         # ladder cross-members every 1.5 m
 PANEL_POST_SEGMENTS = 2
 #: Steel skin thickness (m) by panel group.
-PANEL_THICKNESS = {"floor": 0.004, "side": 0.002, "roof": 0.002}
+PANEL_THICKNESS = {"floor": 0.018, "side": 0.002, "roof": 0.001}
+#: Panel material by group (STEEL where not given).
+PANEL_MATERIAL: Dict[str, Dict[str, float]] = {"floor": dict(young=9e9, poisson=0.3, density=600.0)}
 #: Nominal masses the solve starts from and stays near: trims (kg/m² of panel) and lumped
 #: equipment (kg per group).
 PANEL_NOMINAL = {"floor": 5.0, "roof": 2.0, "side_left": 2.0, "side_right": 2.0,
@@ -395,10 +397,17 @@ PANEL_LUMP_SHARE = {"front": 0.2, "rear": 0.2, "middle": 0.1, "roof_front": 0.1,
                     "wall_left": 0.15, "wall_right": 0.15}
 #: Seat pedestals (40 × 40 × 3 mm tubes) from the floor at y = ±PANEL_SEAT_Y up to the seats'
 #: lumped masses at z = PANEL_SEAT_Z, at every ring but the end ones.
-PANEL_SEAT_Y, PANEL_SEAT_Z, PANEL_SEAT_SEGMENTS = 0.75, -0.3, 4
-PANEL_SECTIONS = dict(SECTIONS, seat_post=(0.04, 0.04, 0.003))
+PANEL_SEAT_Y, PANEL_SEAT_Z, PANEL_SEAT_SEGMENTS = 0.75, FLOOR_Z + 5 / 8 * (WAIST_Z - FLOOR_Z), (2, 2)
+PANEL_SECTIONS = dict(SECTIONS, seat_post=(0.08, 0.08, 0.005))
 #: Second moments of the mass about the CG from Table 2's inertias: Σm x², Σm y², Σm z² (kg m²).
 TABLE2_INERTIA = (12253.0, 119154.0, 117990.0)
+#: Table 2's products of inertia Σm xy, Σm xz, Σm yz (kg m²; the tensor's entries are their
+#: negatives, as for the powertrain's Table 1).
+TABLE2_PRODUCTS = (-1781.0, 2.0, -66.0)
+
+
+def _panel_material(group: str) -> Material:
+    return Material(**PANEL_MATERIAL.get("side" if group.startswith("side") else group, STEEL))
 
 
 def _second_moments_target() -> np.ndarray:
@@ -443,6 +452,12 @@ class _PanelMesh(_Mesh):
         renumber = np.cumsum(used) - 1
         coords = xyz[first][used]
         return (coords, [(k, renumber[p], o) for k, p, o in beams], [(g, renumber[q]) for g, q in quads])
+
+
+def _door_edges() -> List[int]:
+    """Rings at an edge of a door opening (bays DOOR_BAYS on the right side)."""
+    bays = set(DOOR_BAYS)
+    return [k for k in range(26) if (k - 1 in bays) != (k in bays)]
 
 
 def _subdivided(breaks: Any) -> np.ndarray:
@@ -512,6 +527,16 @@ def _panel_mesh() -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]],
                     use &= group[: n - 1] != "side_right"       # no pillar through the middle of a door
                 if use.any():
                     mesh.transverse(kind, ring_x[k:k + 1], legs[use], np.ones(int(use.sum()), dtype=np.int64), orient)
+            if kind == "pillar":
+                # Door pillars: at each edge of a door opening that no hoop has, floor to waist
+                # in two elements (the element count leaves no more).
+                chain = legs[sel & (group[: n - 1] == "side_right")]
+                if chain.size and (group == "floor").any():
+                    points = np.vstack([chain[:, 0], chain[-1:, 1]])
+                    half = points[[0, points.shape[0] // 2, -1]]
+                    door_legs = np.stack([half[:-1], half[1:]], axis=1)
+                    edges = [k for k in _door_edges() if k not in PANEL_HOOP_RINGS]
+                    mesh.transverse(kind, ring_x[edges], door_legs, np.ones(2, dtype=np.int64), orient)
     # Longitudinal members on the skin: waist and window rails (the window openings' edges).
     lines = _PanelLines(mesh, x)
     lines.add("window_rail", [-HALF_WIDTH] * 2 + [HALF_WIDTH] * 2, [WAIST_Z, WINDOW_Z] * 2)
@@ -522,10 +547,15 @@ def _panel_mesh() -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]],
                     np.array([ladder_segments]), (0, 0, 1))
     posts = np.array([[[-RAIL_Y, RAIL_Z], [-RAIL_Y, FLOOR_Z]], [[RAIL_Y, RAIL_Z], [RAIL_Y, FLOOR_Z]]])
     mesh.transverse("post", ring_x, posts, np.array([PANEL_POST_SEGMENTS] * 2), (1, 0, 0))
-    seat_x = ring_x[1:-1:2]
-    seats = np.array([[[-PANEL_SEAT_Y, FLOOR_Z], [-PANEL_SEAT_Y, PANEL_SEAT_Z]],
-                      [[PANEL_SEAT_Y, FLOOR_Z], [PANEL_SEAT_Y, PANEL_SEAT_Z]]])
-    mesh.transverse("seat_post", seat_x, seats, np.array([PANEL_SEAT_SEGMENTS] * 2), (1, 0, 0))
+    seat_x = ring_x[list(PANEL_HOOP_RINGS[1:-1])]
+    for side in (-1.0, 1.0):
+        xs = seat_x
+        if side > 0:                      # no seat in a door opening
+            bay = np.round((seat_x - X_FRONT) / (PANEL_RING_EVERY * PANEL_STEP)).astype(int)
+            xs = seat_x[~(np.isin(bay, DOOR_BAYS) & np.isin(bay - 1, DOOR_BAYS))]
+        legs = np.array([[[side * PANEL_SEAT_Y, FLOOR_Z], [side * PANEL_SEAT_Y, PANEL_SEAT_Z]],
+                         [[side * PANEL_SEAT_Y, PANEL_SEAT_Z], [side * HALF_WIDTH, PANEL_SEAT_Z]]])
+        mesh.transverse("seat_post", xs, legs, np.array(PANEL_SEAT_SEGMENTS), (1, 0, 0))
     # Window pillars (waist to window rail) at every ring: their subdivision makes up the node
     # count of the paper's mesh.
     windows = np.array([[[-HALF_WIDTH, WAIST_Z], [-HALF_WIDTH, WINDOW_Z]], [[HALF_WIDTH, WAIST_Z], [HALF_WIDTH, WINDOW_Z]]])
@@ -560,22 +590,30 @@ class _PanelLines:
             self.mesh.add(kind, xyz, np.column_stack([starts, starts + 1]), (0, 0, 1))
 
 
+def _products(p: np.ndarray) -> np.ndarray:
+    """(1, x, y, z, x², y², z², xy, xz, yz) of points ``p`` (..., 3), shape (..., 10)."""
+    x, y, z = p[..., 0:1], p[..., 1:2], p[..., 2:3]
+    return np.concatenate([np.ones_like(x), p, p ** 2, x * y, x * z, y * z], axis=-1)
+
+
 def _quad_moments(xyz: np.ndarray) -> np.ndarray:
-    """∫ (1, x, y, z, x², y², z²) dA over bilinear quads with corners ``xyz`` (e, 4, 3), per quad (e, 7)."""
+    """∫ (1, x, y, z, x², y², z², xy, xz, yz) dA over bilinear quads with corners ``xyz``
+    (e, 4, 3), per quad (e, 10)."""
     from ..fe.shells import GAUSS, shape_functions
     n, dn = shape_functions(GAUSS)
     pts = np.einsum("pi,eia->epa", n, xyz)
     dxi = np.einsum("pi,eia->epa", dn[:, :, 0], xyz)
     deta = np.einsum("pi,eia->epa", dn[:, :, 1], xyz)
     da = np.linalg.norm(np.cross(dxi, deta), axis=2)          # unit Gauss weights
-    f = np.concatenate([np.ones(pts.shape[:2] + (1,)), pts, pts ** 2], axis=2)
-    return np.einsum("ep,epk->ek", da, f)
+    return np.einsum("ep,epk->ek", da, _products(pts))
 
 
 def _beam_moments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """∫ (1, x, y, z, x², y², z²) ds along straight members a → b (e, 3), per member (e, 7)."""
+    """∫ (1, x, y, z, x², y², z², xy, xz, yz) ds along straight members a → b (e, 3), per
+    member (e, 10): the two-point Gauss rule, exact for these quadratics."""
     length = np.linalg.norm(b - a, axis=1)[:, None]
-    return length * np.hstack([np.ones_like(length), (a + b) / 2, (a * a + a * b + b * b) / 3])
+    g = 0.5 / np.sqrt(3.0)
+    return length * 0.5 * (_products((0.5 - g) * a + (0.5 + g) * b) + _products((0.5 + g) * a + (0.5 - g) * b))
 
 
 def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndarray]],
@@ -594,7 +632,7 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
     Returns the trims, the groups and the achieved (mass, first moments, second moments).
     """
     from scipy.optimize import lsq_linear
-    fixed = np.zeros(7)
+    fixed = np.zeros(10)
     for kind, pairs, _ in beams:
         mu = steel.density * BeamSection.rectangular_tube(*PANEL_SECTIONS[kind]).area
         mu += GLAZING_TRIM if kind == "window_rail" else 0.0
@@ -603,7 +641,7 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
     for group, q in quads:
         moments = _quad_moments(coords[q]).sum(axis=0)
         thick = PANEL_THICKNESS["side" if group.startswith("side") else group]
-        fixed += steel.density * thick * moments
+        fixed += _panel_material(group).density * thick * moments
         unit[group] = unit.get(group, 0.0) + moments
     # Equipment candidates.
     x, y, z = coords.T
@@ -633,13 +671,17 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
             raise AssertionError(f"city bus panels: {size} masses for {pool.size} {name} nodes")  # pragma: no cover
         nodes[name] = pool[np.linspace(0, pool.size - 1, size).round().astype(int)]
         p = coords[nodes[name]]
-        unit[name] = np.concatenate([[1.0], p.mean(axis=0), (p ** 2).mean(axis=0)])
+        unit[name] = _products(p).mean(axis=0)
     groups = list(PANEL_NOMINAL)
-    a = np.column_stack([unit[g] for g in groups])
-    target = np.concatenate([[CHASSIS_MASS], np.zeros(3), _second_moments_target()])
-    b = target - fixed
+    # Σm xy is left out: no group's placement could reach Table 2's without masses far from
+    # any nominal (the door openings make the steel's own product of the other sign).
+    rows = [0, 1, 2, 3, 4, 5, 6, 8, 9]
+    a = np.column_stack([unit[g] for g in groups])[rows]
+    target = np.concatenate([[CHASSIS_MASS], np.zeros(3), _second_moments_target(), TABLE2_PRODUCTS])[rows]
+    b = target - fixed[rows]
     p0 = np.array([PANEL_NOMINAL[g] for g in groups])
-    scale = np.array([CHASSIS_MASS] * 4 + list(_second_moments_target()))
+    second = _second_moments_target()
+    scale = np.concatenate([[CHASSIS_MASS] * 4, second, np.sqrt(second[[0, 1]] * second[[2, 2]])])
     reg = 1e-5
     system = np.vstack([a * p0 / scale[:, None], reg * np.eye(len(groups))])
     rhs = np.concatenate([b / scale, reg * np.ones(len(groups))])
@@ -655,7 +697,8 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
         raise AssertionError(f"city bus panels: negative group mass {dict(zip(groups, p))}")  # pragma: no cover
     trims = {g: float(v) for g, v in zip(groups, p) if g in unit and g in ("floor", "roof", "side_left", "side_right")}
     lumps = {g: (nodes[g], float(v) / nodes[g].size) for g, v in zip(groups, p) if g in nodes}
-    return trims, lumps, fixed + a @ p
+    full = np.column_stack([unit[g] for g in groups])
+    return trims, lumps, fixed + full @ p
 
 
 def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
@@ -682,7 +725,7 @@ def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
                         orientation=np.vstack([o for _, o in parts]))
     for group, q in quads:
         thick = PANEL_THICKNESS["side" if group.startswith("side") else group]
-        frame.add_shells(ids[q], thick, steel, nonstructural_mass=trims[group])
+        frame.add_shells(ids[q], thick, _panel_material(group), nonstructural_mass=trims[group])
     for _group, (nodes, mass) in lumps.items():
         for node in nodes:
             frame.add_mass(int(ids[node]), mass)
@@ -853,14 +896,62 @@ def _translation(n_dofs: int, axis: int) -> np.ndarray:
 
 
 def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency: float = 90.0,
-             residual_vectors: bool = True, panels: bool = False) -> Example:
-    """A 12 m city bus: a beam chassis (64 146 DOF) with the paper's powertrain, mounts and torque.
+             residual_vectors: bool = True, panels: bool = True) -> Example:
+    """A 12 m city bus, the paper's industrial case: a chassis of 64 146 DOF with the paper's
+    powertrain, mounts and torque.
 
     The chassis (x rearward from the front at x = -6 m to the rear at +6 m, y to the right,
-    z up, origin at its centre of mass, like the paper's appendix):
+    z up, origin at its centre of mass, like the paper's appendix) is, by default, a body of
+    beams, plates and concentrated masses as the paper's, with its counts (10 691 nodes,
+    64 146 DOF, 11 885 elements):
 
-    - a ladder frame: two rails (steel tubes 80 × 200 × 6 mm) at y = ±0.5 m, z = -0.95 m, nine
-      cross-members every 1.5 m, outrigger posts up to the floor at every ring;
+    - a skin of 8 400 flat four-node shells on a 100 mm grid (121 stations along x; about
+      100 mm round the section): the floor at z = -0.75 m (18 mm plywood, E = 9 GPa,
+      600 kg/m³), the side skirts from the floor to the waist rail at z = 0.1 m and the upper
+      side strips from the window rail (z = 1.15 m) to the cant at z = 1.5 m (2 mm steel), the
+      roof cambered to z = 1.7 m (1 mm steel). The window band between the waist and window
+      rails is open, and so are the skirts of the six right-side door bays (front door
+      x -5.5..-4.5 m, middle 0..1 m, rear 3.5..4.5 m);
+    - beams on the shell grid lines (shared nodes): waist and window rails along both sides
+      (40 × 60 × 3 mm, glazing 10 kg/m), and at every second ring (every 1 m) a hoop of a floor
+      cross-member (40 × 60 × 3 mm), skirt and upper pillars (50 × 80 × 3 mm, none through the
+      middle of a door) and a roof bow (40 × 50 × 2 mm); door pillars floor to waist at the
+      door edges no hoop has (two elements each);
+    - window pillars (50 × 80 × 3 mm) at every ring (every 0.5 m) across the open window band,
+      whose subdivision (29-30 elements each) makes the node count exactly 10 691;
+    - the ladder frame: two rails (steel tubes 80 × 200 × 6 mm) at y = ±0.5 m, z = -0.95 m, nine
+      cross-members every 1.5 m, posts up to the floor at every ring;
+    - 20 seats (11 left, 9 right: none in a door) at the hoops but the end ones, each on a
+      pedestal (80 × 80 × 5 mm) from the floor cross-member at y = ±0.75 m up to the seat at
+      z = -0.22 m and an arm of the same tube to the skirt pillar, so that the seats move with
+      the body rather than sway on their own;
+    - brackets to the mount and suspension points (below), their feet taken on beam nodes;
+    - 3 440 beams + 8 400 shells + 41 lumped masses + 4 springs = 11 885 elements: the number of
+      lumped masses is what the beams and shells leave of the paper's count.
+
+    Masses (8008 kg): 2.06 t of beam steel, the skin (plywood 0.32 t, side steel 0.40 t, roof
+    steel 0.24 t), glazing 10 kg/m on the waist and window rails; solved for (non-negative,
+    near nominal values, by a bounded least-squares solve): trims on the floor, roof and side
+    panels (kg/m²) and nine groups of equal lumped masses: the seats (0.80 t left, 1.01 t
+    right), the front (0.47 t) and rear (0.39 t) ends of the floor and ladder frame, the ladder
+    frame between them (0.30 t), the roof at the front (0.44 t, heating and air conditioning)
+    and rear (0.49 t), and the side walls at the hoops at seat height. The solve is exact in the
+    total mass, the three first moments (CG at the origin), Σm x², Σm y², Σm z² and the
+    products Σm xz, Σm yz of Table 2: inertia tensor at the CG Ixx 12 253, Iyy 119 154,
+    Izz 117 990 kg m² as Table 2 but for the sections' rotary inertia, which the solve leaves
+    out, and off-diagonal entries -2 (xz) and 66 (yz), the negatives of Table 2's products
+    (2, -66). Σm xy is not matched (1 105 against Table 2's -1 781 kg m²: the right side's door
+    openings give the steel a product of the other sign that no nominal placement of the
+    groups undoes); the tensor is within 3 % of Table 2's in the Frobenius norm. The panels'
+    local modes bring the count below 60 Hz within 10 % of the paper's 270; their kinetic
+    energy lies mostly in the skin, where a mode of the body structure's lies mostly in the
+    frame (``basis.frame_energy``, ``select(criterion="global")``).
+
+    With ``panels=False`` the chassis is the lighter beam model (faster to extract and to solve
+    directly, far fewer modes below 60 Hz, Table 2's inertias 7-19 % off), with its own cache
+    file (``city_bus-<hash>.npz``):
+
+    - a ladder frame as above;
     - a floor at z = -0.75 m: six stringers (y = ±0.25, ±0.75, ±1.25 m)
       and cross-members every 0.25 m (40 × 60 × 3 mm);
     - 25 body ring frames every 0.5 m (floor cross-member, pillars 50 × 80 × 3 mm up to the
@@ -868,14 +959,15 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
       window rails (z = 1.15 m) along both sides, five roof stringers, Warren skirt diagonals
       between the floor edge and the waist rail except in the three right-side door bays;
     - 50 mm elements everywhere (the diagonals' subdivision makes the count exactly 10 691 nodes,
-      64 146 DOF); 11 332 beams + 549 lumped masses + 4 springs = 11 885 elements, as the paper.
+      64 146 DOF); 11 332 beams + 549 lumped masses + 4 springs = 11 885 elements.
 
-    Masses (8008 kg, CG at the origin to round-off, Table 2): 3.41 t of steel, glazing 10 kg/m on
-    the waist and window rails (0.48 t), 1.5 t of equipment lumped on 549 ladder-frame nodes
-    with a linear gradient in x and y, and floor (5.6 kg/m, 1.1 t) and roof (12.4 kg/m, 1.5 t)
-    trims solved for so that the total mass and the three first moments are exact. Inertia tensor at the CG (kg m², tensor entries;
-    Table 2 in brackets): Ixx 14 542 (12 253), Iyy 110 584 (119 154), Izz 106 439 (117 990),
-    off-diagonal entries 264 (xy), 50 (xz), 70 (yz) (Table 2: -1781, 2, -66).
+    Masses of the beam bus (8008 kg, CG at the origin to round-off): 3.41 t of steel, glazing
+    10 kg/m on the waist and window rails (0.48 t), 1.5 t of equipment lumped on 549
+    ladder-frame nodes with a linear gradient in x and y, and floor (5.6 kg/m, 1.1 t) and roof
+    (12.4 kg/m, 1.5 t) trims solved for so that the total mass and the three first moments are
+    exact. Inertia tensor at the CG (kg m²; Table 2 in brackets): Ixx 14 542 (12 253),
+    Iyy 110 584 (119 154), Izz 106 439 (117 990), off-diagonal entries 264 (xy), 50 (xz),
+    70 (yz) (the negatives of Table 2's products: 1781, -2, 66).
 
     Suspension (Table 4): springs to ground at the four positions, front Kx = Ky = 8e6,
     Kz = 1.2e5 N/m, rear Kx = Ky = 2.6e7, Kz = 2.4e5 N/m, with vertical viscous dampers of
@@ -893,58 +985,18 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     the crankshaft, taken along global x: ``(0, 0, 0, 220, 0, 0)``. ``engine``: a six-cylinder
     in-line diesel for run-ups (:func:`bus_engine`, which says which figures are published
     and which assumed). Output: vertical
-    displacement (component 3) of the floor node at (-5.25, -0.75, -0.75) m, under the
-    driver's seat (front left). Default sweep: 1-60 Hz, 591 points.
+    displacement (component 3) of the floor node under the driver's seat (front left), at
+    (-5.25, -0.75, -0.75) m on the beam bus and the nearest floor node, (-5.3, -0.75, -0.75) m, on
+    the panel bus. Default sweep: 1-60 Hz, 591 points.
 
     The modes come from shift-invert Lanczos on the 64 146 DOF, the number below
     ``max_frequency`` counted first from the inertia of K - ω²M; the first call takes a while,
-    later ones load the cached basis. The beam model has far fewer modes below 60 Hz than the
-    paper's 270 (its model has plates: see ``panels=True``). The suspension modes (roll, pitch and bounce, the last two coupled
+    later ones load the cached basis. The suspension modes (roll, pitch and bounce, the last two coupled
     because the front and rear stiffness moments differ) lie below 3 Hz, below the first
     elastic mode. ρ(D) of the default case exceeds 1 in bands at the low end of the sweep and
     stays below 1 over its upper part: the Neumann series converges there, as in the paper.
     ``details`` of the returned example records the times of this build and the bounce and
     pitch modes.
-
-    With ``panels=True`` the chassis is a shell-panel body instead (the paper's model has beams,
-    plates and concentrated masses), with the same node, DOF and element counts (10 691 nodes,
-    64 146 DOF, 11 885 elements), the same powertrain, mounts, suspension, damping, load and
-    output, and a cache file of its own (``city_bus_panels-<hash>.npz``):
-
-    - a skin of 8 400 flat four-node shells on a 100 mm grid (121 stations along x; about
-      100 mm round the section): the floor at z = -0.75 m (4 mm steel, standing for a
-      plywood-on-steel floor's bending stiffness), the side skirts from the floor to the waist
-      rail at z = 0.1 m and the upper side strips from the window rail (z = 1.15 m) to the cant
-      at z = 1.5 m (2 mm), the roof cambered to z = 1.7 m (2 mm). The window band between the
-      waist and window rails is open, and so are the skirts of the six right-side door bays
-      (front door x -5.5..-4.5 m, middle 0..1 m, rear 3.5..4.5 m);
-    - beams on the shell grid lines (shared nodes): waist and window rails along both sides
-      (40 × 60 × 3 mm, glazing 10 kg/m), and at every second ring (every 1 m) a hoop of a floor
-      cross-member (40 × 60 × 3 mm), skirt and upper pillars (50 × 80 × 3 mm, none through the
-      middle of a door) and a roof bow (40 × 50 × 2 mm);
-      the skin carries the rest, the element count leaving no room for more beams;
-    - window pillars (50 × 80 × 3 mm) at every ring (every 0.5 m) across the open window band,
-      whose subdivision (29-30 elements each) makes the node count exactly 10 691;
-    - the ladder frame as the beam bus's (rails 80 × 200 × 6 mm at y = ±0.5 m, z = -0.95 m,
-      nine cross-members every 1.5 m, posts up to the floor at every ring), 24 seat pedestals
-      (40 × 40 × 3 mm) from the floor at y = ±0.75 m to the seats at z = -0.3 m every 1 m, and
-      the brackets to the mount and suspension points as above, their feet taken on beam nodes;
-    - 3 412 beams + 8 400 shells + 69 lumped masses + 4 springs = 11 885 elements: the number of
-      lumped masses is what the beams and shells leave of the paper's count.
-
-    Masses of the panel bus: 2.06 t of beam steel and 1.82 t of skin steel, glazing 10 kg/m on
-    the waist and window rails; solved for (non-negative, near nominal values, exact in the
-    total mass, the three first moments and the three second moments Σm x², Σm y², Σm z² of
-    Table 2's inertias): trims of about 1.1-1.4 kg/m² on the roof and side panels (none on the
-    floor), and nine groups of equal lumped masses: the seats on the pedestals (0.71 t left,
-    1.24 t right), the front (58 kg) and rear (0.55 t) ends of the floor and ladder frame, the
-    ladder frame between them (15 kg), the roof at the front (0.73 t, heating and air
-    conditioning) and rear (18 kg), and the side walls at the hoops at seat height (0.24 t left,
-    25 kg right). Inertia tensor at the CG: Ixx 12 253, Iyy 119 154, Izz 117 990 kg m² as
-    Table 2 but for the rotary inertia of the sections, which the solve leaves out; the
-    off-diagonal entries are not matched (Table 2: -1781 (xy), 2 (xz), -66 (yz)). The panels'
-    local modes bring the count below 60 Hz to about the paper's 270; the extraction takes
-    correspondingly longer than the beam bus's.
 
     Parameters
     ----------
@@ -966,8 +1018,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         truncated modes' static share there: with them the full basis to 90 Hz follows the
         direct FE solution closely over 1-60 Hz, without them it misses the dampers' and the
         brackets' static flexibility (see ``ptcoupling demo``'s accuracy budget).
-    panels : bool, default False
-        The shell-panel chassis described above instead of the beam chassis.
+    panels : bool, default True
+        The shell-panel chassis described above; ``False``: the beam chassis.
 
     Returns
     -------
