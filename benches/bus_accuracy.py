@@ -1,14 +1,14 @@
 """The city bus's accuracy budget and what it costs: modal extraction, direct FE solves.
 
-For the beam bus and the shell-panel bus (``--panels``): the modes to 90 Hz with residual vectors
-extracted afresh (no cache), the direct FE solution at ``--check`` frequencies over 1-60 Hz,
-and the accuracy budget (``ptcoupling.accuracy.accuracy_budget``) of the full basis, the full
-basis without its residual vectors, the modes to 60 Hz with and without, and condensed bases of
-105 modes below 60 Hz chosen by the global criterion and by participation. Baseline of the
-direct solve: one frequency factorised as before (SuperLU with threshold pivoting on the
+For the shell-panel bus (the default) and the beam bus (``--beam``): the modes to 90 Hz with
+residual vectors extracted afresh (no cache), the direct FE solution at ``--check`` frequencies
+over 1-60 Hz, and the accuracy budget (``ptcoupling.accuracy.accuracy_budget``) of the full
+basis, the full basis without its residual vectors, the modes to 60 Hz with and without, and
+condensed bases of 105 and 150 modes below 60 Hz chosen by the global criterion (panel bus
+only) and by participation. Baseline of the direct solve: one frequency factorised as before (SuperLU with threshold pivoting on the
 diagonal in the same symmetric ordering), against `direct_response`'s solve, same run.
 
-    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/bus_accuracy.py [--panels] [--check 30]
+    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/bus_accuracy.py [--beam] [--check 30]
 """
 
 from __future__ import annotations
@@ -39,17 +39,17 @@ def cpu() -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--panels", action="store_true", help="the shell-panel bus")
+    parser.add_argument("--beam", action="store_true", help="the beam-only bus (city_bus(panels=False))")
     parser.add_argument("--check", type=int, default=30, help="direct FE frequencies over 1-60 Hz")
     args = parser.parse_args()
     print(f"CPU: {cpu()}, {os.cpu_count()} cores; simd_level {ptc._native.simd_level()}; numpy {np.__version__}")
 
     t = time.perf_counter()
-    bus = ptc.examples.city_bus(cache=False, progress=False, panels=args.panels)
+    bus = ptc.examples.city_bus(cache=False, progress=False, panels=not args.beam)
     extraction = time.perf_counter() - t
     basis, frame = bus.basis, bus.frame
     eigen = ~basis.residual
-    print(f"{'panel' if args.panels else 'beam'} bus: {frame!r}")
+    print(f"{'beam' if args.beam else 'panel'} bus: {frame!r}")
     print(f"modes below 60 Hz: {int((eigen & (basis.frequencies <= 60)).sum())}, below 90 Hz: {int(eigen.sum())}, "
           f"residual vectors: {basis.n_residual}; build + extraction {extraction:.1f} s "
           f"(build {bus.details['build_time']:.2f} s, modes {bus.details['modal_time']:.1f} s)")
@@ -81,10 +81,13 @@ def main() -> None:
              ("full basis without residual vectors", basis.select(residual=False)),
              ("modes to 60 Hz + residual vectors", basis.select(band=(0.0, 60.0))),
              ("modes to 60 Hz", basis.select(band=(0.0, 60.0), residual=False)),
-             ("105 global modes below 60 Hz + residual vectors",
-              basis.select(band=(0.0, 60.0), count=105, criterion="global")),
-             ("105 modes below 60 Hz by participation + residual vectors",
-              basis.select(band=(0.0, 60.0), count=105, dofs=dofs))]
+             ]
+    for count in (105, 150):
+        if basis.frame_energy is not None:        # the global criterion needs the panels
+            bases.append((f"{count} global modes below 60 Hz + residual vectors",
+                          basis.select(band=(0.0, 60.0), count=count, criterion="global")))
+        bases.append((f"{count} modes below 60 Hz by participation + residual vectors",
+                      basis.select(band=(0.0, 60.0), count=count, dofs=dofs)))
     models = {}
 
     def model(b):

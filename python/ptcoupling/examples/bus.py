@@ -1028,7 +1028,8 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
         ``cached`` (bool), ``cache_file`` (str or None), ``n_modes`` (eigenvectors),
         ``n_residual`` (residual vectors), ``bounce`` and
         ``pitch`` (mode index, Hz), ``driver_node``, ``mount_nodes``, ``suspension_nodes``,
-        ``trims`` (the non-structural masses, kg/m, by member kind).
+        ``trims`` (the non-structural masses: kg/m by member kind on the beam bus; kg/m² by
+        panel group, and kg/m on the window rails, on the panel bus).
 
     Examples
     --------
