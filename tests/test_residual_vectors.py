@@ -293,6 +293,26 @@ def test_third_octave_levels_sum_the_energy_per_band():
         third_octave_levels([1.0, 2.0], [1.0])
 
 
+def test_accuracy_budget_leaves_out_the_frequencies_where_the_direct_output_is_zero():
+    """The relative-error statistics of an output skip a zero direct value (its relative error is
+    undefined) and are NaN when every value is zero; recomputed with numpy on the others."""
+    from types import SimpleNamespace
+
+    from ptcoupling.accuracy import accuracy_budget
+    f = np.linspace(1.0, 20.0, 9)
+    ref = np.column_stack([np.linspace(1.0, 2.0, 9) + 0.5j, np.zeros(9)])
+    ref[3, 0] = 0.0
+    z = ref * (1.0 + 0.01 * np.arange(9))[:, None] + np.array([0.0, 1e-3])
+    basis = SimpleNamespace(n_modes=5, n_residual=1)
+    rows = accuracy_budget([("b", basis)], lambda b, freqs: z, None, f, ref, ["a", "zero"])
+    keep = np.arange(9) != 3
+    want = np.abs(z[keep, 0] - ref[keep, 0]) / np.abs(ref[keep, 0])
+    assert rows[0].median == pytest.approx(np.median(want), rel=1e-12)
+    assert rows[0].p95 == pytest.approx(np.percentile(want, 95), rel=1e-12)
+    assert rows[0].max == pytest.approx(want.max(), rel=1e-12) and np.isfinite(rows[0].max)
+    assert np.isnan(rows[1].median) and np.isnan(rows[1].p95) and np.isnan(rows[1].max)
+
+
 def test_a_damper_to_a_fixed_node_and_loads_of_very_different_flexibility():
     """A damper whose other end is a fixed node adds only its free end; select re-forms a vector
     for every independent load however small its static flexibility is next to another's."""

@@ -107,7 +107,9 @@ def accuracy_budget(bases: Sequence[Tuple[str, Any]], response: Callable[[Any, n
     direct_frequencies : array_like, shape (F,)
         Hz, where the direct FE solution is known.
     direct_outputs : array_like, shape (F, k)
-        The direct FE solution's outputs there (same quantity as ``response``).
+        The direct FE solution's outputs there (same quantity as ``response``). The relative
+        errors of an output leave out the frequencies where its direct value is zero (NaN
+        when it is zero at all of them).
     output_names : sequence of str, length k
     """
     f = real_array(direct_frequencies, "direct_frequencies", (None,), unit="Hz")
@@ -133,9 +135,9 @@ def accuracy_budget(bases: Sequence[Tuple[str, Any]], response: Callable[[Any, n
             if strong.any():
                 deviation = float(np.max(np.abs(rho[strong] / rho_ref[strong] - 1.0)))
         for j, name in enumerate(output_names):
-            e = err[:, j]
-            rows.append(BudgetRow(label, basis.n_modes - basis.n_residual, basis.n_residual, name,
-                                  float(np.median(e)), float(np.percentile(e, 95)), float(e.max()),
+            e = err[scale[:, j] > 0, j]          # a relative error means nothing where z_direct = 0
+            stats = (float(np.median(e)), float(np.percentile(e, 95)), float(e.max())) if e.size else (float("nan"),) * 3
+            rows.append(BudgetRow(label, basis.n_modes - basis.n_residual, basis.n_residual, name, *stats,
                                   float(np.nanmax(band[:, j])) if np.isfinite(band[:, j]).any() else float("nan"),
                                   rho_max, deviation))
     return rows
