@@ -292,6 +292,23 @@ def test_write_basis_dofs_layout_and_no_coordinates(tmp_path):
     assert back.coordinates is None
 
 
+def test_write_basis_names_residual_vectors_in_their_id_line(tmp_path):
+    """Dataset 55 has no field for a residual vector: its fifth ID line says what it is, and the
+    file reads back with every column a mode."""
+    rng = np.random.default_rng(2)
+    dofs = np.column_stack([np.repeat([5, 9], 3), np.tile([1, 2, 3], 2)])
+    b = ptc.ModalBasis(rng.standard_normal((6, 3)), [1.0, 7.5, 40.0], damping=0.02, dofs=dofs,
+                       residual=[False, False, True])
+    path = tmp_path / "res.unv"
+    write_uff_basis(b, path)
+    lines = [s["id5"] for s in _read_raw(path) if s["type"] == 55]
+    assert lines[0].startswith("Mode 1, frequency") and lines[1].startswith("Mode 2, frequency")
+    assert lines[2].startswith("Residual vector 3, pseudo-frequency 4.0")
+    back = read_uff_basis(path)
+    assert not back.residual.any() and back.n_modes == 3
+    np.testing.assert_array_equal(back.shapes, E13(b.shapes))
+
+
 def test_write_basis_refusals(tmp_path):
     phi = np.eye(12)[:, :2]
     full = ptc.ModalBasis(phi, [5.0, 8.0], damping_matrix=[[1.0, 0.2], [0.2, 1.0]])

@@ -387,8 +387,10 @@ def write_uff_basis(basis: Any, path: Any) -> None:
       (displacement), real data; record 7: load case 1, mode number k (1-based); record 8:
       frequency (Hz), modal mass 1, viscous damping ratio ζ_k = β_kk / (2 ω_k), hysteretic 0.
       ID lines: ``ptcoupling ModalBasis``, the selection or source, the date, the path's name,
-      ``Mode k, frequency f Hz``. Components a ``dofs`` layout lacks are written as 0 (they
-      come back as zero rows).
+      ``Mode k, frequency f Hz`` (``Residual vector k, pseudo-frequency f Hz`` for a column
+      :attr:`~ptcoupling.ModalBasis.residual` marks: dataset 55 has no field for it, so the file
+      reads back with every column a mode; ``with_residual`` marks them again). Components a
+      ``dofs`` layout lacks are written as 0 (they come back as zero rows).
 
     Values in dataset 55 have six significant digits (format ``6E13.5``, see the module
     notes): reading the file back gives each value rounded so, exactly; use
@@ -442,7 +444,8 @@ def write_uff_basis(basis: Any, path: Any) -> None:
     for k in range(basis.n_modes):
         out.append("%6i\n%6i%74s\n" % (-1, 55, " "))
         for line in ("ptcoupling ModalBasis", info, date, name,
-                     f"Mode {k + 1}, frequency {basis.frequencies[k]:.6E} Hz"):
+                     (f"Residual vector {k + 1}, pseudo-frequency {basis.frequencies[k]:.6E} Hz"
+                      if basis.residual[k] else f"Mode {k + 1}, frequency {basis.frequencies[k]:.6E} Hz")):
             out.append("%-80s\n" % _id(line))
         out.append("%10i%10i%10i%10i%10i%10i\n" % (1, 2, 3 if per_node == 6 else 2, 8, 2, per_node))
         out.append("%10i%10i%10i%10i\n" % (2, 4, 1, k + 1))
