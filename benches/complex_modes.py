@@ -21,9 +21,10 @@ Variants, each on the same model and frequencies:
   (2n × F), for the throughput of that step (one BLAS thread per core, as the route's threads).
 Agreement: max over the dense subset of ||q_complex − q_dense|| / ||q_dense||.
 
-``--bus``: the bus example of ``ptcoupling demo`` (its full β: the suspension's dampers), the
-exact sweeps of the demo's study on the full basis and on the 50-mode condensed one (the modes
-of highest participation at the mounts and the driver's seat) over its frequency grid, and the
+``--bus``: the beam city bus (``city_bus(panels=False)``, small enough for the dense route; its
+full β: the suspension's dampers), the exact sweeps on the full basis and on the 50-mode
+condensed one (the modes of highest participation at the mounts and the driver's seat) over its
+frequency grid, and the
 run-up's 181 × 24 order points, ρ(D) over the grid and the derivative arrays of the nine mount
 rates (``space.sensitivity``, 500 frequencies), each by the dense route and through the complex
 modes (for the last two rows the difference is the largest entry's, relative to the largest).
@@ -126,14 +127,14 @@ def bus(args):
     import ptcoupling as ptc
     for line in sweep.machine_header():
         print(line)
-    ex = ptc.examples.city_bus()
+    ex = ptc.examples.city_bus(panels=False)
     full = ex.basis
     dofs = [(m.node, c) for m in ex.mounts for c in (1, 2, 3)] + list(ex.outputs)
     condensed = full.select(dofs=dofs, count=50)
     rpm = np.linspace(600.0, 2400.0, 181)
     orders = np.arange(0.5, 12.01, 0.5)
     run_up_f = (rpm[:, None] / 60.0 * orders[None, :]).ravel()
-    print("Bus demo sweeps (n = %d full, %d condensed, full β), best of %d repeats x %d rounds"
+    print("Beam bus sweeps (n = %d full, %d condensed, full β), best of %d repeats x %d rounds"
           % (full.n_modes, condensed.n_modes, args.repeat, args.rounds))
     rows = []
     for name, basis, f in [("study, full basis", full, ex.frequencies), ("study, condensed", condensed, ex.frequencies),

@@ -62,7 +62,7 @@ def main(progress: bool) -> None:
         print(f"driver-seat acceleration, {name} vs exact full: median error {np.median(err[weak]):.1%} "
               f"where rho < 1, {np.median(err[~weak]):.1%} where rho >= 1")
 
-    # The whole FE model in physical coordinates, at 12 frequencies (about half a second each).
+    # The whole FE model in physical coordinates, at 12 frequencies (a sparse factorisation each).
     f_check = np.linspace(f[0], f[-1], 12)
     t = time.perf_counter()
     direct = bus.direct_response(f_check, progress=progress)

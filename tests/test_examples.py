@@ -131,7 +131,7 @@ def test_bus_mesh_counts(bus):
     frame = bus[0].frame
     assert frame.n_nodes == 10691
     assert frame.n_dofs == 64146
-    assert abs(frame.n_elements - 11885) <= 0.01 * 11885
+    assert frame.n_elements == 11885
     xyz = frame.coordinates
     assert xyz[:, 0].min() == pytest.approx(-6.0) and xyz[:, 0].max() == pytest.approx(6.0)
 

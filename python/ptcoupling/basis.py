@@ -477,7 +477,7 @@ class ModalBasis:
 
         Notes
         -----
-        On the city-bus example (mounts and driver's seat), selecting by flexibility kept the
+        On the beam city bus (mounts and driver's seat), selecting by flexibility kept the
         seat response's peaks far better than selecting by amplitude, which dropped a
         suspension mode.
         """

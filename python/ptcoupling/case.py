@@ -214,7 +214,7 @@ class Case:
     damping: Optional[float] = None
     max_frequency: Optional[float] = None      # example sources: modes up to this (Hz)
     residual_vectors: Optional[bool] = None    # example sources: add residual vectors (None: the example's default)
-    panels: Optional[bool] = None              # example:city_bus: the shell-panel bus
+    panels: Optional[bool] = None              # example:city_bus: None the default (panels), False the beam bus
     selection: Optional[Selection] = None
     powertrain: Optional[Powertrain] = None
     mounts: Optional[List[Mount]] = None
@@ -572,7 +572,7 @@ def read_case(source: Union[str, Path], *, text: Optional[str] = None) -> Case:
     case.residual_vectors = chassis.boolean("residual_vectors", default=None)
     case.panels = chassis.boolean("panels", default=None)
     if case.panels is not None and src != "example:city_bus":
-        raise CaseError("chassis.panels: only for source = \"example:city_bus\" (its shell-panel variant)")
+        raise CaseError("chassis.panels: only for source = \"example:city_bus\" (false: its beam-only variant)")
     if (case.max_frequency is not None or case.residual_vectors is not None) and not src.startswith("example:"):
         raise CaseError(f"chassis.{'max_frequency' if case.max_frequency is not None else 'residual_vectors'}: "
                         f"only for example sources (a basis file holds the modes it was made with; make residual "

@@ -290,7 +290,9 @@ def _relative_error(approx: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 
 def _error_text(x: float) -> str:
-    """A relative error as a percentage; a diverged series as a plain factor."""
+    """A relative error as a percentage; a diverged series as a plain factor; "-" for none."""
+    if not np.isfinite(x):
+        return "-"
     return f"{100 * x:.3g} %" if x < 10 else f"{x:.2g}x (diverged)"
 
 

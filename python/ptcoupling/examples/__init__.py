@@ -6,7 +6,7 @@
   lumped masses (10 691 nodes, 64 146 DOF, 11 885 elements, Table 2's mass and inertias, about
   the paper's 270 modes below 60 Hz) with the paper's powertrain (Table 1), mounts (Table 3),
   suspension (Table 4) and 220 N m torque, its modes to 90 Hz with residual vectors;
-  ``panels=False`` gives a lighter bus of beams only. Its modal basis is cached on disk (see
+  ``panels=False`` gives a smaller, faster bus of beams only. Its modal basis is cached on disk (see
   :func:`cache_folder`).
 
 Both return an :class:`Example` (frame, basis, powertrain, mounts, load, outputs, sweep).

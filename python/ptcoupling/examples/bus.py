@@ -1,4 +1,5 @@
-"""A 12 m city-bus chassis of beams with the paper's powertrain, mounts, suspension and torque.
+"""A 12 m city-bus chassis (by default beams, shell panels and lumped masses, as the paper's; or
+beams only) with the paper's powertrain, mounts, suspension and torque.
 
 Geometry, sections and masses are designed (the paper gives only the appendix tables), see
 :func:`city_bus`. The modal basis (the slow part) is cached on disk as ``.npz``.
@@ -370,7 +371,7 @@ def _masses(coords: np.ndarray, n_struct: int, beams: List[Tuple[str, np.ndarray
     return trims, (equipment, m_equipment)
 
 
-# -- the shell-panel variant, city_bus(panels=True): a skin of shells on a lighter beam frame --
+# -- the shell-panel bus, city_bus()'s default: a skin of shells on a lighter beam frame --
 PANEL_X_SEGMENTS = 120                # 100 mm along x (121 stations)
 PANEL_STEP = 0.1                      # element size aimed at around the section (m)
 PANEL_RING_EVERY = 5                  # window pillars every 0.5 m (25 rings, the beam bus's stations)
@@ -380,7 +381,7 @@ PANEL_HOOP_RINGS = tuple(range(0, 25, 2))
 PANEL_FLOOR_Y = (-1.25, -0.75, -0.5, 0.5, 0.75, 1.25)   # floor grid breakpoints (posts at ±0.5)
 PANEL_LADDER_CROSS_EVERY = 15         # ladder cross-members every 1.5 m
 PANEL_POST_SEGMENTS = 2
-#: Steel skin thickness (m) by panel group.
+#: Skin thickness (m) by panel group (the material: PANEL_MATERIAL).
 PANEL_THICKNESS = {"floor": 0.018, "side": 0.002, "roof": 0.001}
 #: Panel material by group (STEEL where not given).
 PANEL_MATERIAL: Dict[str, Dict[str, float]] = {"floor": dict(young=9e9, poisson=0.3, density=600.0)}
@@ -395,8 +396,10 @@ PANEL_MIN_SHARE = 0.05
 #: equipment group takes.
 PANEL_LUMP_SHARE = {"front": 0.2, "rear": 0.2, "middle": 0.1, "roof_front": 0.1, "roof_rear": 0.1,
                     "wall_left": 0.15, "wall_right": 0.15}
-#: Seat pedestals (40 × 40 × 3 mm tubes) from the floor at y = ±PANEL_SEAT_Y up to the seats'
-#: lumped masses at z = PANEL_SEAT_Z, at every ring but the end ones.
+#: Seat pedestals (PANEL_SECTIONS["seat_post"]) from the floor cross-member at y = ±PANEL_SEAT_Y
+#: up to the seats' lumped masses at z = PANEL_SEAT_Z (a node of the skirt's grid), with an arm
+#: of the same tube to the skirt pillar, at the hoop rings but the end ones and none in a door;
+#: elements per post and per arm.
 PANEL_SEAT_Y, PANEL_SEAT_Z, PANEL_SEAT_SEGMENTS = 0.75, FLOOR_Z + 5 / 8 * (WAIST_Z - FLOOR_Z), (2, 2)
 PANEL_SECTIONS = dict(SECTIONS, seat_post=(0.08, 0.08, 0.005))
 #: Second moments of the mass about the CG from Table 2's inertias: Σm x², Σm y², Σm z² (kg m²).
@@ -457,7 +460,7 @@ class _PanelMesh(_Mesh):
 def _door_edges() -> List[int]:
     """Rings at an edge of a door opening (bays DOOR_BAYS on the right side)."""
     bays = set(DOOR_BAYS)
-    return [k for k in range(26) if (k - 1 in bays) != (k in bays)]
+    return [k for k in range(PANEL_X_SEGMENTS // PANEL_RING_EVERY + 1) if (k - 1 in bays) != (k in bays)]
 
 
 def _subdivided(breaks: Any) -> np.ndarray:
@@ -620,16 +623,17 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
                   quads: List[Tuple[str, np.ndarray]], steel: Material, n_masses: int
                   ) -> Tuple[Dict[str, float], Dict[str, Tuple[np.ndarray, float]], np.ndarray]:
     """Trims (kg/m² by panel group) and equipment (nodes, kg per node, by group) giving 8008 kg,
-    the CG at the origin and Table 2's second moments.
+    the CG at the origin, Table 2's second moments and its xz and yz products.
 
-    Fixed: the steel of beams and skin, the glazing on the window rails (GLAZING_TRIM). Solved
-    for, non-negative and as near the nominal PANEL_NOMINAL as the seven conditions allow: the
-    trims on the floor, roof and left and right side panels, and seven equipment groups of
-    lumped masses (equal masses in a group): at the front and rear ends of the floor and ladder
-    frame, on the ladder frame between them, on the roof at the front and rear (heating and
-    air conditioning) and along both side walls at seat height. Conditions: the total mass,
-    the three first moments and Σm x², Σm y², Σm z² (whence Ixx, Iyy, Izz).
-    Returns the trims, the groups and the achieved (mass, first moments, second moments).
+    Fixed: the beams' steel, the skin (PANEL_MATERIAL, PANEL_THICKNESS), the glazing on the
+    window rails (GLAZING_TRIM). Solved for, non-negative and as near the nominal PANEL_NOMINAL
+    as the nine conditions allow: the trims on the floor, roof and left and right side panels,
+    and nine groups of lumped masses (equal masses in a group): at the front and rear ends of
+    the floor and ladder frame, on the ladder frame between them, on the roof at the front and
+    rear (heating and air conditioning), along both side walls at seat height, and the seats
+    left and right. Conditions: the total mass, the three first moments, Σm x², Σm y², Σm z²
+    (whence Ixx, Iyy, Izz), Σm xz and Σm yz. Returns the trims, the groups and the achieved
+    (mass, first moments, Σm x², Σm y², Σm z², Σm xy (not a condition), Σm xz, Σm yz).
     """
     from scipy.optimize import lsq_linear
     fixed = np.zeros(10)
@@ -731,6 +735,8 @@ def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
             frame.add_mass(int(ids[node]), mass)
     _suspend(frame, ids, n_struct)
     floor = np.isclose(coords[:, 2], FLOOR_Z)
+    # The nearest floor node: two are equally near (x = -5.3 and -5.2 m); argmin takes the
+    # first, the front one (the nodes are numbered in order of x).
     driver = np.flatnonzero(floor)[np.argmin(np.linalg.norm(coords[floor] - np.array(DRIVER_SEAT), axis=1))]
     info.update(n_struct=n_struct, **_attachment_nodes(ids, n_struct),
                 trims=dict(trims, window_rail=GLAZING_TRIM), driver_node=int(ids[driver]),
@@ -929,7 +935,7 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     - 3 440 beams + 8 400 shells + 41 lumped masses + 4 springs = 11 885 elements: the number of
       lumped masses is what the beams and shells leave of the paper's count.
 
-    Masses (8008 kg): 2.06 t of beam steel, the skin (plywood 0.32 t, side steel 0.40 t, roof
+    Masses (8008 kg): 2.06 t of beam steel, 0.25 t of brackets, the skin (plywood 0.32 t, side steel 0.40 t, roof
     steel 0.24 t), glazing 10 kg/m on the waist and window rails; solved for (non-negative,
     near nominal values, by a bounded least-squares solve): trims on the floor, roof and side
     panels (kg/m²) and nine groups of equal lumped masses: the seats (0.80 t left, 1.01 t
@@ -940,14 +946,15 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     products Σm xz, Σm yz of Table 2: inertia tensor at the CG Ixx 12 253, Iyy 119 154,
     Izz 117 990 kg m² as Table 2 but for the sections' rotary inertia, which the solve leaves
     out, and off-diagonal entries -2 (xz) and 66 (yz), the negatives of Table 2's products
-    (2, -66). Σm xy is not matched (1 105 against Table 2's -1 781 kg m²: the right side's door
-    openings give the steel a product of the other sign that no nominal placement of the
-    groups undoes); the tensor is within 3 % of Table 2's in the Frobenius norm. The panels'
+    (2, -66). Σm xy is not matched: it comes out of the other sign to Table 2's -1 781 kg m²
+    (the right side's door openings give the steel a product of that sign, which no nominal
+    placement of the groups undoes); the tensor is within 3 % of Table 2's in the Frobenius
+    norm. The panels'
     local modes bring the count below 60 Hz within 10 % of the paper's 270; their kinetic
     energy lies mostly in the skin, where a mode of the body structure's lies mostly in the
     frame (``basis.frame_energy``, ``select(criterion="global")``).
 
-    With ``panels=False`` the chassis is the lighter beam model (faster to extract and to solve
+    With ``panels=False`` the chassis is a smaller beam model (faster to extract and to solve
     directly, far fewer modes below 60 Hz, Table 2's inertias 7-19 % off), with its own cache
     file (``city_bus-<hash>.npz``):
 
@@ -957,7 +964,7 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     - 25 body ring frames every 0.5 m (floor cross-member, pillars 50 × 80 × 3 mm up to the
       cant rails at z = 1.5 m, a roof bow cambered to z = 1.7 m), waist rails (z = 0.1 m) and
       window rails (z = 1.15 m) along both sides, five roof stringers, Warren skirt diagonals
-      between the floor edge and the waist rail except in the three right-side door bays;
+      between the floor edge and the waist rail except in the six right-side door bays;
     - 50 mm elements everywhere (the diagonals' subdivision makes the count exactly 10 691 nodes,
       64 146 DOF); 11 332 beams + 549 lumped masses + 4 springs = 11 885 elements.
 
