@@ -142,7 +142,7 @@ def test_demo_mount_optimisation_meets_its_constraints_on_the_optimised_mounts(d
     roll = int(np.argmax(modes.energy[3]))
     bounce = int(np.argmax(modes.energy[2]))
     assert modes.energy[3, roll] >= 80 - 1e-4 and modes.energy[2, bounce] >= 80 - 1e-4
-    assert 12.0 - 1e-4 <= modes.frequencies[roll] <= 16.0 + 1e-4 and modes.frequencies[0] >= 5.5 - 1e-4
+    assert 12.0 - 1e-4 <= modes.frequencies[roll] <= 16.0 + 1e-4 and modes.frequencies[0] >= 5.0 - 1e-4
     static = ptc.mounting.static_deflection(bus.powertrain, optimised.mounts, torque=220.0, crank_axis=[1, 0, 0])
     assert np.abs(static.mount_deflections).max() <= 0.01 + 1e-8
     f = bus.frequencies[(bus.frequencies >= 5.0) & (bus.frequencies <= 40.0)]

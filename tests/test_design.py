@@ -367,6 +367,53 @@ def test_mode_sensitivities_of_a_design_match_central_differences():
         tabulated.mode_sensitivity(tabulated.x0)
 
 
+def test_mode_objectives_at_a_repeated_pair():
+    """A design whose fore-aft and lateral modes coincide (a layout symmetric about y = 0, the u
+    rate found by root finding): the frequency objective's gradient is the derivative of the
+    pair's mean, the central difference of that mean over the design; the energy of a mode of
+    the pair has no gradient (an InputError naming the pair), the energy of another mode has
+    its central difference; mode_sensitivity refuses the design unless asked for the mean."""
+    from scipy.optimize import brentq
+    pt = ptc.Powertrain(180.0, [0.05, 0.0, 0.1], np.array([[9.0, 0, -1.2], [0, 14.0, 0], [-1.2, 0, 16.5]]))
+    positions = [(0.5, 0.3, 0.0), (0.5, -0.3, 0.0), (-0.4, 0.35, -0.05), (-0.4, -0.35, -0.05)]
+    basis = ptc.ModalBasis(0.05 * np.random.default_rng(3).standard_normal((30, 4)), [30.0, 45.0, 60.0, 80.0],
+                           damping=0.03)
+
+    def model(ku):
+        return ptc.CoupledModel(pt, [ptc.Mount(p, [ku, 6e4, 3.3e5], node=i + 1) for i, p in enumerate(positions)],
+                                basis)
+
+    def split(ku):
+        m = ptc.mounting.grounded_modes(pt, model(ku).mounts)
+        anti = m.energy[[1, 3, 5]].sum(axis=0) > 50
+        return m.frequencies[~anti].min() - m.frequencies[anti].min()
+
+    ku = brentq(split, 4.8e4, 6e4, xtol=1e-9, rtol=1e-15)
+    space = ptc.DesignSpace(model(ku))
+    space.add("stiffness", 0, axis="u", bounds=(1e4, 1e6))
+    space.add("stiffness", 3, axis="v", bounds=(1e4, 1e6))
+    x = space.x0.copy()
+    with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 have \(nearly\) repeated"):
+        space.mode_sensitivity(x)
+    value, grad = ob.mode_frequency(0).evaluate(space, x)
+    f = ptc.mounting.grounded_modes(pt, space.mounts(x)).frequencies
+    assert value == pytest.approx(f[0], rel=1e-12)
+    for p in range(space.size):
+        mean_lam = _central(space, x, p, lambda xx: np.mean(
+            (2 * np.pi * ptc.mounting.grounded_modes(pt, space.mounts(xx)).frequencies[:2]) ** 2))
+        assert grad[p] == pytest.approx(mean_lam / (8 * np.pi ** 2 * f[0]), rel=1e-6)
+    np.testing.assert_allclose(ob.mode_frequency(1).evaluate(space, x)[1], grad, rtol=1e-12)
+    with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 have \(nearly\) repeated"):
+        ob.mode_energy(0).evaluate(space, x)
+    assert np.isfinite(ob.mode_energy(0).evaluate(space, x, gradient=False)[0])
+    value, grad = ob.mode_energy(2).evaluate(space, x)
+    fd = np.array([_central(space, x, p, lambda xx: ptc.mounting.grounded_modes(pt, space.mounts(xx)).energy[
+        int(np.argmax(ptc.mounting.grounded_modes(pt, space.mounts(x)).energy[:, 2])), 2]) for p in range(space.size)])
+    assert np.abs(fd).max() > 0 and _relative(grad, fd) < 1e-5
+    with pytest.raises(ptc.InputError, match="repeated: expected 'raise' or 'mean'"):
+        space.mode_sensitivity(x, repeated="ignore")
+
+
 def test_objective_arguments_are_checked_and_per_frequency_loads_cut_to_the_band():
     space, x = _space(_model())
     with pytest.raises(ptc.InputError, match="each mount once"):

@@ -18,6 +18,7 @@ from typing import Callable, Tuple
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
 import ptcoupling as ptc
@@ -328,6 +329,67 @@ def test_repeated_frequencies_are_refused_with_the_modes_named(relative_gap):
     with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 have \(nearly\) repeated frequencies.*"
                                              r"undefined for repeated frequencies"):
         grounded_mode_derivatives(pt, mounts, zeros, zeros, zeros)
+
+
+#: A layout symmetric about the plane y = 0 (the CG and the inertia too): its modes fall into
+#: a symmetric family (x, z, pitch) and an antisymmetric one (y, roll, yaw), coupled within
+#: each, so one rate can bring a mode of each to the same frequency.
+_MIRRORED = ptc.Powertrain(180.0, [0.05, 0.0, 0.1], np.array([[9.0, 0, -1.2], [0, 14.0, 0], [-1.2, 0, 16.5]]))
+
+
+def _mirrored_mounts(c, p=(0.0, 0.0)):
+    """u rates ``c`` × 40 kN/m; ``p`` (N/m) adds to mount 0's u rate and to mount 3's v rate."""
+    out = []
+    for i, position in enumerate([(0.5, 0.3, 0.0), (0.5, -0.3, 0.0), (-0.4, 0.35, -0.05), (-0.4, -0.35, -0.05)]):
+        rates = np.array([c * 4e4, 6e4, 3.3e5])
+        rates[0] += p[0] if i == 0 else 0.0
+        rates[1] += p[1] if i == 3 else 0.0
+        out.append(ptc.Mount(position, rates))
+    return out
+
+
+def test_a_repeated_pair_gets_the_derivative_of_its_mean():
+    """The u rate that puts the lowest symmetric mode (fore-aft) on the lowest antisymmetric one
+    (lateral), by root finding. ``repeated="mean"``: the pair's frequency derivatives are the
+    central difference of the pair's mean ω² (smooth: the trace over the pair), between the
+    one-sided differences of its lower and its upper frequency; the other modes' frequency and
+    energy derivatives are the central differences of grounded_modes as usual; the pair's shape
+    and energy derivatives are NaN and the pair is named."""
+    def split(c):
+        m = grounded_modes(_MIRRORED, _mirrored_mounts(c))
+        anti = m.energy[[1, 3, 5]].sum(axis=0) > 50
+        return m.frequencies[~anti].min() - m.frequencies[anti].min()
+
+    c = brentq(split, 1.2, 1.5, xtol=1e-15, rtol=1e-15)
+    mounts = _mirrored_mounts(c)
+    f = grounded_modes(_MIRRORED, mounts).frequencies
+    assert (f[1] ** 2 - f[0] ** 2) / f[1] ** 2 <= REPEATED_FREQUENCY_GAP
+    ds = np.zeros((2, 4, 3)); ds[0, 0, 0] = 1.0; ds[1, 3, 1] = 1.0
+    zeros = np.zeros_like(ds)
+    with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 have \(nearly\) repeated frequencies"):
+        grounded_mode_derivatives(_MIRRORED, mounts, ds, zeros, zeros)
+    d = grounded_mode_derivatives(_MIRRORED, mounts, ds, zeros, zeros, repeated="mean")
+    assert sorted(d.repeated) == [0, 1]
+    assert all("grounded modes 1 and 2 have (nearly) repeated frequencies" in m for m in d.repeated.values())
+    assert np.isnan(d.d_shapes[:, :2]).all() and np.isnan(d.d_energy[:, :2]).all()
+    assert np.isfinite(d.d_shapes[:, 2:]).all() and np.isfinite(d.d_energy[:, 2:]).all()
+    h = 4.0                                      # N/m: 1e-4 of the rates
+    for p in range(2):
+        step = np.eye(2)[p] * h
+        up, down = (grounded_modes(_MIRRORED, _mirrored_mounts(c, sign * step)) for sign in (1.0, -1.0))
+        lam_up, lam_down = (TWO_PI * up.frequencies) ** 2, (TWO_PI * down.frequencies) ** 2
+        mean_fd = (lam_up[:2].mean() - lam_down[:2].mean()) / (2 * h) / (8 * np.pi ** 2 * f[0])
+        np.testing.assert_allclose(d.d_frequencies[:2, p], mean_fd, rtol=1e-6)
+        one_sided = (up.frequencies[:2] - f[:2]) / h        # the lower and the upper of the pair
+        assert one_sided[1] - one_sided[0] > 0.5 * abs(mean_fd)     # the pair splits
+        assert one_sided[0] - 1e-9 * abs(mean_fd) <= d.d_frequencies[0, p] <= one_sided[1] + 1e-9 * abs(mean_fd)
+        fd_f = (up.frequencies[2:] - down.frequencies[2:]) / (2 * h)
+        np.testing.assert_allclose(d.d_frequencies[2:, p], fd_f, rtol=1e-6, atol=1e-6 * np.abs(fd_f).max())
+        fd_energy = (up.energy[:, 2:] - down.energy[:, 2:]) / (2 * h)
+        assert np.abs(fd_energy).max() > 0
+        assert np.abs(d.d_energy[:, 2:, p] - fd_energy).max() <= 1e-5 * np.abs(fd_energy).max()
+    with pytest.raises(ptc.InputError, match="repeated: expected 'raise' or 'mean'"):
+        grounded_mode_derivatives(_MIRRORED, mounts, ds, zeros, zeros, repeated="skip")
 
 
 def test_a_gap_above_the_threshold_is_differentiated():

@@ -24,6 +24,15 @@ moves the stiffness too, and the derivative of the fixed point is
 tables (linear interpolation: constant between two table points, 0 outside the table), and the
 shape derivative of mode r uses ``dK + K' df_r`` in the basis of the stiffness read at f_r.
 
+Two modes of (nearly) repeated frequency (``REPEATED_FREQUENCY_GAP``) have no shape
+derivatives, and their frequencies are not differentiable either: along a direction dp they
+split by the eigenvalues of ``Φ_cᵀ dK Φ_c`` (``Φ_c`` the cluster's modes), which differ from
+one direction to the next. With ``repeated="mean"`` each of them is given the derivative of the
+cluster's mean ``ω²``, ``trace(Φ_cᵀ dK Φ_c) / m``: it does not depend on the basis chosen in the
+cluster, and it lies in the generalised (Clarke) gradient of each of the cluster's
+frequencies, which is what a gradient optimiser needs to pass such a point, for instance a
+constraint that holds the lowest mode at a bound while a second mode comes down to meet it.
+
 The undamped coupled modes of :meth:`ptcoupling.CoupledModel.coupled_modes` solve
 ``K x = ω² M x`` of order 6 + n with ``M = diag(M^p, I)`` (constant) and
 ``K = Σ_i G_iᵀ k_i G_i + diag(0, Λ)``, ``G_i = [T_i | −Φ_i]`` (``Φ_i`` the mount's three
@@ -105,6 +114,11 @@ class GroundedModeDerivatives:
         The names of the rows of ``energy``.
     modes : RigidBodyModes
         The modes the derivatives are of.
+    repeated : dict of int to str
+        With ``repeated="mean"``: the modes whose frequency is (nearly) repeated, each with the
+        reason its shape has no derivative (the message names the pair). Their
+        ``d_frequencies`` rows are the cluster's mean's, their ``d_shapes`` and ``d_energy``
+        columns NaN. Empty when every frequency is separated.
     """
 
     frequencies: np.ndarray
@@ -115,6 +129,7 @@ class GroundedModeDerivatives:
     d_shapes: np.ndarray
     dof_names: Tuple[str, ...]
     modes: RigidBodyModes = field(repr=False)
+    repeated: Dict[int, str] = field(default_factory=dict, repr=False)
 
     def __repr__(self) -> str:
         return (f"GroundedModeDerivatives({self.frequencies.size} modes, "
@@ -189,20 +204,23 @@ def _frequency_slope(t: np.ndarray, mounts: Sequence[Mount], at: float, mode: in
     return _symmetric(np.einsum("mai,mab,mbj->ij", t, k_f, t))
 
 
-def _check_separated(lam: np.ndarray, mode: int, basis_of: str) -> None:
-    """InputError when the eigenvalue ``lam[mode]`` is (nearly) repeated in ``lam``."""
-    for s in range(lam.size):
-        if s == mode:
-            continue
-        gap = abs(lam[mode] - lam[s]) / max(abs(lam[mode]), abs(lam[s]))
-        if gap <= REPEATED_FREQUENCY_GAP:
-            a, b = sorted((mode, s))
-            fa, fb = (np.sqrt(max(lam[i], 0.0)) / _TWO_PI for i in (a, b))
-            raise InputError(f"mounts: grounded modes {a + 1} and {b + 1}{basis_of} have (nearly) repeated "
-                             f"frequencies ({fa:.8g} Hz and {fb:.8g} Hz, relative gap in ω² {gap:.3g} <= "
-                             f"{REPEATED_FREQUENCY_GAP:g}): the derivatives of their shapes and energy "
-                             f"distributions are undefined for repeated frequencies, and so are those of "
-                             f"the frequencies of the pair")
+def _cluster(lam: np.ndarray, mode: int) -> np.ndarray:
+    """Indices of the eigenvalues of ``lam`` (nearly) equal to ``lam[mode]``, itself included."""
+    gap = np.abs(lam - lam[mode]) / np.maximum(np.abs(lam), abs(lam[mode]))
+    return np.flatnonzero(gap <= REPEATED_FREQUENCY_GAP)
+
+
+def _repeated_message(lam: np.ndarray, mode: int, cluster: np.ndarray, basis_of: str) -> str:
+    """Why mode ``mode`` of the cluster ``cluster`` (indices into ``lam``) has no derivative."""
+    s = int(next(c for c in cluster if c != mode))
+    a, b = sorted((mode, s))
+    gap = abs(lam[a] - lam[b]) / max(abs(lam[a]), abs(lam[b]))
+    fa, fb = (np.sqrt(max(lam[i], 0.0)) / _TWO_PI for i in (a, b))
+    return (f"mounts: grounded modes {a + 1} and {b + 1}{basis_of} have (nearly) repeated "
+            f"frequencies ({fa:.8g} Hz and {fb:.8g} Hz, relative gap in ω² {gap:.3g} <= "
+            f"{REPEATED_FREQUENCY_GAP:g}): the derivatives of their shapes and energy "
+            f"distributions are undefined for repeated frequencies, and so are those of "
+            f"the frequencies of the pair")
 
 
 def _energy_derivative(phi: np.ndarray, d_phi: np.ndarray, mass: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -223,7 +241,7 @@ def _energy_derivative(phi: np.ndarray, d_phi: np.ndarray, mass: np.ndarray, rot
 
 def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d_stiffness: Any, d_offsets: Any,
                               spins: Any, frame: Union[str, Any] = "global", crank_axis: Any = None,
-                              frequency: Optional[float] = None) -> GroundedModeDerivatives:
+                              frequency: Optional[float] = None, repeated: str = "raise") -> GroundedModeDerivatives:
     """Exact derivatives of the grounded rigid-body modes with respect to mount design variables.
 
     The modes are those of :func:`ptcoupling.mounting.grounded_modes` (same order, signs and
@@ -255,6 +273,10 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
         read. None reads each table at the mode's own frequency, and the derivatives include the
         move of that frequency along the table (its slope between two table points, 0 outside
         the table).
+    repeated : {"raise", "mean"}, default "raise"
+        What to do with modes of (nearly) repeated frequency: ``"raise"`` an InputError;
+        ``"mean"`` give each the derivative of the cluster's mean ``ω²`` (see the module's
+        docstring), NaN shape and energy derivatives, and name them in ``repeated``.
 
     Returns
     -------
@@ -268,8 +290,8 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
     InputError
         Bad arguments (the message names the argument); a design derivative not of shape
         (P, Nm, 3), or with another P than ``d_stiffness``; mounts that leave a rigid-body
-        motion unrestrained; two modes whose ``ω²`` differ by at most
-        :data:`REPEATED_FREQUENCY_GAP` of the larger (their derivatives are undefined: the
+        motion unrestrained; with ``repeated="raise"``, two modes whose ``ω²`` differ by at
+        most :data:`REPEATED_FREQUENCY_GAP` of the larger (their derivatives are undefined: the
         message names the modes); a mode that reads a table at one of its points where the
         slope changes (the message names ``mounts[i].stiffness``), or whose fixed point has the
         slope 1 in frequency.
@@ -289,6 +311,8 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
     True
     """
     powertrain, mounts = _powertrain(powertrain), _mounts(mounts)
+    if repeated not in ("raise", "mean"):
+        raise InputError(f"repeated: expected 'raise' or 'mean', got {repeated!r}")
     nm = len(mounts)
     ds = _design_array(d_stiffness, "d_stiffness", nm, None, "N/m")
     variables = ds.shape[0]
@@ -305,6 +329,7 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
     systems: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     d_lam = np.empty((6, variables))
     d_shapes = np.empty((6, 6, variables))
+    clustered: Dict[int, str] = {}
     for r in range(6):
         at = float(modes.stiffness_frequencies[r])
         if at not in systems:
@@ -316,20 +341,32 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
         overlap = phi.T @ mass @ shapes[:, r]
         j = int(np.argmax(np.abs(overlap)))
         sign = 1.0 if overlap[j] > 0 else -1.0
-        _check_separated(lam, j, f" (the stiffness read at {at:.6g} Hz)" if own_frequency else "")
+        cluster = _cluster(lam, j)
+        if cluster.size > 1:
+            message = _repeated_message(lam, j, cluster, f" (the stiffness read at {at:.6g} Hz)" if own_frequency else "")
+            if repeated == "raise":
+                raise InputError(message)
+            clustered[r] = message
         phi_r = phi[:, j]
         coupling = np.einsum("as,pab,b->sp", phi, dk, phi_r)        # φ_sᵀ dK φ_r, (6, P)
         d_lam[r] = coupling[j]
+        if cluster.size > 1:
+            # The cluster's mean ω²: trace(Φ_cᵀ dK Φ_c) / m, the same for any basis of the cluster.
+            d_lam[r] = np.einsum("ac,pab,bc->p", phi[:, cluster], dk, phi[:, cluster]) / cluster.size
         if own_frequency:
             f_r = np.sqrt(lam[j]) / _TWO_PI
             k_f = _frequency_slope(t, mounts, at, r)
-            slope = float(phi_r @ k_f @ phi_r) / (8 * np.pi ** 2 * f_r)    # d f_r(K(f)) / df
+            on = phi[:, cluster]
+            slope = float(np.einsum("ac,ab,bc->", on, k_f, on)) / cluster.size / (8 * np.pi ** 2 * f_r)
             if not abs(1.0 - slope) > 1e-12:
                 raise InputError(f"mounts: the stiffness tables give grounded mode {r + 1} a fixed point "
                                  f"f = f_mode(K(f)) of slope 1 at {f_r:.6g} Hz: its derivative is undefined")
-            d_lam[r] = coupling[j] / (1.0 - slope)
+            d_lam[r] = d_lam[r] / (1.0 - slope)
             d_f = d_lam[r] / (8 * np.pi ** 2 * f_r)
             coupling = coupling + np.outer(phi.T @ k_f @ phi_r, d_f)
+        if cluster.size > 1:
+            d_shapes[:, r] = np.nan
+            continue
         others = [s for s in range(6) if s != j]
         d_phi = phi[:, others] @ (coupling[others] / (lam[j] - lam[others])[:, None])
         d_shapes[:, r] = sign * d_phi
@@ -339,7 +376,7 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
                         axis=1)
     return GroundedModeDerivatives(frequencies=modes.frequencies, d_frequencies=d_frequencies,
                                    energy=modes.energy, d_energy=d_energy, shapes=shapes, d_shapes=d_shapes,
-                                   dof_names=modes.dof_names, modes=modes)
+                                   dof_names=modes.dof_names, modes=modes, repeated=clustered)
 
 
 # -- the coupled modes ---------------------------------------------------------------------------

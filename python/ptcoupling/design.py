@@ -589,11 +589,23 @@ class DesignSpace:
                                  f"differentiate constant stiffness only")
         return self._arrays(x, np.zeros(1))
 
-    def mode_sensitivity(self, x: Any, frame: Any = "global", crank_axis: Any = None) -> Any:
+    def mode_sensitivity(self, x: Any, frame: Any = "global", crank_axis: Any = None,
+                         repeated: str = "raise") -> Any:
         """The grounded rigid-body modes of design ``x`` and their exact derivatives.
 
         Eigenvalue derivatives ``d(ω²) = φᵀ dK φ`` and eigenvector derivatives over the other
         five modes (exact for the 6-DOF system), through the kinetic-energy distribution.
+
+        Parameters
+        ----------
+        x : array_like, shape (P,)
+        frame, crank_axis
+            As :func:`ptcoupling.mounting.grounded_modes`.
+        repeated : {"raise", "mean"}, default "raise"
+            Modes of (nearly) repeated frequency: an InputError, or (``"mean"``, what the mode
+            objectives use) the derivative of the cluster's mean ``ω²`` for their frequencies
+            and NaN shape and energy derivatives, the modes named in ``repeated`` (see
+            :func:`ptcoupling._mode_derivatives.grounded_mode_derivatives`).
 
         Returns
         -------
@@ -604,21 +616,26 @@ class DesignSpace:
         Raises
         ------
         InputError
-            Repeated frequencies (their shapes are not unique), a tabulated stiffness scaled by a
-            variable.
+            Repeated frequencies with ``repeated="raise"`` (their shapes are not unique), a
+            tabulated stiffness scaled by a variable.
         """
         from ._mode_derivatives import grounded_mode_derivatives
         arr = self.check(x)
+        if repeated not in ("raise", "mean"):
+            raise InputError(f"repeated: expected 'raise' or 'mean', got {repeated!r}")
         # The mode objectives and constraints of one design share its eigen-solution.
         axis = None if crank_axis is None else np.asarray(crank_axis, dtype=float).tobytes()
         key = (arr.tobytes(), repr(frame) if isinstance(frame, str) else np.asarray(frame, dtype=float).tobytes(), axis)
         cached = self._mode_cache
         if cached is not None and cached[0] == key:
-            return cached[1]
-        a = self._mode_arrays(arr, "mode_sensitivity")
-        result = grounded_mode_derivatives(self._base.powertrain, self._mounts(arr), a.stiffness[0], a.offsets,
-                                           a.spins, frame=frame, crank_axis=crank_axis)
-        self._mode_cache = (key, result)
+            result = cached[1]
+        else:
+            a = self._mode_arrays(arr, "mode_sensitivity")
+            result = grounded_mode_derivatives(self._base.powertrain, self._mounts(arr), a.stiffness[0], a.offsets,
+                                               a.spins, frame=frame, crank_axis=crank_axis, repeated="mean")
+            self._mode_cache = (key, result)
+        if repeated == "raise" and result.repeated:
+            raise InputError(next(iter(result.repeated.values())))
         return result
 
     def coupled_mode_sensitivity(self, x: Any, count: Optional[int] = None,

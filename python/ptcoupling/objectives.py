@@ -646,7 +646,7 @@ class _ModeObjective(Objective):
     def _modes(self, space: Any, x: Any) -> Tuple[Any, int, int]:
         """The derivatives of the design's grounded modes, the mode's index and its DOF."""
         arr = space.check(x)
-        d = space.mode_sensitivity(arr, frame=self.frame, crank_axis=self.crank_axis)
+        d = space.mode_sensitivity(arr, frame=self.frame, crank_axis=self.crank_axis, repeated="mean")
         if isinstance(self.mode, str):
             if self.mode not in d.dof_names:
                 raise InputError(f"mode: expected a DOF name of the {self.frame} frame ({', '.join(d.dof_names)}), "
@@ -675,7 +675,10 @@ class ModeFrequency(_ModeObjective):
 def mode_frequency(mode: Any, frame: str = "global", crank_axis: Any = None) -> ModeFrequency:
     """The frequency (Hz) of one grounded rigid-body mode: ``mode`` an index (0-5, ascending
     frequency) or a DOF name of ``frame`` (``"roll"``, ``"bounce"``, ...: the mode with the
-    largest kinetic energy in it). Its gradient is the eigenvalue derivative ``φᵀ dK φ``.
+    largest kinetic energy in it). Its gradient is the eigenvalue derivative ``φᵀ dK φ``; where
+    the mode's frequency is (nearly) repeated, and so not differentiable, the derivative of the
+    cluster's mean ``ω²`` (an element of its generalised gradient), so that an optimiser can
+    pass the point where a second mode comes to meet it.
 
     Parameters
     ----------
@@ -749,6 +752,8 @@ class ModeEnergy(_ModeObjective):
                 raise InputError(f"dof: expected a DOF name of the {self.frame} frame ({', '.join(d.dof_names)}), "
                                  f"got {self.dof!r}")
             dof = d.dof_names.index(self.dof)
+        if gradient and r in d.repeated:
+            raise InputError(d.repeated[r])
         return _finite(float(d.energy[dof, r]), d.d_energy[dof, r].copy() if gradient else None, self.label)
 
 
@@ -756,7 +761,8 @@ def mode_energy(mode: Any, dof: Optional[str] = None, frame: str = "global", cra
     """The percentage of a grounded mode's kinetic energy in one DOF of ``frame`` (default: the
     DOF the mode is named for, or its dominant one): ``mode_energy("roll") >= 80`` asks for a
     roll mode decoupled to 80 %. Its gradient is exact (the eigenvector derivatives over the
-    other five modes); repeated frequencies raise an InputError (the shapes are not unique).
+    other five modes); a mode of repeated frequency raises an InputError when its gradient is
+    asked for (its shape is not unique; the other modes' are differentiated as usual).
 
     Parameters
     ----------
