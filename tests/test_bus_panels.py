@@ -63,9 +63,9 @@ def test_panel_bus_mass_centre_and_inertia_from_the_mass_matrix(built):
     inertia = rigid[3:, 3:]
     for a, key in enumerate(("ixx", "iyy", "izz")):
         assert inertia[a, a] == pytest.approx(TABLE2[key], rel=0.03), key
-    # Products: xz and yz as Table 2 (the solve leaves out only the sections' rotary inertia,
-    # which has no products in these axes); xy is not matched, the tensor as a whole is.
-    for (a, b), key in (((0, 2), "xz"), ((1, 2), "yz")):
+    # Products as Table 2 (the mass solve leaves out only the sections' rotary inertia, which
+    # has no products in these axes), so the whole tensor is Table 2's to within 3 %.
+    for (a, b), key in (((0, 1), "xy"), ((0, 2), "xz"), ((1, 2), "yz")):
         assert -inertia[a, b] == pytest.approx(TABLE2_PRODUCTS[key], abs=1.0), key
     table = np.diag([TABLE2["ixx"], TABLE2["iyy"], TABLE2["izz"]])
     for (a, b), key in (((0, 1), "xy"), ((0, 2), "xz"), ((1, 2), "yz")):

@@ -386,16 +386,21 @@ PANEL_THICKNESS = {"floor": 0.018, "side": 0.002, "roof": 0.001}
 #: Panel material by group (STEEL where not given).
 PANEL_MATERIAL: Dict[str, Dict[str, float]] = {"floor": dict(young=9e9, poisson=0.3, density=600.0)}
 #: Nominal masses the solve starts from and stays near: trims (kg/m² of panel) and lumped
-#: equipment (kg per group).
+#: equipment (kg per group). The end equipment and the seats come in groups by side and by end
+#: (front x < 0, rear x ≥ 0) so that the solve can give the mass Table 2's Σm xy: the steel
+#: alone, with its door openings on the right, has a product of the other sign.
 PANEL_NOMINAL = {"floor": 5.0, "roof": 2.0, "side_left": 2.0, "side_right": 2.0,
-                 "front": 500.0, "rear": 700.0, "middle": 300.0, "roof_front": 250.0, "roof_rear": 350.0,
-                 "wall_left": 500.0, "wall_right": 500.0, "seats_left": 700.0, "seats_right": 700.0}
+                 "front_left": 250.0, "front_right": 250.0, "rear_left": 350.0, "rear_right": 350.0,
+                 "middle": 300.0, "roof_front": 250.0, "roof_rear": 350.0,
+                 "wall_left": 500.0, "wall_right": 500.0,
+                 "seats_left_front": 350.0, "seats_left_rear": 350.0,
+                 "seats_right_front": 350.0, "seats_right_rear": 350.0}
 #: Smallest share of its nominal mass an equipment group may be given.
 PANEL_MIN_SHARE = 0.05
 #: Share of the lumped masses left after the seats (the element count's free part) each
-#: equipment group takes.
-PANEL_LUMP_SHARE = {"front": 0.2, "rear": 0.2, "middle": 0.1, "roof_front": 0.1, "roof_rear": 0.1,
-                    "wall_left": 0.15, "wall_right": 0.15}
+#: equipment group takes (the remainder of the rounding one more each, in this order).
+PANEL_LUMP_SHARE = {"front_left": 0.1, "front_right": 0.1, "rear_left": 0.1, "rear_right": 0.1,
+                    "middle": 0.1, "roof_front": 0.1, "roof_rear": 0.1, "wall_left": 0.15, "wall_right": 0.15}
 #: Seat pedestals (PANEL_SECTIONS["seat_post"]) from the floor cross-member at y = ±PANEL_SEAT_Y
 #: up to the seats' lumped masses at z = PANEL_SEAT_Z (a node of the skirt's grid), with an arm
 #: of the same tube to the skirt pillar, at the hoop rings but the end ones and none in a door;
@@ -463,6 +468,12 @@ def _door_edges() -> List[int]:
     return [k for k in range(PANEL_X_SEGMENTS // PANEL_RING_EVERY + 1) if (k - 1 in bays) != (k in bays)]
 
 
+def _door_middles() -> List[int]:
+    """Rings inside a door opening: the bays on both sides of the ring are door bays."""
+    bays = set(DOOR_BAYS)
+    return [k for k in range(PANEL_X_SEGMENTS // PANEL_RING_EVERY + 1) if k - 1 in bays and k in bays]
+
+
 def _subdivided(breaks: Any) -> np.ndarray:
     """Points of a polyline in the (y, z) plane: legs cut into elements of about PANEL_STEP."""
     b = np.asarray(breaks, dtype=float)
@@ -526,7 +537,7 @@ def _panel_mesh() -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]],
                 continue
             for k in PANEL_HOOP_RINGS:
                 use = sel.copy()
-                if kind == "pillar" and k - 1 in DOOR_BAYS and k in DOOR_BAYS:
+                if kind == "pillar" and k in _door_middles():
                     use &= group[: n - 1] != "side_right"       # no pillar through the middle of a door
                 if use.any():
                     mesh.transverse(kind, ring_x[k:k + 1], legs[use], np.ones(int(use.sum()), dtype=np.int64), orient)
@@ -554,8 +565,8 @@ def _panel_mesh() -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]],
     for side in (-1.0, 1.0):
         xs = seat_x
         if side > 0:                      # no seat in a door opening
-            bay = np.round((seat_x - X_FRONT) / (PANEL_RING_EVERY * PANEL_STEP)).astype(int)
-            xs = seat_x[~(np.isin(bay, DOOR_BAYS) & np.isin(bay - 1, DOOR_BAYS))]
+            ring = np.round((seat_x - X_FRONT) / (PANEL_RING_EVERY * PANEL_STEP)).astype(int)
+            xs = seat_x[~np.isin(ring, _door_middles())]
         legs = np.array([[[side * PANEL_SEAT_Y, FLOOR_Z], [side * PANEL_SEAT_Y, PANEL_SEAT_Z]],
                          [[side * PANEL_SEAT_Y, PANEL_SEAT_Z], [side * HALF_WIDTH, PANEL_SEAT_Z]]])
         mesh.transverse("seat_post", xs, legs, np.array(PANEL_SEAT_SEGMENTS), (1, 0, 0))
@@ -623,17 +634,18 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
                   quads: List[Tuple[str, np.ndarray]], steel: Material, n_masses: int
                   ) -> Tuple[Dict[str, float], Dict[str, Tuple[np.ndarray, float]], np.ndarray]:
     """Trims (kg/m² by panel group) and equipment (nodes, kg per node, by group) giving 8008 kg,
-    the CG at the origin, Table 2's second moments and its xz and yz products.
+    the CG at the origin, Table 2's second moments and its three products.
 
     Fixed: the beams' steel, the skin (PANEL_MATERIAL, PANEL_THICKNESS), the glazing on the
     window rails (GLAZING_TRIM). Solved for, non-negative and as near the nominal PANEL_NOMINAL
-    as the nine conditions allow: the trims on the floor, roof and left and right side panels,
-    and nine groups of lumped masses (equal masses in a group): at the front and rear ends of
-    the floor and ladder frame, on the ladder frame between them, on the roof at the front and
-    rear (heating and air conditioning), along both side walls at seat height, and the seats
-    left and right. Conditions: the total mass, the three first moments, Σm x², Σm y², Σm z²
-    (whence Ixx, Iyy, Izz), Σm xz and Σm yz. Returns the trims, the groups and the achieved
-    (mass, first moments, Σm x², Σm y², Σm z², Σm xy (not a condition), Σm xz, Σm yz).
+    as the ten conditions allow: the trims on the floor, roof and left and right side panels,
+    and thirteen groups of lumped masses (equal masses in a group): at the front and rear ends
+    of the floor and ladder frame, left and right, on the ladder frame between them, on the
+    roof at the front and rear (heating and air conditioning), along both side walls at seat
+    height, and the seats by side and by end. Conditions: the total mass, the three first
+    moments, Σm x², Σm y², Σm z² (whence Ixx, Iyy, Izz), Σm xy, Σm xz and Σm yz. Returns the
+    trims, the groups and the achieved (mass, first moments, Σm x², Σm y², Σm z², Σm xy, Σm xz,
+    Σm yz).
     """
     from scipy.optimize import lsq_linear
     fixed = np.zeros(10)
@@ -656,17 +668,20 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
     hoop = np.isin(np.round(x, 6), np.round(X_FRONT + 0.5 * np.array(PANEL_HOOP_RINGS), 6))
     wall = np.isclose(np.abs(y), HALF_WIDTH) & (z > FLOOR_Z + 0.2) & (z < WAIST_Z - 0.2) & hoop
     central = (floor | ladder) & (np.abs(y) <= RAIL_Y + 1e-9)
-    candidates = {"front": central & (x <= -4.5), "rear": central & (x >= 4.5),
+    left, right, rear = y < 0, y > 0, x >= 0
+    candidates = {"front_left": central & (x <= -4.5) & left, "front_right": central & (x <= -4.5) & right,
+                  "rear_left": central & (x >= 4.5) & left, "rear_right": central & (x >= 4.5) & right,
                   "middle": ladder & (np.abs(x) < 4.5), "roof_front": roof & (x > -5.0) & (x < -3.0),
-                  "roof_rear": roof & (x > 2.0) & (x < 5.0),
-                  "wall_left": wall & (y < 0), "wall_right": wall & (y > 0), "seats_left": seat & (y < 0),
-                  "seats_right": seat & (y > 0)}
+                  "roof_rear": roof & (x > 2.0) & (x < 5.0), "wall_left": wall & left, "wall_right": wall & right}
+    seat_groups = {"seats_left_front": seat & left & ~rear, "seats_left_rear": seat & left & rear,
+                   "seats_right_front": seat & right & ~rear, "seats_right_rear": seat & right & rear}
+    candidates.update(seat_groups)
     names = list(PANEL_LUMP_SHARE)
     n_seats = int(seat.sum())
     sizes = np.floor(np.array([PANEL_LUMP_SHARE[k] for k in names]) * (n_masses - n_seats)).astype(int)
-    sizes[0] += n_masses - n_seats - sizes.sum()
-    names += ["seats_left", "seats_right"]
-    sizes = np.concatenate([sizes, [int((seat & (y < 0)).sum()), int((seat & (y > 0)).sum())]])
+    sizes[:n_masses - n_seats - sizes.sum()] += 1
+    names += list(seat_groups)
+    sizes = np.concatenate([sizes, [int(c.sum()) for c in seat_groups.values()]])
     nodes = {}
     for name, size in zip(names, sizes):
         pool = np.flatnonzero(candidates[name])
@@ -677,15 +692,12 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
         p = coords[nodes[name]]
         unit[name] = _products(p).mean(axis=0)
     groups = list(PANEL_NOMINAL)
-    # Σm xy is left out: no group's placement could reach Table 2's without masses far from
-    # any nominal (the door openings make the steel's own product of the other sign).
-    rows = [0, 1, 2, 3, 4, 5, 6, 8, 9]
-    a = np.column_stack([unit[g] for g in groups])[rows]
-    target = np.concatenate([[CHASSIS_MASS], np.zeros(3), _second_moments_target(), TABLE2_PRODUCTS])[rows]
-    b = target - fixed[rows]
+    a = np.column_stack([unit[g] for g in groups])
+    target = np.concatenate([[CHASSIS_MASS], np.zeros(3), _second_moments_target(), TABLE2_PRODUCTS])
+    b = target - fixed
     p0 = np.array([PANEL_NOMINAL[g] for g in groups])
     second = _second_moments_target()
-    scale = np.concatenate([[CHASSIS_MASS] * 4, second, np.sqrt(second[[0, 1]] * second[[2, 2]])])
+    scale = np.concatenate([[CHASSIS_MASS] * 4, second, np.sqrt(second[[0, 0, 1]] * second[[1, 2, 2]])])
     reg = 1e-5
     system = np.vstack([a * p0 / scale[:, None], reg * np.eye(len(groups))])
     rhs = np.concatenate([b / scale, reg * np.ones(len(groups))])
@@ -701,8 +713,7 @@ def _panel_masses(coords: np.ndarray, beams: List[Tuple[str, np.ndarray, np.ndar
         raise AssertionError(f"city bus panels: negative group mass {dict(zip(groups, p))}")  # pragma: no cover
     trims = {g: float(v) for g, v in zip(groups, p) if g in unit and g in ("floor", "roof", "side_left", "side_right")}
     lumps = {g: (nodes[g], float(v) / nodes[g].size) for g, v in zip(groups, p) if g in nodes}
-    full = np.column_stack([unit[g] for g in groups])
-    return trims, lumps, fixed + full @ p
+    return trims, lumps, fixed + a @ p
 
 
 def _build_panel_frame() -> Tuple[Frame, Dict[str, Any]]:
@@ -938,18 +949,17 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     Masses (8008 kg): 2.06 t of beam steel, 0.25 t of brackets, the skin (plywood 0.32 t, side steel 0.40 t, roof
     steel 0.24 t), glazing 10 kg/m on the waist and window rails; solved for (non-negative,
     near nominal values, by a bounded least-squares solve): trims on the floor, roof and side
-    panels (kg/m²) and nine groups of equal lumped masses: the seats (0.80 t left, 1.01 t
-    right), the front (0.47 t) and rear (0.39 t) ends of the floor and ladder frame, the ladder
-    frame between them (0.30 t), the roof at the front (0.44 t, heating and air conditioning)
-    and rear (0.49 t), and the side walls at the hoops at seat height. The solve is exact in the
-    total mass, the three first moments (CG at the origin), Σm x², Σm y², Σm z² and the
-    products Σm xz, Σm yz of Table 2: inertia tensor at the CG Ixx 12 253, Iyy 119 154,
+    panels (kg/m²) and thirteen groups of equal lumped masses: the seats by side and by end
+    (0.19 t front left, 0.71 t rear left, 0.73 t front right, 0.18 t rear right), the front
+    (0.45 t) and rear (0.44 t) ends of the floor and ladder frame, each left and right, the
+    ladder frame between them (0.20 t), the roof at the front (0.44 t, heating and air
+    conditioning) and rear (0.49 t), and the side walls at the hoops at seat height. The solve
+    is exact in the total mass, the three first moments (CG at the origin), Σm x², Σm y², Σm z²
+    and the three products of Table 2: inertia tensor at the CG Ixx 12 253, Iyy 119 154,
     Izz 117 990 kg m² as Table 2 but for the sections' rotary inertia, which the solve leaves
-    out, and off-diagonal entries -2 (xz) and 66 (yz), the negatives of Table 2's products
-    (2, -66). Σm xy is not matched: it comes out of the other sign to Table 2's -1 781 kg m²
-    (the right side's door openings give the steel a product of that sign, which no nominal
-    placement of the groups undoes); the tensor is within 3 % of Table 2's in the Frobenius
-    norm. The panels'
+    out, and off-diagonal entries 1 781 (xy), -2 (xz) and 66 (yz), the negatives of Table 2's
+    products. The groups by side and end are what Σm xy needs: the right side's door openings
+    give the steel a product of the other sign. The panels'
     local modes bring the count below 60 Hz within 10 % of the paper's 270; their kinetic
     energy lies mostly in the skin, where a mode of the body structure's lies mostly in the
     frame (``basis.frame_energy``, ``select(criterion="global")``).
