@@ -410,6 +410,11 @@ def test_mode_objectives_at_a_repeated_pair():
     fd = np.array([_central(space, x, p, lambda xx: ptc.mounting.grounded_modes(pt, space.mounts(xx)).energy[
         int(np.argmax(ptc.mounting.grounded_modes(pt, space.mounts(x)).energy[:, 2])), 2]) for p in range(space.size)])
     assert np.abs(fd).max() > 0 and _relative(grad, fd) < 1e-5
+    # decoupling needs the energy gradient of a mode short of its bound only.
+    value, grad = ob.decoupling(1.0, [0]).evaluate(space, x)
+    assert value == 0.0 and np.array_equal(grad, np.zeros(space.size))
+    with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 have \(nearly\) repeated"):
+        ob.decoupling(100.0, [0]).evaluate(space, x)
     with pytest.raises(ptc.InputError, match="repeated: expected 'raise' or 'mean'"):
         space.mode_sensitivity(x, repeated="ignore")
 

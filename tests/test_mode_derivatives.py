@@ -337,46 +337,56 @@ def test_repeated_frequencies_are_refused_with_the_modes_named(relative_gap):
 _MIRRORED = ptc.Powertrain(180.0, [0.05, 0.0, 0.1], np.array([[9.0, 0, -1.2], [0, 14.0, 0], [-1.2, 0, 16.5]]))
 
 
-def _mirrored_mounts(c, p=(0.0, 0.0)):
-    """u rates ``c`` × 40 kN/m; ``p`` (N/m) adds to mount 0's u rate and to mount 3's v rate."""
+def _mirrored_mounts(c, p=(0.0, 0.0), tables=False):
+    """u rates ``c`` × 40 kN/m; ``p`` (N/m) adds to mount 0's u rate and to mount 3's v rate.
+    ``tables``: every rate a table over 0-40 Hz, u growing 8 %/Hz and v 0.5 %/Hz (so the
+    tables' slopes differ between the modes of a pair), read at each mode's own frequency."""
     out = []
     for i, position in enumerate([(0.5, 0.3, 0.0), (0.5, -0.3, 0.0), (-0.4, 0.35, -0.05), (-0.4, -0.35, -0.05)]):
         rates = np.array([c * 4e4, 6e4, 3.3e5])
-        rates[0] += p[0] if i == 0 else 0.0
-        rates[1] += p[1] if i == 3 else 0.0
-        out.append(ptc.Mount(position, rates))
+        freqs = np.array([0.0, 40.0]) if tables else np.zeros(1)
+        values = rates * np.stack([1.0 + np.array([0.08, 0.005, 0.0]) * f for f in freqs])
+        values[:, 0] += p[0] if i == 0 else 0.0
+        values[:, 1] += p[1] if i == 3 else 0.0
+        out.append(ptc.Mount(position, ptc.Table(freqs, values) if tables else values[0]))
     return out
 
 
-def test_a_repeated_pair_gets_the_derivative_of_its_mean():
+@pytest.mark.parametrize("tables", [False, True], ids=["constant", "tables"])
+def test_a_repeated_pair_gets_the_derivative_of_its_mean(tables):
     """The u rate that puts the lowest symmetric mode (fore-aft) on the lowest antisymmetric one
     (lateral), by root finding. ``repeated="mean"``: the pair's frequency derivatives are the
-    central difference of the pair's mean ω² (smooth: the trace over the pair), between the
-    one-sided differences of its lower and its upper frequency; the other modes' frequency and
-    energy derivatives are the central differences of grounded_modes as usual; the pair's shape
-    and energy derivatives are NaN and the pair is named."""
+    central difference of the pair's mean ω² (smooth: the trace over the pair; with tables the
+    mean of the two fixed points), between the one-sided differences of its lower and its upper
+    frequency; the other modes' frequency and energy derivatives are the central differences of
+    grounded_modes as usual; the pair's shape and energy derivatives are NaN and the pair is
+    named."""
     def split(c):
-        m = grounded_modes(_MIRRORED, _mirrored_mounts(c))
+        m = grounded_modes(_MIRRORED, _mirrored_mounts(c, tables=tables))
         anti = m.energy[[1, 3, 5]].sum(axis=0) > 50
         return m.frequencies[~anti].min() - m.frequencies[anti].min()
 
-    c = brentq(split, 1.2, 1.5, xtol=1e-15, rtol=1e-15)
-    mounts = _mirrored_mounts(c)
+    scan = np.linspace(0.3, 3.0, 28)
+    i = int(np.flatnonzero(np.diff(np.sign([split(c) for c in scan])))[0])
+    c = brentq(split, scan[i], scan[i + 1], xtol=1e-15, rtol=1e-15)
+    mounts = _mirrored_mounts(c, tables=tables)
     f = grounded_modes(_MIRRORED, mounts).frequencies
     assert (f[1] ** 2 - f[0] ** 2) / f[1] ** 2 <= REPEATED_FREQUENCY_GAP
     ds = np.zeros((2, 4, 3)); ds[0, 0, 0] = 1.0; ds[1, 3, 1] = 1.0
     zeros = np.zeros_like(ds)
-    with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 have \(nearly\) repeated frequencies"):
+    with pytest.raises(ptc.InputError, match=r"grounded modes 1 and 2 (\(the stiffness read at .* Hz\) )?have "
+                                             r"\(nearly\) repeated frequencies"):
         grounded_mode_derivatives(_MIRRORED, mounts, ds, zeros, zeros)
     d = grounded_mode_derivatives(_MIRRORED, mounts, ds, zeros, zeros, repeated="mean")
     assert sorted(d.repeated) == [0, 1]
-    assert all("grounded modes 1 and 2 have (nearly) repeated frequencies" in m for m in d.repeated.values())
+    assert all(m.startswith("mounts: grounded modes 1 and 2") and "have (nearly) repeated frequencies" in m
+               for m in d.repeated.values())
     assert np.isnan(d.d_shapes[:, :2]).all() and np.isnan(d.d_energy[:, :2]).all()
     assert np.isfinite(d.d_shapes[:, 2:]).all() and np.isfinite(d.d_energy[:, 2:]).all()
     h = 4.0                                      # N/m: 1e-4 of the rates
     for p in range(2):
         step = np.eye(2)[p] * h
-        up, down = (grounded_modes(_MIRRORED, _mirrored_mounts(c, sign * step)) for sign in (1.0, -1.0))
+        up, down = (grounded_modes(_MIRRORED, _mirrored_mounts(c, sign * step, tables)) for sign in (1.0, -1.0))
         lam_up, lam_down = (TWO_PI * up.frequencies) ** 2, (TWO_PI * down.frequencies) ** 2
         mean_fd = (lam_up[:2].mean() - lam_down[:2].mean()) / (2 * h) / (8 * np.pi ** 2 * f[0])
         np.testing.assert_allclose(d.d_frequencies[:2, p], mean_fd, rtol=1e-6)

@@ -32,6 +32,12 @@ cluster's mean ``ω²``, ``trace(Φ_cᵀ dK Φ_c) / m``: it does not depend on t
 cluster, and it lies in the generalised (Clarke) gradient of each of the cluster's
 frequencies, which is what a gradient optimiser needs to pass such a point, for instance a
 constraint that holds the lowest mode at a bound while a second mode comes down to meet it.
+With tables read at the modes' own frequencies the cluster's fixed points move by
+``(I − S) dΛ = Φ_cᵀ dK Φ_c``, ``S = Φ_cᵀ K' Φ_c / (8π² f)``, and the mean's derivative is
+``trace((I − S)⁻¹ Φ_cᵀ dK Φ_c) / m``. Modes nearly but not exactly repeated (a gap up to
+``REPEATED_FREQUENCY_GAP``) do have derivatives, of size 1/gap in their shapes; they are
+treated as repeated all the same, the mean being the part of them that round-off leaves
+meaningful.
 
 The undamped coupled modes of :meth:`ptcoupling.CoupledModel.coupled_modes` solve
 ``K x = ω² M x`` of order 6 + n with ``M = diag(M^p, I)`` (constant) and
@@ -115,10 +121,11 @@ class GroundedModeDerivatives:
     modes : RigidBodyModes
         The modes the derivatives are of.
     repeated : dict of int to str
-        With ``repeated="mean"``: the modes whose frequency is (nearly) repeated, each with the
-        reason its shape has no derivative (the message names the pair). Their
-        ``d_frequencies`` rows are the cluster's mean's, their ``d_shapes`` and ``d_energy``
-        columns NaN. Empty when every frequency is separated.
+        With ``repeated="mean"``: the modes (0-based indices, as the rows of ``d_frequencies``)
+        whose frequency is (nearly) repeated, each with the reason its shape has no derivative
+        (the message names the pair, counting from 1). Row r of ``d_frequencies`` is then
+        ``d(mean ω² of the cluster) / (8π² f_r)``, and ``d_shapes[:, r]`` and
+        ``d_energy[:, r]`` are NaN. Empty when every frequency is separated.
     """
 
     frequencies: np.ndarray
@@ -205,22 +212,33 @@ def _frequency_slope(t: np.ndarray, mounts: Sequence[Mount], at: float, mode: in
 
 
 def _cluster(lam: np.ndarray, mode: int) -> np.ndarray:
-    """Indices of the eigenvalues of ``lam`` (nearly) equal to ``lam[mode]``, itself included."""
-    gap = np.abs(lam - lam[mode]) / np.maximum(np.abs(lam), abs(lam[mode]))
-    return np.flatnonzero(gap <= REPEATED_FREQUENCY_GAP)
+    """Indices of the eigenvalues of ``lam`` (ascending) in the run of (nearly) equal ones that
+    holds ``lam[mode]``: neighbours whose relative gap is at most REPEATED_FREQUENCY_GAP, chained,
+    so that every mode of a run finds the same run."""
+    def near(a: int, b: int) -> bool:
+        return abs(lam[a] - lam[b]) <= REPEATED_FREQUENCY_GAP * max(abs(lam[a]), abs(lam[b]))
+    lo, hi = mode, mode
+    while lo > 0 and near(lo - 1, lo):
+        lo -= 1
+    while hi < lam.size - 1 and near(hi, hi + 1):
+        hi += 1
+    return np.arange(lo, hi + 1)
 
 
-def _repeated_message(lam: np.ndarray, mode: int, cluster: np.ndarray, basis_of: str) -> str:
-    """Why mode ``mode`` of the cluster ``cluster`` (indices into ``lam``) has no derivative."""
-    s = int(next(c for c in cluster if c != mode))
-    a, b = sorted((mode, s))
-    gap = abs(lam[a] - lam[b]) / max(abs(lam[a]), abs(lam[b]))
-    fa, fb = (np.sqrt(max(lam[i], 0.0)) / _TWO_PI for i in (a, b))
+def _repeated_message(frequencies: np.ndarray, mode: int, basis_of: str) -> str:
+    """Why grounded mode ``mode`` (0-based; ``frequencies`` Hz of the six, ascending) has no
+    derivative: it and its nearest neighbour have (nearly) repeated frequencies."""
+    others = [s for s in range(frequencies.size) if s != mode]
+    partner = min(others, key=lambda s: abs(frequencies[s] - frequencies[mode]))
+    a, b = sorted((mode, partner))
+    la, lb = (2 * np.pi * frequencies[a]) ** 2, (2 * np.pi * frequencies[b]) ** 2
+    gap = abs(la - lb) / max(la, lb)
     return (f"mounts: grounded modes {a + 1} and {b + 1}{basis_of} have (nearly) repeated "
-            f"frequencies ({fa:.8g} Hz and {fb:.8g} Hz, relative gap in ω² {gap:.3g} <= "
+            f"frequencies ({frequencies[a]:.8g} Hz and {frequencies[b]:.8g} Hz, relative gap in ω² {gap:.3g} <= "
             f"{REPEATED_FREQUENCY_GAP:g}): the derivatives of their shapes and energy "
             f"distributions are undefined for repeated frequencies, and so are those of "
-            f"the frequencies of the pair")
+            f"the frequencies of the pair (the mode objectives take the derivative of the "
+            f"pair's mean for their frequencies: repeated='mean')")
 
 
 def _energy_derivative(phi: np.ndarray, d_phi: np.ndarray, mass: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -242,7 +260,8 @@ def _energy_derivative(phi: np.ndarray, d_phi: np.ndarray, mass: np.ndarray, rot
 def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d_stiffness: Any, d_offsets: Any,
                               spins: Any, frame: Union[str, Any] = "global", crank_axis: Any = None,
                               frequency: Optional[float] = None, repeated: str = "raise") -> GroundedModeDerivatives:
-    """Exact derivatives of the grounded rigid-body modes with respect to mount design variables.
+    """Exact derivatives of the grounded rigid-body modes with respect to mount design variables
+    (and, at a repeated frequency, the derivative of the cluster's mean: ``repeated``).
 
     The modes are those of :func:`ptcoupling.mounting.grounded_modes` (same order, signs and
     frame); their derivatives are analytic: ``dλ_r = φ_rᵀ dK φ_r`` and the complete modal
@@ -283,7 +302,8 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
     GroundedModeDerivatives
         ``frequencies`` (6,) Hz and ``d_frequencies`` (6, P) Hz per unit; ``energy`` (6 DOF,
         6 modes) percent and ``d_energy`` (6 DOF, 6 modes, P) percent per unit; ``shapes``
-        (6, 6) and ``d_shapes`` (6, 6, P).
+        (6, 6) and ``d_shapes`` (6, 6, P); with ``repeated="mean"``, ``repeated`` names the
+        modes of repeated frequency, whose ``d_shapes`` and ``d_energy`` columns are NaN.
 
     Raises
     ------
@@ -343,25 +363,30 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
         sign = 1.0 if overlap[j] > 0 else -1.0
         cluster = _cluster(lam, j)
         if cluster.size > 1:
-            message = _repeated_message(lam, j, cluster, f" (the stiffness read at {at:.6g} Hz)" if own_frequency else "")
+            message = _repeated_message(modes.frequencies, r,
+                                        f" (the stiffness read at {at:.6g} Hz)" if own_frequency else "")
             if repeated == "raise":
                 raise InputError(message)
             clustered[r] = message
         phi_r = phi[:, j]
         coupling = np.einsum("as,pab,b->sp", phi, dk, phi_r)        # φ_sᵀ dK φ_r, (6, P)
-        d_lam[r] = coupling[j]
-        if cluster.size > 1:
-            # The cluster's mean ω²: trace(Φ_cᵀ dK Φ_c) / m, the same for any basis of the cluster.
-            d_lam[r] = np.einsum("ac,pab,bc->p", phi[:, cluster], dk, phi[:, cluster]) / cluster.size
+        on = phi[:, cluster]
+        a_c = np.einsum("ac,pab,bd->pcd", on, dk, on)                  # Φ_cᵀ dK Φ_c, (P, m, m)
         if own_frequency:
             f_r = np.sqrt(lam[j]) / _TWO_PI
             k_f = _frequency_slope(t, mounts, at, r)
-            on = phi[:, cluster]
-            slope = float(np.einsum("ac,ab,bc->", on, k_f, on)) / cluster.size / (8 * np.pi ** 2 * f_r)
-            if not abs(1.0 - slope) > 1e-12:
+            # d f_r(K(f)) / df on the cluster: the fixed points' derivatives solve
+            # (I − S) dλ = Φ_cᵀ dK Φ_c in the cluster, S = Φ_cᵀ K' Φ_c / (8π² f_r).
+            slopes = _symmetric(on.T @ k_f @ on) / (8 * np.pi ** 2 * f_r)
+            if not (np.abs(1.0 - np.linalg.eigvalsh(slopes)) > 1e-12).all():
                 raise InputError(f"mounts: the stiffness tables give grounded mode {r + 1} a fixed point "
                                  f"f = f_mode(K(f)) of slope 1 at {f_r:.6g} Hz: its derivative is undefined")
-            d_lam[r] = d_lam[r] / (1.0 - slope)
+            d_mean = np.trace(np.linalg.solve(np.eye(cluster.size) - slopes, a_c), axis1=1, axis2=2)
+        else:
+            d_mean = np.trace(a_c, axis1=1, axis2=2)
+        # A separated mode's dλ_r; a cluster's mean dλ, the same for any basis of the cluster.
+        d_lam[r] = d_mean / cluster.size
+        if own_frequency and cluster.size == 1:
             d_f = d_lam[r] / (8 * np.pi ** 2 * f_r)
             coupling = coupling + np.outer(phi.T @ k_f @ phi_r, d_f)
         if cluster.size > 1:

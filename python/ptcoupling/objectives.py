@@ -794,11 +794,13 @@ class Decoupling(Objective):
     def evaluate(self, space: Any, x: Any, gradient: bool = True) -> Tuple[float, Gradient]:
         total, grad = 0.0, (np.zeros(len(space)) if gradient else None)
         for term in self.terms:
-            e, g = term.evaluate(space, x, gradient)
+            e, _ = term.evaluate(space, x, gradient=False)
             short = max(0.0, self.min_percent - e)
             total += short ** 2
-            if grad is not None and g is not None:
-                grad -= 2 * short * g
+            if grad is not None and short > 0:
+                # Only a mode short of the bound has a gradient to give (a mode of repeated
+                # frequency has none: ModeEnergy refuses it).
+                grad -= 2 * short * term.evaluate(space, x, gradient=True)[1]
         return _finite(total, grad, self.label)
 
 
@@ -807,7 +809,9 @@ def decoupling(min_percent: float, modes: Any = None, frame: str = "global", cra
     names, default all six), ``E_r`` the mode's kinetic-energy share in the DOF it is named for
     (or its dominant one): 0 when every mode is decoupled to ``min_percent``, so
     ``decoupling(80, ["roll", "bounce"]) <= 0`` is the usual constraint (``mode_energy(m) >= 80``
-    per mode is the smooth form gradient optimisers prefer).
+    per mode is the smooth form gradient optimisers prefer). Its gradient asks for the energy
+    gradients of the modes short of ``min_percent`` only, so a mode of repeated frequency
+    (whose energy has no gradient) is refused only when it is short.
 
     Parameters
     ----------

@@ -953,13 +953,16 @@ def city_bus(cache: bool = True, progress: Optional[bool] = None, max_frequency:
     (0.19 t front left, 0.71 t rear left, 0.73 t front right, 0.18 t rear right), the front
     (0.45 t) and rear (0.44 t) ends of the floor and ladder frame, each left and right, the
     ladder frame between them (0.20 t), the roof at the front (0.44 t, heating and air
-    conditioning) and rear (0.49 t), and the side walls at the hoops at seat height. The solve
-    is exact in the total mass, the three first moments (CG at the origin), Σm x², Σm y², Σm z²
-    and the three products of Table 2: inertia tensor at the CG Ixx 12 253, Iyy 119 154,
-    Izz 117 990 kg m² as Table 2 but for the sections' rotary inertia, which the solve leaves
-    out, and off-diagonal entries 1 781 (xy), -2 (xz) and 66 (yz), the negatives of Table 2's
-    products. The groups by side and end are what Σm xy needs: the right side's door openings
-    give the steel a product of the other sign. The panels'
+    conditioning) and rear (0.49 t), and the side walls at the hoops at seat height (0.03 t
+    left, at its lower bound, and 0.1 t right). The solve is exact in the total mass, the three
+    first moments (CG at the origin), Σm x², Σm y², Σm z² and the three products of Table 2:
+    inertia tensor at the CG Ixx 12 253, Iyy 119 154, Izz 117 990 kg m² as Table 2 but for the
+    sections' rotary inertia, which the solve leaves out, and off-diagonal entries 1 781 (xy),
+    -2 (xz) and 66 (yz), the negatives of Table 2's products. The groups by side and end are
+    what Σm xy needs, and it costs masses far from their nominal values (a seat weighs about
+    four times as much in the heavier seat groups as in the lighter ones, the front end's left
+    group a tenth of its nominal mass): the right side's door openings give the steel a product
+    of the other sign. The panels'
     local modes bring the count below 60 Hz within 10 % of the paper's 270; their kinetic
     energy lies mostly in the skin, where a mode of the body structure's lies mostly in the
     frame (``basis.frame_energy``, ``select(criterion="global")``).
