@@ -386,12 +386,12 @@ def grounded_mode_derivatives(powertrain: Powertrain, mounts: Sequence[Mount], d
             d_mean = np.trace(a_c, axis1=1, axis2=2)
         # A separated mode's dλ_r; a cluster's mean dλ, the same for any basis of the cluster.
         d_lam[r] = d_mean / cluster.size
-        if own_frequency and cluster.size == 1:
-            d_f = d_lam[r] / (8 * np.pi ** 2 * f_r)
-            coupling = coupling + np.outer(phi.T @ k_f @ phi_r, d_f)
         if cluster.size > 1:
             d_shapes[:, r] = np.nan
             continue
+        if own_frequency:
+            d_f = d_lam[r] / (8 * np.pi ** 2 * f_r)
+            coupling = coupling + np.outer(phi.T @ k_f @ phi_r, d_f)
         others = [s for s in range(6) if s != j]
         d_phi = phi[:, others] @ (coupling[others] / (lam[j] - lam[others])[:, None])
         d_shapes[:, r] = sign * d_phi

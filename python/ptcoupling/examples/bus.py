@@ -561,12 +561,9 @@ def _panel_mesh() -> Tuple[np.ndarray, List[Tuple[str, np.ndarray, np.ndarray]],
                     np.array([ladder_segments]), (0, 0, 1))
     posts = np.array([[[-RAIL_Y, RAIL_Z], [-RAIL_Y, FLOOR_Z]], [[RAIL_Y, RAIL_Z], [RAIL_Y, FLOOR_Z]]])
     mesh.transverse("post", ring_x, posts, np.array([PANEL_POST_SEGMENTS] * 2), (1, 0, 0))
-    seat_x = ring_x[list(PANEL_HOOP_RINGS[1:-1])]
     for side in (-1.0, 1.0):
-        xs = seat_x
-        if side > 0:                      # no seat in a door opening
-            ring = np.round((seat_x - X_FRONT) / (PANEL_RING_EVERY * PANEL_STEP)).astype(int)
-            xs = seat_x[~np.isin(ring, _door_middles())]
+        # No seat in a door opening (on the right side).
+        xs = ring_x[[k for k in PANEL_HOOP_RINGS[1:-1] if side < 0 or k not in _door_middles()]]
         legs = np.array([[[side * PANEL_SEAT_Y, FLOOR_Z], [side * PANEL_SEAT_Y, PANEL_SEAT_Z]],
                          [[side * PANEL_SEAT_Y, PANEL_SEAT_Z], [side * HALF_WIDTH, PANEL_SEAT_Z]]])
         mesh.transverse("seat_post", xs, legs, np.array(PANEL_SEAT_SEGMENTS), (1, 0, 0))
